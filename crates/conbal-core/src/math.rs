@@ -1,0 +1,154 @@
+//! Small tensor helpers shared by every stage of a step: symmetric parts, deviators, Voigt
+//! indexing and the octahedral / 2D invariants of `physics.md`.
+
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// Voigt order used everywhere a user sees tensor components: 11, 22, 33, 12, 13, 23.
+pub const VOIGT: [(usize, usize); 6] = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
+
+/// Names of the Voigt components, matching [`VOIGT`].
+pub const VOIGT_NAMES: [&str; 6] = ["11", "22", "33", "12", "13", "23"];
+
+/// Spatial dimension of a simulation: a 2D monolayer (centres on x3 = 0) or a 3D assembly.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Dim {
+    /// Monolayer of spheres whose centres lie on the plane x3 = 0; motion stays in the plane.
+    Two,
+    /// Three-dimensional assembly.
+    Three,
+}
+
+impl Dim {
+    /// Number of spatial dimensions (2 or 3).
+    pub fn n(self) -> usize {
+        match self {
+            Dim::Two => 2,
+            Dim::Three => 3,
+        }
+    }
+    /// Whether a Voigt component (index into [`VOIGT`]) exists in this dimension.
+    pub fn has_component(self, c: usize) -> bool {
+        match self {
+            Dim::Three => true,
+            Dim::Two => matches!(c, 0 | 1 | 3),
+        }
+    }
+}
+
+/// Component (a, b) of a matrix (row a, column b).
+#[inline]
+pub fn get(m: &DMat3, a: usize, b: usize) -> f64 {
+    m.col(b)[a]
+}
+
+/// Sets component (a, b) of a matrix.
+#[inline]
+pub fn set(m: &mut DMat3, a: usize, b: usize, v: f64) {
+    let mut c = m.col(b);
+    c[a] = v;
+    *m.col_mut(b) = c;
+}
+
+/// Symmetric part (M + Mᵀ)/2.
+pub fn sym(m: &DMat3) -> DMat3 {
+    (*m + m.transpose()) * 0.5
+}
+
+/// Outer product a ⊗ b (component (i, j) = a_i b_j).
+#[inline]
+pub fn outer(a: DVec3, b: DVec3) -> DMat3 {
+    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
+}
+
+/// Mean of the normal components in the active dimensions (p for stress: tr/3 in 3D, (s11+s22)/2 in 2D).
+pub fn mean_normal(m: &DMat3, dim: Dim) -> f64 {
+    match dim {
+        Dim::Three => (m.x_axis.x + m.y_axis.y + m.z_axis.z) / 3.0,
+        Dim::Two => (m.x_axis.x + m.y_axis.y) * 0.5,
+    }
+}
+
+/// Deviatoric part in the active dimensions (2D: in-plane, out-of-plane components zeroed).
+pub fn deviator(m: &DMat3, dim: Dim) -> DMat3 {
+    let p = mean_normal(m, dim);
+    let mut d = sym(m);
+    match dim {
+        Dim::Three => d - DMat3::IDENTITY * p,
+        Dim::Two => {
+            d.x_axis.x -= p;
+            d.y_axis.y -= p;
+            d.z_axis = DVec3::ZERO;
+            d.x_axis.z = 0.0;
+            d.y_axis.z = 0.0;
+            d
+        }
+    }
+}
+
+/// Double contraction A:B.
+pub fn ddot(a: &DMat3, b: &DMat3) -> f64 {
+    a.x_axis.dot(b.x_axis) + a.y_axis.dot(b.y_axis) + a.z_axis.dot(b.z_axis)
+}
+
+/// Shear-stress invariant: τoct = √(s:s/3) in 3D; τ = √(((σ11−σ22)/2)² + σ12²) in 2D (physics.md).
+pub fn tau_invariant(s: &DMat3, dim: Dim) -> f64 {
+    match dim {
+        Dim::Three => {
+            let d = deviator(s, dim);
+            (ddot(&d, &d) / 3.0).sqrt()
+        }
+        Dim::Two => {
+            let a = 0.5 * (get(s, 0, 0) - get(s, 1, 1));
+            let b = 0.5 * (get(s, 0, 1) + get(s, 1, 0));
+            (a * a + b * b).sqrt()
+        }
+    }
+}
+
+/// Shear-strain invariant: γoct = 2√(e:e/3) in 3D; γ = √((ε11−ε22)² + (2ε12)²) in 2D (physics.md).
+pub fn gamma_invariant(e: &DMat3, dim: Dim) -> f64 {
+    match dim {
+        Dim::Three => {
+            let d = deviator(e, dim);
+            2.0 * (ddot(&d, &d) / 3.0).sqrt()
+        }
+        Dim::Two => {
+            let a = get(e, 0, 0) - get(e, 1, 1);
+            let b = get(e, 0, 1) + get(e, 1, 0);
+            (a * a + b * b).sqrt()
+        }
+    }
+}
+
+/// Rotates a vector about the unit axis `n` by `angle` (rad), Rodrigues' formula for v ⊥ n.
+#[inline]
+pub fn rotate_about(v: DVec3, n: DVec3, angle: f64) -> DVec3 {
+    if angle == 0.0 {
+        return v;
+    }
+    let (s, c) = angle.sin_cos();
+    v * c + n.cross(v) * s + n * (n.dot(v) * (1.0 - c))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn triaxial_gamma_oct_matches_closed_form() {
+        // physics.md: for a triaxial path γoct = (2√2/3)(ε1 − ε3).
+        let e = DMat3::from_diagonal(DVec3::new(0.01, -0.002, -0.002));
+        let g = gamma_invariant(&e, Dim::Three);
+        assert!((g - 2.0 * 2f64.sqrt() / 3.0 * 0.012).abs() < 1e-15);
+    }
+
+    #[test]
+    fn two_d_invariants() {
+        let mut s = DMat3::from_diagonal(DVec3::new(3.0, 1.0, 7.0));
+        set(&mut s, 0, 1, 0.5);
+        set(&mut s, 1, 0, 0.5);
+        assert!((tau_invariant(&s, Dim::Two) - (1.0f64 + 0.25).sqrt()).abs() < 1e-15);
+        assert!((mean_normal(&s, Dim::Two) - 2.0).abs() < 1e-15);
+    }
+}

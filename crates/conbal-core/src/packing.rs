@@ -1,0 +1,263 @@
+//! Packings: random generation of N spheres with one to three radii (random sequential addition in
+//! a loose periodic cell, reproducible from a seed; compaction is a program stage), and the CSV
+//! packing format (cell matrix, then x, y, z, radius per particle).
+
+use crate::cell::Cell;
+use crate::math::Dim;
+use crate::world::Particles;
+use glam::{DMat3, DVec3};
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// What to generate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PackingSpec {
+    /// Dimension.
+    pub dim: Dim,
+    /// Number of spheres.
+    pub count: usize,
+    /// Radii (m), one to three.
+    pub radii: Vec<f64>,
+    /// Number fractions of each radius (sum 1).
+    pub fractions: Vec<f64>,
+    /// Porosity of the loose initial gas (area porosity in 2D).
+    pub initial_porosity: f64,
+    /// Seed of the ChaCha8 generator.
+    pub seed: u64,
+    /// Monolayer thickness for 2D stress (m); `None`: the mean diameter.
+    pub thickness: Option<f64>,
+}
+
+/// Error of packing generation or parsing.
+#[derive(Debug, thiserror::Error)]
+pub enum PackingError {
+    /// Random addition could not place every sphere.
+    #[error("could not place sphere {placed} of {count} at initial porosity {porosity}; raise packing.initial_porosity")]
+    Jammed {
+        /// Spheres placed.
+        placed: usize,
+        /// Requested.
+        count: usize,
+        /// Initial porosity used.
+        porosity: f64,
+    },
+    /// A line of a packing CSV is malformed.
+    #[error("line {line}: {msg}")]
+    Csv {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        msg: String,
+    },
+}
+
+fn uniform(rng: &mut ChaCha8Rng) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// Generates a loose random packing: radii assigned by number fraction in random order, centres
+/// placed by random sequential addition without overlap, largest spheres first.
+pub fn generate(spec: &PackingSpec) -> Result<(Cell, Particles), PackingError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
+    let n = spec.count;
+    let mut radius = Vec::with_capacity(n);
+    let mut assigned = 0usize;
+    for (k, (&r, &f)) in spec.radii.iter().zip(&spec.fractions).enumerate() {
+        let c = if k + 1 == spec.radii.len() {
+            n - assigned
+        } else {
+            ((f * n as f64).round() as usize).min(n - assigned)
+        };
+        radius.extend(std::iter::repeat_n(r, c));
+        assigned += c;
+    }
+    // Fisher–Yates shuffle so sizes are not ordered by index.
+    for i in (1..n).rev() {
+        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+        radius.swap(i, j);
+    }
+    let pi = std::f64::consts::PI;
+    let mean_d = 2.0 * radius.iter().sum::<f64>() / n as f64;
+    let thickness = spec.thickness.unwrap_or(mean_d);
+    let cell = match spec.dim {
+        Dim::Three => {
+            let vs: f64 = radius.iter().map(|r| 4.0 / 3.0 * pi * r * r * r).sum();
+            let side = (vs / (1.0 - spec.initial_porosity)).cbrt();
+            Cell::orthogonal(Dim::Three, DVec3::splat(side), thickness)
+        }
+        Dim::Two => {
+            let a: f64 = radius.iter().map(|r| pi * r * r).sum();
+            let side = (a / (1.0 - spec.initial_porosity)).sqrt();
+            Cell::orthogonal(Dim::Two, DVec3::new(side, side, 0.0), thickness)
+        }
+    };
+    let side = cell.h.x_axis.x;
+    let r_max = radius.iter().cloned().fold(0.0, f64::max);
+    let nb = ((side / (2.0 * r_max)).floor() as usize).max(1);
+    let nz = if spec.dim == Dim::Three { nb } else { 1 };
+    let mut bins: Vec<Vec<usize>> = vec![Vec::new(); nb * nb * nz];
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| radius[b].total_cmp(&radius[a]).then(a.cmp(&b)));
+    let mut pos = vec![DVec3::ZERO; n];
+    let bin_of = |x: DVec3| -> [usize; 3] {
+        let f = |v: f64| ((v / side * nb as f64).floor() as usize).min(nb - 1);
+        [f(x.x), f(x.y), if nz > 1 { f(x.z) } else { 0 }]
+    };
+    let max_tries = 20_000usize;
+    for (placed, &i) in order.iter().enumerate() {
+        let mut ok = false;
+        for _ in 0..max_tries {
+            let x = DVec3::new(
+                uniform(&mut rng) * side,
+                uniform(&mut rng) * side,
+                if spec.dim == Dim::Three {
+                    uniform(&mut rng) * side
+                } else {
+                    0.0
+                },
+            );
+            let b = bin_of(x);
+            let mut clear = true;
+            'search: for dz in -(nz.min(2) as i64 - 1).min(1)..=(nz.min(2) as i64 - 1).min(1) {
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let c = [
+                            (b[0] as i64 + dx).rem_euclid(nb as i64) as usize,
+                            (b[1] as i64 + dy).rem_euclid(nb as i64) as usize,
+                            (b[2] as i64 + dz).rem_euclid(nz as i64) as usize,
+                        ];
+                        for &j in &bins[c[0] + nb * (c[1] + nb * c[2])] {
+                            let mut d = pos[j] - x;
+                            for a in 0..spec.dim.n() {
+                                d[a] -= side * (d[a] / side).round();
+                            }
+                            let rr = radius[i] + radius[j];
+                            if d.length_squared() < rr * rr {
+                                clear = false;
+                                break 'search;
+                            }
+                        }
+                    }
+                }
+            }
+            if clear {
+                pos[i] = x;
+                bins[b[0] + nb * (b[1] + nb * b[2])].push(i);
+                ok = true;
+                break;
+            }
+        }
+        if !ok {
+            return Err(PackingError::Jammed {
+                placed,
+                count: n,
+                porosity: spec.initial_porosity,
+            });
+        }
+    }
+    Ok((cell, Particles::at_rest(pos, radius)))
+}
+
+/// Writes a packing as CSV: a comment line, three rows of H, then `x,y,z,radius` per particle (SI).
+pub fn to_csv(cell: &Cell, p: &Particles) -> String {
+    let mut s = String::from("# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n");
+    let h = cell.h;
+    for a in 0..3 {
+        let r = h.row(a);
+        s.push_str(&format!("{},{},{}\n", r.x, r.y, r.z));
+    }
+    for (x, r) in p.pos.iter().zip(&p.radius) {
+        s.push_str(&format!("{},{},{},{}\n", x.x, x.y, x.z, r));
+    }
+    s
+}
+
+/// Parses the CSV of [`to_csv`]; `#` lines and an optional `x,y,z,radius` header are skipped.
+/// For 2D the third row of H gives the thickness (H33) and x3 must be zero.
+pub fn from_csv(text: &str, dim: Dim) -> Result<(Cell, Particles), PackingError> {
+    let mut rows: Vec<[f64; 3]> = Vec::new();
+    let mut pos = Vec::new();
+    let mut radius = Vec::new();
+    for (ln, line) in text.lines().enumerate() {
+        let line = line.trim();
+        let lnum = ln + 1;
+        if line.is_empty() || line.starts_with('#') || line.starts_with('x') || line.starts_with('h') {
+            continue;
+        }
+        let vals: Result<Vec<f64>, _> = line.split(',').map(|v| v.trim().parse::<f64>()).collect();
+        let vals = vals.map_err(|e| PackingError::Csv {
+            line: lnum,
+            msg: format!("not a number ({e}) in {line:?}"),
+        })?;
+        if vals.iter().any(|v| !v.is_finite()) {
+            return Err(PackingError::Csv { line: lnum, msg: "non-finite value".into() });
+        }
+        if rows.len() < 3 {
+            if vals.len() != 3 {
+                return Err(PackingError::Csv {
+                    line: lnum,
+                    msg: format!("a row of the cell matrix needs 3 values, found {}", vals.len()),
+                });
+            }
+            rows.push([vals[0], vals[1], vals[2]]);
+        } else {
+            if vals.len() != 4 {
+                return Err(PackingError::Csv {
+                    line: lnum,
+                    msg: format!("a particle needs x,y,z,radius (4 values), found {}", vals.len()),
+                });
+            }
+            if vals[3] <= 0.0 {
+                return Err(PackingError::Csv {
+                    line: lnum,
+                    msg: format!("radius must be positive, found {}", vals[3]),
+                });
+            }
+            if dim == Dim::Two && vals[2] != 0.0 {
+                return Err(PackingError::Csv {
+                    line: lnum,
+                    msg: format!("a 2D packing needs z = 0, found {}", vals[2]),
+                });
+            }
+            pos.push(DVec3::new(vals[0], vals[1], vals[2]));
+            radius.push(vals[3]);
+        }
+    }
+    if rows.len() < 3 {
+        return Err(PackingError::Csv { line: 0, msg: "missing the three rows of the cell matrix".into() });
+    }
+    if pos.is_empty() {
+        return Err(PackingError::Csv { line: 0, msg: "no particles".into() });
+    }
+    let h = DMat3::from_cols_array_2d(&[rows[0], rows[1], rows[2]]).transpose();
+    let det = h.determinant();
+    if det.is_nan() || det <= 0.0 {
+        return Err(PackingError::Csv { line: 0, msg: format!("the cell matrix must have a positive determinant, found {det}") });
+    }
+    let thickness = h.z_axis.z;
+    Ok((Cell { dim, h, l: DMat3::ZERO, thickness }, Particles::at_rest(pos, radius)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn generation_is_reproducible_and_round_trips() {
+        let spec = PackingSpec {
+            dim: Dim::Three,
+            count: 300,
+            radii: vec![0.5e-3, 0.75e-3],
+            fractions: vec![0.5, 0.5],
+            initial_porosity: 0.7,
+            seed: 7,
+            thickness: None,
+        };
+        let (c1, p1) = generate(&spec).unwrap();
+        let (_, p2) = generate(&spec).unwrap();
+        assert_eq!(p1.pos, p2.pos);
+        assert_eq!(p1.radius.iter().filter(|&&r| r == 0.5e-3).count(), 150);
+        let (c3, p3) = from_csv(&to_csv(&c1, &p1), Dim::Three).unwrap();
+        assert_eq!(c3.h, c1.h);
+        assert_eq!(p3.pos, p1.pos);
+    }
+}

@@ -1,0 +1,804 @@
+//! The persistent state of a simulation ([`World`], the checkpoint) and the [`Pipeline`] that
+//! advances it by one explicit step (design.md, "The flow of one time step").
+//!
+//! Particle velocities are *fluctuations* about the affine field v = L x; a particle moves by
+//! (v + L x) dt and the cell by dH = L H dt, so a particle with zero fluctuation follows the cell
+//! exactly. Contact forces are computed in parallel into a pair-indexed array and summed per
+//! particle over a CSR list in a fixed order, and every reduction uses fixed chunks, so results are
+//! bit-identical whatever the number of threads.
+
+use crate::cell::Cell;
+use crate::control::ControlSpec;
+use crate::law::{Kinematics, Law, PairConst, SpringHistory, SpringLaw};
+use crate::material::Material;
+use crate::math::{outer, sym, Dim, VOIGT};
+use crate::neighbour;
+use glam::{DMat3, DVec3, IVec3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Fixed chunk length of every parallel loop: reductions are summed per chunk, then over chunks
+/// in order, which makes them independent of the thread count.
+pub const CHUNK: usize = 512;
+
+/// Spheres, structure of arrays (SI units).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Particles {
+    /// Centres (m); in 2D x3 = 0.
+    pub pos: Vec<DVec3>,
+    /// Fluctuating velocities (m/s) about the affine field L x.
+    pub vel: Vec<DVec3>,
+    /// Angular velocities (rad/s).
+    pub spin: Vec<DVec3>,
+    /// Radii (m).
+    pub radius: Vec<f64>,
+}
+
+impl Particles {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+    /// Whether there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+    /// Particles at rest with the given centres and radii.
+    pub fn at_rest(pos: Vec<DVec3>, radius: Vec<f64>) -> Particles {
+        let n = pos.len();
+        Particles {
+            pos,
+            vel: vec![DVec3::ZERO; n],
+            spin: vec![DVec3::ZERO; n],
+            radius,
+        }
+    }
+}
+
+/// Rule for the time step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum TimeStep {
+    /// A fixed step (s).
+    Fixed(f64),
+    /// A fraction of the Rayleigh step of the smallest sphere.
+    Rayleigh(f64),
+    /// `safety` × min over particles of √(m/K) (and √(I/K_rot) with rotation), K the sum of the
+    /// current contact stiffnesses on the particle; re-estimated at every neighbour rebuild and
+    /// every [`Dynamics::retune_every`] steps, never above the Rayleigh step of the smallest sphere.
+    /// √(m/K) is itself 1/√2 of the Gershgorin bound √(2m/K) of the central-difference limit.
+    Stiffness(f64),
+}
+
+/// Integration settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Dynamics {
+    /// Particles rotate (false: spins stay zero, as in CONBAL-P's full-law runs).
+    pub rotation: bool,
+    /// Cundall's local non-viscous damping coefficient α in [0, 1).
+    pub local_damping: f64,
+    /// Mass scaling factor (≥ 1 scales inertia up for larger steps; 1 = true density).
+    pub density_scaling: f64,
+    /// Time-step rule.
+    pub time_step: TimeStep,
+    /// Verlet skin (m): pairs closer than r_i + r_j + skin are listed.
+    pub skin: f64,
+    /// Steps between time-step and servo-stiffness re-estimates.
+    pub retune_every: u64,
+}
+
+/// Contact law of a world: one enum, the registry of laws and their history types.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum LawSpec {
+    /// `linear`, `linear-pressure`, `hertz-mindlin`.
+    Spring(SpringLaw),
+}
+
+impl LawSpec {
+    /// Friction coefficient of the law.
+    pub fn friction(&self) -> f64 {
+        match self {
+            LawSpec::Spring(l) => l.friction,
+        }
+    }
+    /// Sets the friction coefficient.
+    pub fn set_friction(&mut self, mu: f64) {
+        match self {
+            LawSpec::Spring(l) => l.friction = mu,
+        }
+    }
+    /// Fresh (empty) history store for this law.
+    pub fn new_histories(&self) -> Histories {
+        match self {
+            LawSpec::Spring(_) => Histories::Spring(Vec::new()),
+        }
+    }
+}
+
+/// Per-pair histories, typed per law, parallel to [`Neighbours::pairs`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Histories {
+    /// Histories of a [`SpringLaw`].
+    Spring(Vec<SpringHistory>),
+}
+
+/// A listed pair: particles i ≤ j and the periodic image k of j (branch l = x_j + H k − x_i).
+/// Canonical: i < j, or i = j with k lexicographically positive. Pairs are kept sorted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct Pair {
+    /// First particle.
+    pub i: u32,
+    /// Second particle.
+    pub j: u32,
+    /// Image of j.
+    pub k: [i8; 3],
+}
+
+impl Pair {
+    /// Image index as an integer vector.
+    #[inline]
+    pub fn image(&self) -> IVec3 {
+        IVec3::new(self.k[0] as i32, self.k[1] as i32, self.k[2] as i32)
+    }
+}
+
+/// Verlet neighbour list with skin, and what decides when it is rebuilt.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Neighbours {
+    /// Listed pairs, sorted.
+    pub pairs: Vec<Pair>,
+    /// Fluctuating displacement of each particle since the last rebuild (m).
+    pub disp: Vec<DVec3>,
+    /// Cell matrix at the last rebuild.
+    pub h_ref: DMat3,
+    /// A rebuild is due at the start of the next step.
+    pub pending: bool,
+    /// Number of rebuilds so far.
+    pub rebuilds: u64,
+}
+
+/// Energy bookkeeping (J), accumulated since the start of the run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Energy {
+    /// Work done on the sample by the cell: ∫ V σ : dε.
+    pub boundary_work: f64,
+    /// Dissipated by contact friction.
+    pub friction: f64,
+    /// Dissipated by local non-viscous damping.
+    pub local_damping: f64,
+    /// Dissipated by viscous contact damping.
+    pub viscous: f64,
+    /// Kinetic energy of the fluctuations (translation + rotation), at the last step.
+    pub kinetic: f64,
+}
+
+/// Measurements of the last step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Measures {
+    /// Love–Weber stress (Pa), compression positive, symmetric part.
+    pub stress: DMat3,
+    /// Unbalanced-force ratio: mean |ΣF| per particle / mean contact force.
+    pub unbalanced: f64,
+    /// Contacts (pairs with overlap).
+    pub contacts: usize,
+    /// Sliding contacts.
+    pub sliding: usize,
+    /// Servo stiffness per Voigt component (Pa per unit strain), Σ k_n l_a l_b ... / V.
+    pub stiffness: [f64; 6],
+}
+
+/// The persistent state of a simulation; a checkpoint is a serialized `World` (plus the program).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct World {
+    /// Periodic cell.
+    pub cell: Cell,
+    /// The spheres.
+    pub particles: Particles,
+    /// Masses (kg), density-scaled.
+    pub mass: Vec<f64>,
+    /// Moments of inertia (kg m²), density-scaled.
+    pub inertia: Vec<f64>,
+    /// Grain material.
+    pub material: Material,
+    /// Contact law.
+    pub law: LawSpec,
+    /// Integration settings.
+    pub dynamics: Dynamics,
+    /// Neighbour list.
+    pub nb: Neighbours,
+    /// Per-pair histories.
+    pub hist: Histories,
+    /// Control of the cell.
+    pub control: ControlSpec,
+    /// Steps done.
+    pub step: u64,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Current time step (s).
+    pub dt: f64,
+    /// Accumulated strain −∫ sym(L) dt, compression positive.
+    pub strain: DMat3,
+    /// Energy bookkeeping.
+    pub energy: Energy,
+    /// Last step's measurements.
+    pub measures: Measures,
+}
+
+/// Error raised by a step.
+#[derive(Debug, thiserror::Error)]
+pub enum StepError {
+    /// A force became NaN or infinite.
+    #[error("non-finite contact force between particles {i} and {j} at step {step}")]
+    NonFinite {
+        /// First particle.
+        i: u32,
+        /// Second particle.
+        j: u32,
+        /// Step.
+        step: u64,
+    },
+}
+
+impl World {
+    /// Builds a world; masses from the material density times `dynamics.density_scaling`.
+    pub fn new(
+        cell: Cell,
+        particles: Particles,
+        material: Material,
+        law: LawSpec,
+        dynamics: Dynamics,
+    ) -> World {
+        let rho = material.density * dynamics.density_scaling;
+        let dim = cell.dim;
+        let mass: Vec<f64> = particles
+            .radius
+            .iter()
+            .map(|r| rho * 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
+            .collect();
+        let inertia = mass
+            .iter()
+            .zip(&particles.radius)
+            .map(|(m, r)| 0.4 * m * r * r)
+            .collect();
+        let n = particles.len();
+        let mut particles = particles;
+        if dim == Dim::Two {
+            for p in particles.pos.iter_mut() {
+                p.z = 0.0;
+            }
+        }
+        let hist = law.new_histories();
+        let mut w = World {
+            nb: Neighbours {
+                disp: vec![DVec3::ZERO; n],
+                h_ref: cell.h,
+                pending: true,
+                ..Default::default()
+            },
+            cell,
+            particles,
+            mass,
+            inertia,
+            material,
+            law,
+            dynamics,
+            hist,
+            control: ControlSpec::fixed(),
+            step: 0,
+            time: 0.0,
+            dt: 0.0,
+            strain: DMat3::ZERO,
+            energy: Energy::default(),
+            measures: Measures::default(),
+        };
+        w.dt = w.rayleigh_cap();
+        w
+    }
+
+    /// Dimension of the world.
+    pub fn dim(&self) -> Dim {
+        self.cell.dim
+    }
+
+    /// Smallest radius (m).
+    pub fn r_min(&self) -> f64 {
+        self.particles
+            .radius
+            .iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Largest radius (m).
+    pub fn r_max(&self) -> f64 {
+        self.particles.radius.iter().cloned().fold(0.0, f64::max)
+    }
+
+    fn rayleigh_cap(&self) -> f64 {
+        let r = self.r_min();
+        let mut m = self.material;
+        m.density *= self.dynamics.density_scaling;
+        match self.dynamics.time_step {
+            TimeStep::Fixed(dt) => dt,
+            TimeStep::Rayleigh(f) => f * m.rayleigh_time_step(r),
+            TimeStep::Stiffness(_) => m.rayleigh_time_step(r),
+        }
+    }
+
+    /// Porosity: 1 − V_solid / V_cell in 3D; area porosity on the plane x3 = 0 in 2D.
+    pub fn porosity(&self) -> f64 {
+        let pi = std::f64::consts::PI;
+        match self.dim() {
+            Dim::Three => {
+                let vs: f64 = self.particles.radius.iter().map(|r| 4.0 / 3.0 * pi * r * r * r).sum();
+                1.0 - vs / self.cell.volume()
+            }
+            Dim::Two => {
+                let a: f64 = self.particles.radius.iter().map(|r| pi * r * r).sum();
+                1.0 - a / self.cell.area()
+            }
+        }
+    }
+
+    /// Number of listed pairs in contact and, per particle, its contact count.
+    pub fn contact_counts(&self) -> (usize, Vec<u32>) {
+        let mut per = vec![0u32; self.particles.len()];
+        let mut n = 0;
+        self.for_each_contact(|c| {
+            n += 1;
+            per[c.pair.i as usize] += 1;
+            per[c.pair.j as usize] += 1;
+        });
+        (n, per)
+    }
+
+    /// Calls `f` for every pair in contact, in pair order, with its geometry and forces.
+    pub fn for_each_contact(&self, mut f: impl FnMut(ContactView)) {
+        let p = &self.particles;
+        let Histories::Spring(hist) = &self.hist;
+        let LawSpec::Spring(law) = &self.law;
+        for (idx, pair) in self.nb.pairs.iter().enumerate() {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let l = p.pos[j] + self.cell.shift(pair.image()) - p.pos[i];
+            let d = l.length();
+            let overlap = p.radius[i] + p.radius[j] - d;
+            if overlap <= 0.0 {
+                continue;
+            }
+            let c = PairConst::new(p.radius[i], p.radius[j], self.mass[i], self.mass[j]);
+            let h = &hist[idx];
+            let s = law.stiffness(&c, overlap, h);
+            let n = l / d;
+            let fn_el = match law.normal {
+                crate::law::NormalModel::Linear { stiffness } => stiffness * overlap,
+                crate::law::NormalModel::LinearPressure { .. } => h.fn_el,
+                crate::law::NormalModel::Hertz { e_star } => {
+                    4.0 / 3.0 * e_star * (c.r_star * overlap).sqrt() * overlap
+                }
+            };
+            let ft = law.tangential_force(h);
+            f(ContactView {
+                pair: *pair,
+                branch: l,
+                normal: n,
+                overlap,
+                fn_el,
+                ft,
+                kn: s.kn,
+                kt: s.kt,
+                sliding: ft.length() >= law.friction * fn_el * (1.0 - 1e-9) && fn_el > 0.0,
+                elastic_energy: law.elastic_energy(&c, overlap, h),
+            });
+        }
+    }
+
+    /// Elastic energy stored in all contacts (J).
+    pub fn elastic_energy(&self) -> f64 {
+        let mut e = 0.0;
+        self.for_each_contact(|c| e += c.elastic_energy);
+        e
+    }
+
+    /// Re-estimates the time step (per [`TimeStep`]) and the servo stiffnesses from the current
+    /// contacts. Called at defined points of the step so that results stay reproducible.
+    pub fn retune(&mut self) {
+        let n = self.particles.len();
+        let mut k_trans = vec![0.0; n];
+        let mut k_rot = vec![0.0; n];
+        let mut stiff = [0.0; 6];
+        let radius = &self.particles.radius;
+        let mut views = Vec::new();
+        self.for_each_contact(|c| views.push((c.pair, c.kn, c.kt, c.branch, c.overlap)));
+        for (pair, kn, kt, l, overlap) in views {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let kmax = kn.max(kt);
+            k_trans[i] += kmax;
+            k_trans[j] += kmax;
+            let (di, dj) = (radius[i] - 0.5 * overlap, radius[j] - 0.5 * overlap);
+            k_rot[i] += kt * di * di;
+            k_rot[j] += kt * dj * dj;
+            for (c, &(a, b)) in VOIGT.iter().enumerate() {
+                stiff[c] += if a == b {
+                    kn * l[a] * l[a]
+                } else {
+                    0.25 * (kn + kt) * (l[a] * l[a] + l[b] * l[b])
+                };
+            }
+        }
+        let v = self.cell.volume();
+        for s in stiff.iter_mut() {
+            *s /= v;
+        }
+        self.measures.stiffness = stiff;
+        let cap = self.rayleigh_cap();
+        self.dt = match self.dynamics.time_step {
+            TimeStep::Fixed(dt) => dt,
+            TimeStep::Rayleigh(_) => cap,
+            TimeStep::Stiffness(safety) => {
+                let mut t2 = f64::INFINITY;
+                for i in 0..n {
+                    if k_trans[i] > 0.0 {
+                        t2 = t2.min(self.mass[i] / k_trans[i]);
+                    }
+                    if self.dynamics.rotation && k_rot[i] > 0.0 {
+                        t2 = t2.min(self.inertia[i] / k_rot[i]);
+                    }
+                }
+                (safety * t2.sqrt()).min(cap)
+            }
+        };
+    }
+
+    /// Kinetic energy of the fluctuating motion at mid-step velocities (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        let p = &self.particles;
+        let mut e = 0.0;
+        for i in 0..p.len() {
+            e += 0.5 * self.mass[i] * p.vel[i].length_squared();
+            if self.dynamics.rotation {
+                e += 0.5 * self.inertia[i] * p.spin[i].length_squared();
+            }
+        }
+        e
+    }
+}
+
+/// One contact as seen by measurements and statistics.
+#[derive(Clone, Copy, Debug)]
+pub struct ContactView {
+    /// The pair.
+    pub pair: Pair,
+    /// Branch vector x_j + H k − x_i (m).
+    pub branch: DVec3,
+    /// Unit normal from i to j.
+    pub normal: DVec3,
+    /// Overlap (m).
+    pub overlap: f64,
+    /// Elastic normal force (N).
+    pub fn_el: f64,
+    /// Tangential force on j (N).
+    pub ft: DVec3,
+    /// Normal stiffness (N/m).
+    pub kn: f64,
+    /// Tangential stiffness (N/m).
+    pub kt: f64,
+    /// At the Coulomb limit.
+    pub sliding: bool,
+    /// Stored elastic energy (J).
+    pub elastic_energy: f64,
+}
+
+/// Per-pair output of the force loop: force on j, the torque factor F × n, half the overlap.
+#[derive(Clone, Copy, Debug, Default)]
+struct PairOut {
+    f: DVec3,
+    m: DVec3,
+    half_overlap: f64,
+}
+
+#[derive(Clone, Copy, Default)]
+struct PairSums {
+    stress: DMat3,
+    fsum: f64,
+    contacts: usize,
+    sliding: usize,
+    friction: f64,
+    viscous: f64,
+    bad: Option<(u32, u32)>,
+}
+
+impl PairSums {
+    fn add(mut self, o: &PairSums) -> PairSums {
+        self.stress += o.stress;
+        self.fsum += o.fsum;
+        self.contacts += o.contacts;
+        self.sliding += o.sliding;
+        self.friction += o.friction;
+        self.viscous += o.viscous;
+        self.bad = self.bad.or(o.bad);
+        self
+    }
+}
+
+#[derive(Clone, Copy, Default)]
+struct BodySums {
+    unbalanced: f64,
+    damping: f64,
+    kinetic: f64,
+    max_disp2: f64,
+}
+
+/// Scratch buffers for stepping a [`World`]; holds no state that affects results.
+#[derive(Default)]
+pub struct Pipeline {
+    out: Vec<PairOut>,
+    csr_start: Vec<u32>,
+    csr: Vec<u32>,
+    csr_for: Option<(u64, usize)>,
+    search: neighbour::Scratch,
+}
+
+impl Pipeline {
+    /// A pipeline with empty scratch.
+    pub fn new() -> Pipeline {
+        Pipeline::default()
+    }
+
+    /// Advances the world by one step (design.md's flow, steps 1–7).
+    pub fn step(&mut self, w: &mut World) -> Result<(), StepError> {
+        let just_rebuilt = w.nb.pending;
+        if w.nb.pending {
+            neighbour::rebuild(w, &mut self.search);
+        }
+        if just_rebuilt || w.step % w.dynamics.retune_every.max(1) == 0 {
+            w.retune();
+        }
+        let key = (w.nb.rebuilds, w.nb.pairs.len());
+        if self.csr_for != Some(key) {
+            self.build_csr(w);
+            self.csr_for = Some(key);
+        }
+        self.out.resize(w.nb.pairs.len(), PairOut::default());
+
+        // 3–5: contact forces from positions at t, velocities at t − dt/2 and the last L.
+        let sums = match &w.law {
+            LawSpec::Spring(law) => {
+                let Histories::Spring(hist) = &mut w.hist;
+                pair_forces(law, hist, &mut self.out, &w.nb.pairs, &w.particles, &w.mass, &w.cell, w.dt, w.dynamics.rotation)
+            }
+        };
+        if let Some((i, j)) = sums.bad {
+            return Err(StepError::NonFinite { i, j, step: w.step });
+        }
+        let vol = w.cell.volume();
+        w.measures.stress = sym(&sums.stress) * (1.0 / vol);
+        w.measures.contacts = sums.contacts;
+        w.measures.sliding = sums.sliding;
+        w.energy.friction += sums.friction;
+        w.energy.viscous += sums.viscous;
+
+        // 1: control sets L for the motion of this step.
+        let l = w
+            .control
+            .velocity_gradient(w.dim(), &w.measures.stress, &w.measures.stiffness, w.dt);
+        w.cell.l = l;
+
+        // 6–7: per-particle sums in CSR order, then central-difference integration.
+        let body = self.integrate(w);
+        let np = w.particles.len().max(1) as f64;
+        let mean_contact = if sums.contacts > 0 {
+            sums.fsum / sums.contacts as f64
+        } else {
+            0.0
+        };
+        w.measures.unbalanced = if mean_contact > 0.0 {
+            body.unbalanced / np / mean_contact
+        } else {
+            1.0
+        };
+        w.energy.local_damping += body.damping;
+        w.energy.kinetic = body.kinetic;
+
+        let d_eps = sym(&l) * (-w.dt);
+        w.energy.boundary_work += vol * crate::math::ddot(&w.measures.stress, &d_eps);
+        w.strain += d_eps;
+        w.cell.advance(w.dt);
+        w.time += w.dt;
+        w.step += 1;
+
+        // Rebuild criterion: |r − r0| ≤ ‖H H0⁻¹ − I‖ |r0| + 2 max|disp| must stay below the skin.
+        let f = w.cell.h * w.nb.h_ref.inverse() - DMat3::IDENTITY;
+        let e = (crate::math::ddot(&f, &f)).sqrt();
+        let skin = w.dynamics.skin;
+        if 2.0 * body.max_disp2.sqrt() + e * (2.0 * w.r_max() + skin) > 0.9 * skin {
+            w.nb.pending = true;
+        }
+        Ok(())
+    }
+
+    fn build_csr(&mut self, w: &World) {
+        let n = w.particles.len();
+        let mut count = vec![0u32; n + 1];
+        for p in &w.nb.pairs {
+            count[p.i as usize + 1] += 1;
+            count[p.j as usize + 1] += 1;
+        }
+        for i in 0..n {
+            count[i + 1] += count[i];
+        }
+        let mut fill = count.clone();
+        self.csr.resize(count[n] as usize, 0);
+        for (idx, p) in w.nb.pairs.iter().enumerate() {
+            let i = p.i as usize;
+            self.csr[fill[i] as usize] = (idx as u32) << 1;
+            fill[i] += 1;
+            let j = p.j as usize;
+            self.csr[fill[j] as usize] = ((idx as u32) << 1) | 1;
+            fill[j] += 1;
+        }
+        self.csr_start = count;
+    }
+
+    fn integrate(&mut self, w: &mut World) -> BodySums {
+        let dt = w.dt;
+        let alpha = w.dynamics.local_damping;
+        let rotation = w.dynamics.rotation;
+        let two_d = w.dim() == Dim::Two;
+        let l = w.cell.l;
+        let out = &self.out;
+        let csr = &self.csr;
+        let start = &self.csr_start;
+        let mass = &w.mass;
+        let inertia = &w.inertia;
+        let p = &mut w.particles;
+        let radius = &p.radius;
+        let disp = &mut w.nb.disp;
+        let chunks: Vec<BodySums> = p
+            .pos
+            .as_mut_slice()
+            .par_chunks_mut(CHUNK)
+            .zip(p.vel.par_chunks_mut(CHUNK))
+            .zip(p.spin.par_chunks_mut(CHUNK))
+            .zip(disp.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(ci, (((pos, vel), spin), disp))| {
+                let mut s = BodySums::default();
+                for k in 0..pos.len() {
+                    let i = ci * CHUNK + k;
+                    let mut f = DVec3::ZERO;
+                    let mut t = DVec3::ZERO;
+                    for &e in &csr[start[i] as usize..start[i + 1] as usize] {
+                        let o = &out[(e >> 1) as usize];
+                        if e & 1 == 1 {
+                            f += o.f;
+                        } else {
+                            f -= o.f;
+                        }
+                        t += o.m * (radius[i] - o.half_overlap);
+                    }
+                    if two_d {
+                        f.z = 0.0;
+                        t.x = 0.0;
+                        t.y = 0.0;
+                    }
+                    s.unbalanced += f.length();
+                    let (v_new, wd) = damped_update(vel[k], f, alpha, dt / mass[i]);
+                    s.damping += wd * dt;
+                    let v_mid = 0.5 * (vel[k] + v_new);
+                    s.kinetic += 0.5 * mass[i] * v_mid.length_squared();
+                    vel[k] = v_new;
+                    let mut dx = (v_new + l * pos[k]) * dt;
+                    if two_d {
+                        dx.z = 0.0;
+                    }
+                    pos[k] += dx;
+                    disp[k] += v_new * dt;
+                    s.max_disp2 = s.max_disp2.max(disp[k].length_squared());
+                    if rotation {
+                        let (w_new, wr) = damped_update(spin[k], t, alpha, dt / inertia[i]);
+                        s.damping += wr * dt;
+                        let w_mid = 0.5 * (spin[k] + w_new);
+                        s.kinetic += 0.5 * inertia[i] * w_mid.length_squared();
+                        spin[k] = w_new;
+                    }
+                }
+                s
+            })
+            .collect();
+        chunks.iter().fold(BodySums::default(), |a, b| BodySums {
+            unbalanced: a.unbalanced + b.unbalanced,
+            damping: a.damping + b.damping,
+            kinetic: a.kinetic + b.kinetic,
+            max_disp2: a.max_disp2.max(b.max_disp2),
+        })
+    }
+}
+
+/// Central-difference velocity update with Cundall's local damping: each component of the force is
+/// reduced by α|F| against the sign of the velocity at t (estimated as v(t−dt/2) + ½ a dt).
+/// Returns the new velocity and the damping power (W, ≥ 0) at mid-step velocity.
+#[inline]
+fn damped_update(v: DVec3, f: DVec3, alpha: f64, dt_over_m: f64) -> (DVec3, f64) {
+    let est = v + f * (0.5 * dt_over_m);
+    let fd = DVec3::new(
+        -alpha * f.x.abs() * est.x.signum() * (est.x != 0.0) as i32 as f64,
+        -alpha * f.y.abs() * est.y.signum() * (est.y != 0.0) as i32 as f64,
+        -alpha * f.z.abs() * est.z.signum() * (est.z != 0.0) as i32 as f64,
+    );
+    let v_new = v + (f + fd) * dt_over_m;
+    let power = -fd.dot(0.5 * (v + v_new));
+    (v_new, power)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn pair_forces<L: Law>(
+    law: &L,
+    hist: &mut [L::History],
+    out: &mut [PairOut],
+    pairs: &[Pair],
+    p: &Particles,
+    mass: &[f64],
+    cell: &Cell,
+    dt: f64,
+    rotation: bool,
+) -> PairSums {
+    let h = cell.h;
+    let lg = cell.l;
+    let chunks: Vec<PairSums> = pairs
+        .par_chunks(CHUNK)
+        .zip(hist.par_chunks_mut(CHUNK))
+        .zip(out.par_chunks_mut(CHUNK))
+        .map(|((pairs, hist), out)| {
+            let mut s = PairSums::default();
+            for ((pair, hh), o) in pairs.iter().zip(hist.iter_mut()).zip(out.iter_mut()) {
+                let (i, j) = (pair.i as usize, pair.j as usize);
+                let l = p.pos[j] + h * pair.image().as_dvec3() - p.pos[i];
+                let (ri, rj) = (p.radius[i], p.radius[j]);
+                let rs = ri + rj;
+                let d2 = l.length_squared();
+                if d2 >= rs * rs {
+                    *hh = L::History::default();
+                    *o = PairOut::default();
+                    continue;
+                }
+                let d = d2.sqrt();
+                let n = l / d;
+                let overlap = rs - d;
+                let (di, dj) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
+                let mut vrel = p.vel[j] - p.vel[i] + lg * l;
+                let mut twist = 0.0;
+                if rotation {
+                    vrel -= (p.spin[i] * di + p.spin[j] * dj).cross(n);
+                    twist = 0.5 * (p.spin[i] + p.spin[j]).dot(n) * dt;
+                }
+                let vn = vrel.dot(n);
+                let du_t = (vrel - n * vn) * dt;
+                law.rotate(hh, n, twist);
+                let c = PairConst::new(ri, rj, mass[i], mass[j]);
+                let k = Kinematics {
+                    overlap,
+                    overlap_rate: -vn,
+                    du_t,
+                    dt,
+                };
+                let r = law.force(&c, &k, hh);
+                let f = n * r.fn_total + r.ft;
+                if !f.is_finite() {
+                    s.bad = s.bad.or(Some((pair.i, pair.j)));
+                }
+                *o = PairOut {
+                    f,
+                    m: f.cross(n),
+                    half_overlap: 0.5 * overlap,
+                };
+                s.stress += outer(f, l);
+                s.fsum += f.length();
+                s.contacts += 1;
+                s.sliding += r.sliding as usize;
+                s.friction += r.friction_work;
+                s.viscous += r.viscous_work;
+            }
+            s
+        })
+        .collect();
+    chunks.iter().fold(PairSums::default(), |a, b| a.add(b))
+}
