@@ -72,7 +72,14 @@ pub struct Stiffness {
 /// A contact law: a pure kernel over its own per-contact history type.
 pub trait Law: Sync + Send {
     /// Per-contact history; `Default` is the state of a fresh contact.
-    type History: Clone + Default + Send + Sync + PartialEq + std::fmt::Debug + Serialize + DeserializeOwned;
+    type History: Clone
+        + Default
+        + Send
+        + Sync
+        + PartialEq
+        + std::fmt::Debug
+        + Serialize
+        + DeserializeOwned;
     /// Rotates the stored tangential quantities into the tangent plane of the new normal `n`,
     /// then by `twist` (rad) about `n` (see [`rotate_tangent`]).
     fn rotate(&self, h: &mut Self::History, n: DVec3, twist: f64);
@@ -340,7 +347,12 @@ mod tests {
         let out = law.force(&c, &kin(d, DVec3::ZERO), &mut h);
         let e_star = 69e9 / (2.0 * (1.0 - 0.15f64 * 0.15));
         let n_ref = 4.0 / 3.0 * e_star * (0.5e-3f64).sqrt() * d.powf(1.5);
-        assert!((out.fn_total / n_ref - 1.0).abs() < 1e-12, "{} vs {}", out.fn_total, n_ref);
+        assert!(
+            (out.fn_total / n_ref - 1.0).abs() < 1e-12,
+            "{} vs {}",
+            out.fn_total,
+            n_ref
+        );
         // Tangential: a tiny increment gives T = 8 G* a du.
         let du = 1e-12;
         let out = law.force(&c, &kin(d, DVec3::new(0.0, du, 0.0)), &mut h);

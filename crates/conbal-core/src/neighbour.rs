@@ -32,23 +32,22 @@ pub fn rebuild(w: &mut World, s: &mut Scratch) {
         s.shifts.push(m);
     }
     // x_new = x_old + H m, so the image of j seen from i becomes k − m_j + m_i.
-    let mut old: Vec<(Pair, usize)> = w
-        .nb
-        .pairs
-        .iter()
-        .enumerate()
-        .map(|(idx, p)| {
-            let k = p.image() - s.shifts[p.j as usize] + s.shifts[p.i as usize];
-            (
-                Pair {
-                    i: p.i,
-                    j: p.j,
-                    k: [k.x as i8, k.y as i8, k.z as i8],
-                },
-                idx,
-            )
-        })
-        .collect();
+    let mut old: Vec<(Pair, usize)> =
+        w.nb.pairs
+            .iter()
+            .enumerate()
+            .map(|(idx, p)| {
+                let k = p.image() - s.shifts[p.j as usize] + s.shifts[p.i as usize];
+                (
+                    Pair {
+                        i: p.i,
+                        j: p.j,
+                        k: [k.x as i8, k.y as i8, k.z as i8],
+                    },
+                    idx,
+                )
+            })
+            .collect();
     old.sort_unstable();
     let pairs = search(w, s, &h_inv);
     match &mut w.hist {
@@ -150,7 +149,8 @@ fn search(w: &World, s: &mut Scratch, h_inv: &glam::DMat3) -> Vec<Pair> {
             b[a] = ((f[a] * nbin[a] as f64).floor().max(0.0) as usize).min(nbin[a] - 1);
         }
         coords.push(b);
-        s.bin_of.push((b[0] + nbin[0] * (b[1] + nbin[1] * b[2])) as u32);
+        s.bin_of
+            .push((b[0] + nbin[0] * (b[1] + nbin[1] * b[2])) as u32);
     }
     s.bin_start.clear();
     s.bin_start.resize(total + 1, 0);

@@ -160,7 +160,8 @@ pub fn generate(spec: &PackingSpec) -> Result<(Cell, Particles), PackingError> {
 
 /// Writes a packing as CSV: a comment line, three rows of H, then `x,y,z,radius` per particle (SI).
 pub fn to_csv(cell: &Cell, p: &Particles) -> String {
-    let mut s = String::from("# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n");
+    let mut s =
+        String::from("# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n");
     let h = cell.h;
     for a in 0..3 {
         let r = h.row(a);
@@ -181,7 +182,11 @@ pub fn from_csv(text: &str, dim: Dim) -> Result<(Cell, Particles), PackingError>
     for (ln, line) in text.lines().enumerate() {
         let line = line.trim();
         let lnum = ln + 1;
-        if line.is_empty() || line.starts_with('#') || line.starts_with('x') || line.starts_with('h') {
+        if line.is_empty()
+            || line.starts_with('#')
+            || line.starts_with('x')
+            || line.starts_with('h')
+        {
             continue;
         }
         let vals: Result<Vec<f64>, _> = line.split(',').map(|v| v.trim().parse::<f64>()).collect();
@@ -190,13 +195,19 @@ pub fn from_csv(text: &str, dim: Dim) -> Result<(Cell, Particles), PackingError>
             msg: format!("not a number ({e}) in {line:?}"),
         })?;
         if vals.iter().any(|v| !v.is_finite()) {
-            return Err(PackingError::Csv { line: lnum, msg: "non-finite value".into() });
+            return Err(PackingError::Csv {
+                line: lnum,
+                msg: "non-finite value".into(),
+            });
         }
         if rows.len() < 3 {
             if vals.len() != 3 {
                 return Err(PackingError::Csv {
                     line: lnum,
-                    msg: format!("a row of the cell matrix needs 3 values, found {}", vals.len()),
+                    msg: format!(
+                        "a row of the cell matrix needs 3 values, found {}",
+                        vals.len()
+                    ),
                 });
             }
             rows.push([vals[0], vals[1], vals[2]]);
@@ -204,7 +215,10 @@ pub fn from_csv(text: &str, dim: Dim) -> Result<(Cell, Particles), PackingError>
             if vals.len() != 4 {
                 return Err(PackingError::Csv {
                     line: lnum,
-                    msg: format!("a particle needs x,y,z,radius (4 values), found {}", vals.len()),
+                    msg: format!(
+                        "a particle needs x,y,z,radius (4 values), found {}",
+                        vals.len()
+                    ),
                 });
             }
             if vals[3] <= 0.0 {
@@ -224,18 +238,35 @@ pub fn from_csv(text: &str, dim: Dim) -> Result<(Cell, Particles), PackingError>
         }
     }
     if rows.len() < 3 {
-        return Err(PackingError::Csv { line: 0, msg: "missing the three rows of the cell matrix".into() });
+        return Err(PackingError::Csv {
+            line: 0,
+            msg: "missing the three rows of the cell matrix".into(),
+        });
     }
     if pos.is_empty() {
-        return Err(PackingError::Csv { line: 0, msg: "no particles".into() });
+        return Err(PackingError::Csv {
+            line: 0,
+            msg: "no particles".into(),
+        });
     }
     let h = DMat3::from_cols_array_2d(&[rows[0], rows[1], rows[2]]).transpose();
     let det = h.determinant();
     if det.is_nan() || det <= 0.0 {
-        return Err(PackingError::Csv { line: 0, msg: format!("the cell matrix must have a positive determinant, found {det}") });
+        return Err(PackingError::Csv {
+            line: 0,
+            msg: format!("the cell matrix must have a positive determinant, found {det}"),
+        });
     }
     let thickness = h.z_axis.z;
-    Ok((Cell { dim, h, l: DMat3::ZERO, thickness }, Particles::at_rest(pos, radius)))
+    Ok((
+        Cell {
+            dim,
+            h,
+            l: DMat3::ZERO,
+            thickness,
+        },
+        Particles::at_rest(pos, radius),
+    ))
 }
 
 #[cfg(test)]

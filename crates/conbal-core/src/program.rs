@@ -119,7 +119,7 @@ pub enum EndReason {
 }
 
 /// Progress through the program.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Progress {
     /// Index of the current stage (== stages.len() when finished).
     pub stage: usize,
@@ -135,6 +135,20 @@ pub struct Progress {
     pub ended: Vec<(String, EndReason, u64)>,
     /// The current stage has been set up (its start strain and friction recorded).
     pub started: bool,
+}
+
+impl Default for Progress {
+    fn default() -> Progress {
+        Progress {
+            stage: 0,
+            stage_steps: 0,
+            start_strain: DMat3::ZERO,
+            leg: 0,
+            saved_friction: None,
+            ended: Vec::new(),
+            started: false,
+        }
+    }
 }
 
 /// A resumable simulation: the world, its stages and where it is in them.
@@ -218,7 +232,9 @@ impl Run {
         let dim = self.world.dim();
         let d = self.stage_strain();
         let f = match &st.kind {
-            StageKind::Shear { direction, strain, .. } => strain_along(&d, direction, dim) / strain,
+            StageKind::Shear {
+                direction, strain, ..
+            } => strain_along(&d, direction, dim) / strain,
             StageKind::Triaxial { strain, .. } => gamma_invariant(&d, dim) / strain,
             StageKind::Strain { increments, .. } => lead_fraction(increments, &d),
             StageKind::Cyclic { cycles, .. } => {

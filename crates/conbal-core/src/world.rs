@@ -172,7 +172,7 @@ pub struct Energy {
 }
 
 /// Measurements of the last step.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Measures {
     /// Love–Weber stress (Pa), compression positive, symmetric part.
     pub stress: DMat3,
@@ -236,6 +236,18 @@ pub enum StepError {
         /// Step.
         step: u64,
     },
+}
+
+impl Default for Measures {
+    fn default() -> Measures {
+        Measures {
+            stress: DMat3::ZERO,
+            unbalanced: 1.0,
+            contacts: 0,
+            sliding: 0,
+            stiffness: [0.0; 6],
+        }
+    }
 }
 
 impl World {
@@ -329,7 +341,12 @@ impl World {
         let pi = std::f64::consts::PI;
         match self.dim() {
             Dim::Three => {
-                let vs: f64 = self.particles.radius.iter().map(|r| 4.0 / 3.0 * pi * r * r * r).sum();
+                let vs: f64 = self
+                    .particles
+                    .radius
+                    .iter()
+                    .map(|r| 4.0 / 3.0 * pi * r * r * r)
+                    .sum();
                 1.0 - vs / self.cell.volume()
             }
             Dim::Two => {
@@ -495,7 +512,7 @@ struct PairOut {
     half_overlap: f64,
 }
 
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy)]
 struct PairSums {
     stress: DMat3,
     fsum: f64,
@@ -504,6 +521,21 @@ struct PairSums {
     friction: f64,
     viscous: f64,
     bad: Option<(u32, u32)>,
+}
+
+impl Default for PairSums {
+    // glam's Default for matrices is the identity: spell out the zero.
+    fn default() -> PairSums {
+        PairSums {
+            stress: DMat3::ZERO,
+            fsum: 0.0,
+            contacts: 0,
+            sliding: 0,
+            friction: 0.0,
+            viscous: 0.0,
+            bad: None,
+        }
+    }
 }
 
 impl PairSums {
@@ -563,7 +595,17 @@ impl Pipeline {
         let sums = match &w.law {
             LawSpec::Spring(law) => {
                 let Histories::Spring(hist) = &mut w.hist;
-                pair_forces(law, hist, &mut self.out, &w.nb.pairs, &w.particles, &w.mass, &w.cell, w.dt, w.dynamics.rotation)
+                pair_forces(
+                    law,
+                    hist,
+                    &mut self.out,
+                    &w.nb.pairs,
+                    &w.particles,
+                    &w.mass,
+                    &w.cell,
+                    w.dt,
+                    w.dynamics.rotation,
+                )
             }
         };
         if let Some((i, j)) = sums.bad {
@@ -577,9 +619,9 @@ impl Pipeline {
         w.energy.viscous += sums.viscous;
 
         // 1: control sets L for the motion of this step.
-        let l = w
-            .control
-            .velocity_gradient(w.dim(), &w.measures.stress, &w.measures.stiffness, w.dt);
+        let l =
+            w.control
+                .velocity_gradient(w.dim(), &w.measures.stress, &w.measures.stiffness, w.dt);
         w.cell.l = l;
 
         // 6–7: per-particle sums in CSR order, then central-difference integration.

@@ -1,3 +1,236 @@
-fn main() {
-    println!("Hello, world!");
+//! `conbal`: discrete element simulation of granular soil in a periodic cell (TRUBAL + CONTACT).
+
+mod bench;
+mod output;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use conbal_core::world::Pipeline;
+use output::{read_checkpoint, Writer};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// The built-in quick start (the same text as `scenarios/quickstart.toml`).
+const QUICKSTART: &str = include_str!("../../../scenarios/quickstart.toml");
+
+#[derive(Parser)]
+#[command(
+    name = "conbal",
+    version,
+    about = "Discrete element simulation of granular soil: periodic cells, stress paths, Hertz–Mindlin contacts"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a scenario (without one: the built-in 2D quick start).
+    Run {
+        /// Scenario file (TOML).
+        scenario: Option<PathBuf>,
+        /// Output folder (default: a folder named after the scenario).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: all cores). Results do not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+        /// Stop after this step, leaving a checkpoint (for testing resume).
+        #[arg(long, hide = true)]
+        stop_at: Option<u64>,
+    },
+    /// Validate a scenario without running it.
+    Check {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+    },
+    /// Continue a run from a checkpoint.
+    Resume {
+        /// Checkpoint file (`*.ckpt`).
+        checkpoint: PathBuf,
+        /// Output folder (default: the checkpoint's folder; its history is kept up to the checkpoint).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Speed benchmark: µs per contact-step on the reference 3D triaxial problem and the 2D quick start.
+    Bench(bench::BenchArgs),
+}
+
+/// Bad user input: exit code 2.
+#[derive(Debug)]
+struct InputError(String);
+impl std::fmt::Display for InputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for InputError {}
+
+fn load(path: Option<&Path>) -> Result<(conbal_scenario::Scenario, String)> {
+    let (text, file, base) = match path {
+        None => (
+            QUICKSTART.to_string(),
+            "quickstart.toml".to_string(),
+            PathBuf::from("."),
+        ),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| {
+                InputError(format!("{}: cannot read the scenario ({e})", p.display()))
+            })?;
+            let base = p.parent().map(Path::to_path_buf).unwrap_or_default();
+            (text, p.display().to_string(), base)
+        }
+    };
+    let sc = conbal_scenario::parse(&text, &file, &base).map_err(|e| InputError(e.to_string()))?;
+    Ok((sc, text))
+}
+
+fn threads(n: Option<usize>) -> Result<usize> {
+    let n = match n {
+        Some(0) => {
+            return Err(InputError("--threads 0: the number of threads must be ≥ 1".into()).into())
+        }
+        Some(n) => n,
+        None => std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+    };
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build_global()
+        .ok();
+    Ok(n)
+}
+
+fn execute(mut run: conbal_core::program::Run, mut writer: Writer, threads: usize) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    if run.world.step == 0 {
+        writer.row(&run)?;
+        let pk = conbal_core::packing::to_csv(&run.world.cell, &run.world.particles);
+        output::write_atomic(&writer.dir.join("packing-initial.csv"), pk.as_bytes())?;
+    }
+    let mut pipe = Pipeline::new();
+    let res = run.run(&mut pipe, &mut writer);
+    let wall = t0.elapsed().as_secs_f64();
+    if let Err(e) = res {
+        let path = writer.checkpoint(&run, "failed.ckpt").ok();
+        writer.summary(&run, wall, threads).ok();
+        return Err(anyhow::anyhow!("{e}")).with_context(|| {
+            format!(
+                "run stopped at step {}{}",
+                run.world.step,
+                path.map(|p| format!("; state saved in {}", p.display()))
+                    .unwrap_or_default()
+            )
+        });
+    }
+    if run.finished() {
+        let pk = conbal_core::packing::to_csv(&run.world.cell, &run.world.particles);
+        output::write_atomic(&writer.dir.join("packing-final.csv"), pk.as_bytes())?;
+    } else {
+        writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
+    }
+    writer.summary(&run, wall, threads)?;
+    if !writer_quiet() {
+        eprintln!(
+            "conbal: {} steps in {:.1} s; outputs in {}",
+            run.world.step,
+            wall,
+            writer.dir.display()
+        );
+    }
+    Ok(())
+}
+
+fn writer_quiet() -> bool {
+    std::env::var_os("CONBAL_QUIET").is_some()
+}
+
+fn real_main(cli: Cli) -> Result<()> {
+    match cli.cmd {
+        Cmd::Check { scenario } => {
+            let (sc, _) = load(Some(&scenario))?;
+            sc.build().map_err(|e| InputError(e.to_string()))?;
+            println!(
+                "{}: ok ({}D, {} stages)",
+                scenario.display(),
+                sc.dim.n(),
+                sc.stages(1e-3).map(|s| s.len()).unwrap_or(0)
+            );
+            Ok(())
+        }
+        Cmd::Run {
+            scenario,
+            out,
+            threads: t,
+            quiet,
+            stop_at,
+        } => {
+            let (sc, text) = load(scenario.as_deref())?;
+            let n = threads(t)?;
+            let run = sc.build().map_err(|e| InputError(e.to_string()))?;
+            let dir = out.unwrap_or_else(|| PathBuf::from(&sc.name));
+            let mut w = Writer::new(
+                &dir,
+                sc.output.clone(),
+                sc.name.clone(),
+                text.clone(),
+                None,
+                quiet,
+            )?;
+            output::write_atomic(&dir.join("scenario.toml"), text.as_bytes())?;
+            w.stop_at = stop_at;
+            execute(run, w, n)
+        }
+        Cmd::Resume {
+            checkpoint,
+            out,
+            threads: t,
+            quiet,
+        } => {
+            let ck = read_checkpoint(&checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
+            let n = threads(t)?;
+            let dir = out.unwrap_or_else(|| {
+                checkpoint
+                    .parent()
+                    .map(Path::to_path_buf)
+                    .unwrap_or_default()
+            });
+            let w = Writer::new(
+                &dir,
+                ck.output.clone(),
+                ck.name.clone(),
+                ck.scenario.clone(),
+                Some(ck.run.world.step),
+                quiet,
+            )?;
+            execute(ck.run, w, n)
+        }
+        Cmd::Bench(args) => bench::run(args),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match real_main(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("conbal: error: {e:#}");
+            if e.downcast_ref::<InputError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::from(1)
+            }
+        }
+    }
 }

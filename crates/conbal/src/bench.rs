@@ -1,0 +1,209 @@
+//! `conbal bench`: the speed figures of the engine issue, measured on a chosen problem.
+//!
+//! Reference problem: a 3D periodic cell of glass-bead spheres (radii 0.5 and 0.75 mm in equal
+//! numbers), compacted with friction 0.32 to 100 kPa, then triaxial compression at constant
+//! p = 100 kPa with `hertz-mindlin`, time step 0.25 of the Rayleigh step of the small sphere. Only
+//! the shear steps are timed; the compacted state is cached in the system temp folder.
+
+use anyhow::{Context, Result};
+use conbal_core::program::{Flow, Observer, Run, StageKind};
+use conbal_core::world::{Pipeline, TimeStep};
+
+/// Options of `conbal bench`.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Particles in the 3D reference problem.
+    #[arg(long, default_value_t = 8000)]
+    particles: usize,
+    /// Timed shear steps per measurement.
+    #[arg(long, default_value_t = 2000)]
+    steps: u64,
+    /// Repetitions (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+    /// Thread counts to measure, comma separated.
+    #[arg(long, default_value = "1,2", value_delimiter = ',')]
+    threads: Vec<usize>,
+    /// Skip the 2D quick-start measurement.
+    #[arg(long)]
+    no_2d: bool,
+}
+
+struct Silent;
+impl Observer for Silent {
+    fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(Flow::Continue)
+    }
+    fn stage_end(
+        &mut self,
+        _: &Run,
+        _: usize,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(Flow::Stop)
+    }
+}
+
+fn scenario_3d(n: usize) -> String {
+    format!(
+        r#"version = 1
+name = "bench3d"
+dimension = 3
+seed = 11
+[material]
+preset = "glass-beads"
+[contact]
+law = "hertz-mindlin"
+[dynamics]
+time_step = {{ rayleigh = 0.25 }}
+[packing]
+count = {n}
+radii = ["0.5 mm", "0.75 mm"]
+fractions = [0.5, 0.5]
+compaction_friction = 0.32
+compaction_pressure = "100 kPa"
+[[stage]]
+type = "triaxial"
+mean_stress = "100 kPa"
+strain = "5 %"
+"#
+    )
+}
+
+/// Runs `run` until its current stage ends (the compaction), with a pool of `threads`.
+fn prepare(text: &str, cache: &std::path::Path) -> Result<Run> {
+    if let Ok(bytes) = std::fs::read(cache) {
+        if let Ok(run) = postcard::from_bytes::<Run>(&bytes) {
+            return Ok(run);
+        }
+    }
+    let sc = conbal_scenario::parse(text, "bench.toml", std::path::Path::new("."))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut run = sc.build().map_err(|e| anyhow::anyhow!("{e}"))?;
+    eprintln!(
+        "bench: compacting {} particles (cached in {})",
+        run.world.particles.len(),
+        cache.display()
+    );
+    run.run(&mut Pipeline::new(), &mut Silent)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    std::fs::write(cache, postcard::to_stdvec(&run)?).ok();
+    Ok(run)
+}
+
+fn memory_per_particle(run: &Run) -> f64 {
+    let w = &run.world;
+    let n = w.particles.len() as f64;
+    let p = w.nb.pairs.len() as f64;
+    // Particles: pos, vel, spin, disp (4 × 24 B), radius, mass, inertia (3 × 8 B).
+    // Pairs: key 12 B + history + pipeline output 56 B + two CSR entries 8 B.
+    let hist = match &w.hist {
+        conbal_core::world::Histories::Spring(_) => {
+            std::mem::size_of::<conbal_core::law::SpringHistory>() as f64
+        }
+    };
+    (n * (4.0 * 24.0 + 3.0 * 8.0 + 4.0) + p * (12.0 + hist + 56.0 + 8.0)) / n
+}
+
+fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("thread pool")?;
+    let mut r = run.clone();
+    let mut pipe = Pipeline::new();
+    pool.install(|| -> Result<(f64, f64, usize)> {
+        // Warm-up: a few steps so the first rebuild and buffer growth are not timed.
+        for _ in 0..50 {
+            pipe.step(&mut r.world)?;
+        }
+        let mut contact_steps = 0.0;
+        let t = std::time::Instant::now();
+        for _ in 0..steps {
+            pipe.step(&mut r.world)?;
+            contact_steps += r.world.measures.contacts as f64;
+        }
+        let s = t.elapsed().as_secs_f64();
+        Ok((
+            s * 1e6 / contact_steps,
+            s * 1e6 / (steps as f64 * r.world.particles.len() as f64),
+            r.world.measures.contacts,
+        ))
+    })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
+    // Enter the shear stage: set up its control by running zero steps of it.
+    run.progress.started = false;
+    let _ = matches!(
+        run.stages.get(run.progress.stage).map(|s| &s.kind),
+        Some(StageKind::Triaxial { .. })
+    );
+    let mut probe = run.clone();
+    let mut pipe = Pipeline::new();
+    struct One;
+    impl Observer for One {
+        fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+            Ok(Flow::Stop)
+        }
+        fn stage_end(
+            &mut self,
+            _: &Run,
+            _: usize,
+        ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+            Ok(Flow::Stop)
+        }
+    }
+    probe
+        .run(&mut pipe, &mut One)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let w = &probe.world;
+    println!(
+        "{label}: {} particles, {} contacts, porosity {:.4}, dt {:.3e} s, memory ≈ {:.0} B/particle",
+        w.particles.len(),
+        w.measures.contacts,
+        w.porosity(),
+        w.dt,
+        memory_per_particle(&probe)
+    );
+    let mut base = None;
+    for &t in &args.threads {
+        let mut per_c = Vec::new();
+        let mut per_p = Vec::new();
+        for _ in 0..args.repeat.max(1) {
+            let (c, p, _) = time_steps(&probe, args.steps, t)?;
+            per_c.push(c);
+            per_p.push(p);
+        }
+        let (c, p) = (median(per_c), median(per_p));
+        let speedup = base.map(|b: f64| b / c).unwrap_or(1.0);
+        if base.is_none() {
+            base = Some(c);
+        }
+        println!("  {t} thread(s): {c:.4} µs/contact-step, {p:.4} µs/particle-step (median of {}), speed-up {speedup:.2}×", args.repeat.max(1));
+    }
+    Ok(())
+}
+
+/// Runs the benchmark.
+pub fn run(args: BenchArgs) -> Result<()> {
+    let cache = std::env::temp_dir().join(format!("conbal-bench3d-{}-v1.bin", args.particles));
+    let mut run3 = prepare(&scenario_3d(args.particles), &cache)?;
+    if let TimeStep::Rayleigh(_) = run3.world.dynamics.time_step {
+    } else {
+        anyhow::bail!("bench: unexpected time-step rule");
+    }
+    report("3D triaxial, hertz-mindlin", &mut run3, &args)?;
+    if !args.no_2d {
+        let cache2 = std::env::temp_dir().join("conbal-bench2d-quickstart-v1.bin");
+        let mut run2 = prepare(super::QUICKSTART, &cache2)?;
+        // Skip the isotropic hold: time the constant-p shear stage.
+        run2.progress.stage = run2.stages.len() - 1;
+        report("2D quick start (shear)", &mut run2, &args)?;
+    }
+    Ok(())
+}

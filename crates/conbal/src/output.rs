@@ -1,0 +1,369 @@
+//! Outputs of a run: `history.csv`, `summary.json`, checkpoints (atomic), the progress bar.
+
+use anyhow::{bail, Context, Result};
+use conbal_core::math::{gamma_invariant, get, mean_normal, tau_invariant, Dim};
+use conbal_core::program::{Flow, Observer, Run};
+use conbal_core::world::World;
+use conbal_scenario::OutputConfig;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Columns of `history.csv`, in order.
+pub const COLUMNS: &str = "stage,step,time,e11,e22,e33,e12,e13,e23,s11,s22,s33,s12,s13,s23,p,tau_oct,gamma_oct,ev,porosity,contacts,cn,cn_mech,sliding_fraction,unbalanced,dt,w_boundary,e_elastic,e_kinetic,d_friction,d_damping,d_viscous";
+
+const MAGIC: &[u8; 8] = b"CONBALCK";
+const FORMAT: u32 = 1;
+
+/// What a checkpoint file holds.
+#[derive(Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// Scenario name.
+    pub name: String,
+    /// Output settings of the run.
+    pub output: OutputConfig,
+    /// The scenario text the run came from.
+    pub scenario: String,
+    /// The run.
+    pub run: Run,
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same folder, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    {
+        let mut f = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+/// Serializes a checkpoint.
+pub fn encode_checkpoint(c: &Checkpoint) -> Result<Vec<u8>> {
+    let mut out = MAGIC.to_vec();
+    out.extend_from_slice(&FORMAT.to_le_bytes());
+    out.extend(postcard::to_stdvec(c).context("cannot encode checkpoint")?);
+    Ok(out)
+}
+
+/// Reads a checkpoint file.
+pub fn read_checkpoint(path: &Path) -> Result<Checkpoint> {
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("cannot read checkpoint {}", path.display()))?;
+    if bytes.len() < 12 || &bytes[..8] != MAGIC {
+        bail!("{} is not a conbal checkpoint", path.display());
+    }
+    let v = u32::from_le_bytes(bytes[8..12].try_into().unwrap_or([0; 4]));
+    if v != FORMAT {
+        bail!(
+            "{}: checkpoint format {v}, this conbal reads format {FORMAT}",
+            path.display()
+        );
+    }
+    postcard::from_bytes(&bytes[12..])
+        .with_context(|| format!("{}: corrupt checkpoint", path.display()))
+}
+
+/// Coordination numbers: 2Nc/Np over all particles, and the mechanical value, the mean contact
+/// count of the particles that have at least d + 1 contacts (rattlers excluded, one pass).
+pub fn coordination(w: &World) -> (f64, f64) {
+    let (nc, per) = w.contact_counts();
+    let np = w.particles.len();
+    let cn = if np > 0 {
+        2.0 * nc as f64 / np as f64
+    } else {
+        0.0
+    };
+    let need = w.dim().n() as u32 + 1;
+    let (mut sum, mut count) = (0u64, 0u64);
+    for &z in &per {
+        if z >= need {
+            sum += z as u64;
+            count += 1;
+        }
+    }
+    let mech = if count > 0 {
+        sum as f64 / count as f64
+    } else {
+        0.0
+    };
+    (cn, mech)
+}
+
+/// One `history.csv` row of the current state.
+pub fn history_row(run: &Run) -> String {
+    let w = &run.world;
+    let dim = w.dim();
+    let e = &w.strain;
+    let s = &w.measures.stress;
+    let (cn, cn_mech) = coordination(w);
+    let contacts = w.measures.contacts;
+    let ev = match dim {
+        Dim::Three => e.x_axis.x + e.y_axis.y + e.z_axis.z,
+        Dim::Two => e.x_axis.x + e.y_axis.y,
+    };
+    let stage = (run.progress.stage + 1).min(run.stages.len());
+    let sliding = if contacts > 0 {
+        w.measures.sliding as f64 / contacts as f64
+    } else {
+        0.0
+    };
+    let en = &w.energy;
+    let mut row = format!("{stage},{},{}", w.step, w.time);
+    for (a, b) in conbal_core::math::VOIGT {
+        row.push_str(&format!(",{}", get(e, a, b)));
+    }
+    for (a, b) in conbal_core::math::VOIGT {
+        row.push_str(&format!(",{}", get(s, a, b)));
+    }
+    row.push_str(&format!(
+        ",{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+        mean_normal(s, dim),
+        tau_invariant(s, dim),
+        gamma_invariant(e, dim),
+        ev,
+        w.porosity(),
+        contacts,
+        cn,
+        cn_mech,
+        sliding,
+        w.measures.unbalanced,
+        w.dt,
+        en.boundary_work,
+        w.elastic_energy(),
+        en.kinetic,
+        en.friction,
+        en.local_damping,
+        en.viscous
+    ));
+    row
+}
+
+/// Writes outputs as the run goes.
+pub struct Writer {
+    /// Output folder.
+    pub dir: PathBuf,
+    /// Output settings.
+    pub cfg: OutputConfig,
+    /// Scenario name.
+    pub name: String,
+    /// Scenario text.
+    pub scenario: String,
+    history: std::io::BufWriter<std::fs::File>,
+    bar: Option<ProgressBar>,
+    bar_stage: usize,
+    quiet: bool,
+    /// Stop after this step (tests of resume).
+    pub stop_at: Option<u64>,
+}
+
+impl Writer {
+    /// Opens the history (appending after `keep_until` rows when resuming).
+    pub fn new(
+        dir: &Path,
+        cfg: OutputConfig,
+        name: String,
+        scenario: String,
+        resume_step: Option<u64>,
+        quiet: bool,
+    ) -> Result<Writer> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create output folder {}", dir.display()))?;
+        let path = dir.join("history.csv");
+        let mut kept = String::new();
+        if let Some(step) = resume_step {
+            if let Ok(old) = std::fs::read_to_string(&path) {
+                for (i, line) in old.lines().enumerate() {
+                    if i == 0 {
+                        continue;
+                    }
+                    let st: Option<u64> = line.split(',').nth(1).and_then(|v| v.parse().ok());
+                    if st.is_some_and(|s| s <= step) {
+                        kept.push_str(line);
+                        kept.push('\n');
+                    }
+                }
+            }
+        }
+        let f = std::fs::File::create(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        let mut history = std::io::BufWriter::new(f);
+        writeln!(history, "{COLUMNS}")?;
+        history.write_all(kept.as_bytes())?;
+        Ok(Writer {
+            dir: dir.to_path_buf(),
+            cfg,
+            name,
+            scenario,
+            history,
+            bar: None,
+            bar_stage: usize::MAX,
+            quiet,
+            stop_at: None,
+        })
+    }
+
+    /// Writes a history row now.
+    pub fn row(&mut self, run: &Run) -> Result<()> {
+        self.history.write_all(history_row(run).as_bytes())?;
+        Ok(())
+    }
+
+    /// Writes a checkpoint `file` in the output folder.
+    pub fn checkpoint(&mut self, run: &Run, file: &str) -> Result<PathBuf> {
+        self.history.flush()?;
+        let c = Checkpoint {
+            name: self.name.clone(),
+            output: self.cfg.clone(),
+            scenario: self.scenario.clone(),
+            run: run.clone(),
+        };
+        let path = self.dir.join(file);
+        write_atomic(&path, &encode_checkpoint(&c)?)?;
+        Ok(path)
+    }
+
+    fn update_bar(&mut self, run: &Run) {
+        if self.quiet || run.finished() {
+            return;
+        }
+        if self.bar_stage != run.progress.stage {
+            if let Some(b) = self.bar.take() {
+                b.finish_and_clear();
+            }
+            let b = ProgressBar::new(1000);
+            b.set_style(
+                ProgressStyle::with_template(
+                    "{prefix:>18} [{bar:30}] {percent:>3}% {msg} ({elapsed})",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            let st = &run.stages[run.progress.stage];
+            b.set_prefix(format!("{} {}", run.progress.stage + 1, st.name));
+            self.bar = Some(b);
+            self.bar_stage = run.progress.stage;
+        }
+        if let Some(b) = &self.bar {
+            let w = &run.world;
+            let dim = w.dim();
+            let p = mean_normal(&w.measures.stress, dim);
+            let frac = run.stage_fraction().unwrap_or_else(|| {
+                // Stress-target stages: closeness of p to the target.
+                match &run.stages[run.progress.stage].kind {
+                    conbal_core::program::StageKind::Isotropic { stress }
+                    | conbal_core::program::StageKind::Compact {
+                        pressure: stress, ..
+                    } => (p / stress).clamp(0.0, 1.0),
+                    _ => 0.0,
+                }
+            });
+            b.set_position((frac * 1000.0) as u64);
+            b.set_message(format!(
+                "step {} p {:.1} kPa γ {:.3} % n {:.4} unbal {:.3}",
+                w.step,
+                p / 1e3,
+                100.0 * gamma_invariant(&run.stage_strain(), dim),
+                w.porosity(),
+                w.measures.unbalanced
+            ));
+        }
+    }
+
+    /// Writes `summary.json`.
+    pub fn summary(&mut self, run: &Run, wall: f64, threads: usize) -> Result<()> {
+        self.history.flush()?;
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+        let w = &run.world;
+        let dim = w.dim();
+        let (cn, cn_mech) = coordination(w);
+        let stages: Vec<_> = run
+            .progress
+            .ended
+            .iter()
+            .map(|(n, r, s)| serde_json::json!({"name": n, "ended_by": format!("{r:?}"), "steps": s}))
+            .collect();
+        let en = &w.energy;
+        let j = serde_json::json!({
+            "name": self.name,
+            "dimension": dim.n(),
+            "particles": w.particles.len(),
+            "contacts": w.measures.contacts,
+            "porosity": w.porosity(),
+            "p": mean_normal(&w.measures.stress, dim),
+            "tau_oct": tau_invariant(&w.measures.stress, dim),
+            "cn": cn,
+            "cn_mech": cn_mech,
+            "steps": w.step,
+            "time": w.time,
+            "time_step": w.dt,
+            "wall_seconds": wall,
+            "threads": threads,
+            "thickness": if dim == Dim::Two { Some(w.cell.thickness) } else { None },
+            "stress_volume": w.cell.volume(),
+            "finished": run.finished(),
+            "stages": stages,
+            "energy": {
+                "boundary_work": en.boundary_work,
+                "elastic": w.elastic_energy(),
+                "kinetic": en.kinetic,
+                "friction": en.friction,
+                "local_damping": en.local_damping,
+                "viscous": en.viscous,
+            },
+        });
+        let text = serde_json::to_string_pretty(&j)? + "\n";
+        write_atomic(&self.dir.join("summary.json"), text.as_bytes())
+    }
+}
+
+impl Observer for Writer {
+    fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        let step = run.world.step;
+        if step % self.cfg.every == 0 {
+            self.row(run)?;
+        }
+        if self.cfg.checkpoint_every > 0 && step % self.cfg.checkpoint_every == 0 {
+            self.checkpoint(run, &format!("step-{step}.ckpt"))?;
+        }
+        if step % 100 == 0 {
+            self.update_bar(run);
+        }
+        if self.stop_at.is_some_and(|s| step >= s) {
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Continue)
+    }
+
+    fn stage_end(
+        &mut self,
+        run: &Run,
+        index: usize,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        // The row of a stage's final state is labelled with that stage.
+        let mut row = history_row(run);
+        if let Some(pos) = row.find(',') {
+            row.replace_range(..pos, &(index + 1).to_string());
+        }
+        self.history.write_all(row.as_bytes())?;
+        let name = run.stages[index].name.replace(
+            |c: char| !c.is_ascii_alphanumeric() && c != '-' && c != '_',
+            "_",
+        );
+        self.checkpoint(run, &format!("stage-{}-{}.ckpt", index + 1, name))?;
+        if self.stop_at.is_some_and(|s| run.world.step >= s) {
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Continue)
+    }
+}
