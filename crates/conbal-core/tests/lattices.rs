@@ -1,0 +1,205 @@
+//! Regular arrays under isotropic compression against closed forms.
+//!
+//! Derivation of the incremental moduli (no-slip Hertz–Mindlin contacts, affine deformation, which is
+//! the equilibrium motion of these centro-symmetric Bravais lattices): for a compressive strain
+//! increment ε (compression positive) the relative displacement across a contact of branch a n is
+//! −a ε n, so the normal force grows by k_n a (n·ε·n) and the tangential force by
+//! k_t a (ε n − n (n·ε·n)). Summing f ⊗ l over the contacts of one particle and dividing by the
+//! volume per particle V gives
+//!   dσ_ij = (a²/V) Σ_c [ (k_n − k_t) n_i n_j n_k n_l + k_t δ_ik n_k n_j ] ε_kl,
+//! plus the geometric terms from the rotation of the normals, the stretch of the branches and the
+//! change of volume, −(N a/V) Σ_c [(εn)_i n_j + n_i (εn)_j − n_i n_j (n·ε·n)] + σ_ij tr ε, which are
+//! of relative order N/(k_n a) ≈ δ/a but matter for C12 because k_n − k_t ≈ 0.08 k_n. The test
+//! evaluates both sums over the lattice's own contact directions (written out below, not taken from
+//! the code). Without geometric terms, the lattice sums give
+//!   simple cubic (3 contacts per particle, V = a³):      C11 = k_n/a, C12 = 0, C44 = k_t/(2a);
+//!   FCC (6 per particle, V = a³/√2):  C11 = √2 (k_n + k_t)/a, C12 = √2 (k_n − k_t)/(2a),
+//!                                      C44 = √2 (k_n + k_t)/(2a);
+//!   hexagonal monolayer (3 per particle, V = (√3/2) a² t): a²/V = 2/(√3 t),
+//!     C11 = (a²/V)(9k_n + 3k_t)/8, C12 = (a²/V) 3(k_n − k_t)/8, C66 = (a²/V) 3(k_n + k_t)/8;
+//! with k_n = 2E*a_c, k_t = 8G*a_c, a_c = √(R* δ), R* = R/2, and C44/C66 per engineering shear γ.
+//! The stresses follow from the same sums with the Hertz force N: σ = N/a² (SC), 2√2 N/a² (FCC),
+//! √3 N/(a t) (hexagonal). Tolerances: stresses 1e-9 (the overlap is a difference of lengths 1e4
+//! times larger, so round-off is amplified 1e4-fold); moduli 2e-4 (what remains is the change of the
+//! tangent stiffnesses over the ±1e-8 strain of the central difference and terms of order (δ/a)²).
+
+use conbal_core::cell::Cell;
+use conbal_core::control::{Component, ControlSpec};
+use conbal_core::law::hertz_mindlin;
+use conbal_core::material::Material;
+use conbal_core::math::{get, Dim};
+use conbal_core::world::*;
+use glam::{DMat3, DVec3};
+
+const R: f64 = 1e-3;
+
+fn world(dim: Dim, h: DMat3, pos: Vec<DVec3>, thickness: f64) -> World {
+    let m = Material::GLASS_BEADS;
+    let n = pos.len();
+    let mut cell = Cell::orthogonal(dim, DVec3::ONE, thickness);
+    cell.h = h;
+    let dynamics = Dynamics {
+        rotation: true,
+        local_damping: 0.7,
+        density_scaling: 1.0,
+        time_step: TimeStep::Stiffness(0.5),
+        skin: 0.1 * R,
+        retune_every: 100,
+    };
+    World::new(cell, Particles::at_rest(pos, vec![R; n]), m, LawSpec::Spring(hertz_mindlin(&m, 0.32, 0.0)), dynamics)
+}
+
+/// Stress after straining the cell by `eps` (compression positive tensor, Voigt) in `steps` steps.
+fn strained_stress(w0: &World, eps: [f64; 6], steps: u64) -> DMat3 {
+    let mut w = w0.clone();
+    let mut p = Pipeline::new();
+    p.step(&mut w).unwrap(); // rebuild and first force evaluation at the base state
+    let dt = w.dt;
+    let mut c = ControlSpec::fixed();
+    for i in 0..6 {
+        c.components[i] = Component::Rate(eps[i] / (steps as f64 * dt));
+    }
+    w.dynamics.time_step = TimeStep::Fixed(dt);
+    w.control = c;
+    for _ in 0..steps {
+        p.step(&mut w).unwrap();
+    }
+    w.control = ControlSpec::fixed();
+    p.step(&mut w).unwrap();
+    w.measures.stress
+}
+
+fn hertz(delta: f64) -> (f64, f64, f64) {
+    let m = Material::GLASS_BEADS;
+    let rs = R / 2.0;
+    let a = (rs * delta).sqrt();
+    (4.0 / 3.0 * m.e_star() * a * delta, 2.0 * m.e_star() * a, 8.0 * m.g_star() * a)
+}
+
+/// Affine incremental moduli (C11, C12, C44 per engineering shear) from the lattice sums above.
+fn analytic(normals: &[DVec3], a: f64, v: f64, n: f64, kn: f64, kt: f64, dim: Dim) -> (f64, f64, f64) {
+    let sigma0: DMat3 = normals.iter().map(|m| conbal_core::math::outer(*m, *m) * (n * a / v)).fold(DMat3::ZERO, |x, y| x + y);
+    let d_sigma = |eps: DMat3| -> DMat3 {
+        let tr = match dim {
+            Dim::Three => eps.x_axis.x + eps.y_axis.y + eps.z_axis.z,
+            Dim::Two => eps.x_axis.x + eps.y_axis.y,
+        };
+        let mut s = sigma0 * tr;
+        for m in normals {
+            let en = eps * *m;
+            let nen = m.dot(en);
+            let o = conbal_core::math::outer;
+            s += (o(*m, *m) * ((kn - kt) * nen) + o(en, *m) * kt) * (a * a / v);
+            s -= (o(en, *m) + o(*m, en) - o(*m, *m) * nen) * (n * a / v);
+        }
+        conbal_core::math::sym(&s)
+    };
+    let e11 = d_sigma(DMat3::from_diagonal(DVec3::new(1.0, 0.0, 0.0)));
+    let mut g = DMat3::ZERO;
+    g.x_axis.y = 0.5;
+    g.y_axis.x = 0.5;
+    let e12 = d_sigma(g);
+    (get(&e11, 0, 0), get(&e11, 1, 1), get(&e12, 0, 1))
+}
+
+fn moduli(w: &World) -> (f64, f64, f64) {
+    let e = 1e-8;
+    let plus = strained_stress(w, [e, 0.0, 0.0, 0.0, 0.0, 0.0], 4);
+    let minus = strained_stress(w, [-e, 0.0, 0.0, 0.0, 0.0, 0.0], 4);
+    let c11 = (get(&plus, 0, 0) - get(&minus, 0, 0)) / (2.0 * e);
+    let c12 = (get(&plus, 1, 1) - get(&minus, 1, 1)) / (2.0 * e);
+    let splus = strained_stress(w, [0.0, 0.0, 0.0, e / 2.0, 0.0, 0.0], 4);
+    let sminus = strained_stress(w, [0.0, 0.0, 0.0, -e / 2.0, 0.0, 0.0], 4);
+    let c44 = (get(&splus, 0, 1) - get(&sminus, 0, 1)) / (2.0 * e);
+    (c11, c12, c44)
+}
+
+fn close(x: f64, y: f64, tol: f64, what: &str) {
+    assert!((x / y - 1.0).abs() < tol, "{what}: {x} vs analytical {y}");
+}
+
+#[test]
+fn simple_cubic_one_particle_touching_its_images() {
+    let delta = 2e-7; // δ/R = 2e-4
+    let a = 2.0 * R - delta;
+    let w = world(Dim::Three, DMat3::from_diagonal(DVec3::splat(a)), vec![DVec3::splat(0.3 * a)], 0.0);
+    let mut w1 = w.clone();
+    Pipeline::new().step(&mut w1).unwrap();
+    assert_eq!(w1.measures.contacts, 3);
+    let (n, kn, kt) = hertz(delta);
+    for i in 0..3 {
+        close(get(&w1.measures.stress, i, i), n / (a * a), 1e-9, "SC stress");
+    }
+    let (c11, c12, c44) = moduli(&w);
+    // Leading order (no geometric terms): k_n/a, 0, k_t/(2a).
+    close(c11, kn / a, 1e-3, "SC C11 leading order");
+    close(c44, kt / (2.0 * a), 1e-3, "SC C44 leading order");
+    let (a11, a12, a44) = analytic(&[DVec3::X, DVec3::Y, DVec3::Z], a, a * a * a, n, kn, kt, Dim::Three);
+    close(c11, a11, 2e-4, "SC C11");
+    assert!((c12 - a12).abs() < 2e-4 * c11, "SC C12 {c12} vs {a12}");
+    close(c44, a44, 2e-4, "SC C44");
+}
+
+#[test]
+fn face_centred_cubic() {
+    let delta = 2e-7;
+    let al = 2.0 * R - delta;
+    let big = al * 2f64.sqrt();
+    let pos = [(0.0, 0.0, 0.0), (0.0, 0.5, 0.5), (0.5, 0.0, 0.5), (0.5, 0.5, 0.0)]
+        .iter()
+        .map(|&(x, y, z)| DVec3::new(x + 0.1, y + 0.1, z + 0.1) * big)
+        .collect();
+    let w = world(Dim::Three, DMat3::from_diagonal(DVec3::splat(big)), pos, 0.0);
+    let mut w1 = w.clone();
+    Pipeline::new().step(&mut w1).unwrap();
+    assert_eq!(w1.measures.contacts, 24);
+    let (n, kn, kt) = hertz(delta);
+    for i in 0..3 {
+        close(get(&w1.measures.stress, i, i), 2.0 * 2f64.sqrt() * n / (al * al), 1e-9, "FCC stress");
+    }
+    let s = 2f64.sqrt() / al;
+    let (c11, c12, c44) = moduli(&w);
+    close(c11, s * (kn + kt), 1e-3, "FCC C11 leading order");
+    close(c44, s * (kn + kt) / 2.0, 1e-3, "FCC C44 leading order");
+    let r = 0.5f64.sqrt();
+    let normals = [
+        DVec3::new(r, r, 0.0),
+        DVec3::new(r, -r, 0.0),
+        DVec3::new(r, 0.0, r),
+        DVec3::new(r, 0.0, -r),
+        DVec3::new(0.0, r, r),
+        DVec3::new(0.0, r, -r),
+    ];
+    let (a11, a12, a44) = analytic(&normals, al, al * al * al / 2f64.sqrt(), n, kn, kt, Dim::Three);
+    close(c11, a11, 2e-4, "FCC C11");
+    close(c12, a12, 2e-4, "FCC C12");
+    close(c44, a44, 2e-4, "FCC C44");
+}
+
+#[test]
+fn hexagonal_monolayer() {
+    let delta = 2e-7;
+    let al = 2.0 * R - delta;
+    let t = 2.0 * R;
+    let h = DMat3::from_diagonal(DVec3::new(al, 3f64.sqrt() * al, t));
+    let pos = vec![DVec3::new(0.1 * al, 0.1 * al, 0.0), DVec3::new(0.6 * al, (0.1 + 3f64.sqrt() / 2.0) * al, 0.0)];
+    let w = world(Dim::Two, h, pos, t);
+    let mut w1 = w.clone();
+    Pipeline::new().step(&mut w1).unwrap();
+    assert_eq!(w1.measures.contacts, 6);
+    let (n, kn, kt) = hertz(delta);
+    for i in 0..2 {
+        close(get(&w1.measures.stress, i, i), 3f64.sqrt() * n / (al * t), 1e-9, "hex stress");
+    }
+    let s = 2.0 / (3f64.sqrt() * t);
+    let (c11, c12, c66) = moduli(&w);
+    close(c11, s * (9.0 * kn + 3.0 * kt) / 8.0, 1e-3, "hex C11 leading order");
+    close(c66, s * 3.0 * (kn + kt) / 8.0, 1e-3, "hex C66 leading order");
+    let c = 0.5;
+    let sn = 0.75f64.sqrt();
+    let normals = [DVec3::X, DVec3::new(c, sn, 0.0), DVec3::new(-c, sn, 0.0)];
+    let (a11, a12, a66) = analytic(&normals, al, 3f64.sqrt() / 2.0 * al * al * t, n, kn, kt, Dim::Two);
+    close(c11, a11, 2e-4, "hex C11");
+    close(c12, a12, 2e-4, "hex C12");
+    close(c66, a66, 2e-4, "hex C66");
+}
