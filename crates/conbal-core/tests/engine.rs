@@ -1,0 +1,209 @@
+//! Engine physics: periodicity, stress control, energy balance.
+
+use conbal_core::law::{hertz_mindlin, NormalModel, SpringLaw, TangentialModel};
+use conbal_core::material::Material;
+use conbal_core::math::{get, mean_normal, Dim};
+use conbal_core::packing::{generate, PackingSpec};
+use conbal_core::program::*;
+use conbal_core::world::*;
+use glam::{DMat3, DVec3};
+
+struct Record {
+    p: Vec<(usize, f64)>,
+}
+impl Observer for Record {
+    fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        self.p.push((run.progress.stage, mean_normal(&run.world.measures.stress, run.world.dim())));
+        Ok(Flow::Continue)
+    }
+    fn stage_end(&mut self, _: &Run, _: usize) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(Flow::Continue)
+    }
+}
+
+fn dynamics() -> Dynamics {
+    Dynamics { rotation: true, local_damping: 0.7, density_scaling: 1.0, time_step: TimeStep::Stiffness(0.5), skin: 0.05e-3, retune_every: 100 }
+}
+
+fn end() -> EndRule {
+    EndRule { stress_tolerance: 0.002, unbalanced: 0.005, max_steps: Some(2_000_000) }
+}
+
+fn packed(dim: Dim, n: usize, law: LawSpec, p0: f64, extra: Vec<Stage>) -> Run {
+    let spec = PackingSpec { dim, count: n, radii: vec![0.5e-3, 0.75e-3], fractions: vec![0.5, 0.5], initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 }, seed: 5, thickness: None };
+    let (cell, parts) = generate(&spec).unwrap();
+    let m = Material::GLASS_BEADS;
+    let world = World::new(cell, parts, m, law, dynamics());
+    let rate = |i: f64| i * (p0 / m.density).sqrt() / 1.25e-3;
+    let mut stages = vec![
+        Stage { name: "compact".into(), kind: StageKind::Compact { pressure: p0, friction: 0.1, target_porosity: None }, end: EndRule { stress_tolerance: 0.01, unbalanced: 0.01, ..end() }, max_rate: rate(0.02), gain: 0.05 },
+        Stage { name: "iso".into(), kind: StageKind::Isotropic { stress: p0 }, end: end(), max_rate: rate(1e-3), gain: 0.05 },
+    ];
+    stages.extend(extra);
+    Run { world, stages, progress: Progress::default() }
+}
+
+fn hm() -> LawSpec {
+    LawSpec::Spring(hertz_mindlin(&Material::GLASS_BEADS, 0.32, 0.0))
+}
+
+fn shear(dim: Dim, p0: f64, strain: f64) -> Stage {
+    let mut d = DMat3::ZERO;
+    d.x_axis.x = 1.0;
+    d.y_axis.y = -1.0;
+    let rate = 1e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
+    Stage { name: "shear".into(), kind: StageKind::Shear { direction: normalize_direction(&d, dim).unwrap(), mean_stress: p0, strain, rate, simple: false }, end: end(), max_rate: 10.0 * rate, gain: 0.05 }
+}
+
+/// Control: isotropic compression reaches σ0 within 0.5 % in equilibrium (each normal component),
+/// and shear at constant p holds p within 1 % at every step (2D and 3D).
+#[test]
+fn isotropic_target_and_constant_p_shear() {
+    for (dim, n) in [(Dim::Two, 200), (Dim::Three, 250)] {
+        let p0 = 132e3;
+        let mut run = packed(dim, n, hm(), p0, vec![shear(dim, p0, 0.005)]);
+        let mut rec = Record { p: Vec::new() };
+        // Run the compaction and isotropic stages, then inspect the isotropic end state.
+        struct StopAfter(usize);
+        impl Observer for StopAfter {
+            fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+                Ok(Flow::Continue)
+            }
+            fn stage_end(&mut self, _: &Run, i: usize) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+                Ok(if i + 1 == self.0 { Flow::Stop } else { Flow::Continue })
+            }
+        }
+        let mut pipe = Pipeline::new();
+        run.run(&mut pipe, &mut StopAfter(2)).unwrap();
+        assert_eq!(run.progress.ended[1].1, EndReason::StressTarget);
+        for a in 0..dim.n() {
+            let s = get(&run.world.measures.stress, a, a);
+            assert!((s / p0 - 1.0).abs() <= 0.005, "{dim:?}: σ{a}{a} = {s} vs σ0 = {p0}");
+        }
+        assert!(run.world.measures.unbalanced <= 0.005);
+        run.run(&mut pipe, &mut rec).unwrap();
+        assert!(run.finished());
+        let worst = rec.p.iter().filter(|(st, _)| *st == 2).map(|(_, p)| (p / p0 - 1.0).abs()).fold(0.0, f64::max);
+        assert!(worst < 0.01, "{dim:?}: p deviates by {worst} during constant-p shear");
+    }
+}
+
+/// Periodicity: shifting every particle by a cell vector or relabelling them changes the stress only
+/// by round-off (relative 1e-9: overlaps are differences of coordinates ~1e3 times larger), and a
+/// contact across the boundary gives the same force as the same contact inside the cell.
+#[test]
+fn periodic_invariances() {
+    let mut run = packed(Dim::Three, 120, hm(), 100e3, vec![]);
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() }).unwrap();
+    let base = run.world.clone();
+    let stress_of = |w: &World| {
+        let mut w = w.clone();
+        w.nb.pending = true;
+        w.control = conbal_core::control::ControlSpec::fixed();
+        Pipeline::new().step(&mut w).unwrap();
+        w.measures.stress
+    };
+    let s0 = stress_of(&base);
+    let rel = |a: &DMat3, b: &DMat3| {
+        let d = *a - *b;
+        conbal_core::math::ddot(&d, &d).sqrt() / conbal_core::math::ddot(b, b).sqrt()
+    };
+    let mut shifted = base.clone();
+    let shift = base.cell.h.x_axis - 2.0 * base.cell.h.z_axis;
+    for x in shifted.particles.pos.iter_mut() {
+        *x += shift;
+    }
+    shifted.nb.pairs.clear();
+    shifted.hist = shifted.law.new_histories();
+    let mut fresh = base.clone();
+    fresh.nb.pairs.clear();
+    fresh.hist = fresh.law.new_histories();
+    // Histories are cleared in both, so only geometry and normal forces compare.
+    let sf = stress_of(&fresh);
+    assert!(rel(&stress_of(&shifted), &sf) < 1e-9);
+    // Relabel: reverse the particle order.
+    let mut rev = fresh.clone();
+    rev.particles.pos.reverse();
+    rev.particles.vel.reverse();
+    rev.particles.spin.reverse();
+    rev.particles.radius.reverse();
+    rev.mass.reverse();
+    rev.inertia.reverse();
+    assert!(rel(&stress_of(&rev), &sf) < 1e-9);
+    assert!(rel(&s0, &sf) < 0.2, "tangential forces are a minority of the stress");
+
+    // Two spheres: across the boundary vs inside.
+    let m = Material::GLASS_BEADS;
+    let two = |x1: DVec3, x2: DVec3| {
+        let cell = conbal_core::cell::Cell::orthogonal(Dim::Three, DVec3::splat(10e-3), 0.0);
+        let mut w = World::new(cell, Particles::at_rest(vec![x1, x2], vec![1e-3, 1e-3]), m, hm(), dynamics());
+        w.particles.vel[1] = DVec3::new(0.0, 1e-3, 0.0);
+        let mut p = Pipeline::new();
+        // A free pair separates within about ten steps: compare after three.
+        for _ in 0..3 {
+            p.step(&mut w).unwrap();
+        }
+        w.measures.stress
+    };
+    let d = DVec3::new(1.999e-3, 0.0, 0.0);
+    let inside = two(DVec3::new(5e-3, 5e-3, 5e-3), DVec3::new(5e-3, 5e-3, 5e-3) + d);
+    let across = two(DVec3::new(9.5e-3, 5e-3, 5e-3), DVec3::new(9.5e-3, 5e-3, 5e-3) + d - DVec3::new(10e-3, 0.0, 0.0));
+    assert!(rel(&across, &inside) < 1e-9, "{across:?} vs {inside:?}");
+    assert!(get(&inside, 0, 1).abs() > 0.0, "the pair carries a tangential force");
+}
+
+/// Energy: without friction and damping, kinetic + elastic energy is conserved (central difference
+/// is symplectic: the error is bounded and O(dt²); 0.5 % at the default safety factor 0.5).
+#[test]
+fn energy_conserved_without_dissipation() {
+    let mut run = packed(Dim::Three, 120, hm(), 100e3, vec![]);
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() }).unwrap();
+    let mut w = run.world.clone();
+    w.law.set_friction(0.0);
+    w.dynamics.local_damping = 0.0;
+    w.control = conbal_core::control::ControlSpec::fixed();
+    // Kick the particles: kinetic energy comparable to the stored energy.
+    let e0 = w.elastic_energy();
+    let mut s = 1u64;
+    for (i, v) in w.particles.vel.iter_mut().enumerate() {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let u = |k: u64| ((s >> k) & 0xffff) as f64 / 65535.0 - 0.5;
+        *v = DVec3::new(u(0), u(16), u(32));
+        let _ = i;
+    }
+    let ke: f64 = w.particles.vel.iter().zip(&w.mass).map(|(v, m)| 0.5 * m * v.length_squared()).sum();
+    let scale = (e0 / ke).sqrt();
+    for v in w.particles.vel.iter_mut() {
+        *v *= scale;
+    }
+    let mut p = Pipeline::new();
+    let mut totals = Vec::new();
+    for _ in 0..5000 {
+        let el = w.elastic_energy();
+        p.step(&mut w).unwrap();
+        totals.push(el + w.energy.kinetic);
+    }
+    let first = totals[0];
+    let worst = totals.iter().map(|t| (t / first - 1.0).abs()).fold(0.0, f64::max);
+    assert!(worst < 5e-3, "energy drift {worst}");
+}
+
+/// Energy: with friction and damping, boundary work = stored elastic + kinetic + dissipated within
+/// 1 % (linear law, whose stored energy is exact), over compaction, isotropic hold and shear.
+#[test]
+fn energy_balance_with_friction() {
+    let law = LawSpec::Spring(SpringLaw {
+        normal: NormalModel::Linear { stiffness: 2e6 },
+        tangential: TangentialModel::Linear { stiffness: 1.5e6 },
+        friction: 0.32,
+        viscous_damping: 0.0,
+    });
+    let p0 = 100e3;
+    let mut run = packed(Dim::Two, 150, law, p0, vec![shear(Dim::Two, p0, 0.01)]);
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() }).unwrap();
+    let w = &run.world;
+    let e = &w.energy;
+    let out = w.elastic_energy() + e.kinetic + e.friction + e.local_damping + e.viscous;
+    assert!(e.friction > 0.05 * e.boundary_work, "friction must matter in this test");
+    assert!((out / e.boundary_work - 1.0).abs() < 0.01, "work {} vs stored + dissipated {}", e.boundary_work, out);
+}
