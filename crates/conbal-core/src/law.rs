@@ -118,7 +118,7 @@ pub fn rotate_tangent(v: DVec3, n: DVec3, twist: f64) -> DVec3 {
 
 /// Normal-force model.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "model", rename_all = "kebab-case")]
+#[serde(rename_all = "kebab-case")]
 pub enum NormalModel {
     /// F = k δ with a constant stiffness (TRUBAL's original law).
     Linear {
@@ -142,7 +142,7 @@ pub enum NormalModel {
 
 /// Tangential-force model.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "model", rename_all = "kebab-case")]
+#[serde(rename_all = "kebab-case")]
 pub enum TangentialModel {
     /// Constant stiffness k_t (N/m).
     Linear {

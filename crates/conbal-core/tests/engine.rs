@@ -13,34 +13,84 @@ struct Record {
 }
 impl Observer for Record {
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        self.p.push((run.progress.stage, mean_normal(&run.world.measures.stress, run.world.dim())));
+        self.p.push((
+            run.progress.stage,
+            mean_normal(&run.world.measures.stress, run.world.dim()),
+        ));
         Ok(Flow::Continue)
     }
-    fn stage_end(&mut self, _: &Run, _: usize) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+    fn stage_end(
+        &mut self,
+        _: &Run,
+        _: usize,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         Ok(Flow::Continue)
     }
 }
 
 fn dynamics() -> Dynamics {
-    Dynamics { rotation: true, local_damping: 0.7, density_scaling: 1.0, time_step: TimeStep::Stiffness(0.5), skin: 0.05e-3, retune_every: 100 }
+    Dynamics {
+        rotation: true,
+        local_damping: 0.7,
+        density_scaling: 1.0,
+        time_step: TimeStep::Stiffness(0.5),
+        skin: 0.05e-3,
+        retune_every: 100,
+    }
 }
 
 fn end() -> EndRule {
-    EndRule { stress_tolerance: 0.002, unbalanced: 0.005, max_steps: Some(2_000_000) }
+    EndRule {
+        stress_tolerance: 0.002,
+        unbalanced: 0.005,
+        max_steps: Some(2_000_000),
+    }
 }
 
 fn packed(dim: Dim, n: usize, law: LawSpec, p0: f64, extra: Vec<Stage>) -> Run {
-    let spec = PackingSpec { dim, count: n, radii: vec![0.5e-3, 0.75e-3], fractions: vec![0.5, 0.5], initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 }, seed: 5, thickness: None };
+    let spec = PackingSpec {
+        dim,
+        count: n,
+        radii: vec![0.5e-3, 0.75e-3],
+        fractions: vec![0.5, 0.5],
+        initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 },
+        seed: 5,
+        thickness: None,
+    };
     let (cell, parts) = generate(&spec).unwrap();
     let m = Material::GLASS_BEADS;
     let world = World::new(cell, parts, m, law, dynamics());
     let rate = |i: f64| i * (p0 / m.density).sqrt() / 1.25e-3;
     let mut stages = vec![
-        Stage { name: "compact".into(), kind: StageKind::Compact { pressure: p0, friction: 0.1, target_porosity: None }, end: EndRule { stress_tolerance: 0.01, unbalanced: 0.01, ..end() }, max_rate: rate(0.02), gain: 0.05 },
-        Stage { name: "iso".into(), kind: StageKind::Isotropic { stress: p0 }, end: end(), max_rate: rate(1e-3), gain: 0.05 },
+        Stage {
+            name: "compact".into(),
+            kind: StageKind::Compact {
+                pressure: p0,
+                friction: 0.1,
+                target_porosity: None,
+            },
+            end: EndRule {
+                stress_tolerance: 0.01,
+                unbalanced: 0.01,
+                ..end()
+            },
+            max_rate: rate(0.02),
+            gain: 0.05,
+        },
+        Stage {
+            name: "iso".into(),
+            kind: StageKind::Isotropic { stress: p0 },
+            end: end(),
+            max_rate: rate(1e-3),
+            gain: 0.05,
+        },
     ];
     stages.extend(extra);
-    Run { world, stages, progress: Progress::default() }
+    Run {
+        world,
+        stages,
+        progress: Progress::default(),
+    }
 }
 
 fn hm() -> LawSpec {
@@ -52,7 +102,19 @@ fn shear(dim: Dim, p0: f64, strain: f64) -> Stage {
     d.x_axis.x = 1.0;
     d.y_axis.y = -1.0;
     let rate = 1e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
-    Stage { name: "shear".into(), kind: StageKind::Shear { direction: normalize_direction(&d, dim).unwrap(), mean_stress: p0, strain, rate, simple: false }, end: end(), max_rate: 10.0 * rate, gain: 0.05 }
+    Stage {
+        name: "shear".into(),
+        kind: StageKind::Shear {
+            direction: normalize_direction(&d, dim).unwrap(),
+            mean_stress: p0,
+            strain,
+            rate,
+            simple: false,
+        },
+        end: end(),
+        max_rate: 10.0 * rate,
+        gain: 0.05,
+    }
 }
 
 /// Control: isotropic compression reaches σ0 within 0.5 % in equilibrium (each normal component),
@@ -69,8 +131,16 @@ fn isotropic_target_and_constant_p_shear() {
             fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
                 Ok(Flow::Continue)
             }
-            fn stage_end(&mut self, _: &Run, i: usize) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-                Ok(if i + 1 == self.0 { Flow::Stop } else { Flow::Continue })
+            fn stage_end(
+                &mut self,
+                _: &Run,
+                i: usize,
+            ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+                Ok(if i + 1 == self.0 {
+                    Flow::Stop
+                } else {
+                    Flow::Continue
+                })
             }
         }
         let mut pipe = Pipeline::new();
@@ -78,13 +148,24 @@ fn isotropic_target_and_constant_p_shear() {
         assert_eq!(run.progress.ended[1].1, EndReason::StressTarget);
         for a in 0..dim.n() {
             let s = get(&run.world.measures.stress, a, a);
-            assert!((s / p0 - 1.0).abs() <= 0.005, "{dim:?}: σ{a}{a} = {s} vs σ0 = {p0}");
+            assert!(
+                (s / p0 - 1.0).abs() <= 0.005,
+                "{dim:?}: σ{a}{a} = {s} vs σ0 = {p0}"
+            );
         }
         assert!(run.world.measures.unbalanced <= 0.005);
         run.run(&mut pipe, &mut rec).unwrap();
         assert!(run.finished());
-        let worst = rec.p.iter().filter(|(st, _)| *st == 2).map(|(_, p)| (p / p0 - 1.0).abs()).fold(0.0, f64::max);
-        assert!(worst < 0.01, "{dim:?}: p deviates by {worst} during constant-p shear");
+        let worst = rec
+            .p
+            .iter()
+            .filter(|(st, _)| *st == 2)
+            .map(|(_, p)| (p / p0 - 1.0).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 0.01,
+            "{dim:?}: p deviates by {worst} during constant-p shear"
+        );
     }
 }
 
@@ -94,7 +175,8 @@ fn isotropic_target_and_constant_p_shear() {
 #[test]
 fn periodic_invariances() {
     let mut run = packed(Dim::Three, 120, hm(), 100e3, vec![]);
-    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() }).unwrap();
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+        .unwrap();
     let base = run.world.clone();
     let stress_of = |w: &World| {
         let mut w = w.clone();
@@ -130,13 +212,22 @@ fn periodic_invariances() {
     rev.mass.reverse();
     rev.inertia.reverse();
     assert!(rel(&stress_of(&rev), &sf) < 1e-9);
-    assert!(rel(&s0, &sf) < 0.2, "tangential forces are a minority of the stress");
+    assert!(
+        rel(&s0, &sf) < 0.2,
+        "tangential forces are a minority of the stress"
+    );
 
     // Two spheres: across the boundary vs inside.
     let m = Material::GLASS_BEADS;
     let two = |x1: DVec3, x2: DVec3| {
         let cell = conbal_core::cell::Cell::orthogonal(Dim::Three, DVec3::splat(10e-3), 0.0);
-        let mut w = World::new(cell, Particles::at_rest(vec![x1, x2], vec![1e-3, 1e-3]), m, hm(), dynamics());
+        let mut w = World::new(
+            cell,
+            Particles::at_rest(vec![x1, x2], vec![1e-3, 1e-3]),
+            m,
+            hm(),
+            dynamics(),
+        );
         w.particles.vel[1] = DVec3::new(0.0, 1e-3, 0.0);
         let mut p = Pipeline::new();
         // A free pair separates within about ten steps: compare after three.
@@ -146,10 +237,19 @@ fn periodic_invariances() {
         w.measures.stress
     };
     let d = DVec3::new(1.999e-3, 0.0, 0.0);
-    let inside = two(DVec3::new(5e-3, 5e-3, 5e-3), DVec3::new(5e-3, 5e-3, 5e-3) + d);
-    let across = two(DVec3::new(9.5e-3, 5e-3, 5e-3), DVec3::new(9.5e-3, 5e-3, 5e-3) + d - DVec3::new(10e-3, 0.0, 0.0));
+    let inside = two(
+        DVec3::new(5e-3, 5e-3, 5e-3),
+        DVec3::new(5e-3, 5e-3, 5e-3) + d,
+    );
+    let across = two(
+        DVec3::new(9.5e-3, 5e-3, 5e-3),
+        DVec3::new(9.5e-3, 5e-3, 5e-3) + d - DVec3::new(10e-3, 0.0, 0.0),
+    );
     assert!(rel(&across, &inside) < 1e-9, "{across:?} vs {inside:?}");
-    assert!(get(&inside, 0, 1).abs() > 0.0, "the pair carries a tangential force");
+    assert!(
+        get(&inside, 0, 1).abs() > 0.0,
+        "the pair carries a tangential force"
+    );
 }
 
 /// Energy: without friction and damping, kinetic + elastic energy is conserved (central difference
@@ -157,7 +257,8 @@ fn periodic_invariances() {
 #[test]
 fn energy_conserved_without_dissipation() {
     let mut run = packed(Dim::Three, 120, hm(), 100e3, vec![]);
-    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() }).unwrap();
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+        .unwrap();
     let mut w = run.world.clone();
     w.law.set_friction(0.0);
     w.dynamics.local_damping = 0.0;
@@ -166,12 +267,20 @@ fn energy_conserved_without_dissipation() {
     let e0 = w.elastic_energy();
     let mut s = 1u64;
     for (i, v) in w.particles.vel.iter_mut().enumerate() {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         let u = |k: u64| ((s >> k) & 0xffff) as f64 / 65535.0 - 0.5;
         *v = DVec3::new(u(0), u(16), u(32));
         let _ = i;
     }
-    let ke: f64 = w.particles.vel.iter().zip(&w.mass).map(|(v, m)| 0.5 * m * v.length_squared()).sum();
+    let ke: f64 = w
+        .particles
+        .vel
+        .iter()
+        .zip(&w.mass)
+        .map(|(v, m)| 0.5 * m * v.length_squared())
+        .sum();
     let scale = (e0 / ke).sqrt();
     for v in w.particles.vel.iter_mut() {
         *v *= scale;
@@ -184,7 +293,10 @@ fn energy_conserved_without_dissipation() {
         totals.push(el + w.energy.kinetic);
     }
     let first = totals[0];
-    let worst = totals.iter().map(|t| (t / first - 1.0).abs()).fold(0.0, f64::max);
+    let worst = totals
+        .iter()
+        .map(|t| (t / first - 1.0).abs())
+        .fold(0.0, f64::max);
     assert!(worst < 5e-3, "energy drift {worst}");
 }
 
@@ -200,10 +312,19 @@ fn energy_balance_with_friction() {
     });
     let p0 = 100e3;
     let mut run = packed(Dim::Two, 150, law, p0, vec![shear(Dim::Two, p0, 0.01)]);
-    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() }).unwrap();
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+        .unwrap();
     let w = &run.world;
     let e = &w.energy;
     let out = w.elastic_energy() + e.kinetic + e.friction + e.local_damping + e.viscous;
-    assert!(e.friction > 0.05 * e.boundary_work, "friction must matter in this test");
-    assert!((out / e.boundary_work - 1.0).abs() < 0.01, "work {} vs stored + dissipated {}", e.boundary_work, out);
+    assert!(
+        e.friction > 0.05 * e.boundary_work,
+        "friction must matter in this test"
+    );
+    assert!(
+        (out / e.boundary_work - 1.0).abs() < 0.01,
+        "work {} vs stored + dissipated {}",
+        e.boundary_work,
+        out
+    );
 }

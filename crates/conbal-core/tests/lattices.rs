@@ -46,7 +46,13 @@ fn world(dim: Dim, h: DMat3, pos: Vec<DVec3>, thickness: f64) -> World {
         skin: 0.1 * R,
         retune_every: 100,
     };
-    World::new(cell, Particles::at_rest(pos, vec![R; n]), m, LawSpec::Spring(hertz_mindlin(&m, 0.32, 0.0)), dynamics)
+    World::new(
+        cell,
+        Particles::at_rest(pos, vec![R; n]),
+        m,
+        LawSpec::Spring(hertz_mindlin(&m, 0.32, 0.0)),
+        dynamics,
+    )
 }
 
 /// Stress after straining the cell by `eps` (compression positive tensor, Voigt) in `steps` steps.
@@ -73,12 +79,27 @@ fn hertz(delta: f64) -> (f64, f64, f64) {
     let m = Material::GLASS_BEADS;
     let rs = R / 2.0;
     let a = (rs * delta).sqrt();
-    (4.0 / 3.0 * m.e_star() * a * delta, 2.0 * m.e_star() * a, 8.0 * m.g_star() * a)
+    (
+        4.0 / 3.0 * m.e_star() * a * delta,
+        2.0 * m.e_star() * a,
+        8.0 * m.g_star() * a,
+    )
 }
 
 /// Affine incremental moduli (C11, C12, C44 per engineering shear) from the lattice sums above.
-fn analytic(normals: &[DVec3], a: f64, v: f64, n: f64, kn: f64, kt: f64, dim: Dim) -> (f64, f64, f64) {
-    let sigma0: DMat3 = normals.iter().map(|m| conbal_core::math::outer(*m, *m) * (n * a / v)).fold(DMat3::ZERO, |x, y| x + y);
+fn analytic(
+    normals: &[DVec3],
+    a: f64,
+    v: f64,
+    n: f64,
+    kn: f64,
+    kt: f64,
+    dim: Dim,
+) -> (f64, f64, f64) {
+    let sigma0: DMat3 = normals
+        .iter()
+        .map(|m| conbal_core::math::outer(*m, *m) * (n * a / v))
+        .fold(DMat3::ZERO, |x, y| x + y);
     let d_sigma = |eps: DMat3| -> DMat3 {
         let tr = match dim {
             Dim::Three => eps.x_axis.x + eps.y_axis.y + eps.z_axis.z,
@@ -122,19 +143,37 @@ fn close(x: f64, y: f64, tol: f64, what: &str) {
 fn simple_cubic_one_particle_touching_its_images() {
     let delta = 2e-7; // δ/R = 2e-4
     let a = 2.0 * R - delta;
-    let w = world(Dim::Three, DMat3::from_diagonal(DVec3::splat(a)), vec![DVec3::splat(0.3 * a)], 0.0);
+    let w = world(
+        Dim::Three,
+        DMat3::from_diagonal(DVec3::splat(a)),
+        vec![DVec3::splat(0.3 * a)],
+        0.0,
+    );
     let mut w1 = w.clone();
     Pipeline::new().step(&mut w1).unwrap();
     assert_eq!(w1.measures.contacts, 3);
     let (n, kn, kt) = hertz(delta);
     for i in 0..3 {
-        close(get(&w1.measures.stress, i, i), n / (a * a), 1e-9, "SC stress");
+        close(
+            get(&w1.measures.stress, i, i),
+            n / (a * a),
+            1e-9,
+            "SC stress",
+        );
     }
     let (c11, c12, c44) = moduli(&w);
     // Leading order (no geometric terms): k_n/a, 0, k_t/(2a).
     close(c11, kn / a, 1e-3, "SC C11 leading order");
     close(c44, kt / (2.0 * a), 1e-3, "SC C44 leading order");
-    let (a11, a12, a44) = analytic(&[DVec3::X, DVec3::Y, DVec3::Z], a, a * a * a, n, kn, kt, Dim::Three);
+    let (a11, a12, a44) = analytic(
+        &[DVec3::X, DVec3::Y, DVec3::Z],
+        a,
+        a * a * a,
+        n,
+        kn,
+        kt,
+        Dim::Three,
+    );
     close(c11, a11, 2e-4, "SC C11");
     assert!((c12 - a12).abs() < 2e-4 * c11, "SC C12 {c12} vs {a12}");
     close(c44, a44, 2e-4, "SC C44");
@@ -145,17 +184,32 @@ fn face_centred_cubic() {
     let delta = 2e-7;
     let al = 2.0 * R - delta;
     let big = al * 2f64.sqrt();
-    let pos = [(0.0, 0.0, 0.0), (0.0, 0.5, 0.5), (0.5, 0.0, 0.5), (0.5, 0.5, 0.0)]
-        .iter()
-        .map(|&(x, y, z)| DVec3::new(x + 0.1, y + 0.1, z + 0.1) * big)
-        .collect();
-    let w = world(Dim::Three, DMat3::from_diagonal(DVec3::splat(big)), pos, 0.0);
+    let pos = [
+        (0.0, 0.0, 0.0),
+        (0.0, 0.5, 0.5),
+        (0.5, 0.0, 0.5),
+        (0.5, 0.5, 0.0),
+    ]
+    .iter()
+    .map(|&(x, y, z)| DVec3::new(x + 0.1, y + 0.1, z + 0.1) * big)
+    .collect();
+    let w = world(
+        Dim::Three,
+        DMat3::from_diagonal(DVec3::splat(big)),
+        pos,
+        0.0,
+    );
     let mut w1 = w.clone();
     Pipeline::new().step(&mut w1).unwrap();
     assert_eq!(w1.measures.contacts, 24);
     let (n, kn, kt) = hertz(delta);
     for i in 0..3 {
-        close(get(&w1.measures.stress, i, i), 2.0 * 2f64.sqrt() * n / (al * al), 1e-9, "FCC stress");
+        close(
+            get(&w1.measures.stress, i, i),
+            2.0 * 2f64.sqrt() * n / (al * al),
+            1e-9,
+            "FCC stress",
+        );
     }
     let s = 2f64.sqrt() / al;
     let (c11, c12, c44) = moduli(&w);
@@ -170,7 +224,15 @@ fn face_centred_cubic() {
         DVec3::new(0.0, r, r),
         DVec3::new(0.0, r, -r),
     ];
-    let (a11, a12, a44) = analytic(&normals, al, al * al * al / 2f64.sqrt(), n, kn, kt, Dim::Three);
+    let (a11, a12, a44) = analytic(
+        &normals,
+        al,
+        al * al * al / 2f64.sqrt(),
+        n,
+        kn,
+        kt,
+        Dim::Three,
+    );
     close(c11, a11, 2e-4, "FCC C11");
     close(c12, a12, 2e-4, "FCC C12");
     close(c44, a44, 2e-4, "FCC C44");
@@ -182,23 +244,49 @@ fn hexagonal_monolayer() {
     let al = 2.0 * R - delta;
     let t = 2.0 * R;
     let h = DMat3::from_diagonal(DVec3::new(al, 3f64.sqrt() * al, t));
-    let pos = vec![DVec3::new(0.1 * al, 0.1 * al, 0.0), DVec3::new(0.6 * al, (0.1 + 3f64.sqrt() / 2.0) * al, 0.0)];
+    let pos = vec![
+        DVec3::new(0.1 * al, 0.1 * al, 0.0),
+        DVec3::new(0.6 * al, (0.1 + 3f64.sqrt() / 2.0) * al, 0.0),
+    ];
     let w = world(Dim::Two, h, pos, t);
     let mut w1 = w.clone();
     Pipeline::new().step(&mut w1).unwrap();
     assert_eq!(w1.measures.contacts, 6);
     let (n, kn, kt) = hertz(delta);
     for i in 0..2 {
-        close(get(&w1.measures.stress, i, i), 3f64.sqrt() * n / (al * t), 1e-9, "hex stress");
+        close(
+            get(&w1.measures.stress, i, i),
+            3f64.sqrt() * n / (al * t),
+            1e-9,
+            "hex stress",
+        );
     }
     let s = 2.0 / (3f64.sqrt() * t);
     let (c11, c12, c66) = moduli(&w);
-    close(c11, s * (9.0 * kn + 3.0 * kt) / 8.0, 1e-3, "hex C11 leading order");
-    close(c66, s * 3.0 * (kn + kt) / 8.0, 1e-3, "hex C66 leading order");
+    close(
+        c11,
+        s * (9.0 * kn + 3.0 * kt) / 8.0,
+        1e-3,
+        "hex C11 leading order",
+    );
+    close(
+        c66,
+        s * 3.0 * (kn + kt) / 8.0,
+        1e-3,
+        "hex C66 leading order",
+    );
     let c = 0.5;
     let sn = 0.75f64.sqrt();
     let normals = [DVec3::X, DVec3::new(c, sn, 0.0), DVec3::new(-c, sn, 0.0)];
-    let (a11, a12, a66) = analytic(&normals, al, 3f64.sqrt() / 2.0 * al * al * t, n, kn, kt, Dim::Two);
+    let (a11, a12, a66) = analytic(
+        &normals,
+        al,
+        3f64.sqrt() / 2.0 * al * al * t,
+        n,
+        kn,
+        kt,
+        Dim::Two,
+    );
     close(c11, a11, 2e-4, "hex C11");
     close(c12, a12, 2e-4, "hex C12");
     close(c66, a66, 2e-4, "hex C66");

@@ -1,0 +1,154 @@
+//! The `conbal` command: bad input, determinism across thread counts, checkpoint + resume.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn conbal() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_conbal"))
+}
+
+fn here(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join(p)
+}
+
+/// Every file in tests/bad is rejected by `conbal check` and `conbal run` with exit code 2 and the
+/// message on its first line (`# expect: ...`), without a panic.
+#[test]
+fn bad_scenarios_are_rejected_with_their_message() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(here("bad")).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let expect = text
+            .lines()
+            .next()
+            .unwrap()
+            .strip_prefix("# expect: ")
+            .expect("first line gives the message")
+            .trim();
+        for args in [vec!["check"], vec!["run", "--quiet", "--out"]] {
+            let tmp = tempfile::tempdir().unwrap();
+            let mut cmd = conbal();
+            cmd.args(&args);
+            if args[0] == "run" {
+                cmd.arg(tmp.path().join("o"));
+            }
+            let out = cmd.arg(&path).output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{}: {err}", path.display());
+            assert!(
+                err.contains(expect),
+                "{}: expected {expect:?} in {err:?}",
+                path.display()
+            );
+            assert!(!err.contains("panicked"), "{}: {err}", path.display());
+            assert!(
+                !tmp.path().join("o").join("history.csv").exists(),
+                "nothing runs on bad input"
+            );
+        }
+        n += 1;
+    }
+    assert!(n >= 15);
+    let out = conbal()
+        .args(["check", "no/such/file.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = conbal()
+        .args(["resume", "no/such/file.ckpt"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
+
+fn run(dir: &Path, threads: &str, extra: &[&str]) {
+    let out = conbal()
+        .args(["run", "--quiet", "--threads", threads, "--out"])
+        .arg(dir)
+        .args(extra)
+        .arg(here("tiny.toml"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// 1 and 2 threads give bit-identical history.csv; checkpoint + resume equals the uninterrupted run.
+#[test]
+fn determinism_and_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+    );
+    run(&a, "1", &[]);
+    run(&b, "2", &[]);
+    let ha = std::fs::read_to_string(a.join("history.csv")).unwrap();
+    let hb = std::fs::read_to_string(b.join("history.csv")).unwrap();
+    assert!(ha.lines().count() > 20);
+    assert_eq!(ha, hb, "history differs between 1 and 2 threads");
+    for f in [
+        "summary.json",
+        "stage-2-1-isotropic.ckpt",
+        "stage-3-2-shear.ckpt",
+    ] {
+        assert!(a.join(f).exists(), "{f} missing");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
+    for k in [
+        "particles",
+        "contacts",
+        "porosity",
+        "p",
+        "cn",
+        "steps",
+        "time_step",
+        "wall_seconds",
+    ] {
+        assert!(summary.get(k).is_some(), "summary lacks {k}");
+    }
+
+    // Interrupted at step 3000 (mid-compaction), resumed from its checkpoint into another folder.
+    run(&c, "2", &["--stop-at", "3000"]);
+    let ck = c.join("step-3000.ckpt");
+    assert!(ck.exists());
+    let d = tmp.path().join("d");
+    let out = conbal()
+        .args(["resume", "--quiet", "--threads", "1", "--out"])
+        .arg(&d)
+        .arg(&ck)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let later: Vec<&str> = ha
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(1).unwrap().parse::<u64>().unwrap() > 3000)
+        .collect();
+    let hd = std::fs::read_to_string(d.join("history.csv")).unwrap();
+    let resumed: Vec<&str> = hd.lines().skip(1).collect();
+    assert_eq!(
+        resumed, later,
+        "resumed rows differ from the uninterrupted run"
+    );
+
+    // Resume in place: the folder's history is kept up to the checkpoint and continued.
+    let out = conbal()
+        .args(["resume", "--quiet"])
+        .arg(&ck)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let hc = std::fs::read_to_string(c.join("history.csv")).unwrap();
+    assert_eq!(hc, ha);
+}
