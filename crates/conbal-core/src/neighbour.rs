@@ -168,8 +168,7 @@ fn search(w: &World, s: &mut Scratch, h_inv: &glam::DMat3) -> Vec<Pair> {
         fill[b as usize] += 1;
     }
     let zr: i32 = if dim == Dim::Three { 1 } else { 0 };
-    for i in 0..n {
-        let b = coords[i];
+    for (i, &b) in coords.iter().enumerate() {
         for dz in -zr..=zr {
             for dy in -1i32..=1 {
                 for dx in -1i32..=1 {

@@ -333,7 +333,7 @@ impl Run {
                 let leg = self.progress.leg;
                 if leg >= 2 * *cycles as usize {
                     0.0
-                } else if leg % 2 == 0 {
+                } else if leg.is_multiple_of(2) {
                     *amplitude
                 } else {
                     -*amplitude

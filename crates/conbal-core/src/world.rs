@@ -581,7 +581,7 @@ impl Pipeline {
         if w.nb.pending {
             neighbour::rebuild(w, &mut self.search);
         }
-        if just_rebuilt || w.step % w.dynamics.retune_every.max(1) == 0 {
+        if just_rebuilt || w.step.is_multiple_of(w.dynamics.retune_every.max(1)) {
             w.retune();
         }
         let key = (w.nb.rebuilds, w.nb.pairs.len());

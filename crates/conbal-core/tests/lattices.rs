@@ -62,8 +62,8 @@ fn strained_stress(w0: &World, eps: [f64; 6], steps: u64) -> DMat3 {
     p.step(&mut w).unwrap(); // rebuild and first force evaluation at the base state
     let dt = w.dt;
     let mut c = ControlSpec::fixed();
-    for i in 0..6 {
-        c.components[i] = Component::Rate(eps[i] / (steps as f64 * dt));
+    for (comp, e) in c.components.iter_mut().zip(eps) {
+        *comp = Component::Rate(e / (steps as f64 * dt));
     }
     w.dynamics.time_step = TimeStep::Fixed(dt);
     w.control = c;

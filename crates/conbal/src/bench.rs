@@ -6,7 +6,7 @@
 //! the shear steps are timed; the compacted state is cached in the system temp folder.
 
 use anyhow::{Context, Result};
-use conbal_core::program::{Flow, Observer, Run, StageKind};
+use conbal_core::program::{Flow, Observer, Run};
 use conbal_core::world::{Pipeline, TimeStep};
 
 /// Options of `conbal bench`.
@@ -137,12 +137,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
-    // Enter the shear stage: set up its control by running zero steps of it.
+    // Enter the shear stage: set up its control by running one step of it.
     run.progress.started = false;
-    let _ = matches!(
-        run.stages.get(run.progress.stage).map(|s| &s.kind),
-        Some(StageKind::Triaxial { .. })
-    );
     let mut probe = run.clone();
     let mut pipe = Pipeline::new();
     struct One;
@@ -193,8 +189,7 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
 pub fn run(args: BenchArgs) -> Result<()> {
     let cache = std::env::temp_dir().join(format!("conbal-bench3d-{}-v1.bin", args.particles));
     let mut run3 = prepare(&scenario_3d(args.particles), &cache)?;
-    if let TimeStep::Rayleigh(_) = run3.world.dynamics.time_step {
-    } else {
+    if !matches!(run3.world.dynamics.time_step, TimeStep::Rayleigh(_)) {
         anyhow::bail!("bench: unexpected time-step rule");
     }
     report("3D triaxial, hertz-mindlin", &mut run3, &args)?;

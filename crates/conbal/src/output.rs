@@ -330,13 +330,13 @@ impl Writer {
 impl Observer for Writer {
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         let step = run.world.step;
-        if step % self.cfg.every == 0 {
+        if step.is_multiple_of(self.cfg.every) {
             self.row(run)?;
         }
-        if self.cfg.checkpoint_every > 0 && step % self.cfg.checkpoint_every == 0 {
+        if self.cfg.checkpoint_every > 0 && step.is_multiple_of(self.cfg.checkpoint_every) {
             self.checkpoint(run, &format!("step-{step}.ckpt"))?;
         }
-        if step % 100 == 0 {
+        if step.is_multiple_of(100) {
             self.update_bar(run);
         }
         if self.stop_at.is_some_and(|s| step >= s) {
