@@ -566,6 +566,7 @@ pub struct Pipeline {
     csr_start: Vec<u32>,
     csr: Vec<u32>,
     csr_for: Option<(u64, usize)>,
+    r_max: f64,
     search: neighbour::Scratch,
 }
 
@@ -588,6 +589,7 @@ impl Pipeline {
         if self.csr_for != Some(key) {
             self.build_csr(w);
             self.csr_for = Some(key);
+            self.r_max = w.r_max();
         }
         self.out.resize(w.nb.pairs.len(), PairOut::default());
 
@@ -651,7 +653,7 @@ impl Pipeline {
         let f = w.cell.h * w.nb.h_ref.inverse() - DMat3::IDENTITY;
         let e = (crate::math::ddot(&f, &f)).sqrt();
         let skin = w.dynamics.skin;
-        if 2.0 * body.max_disp2.sqrt() + e * (2.0 * w.r_max() + skin) > 0.9 * skin {
+        if 2.0 * body.max_disp2.sqrt() + e * (2.0 * self.r_max + skin) > 0.9 * skin {
             w.nb.pending = true;
         }
         Ok(())
