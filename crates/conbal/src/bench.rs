@@ -29,10 +29,17 @@ pub struct BenchArgs {
     no_2d: bool,
 }
 
-struct Silent;
-impl Observer for Silent {
+/// Stops a run at the first stage end, or after the first step when `after_step` is set.
+struct StopEarly {
+    after_step: bool,
+}
+impl Observer for StopEarly {
     fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        Ok(Flow::Continue)
+        Ok(if self.after_step {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        })
     }
     fn stage_end(
         &mut self,
@@ -84,7 +91,7 @@ fn prepare(text: &str, cache: &std::path::Path) -> Result<Run> {
         run.world.particles.len(),
         cache.display()
     );
-    run.run(&mut Pipeline::new(), &mut Silent)
+    run.run(&mut Pipeline::new(), &mut StopEarly { after_step: false })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     std::fs::write(cache, postcard::to_stdvec(&run)?).ok();
     Ok(run)
@@ -141,21 +148,8 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
     run.progress.started = false;
     let mut probe = run.clone();
     let mut pipe = Pipeline::new();
-    struct One;
-    impl Observer for One {
-        fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-            Ok(Flow::Stop)
-        }
-        fn stage_end(
-            &mut self,
-            _: &Run,
-            _: usize,
-        ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-            Ok(Flow::Stop)
-        }
-    }
     probe
-        .run(&mut pipe, &mut One)
+        .run(&mut pipe, &mut StopEarly { after_step: true })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let w = &probe.world;
     println!(
