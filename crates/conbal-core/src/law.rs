@@ -13,8 +13,9 @@ use glam::DVec3;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-/// Per-pair constants a kernel needs, computed from the two particles.
-#[derive(Clone, Copy, Debug)]
+/// Per-pair constants a kernel needs, computed from the two particles (once per neighbour-list
+/// rebuild, so the force loop does no divisions for them).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PairConst {
     /// Effective radius R* (m).
     pub r_star: f64,
@@ -85,6 +86,13 @@ pub trait Law: Sync + Send {
     fn rotate(&self, h: &mut Self::History, n: DVec3, twist: f64);
     /// Force for this step; updates the history.
     fn force(&self, c: &PairConst, k: &Kinematics, h: &mut Self::History) -> LawOut;
+    /// Elastic normal force (N) at overlap `overlap` (m), without viscous damping.
+    fn normal_force(&self, c: &PairConst, overlap: f64, h: &Self::History) -> f64;
+    /// Friction coefficient μ of the contact.
+    fn friction(&self) -> f64;
+    /// Re-expresses the history for the same contact seen from the other particle (i and j
+    /// swapped, normal reversed): every stored tangential vector changes sign.
+    fn mirror(&self, h: &mut Self::History);
     /// Current tangent stiffnesses at overlap `overlap`.
     fn stiffness(&self, c: &PairConst, overlap: f64, h: &Self::History) -> Stiffness;
     /// Elastic energy stored in the contact (J).
@@ -107,13 +115,24 @@ pub fn rotate_tangent(v: DVec3, n: DVec3, twist: f64) -> DVec3 {
     if len2 == 0.0 {
         return v;
     }
-    let p = v - n * n.dot(v);
-    let plen2 = p.length_squared();
-    if plen2 <= 1e-24 * len2 {
+    let vn = n.dot(v);
+    let p = v - n * vn;
+    // Restore the length: factor 1/√(1 − x), x = (n·v)²/|v|²; a short series when x is tiny
+    // (the normal turns by ~√x rad per step), exact to round-off below 1e-6.
+    let x = vn * vn / len2;
+    let p = if x < 1e-6 {
+        p * (1.0 + x * (0.5 + 0.375 * x))
+    } else if x < 1.0 - 1e-24 {
+        p * (1.0 / (1.0 - x)).sqrt()
+    } else {
         return DVec3::ZERO;
+    };
+    if twist == 0.0 {
+        return p;
     }
-    let p = p * (len2 / plen2).sqrt();
-    crate::math::rotate_about(p, n, twist)
+    // p ⊥ n: Rodrigues' formula reduces to p cos θ + (n × p) sin θ.
+    let (s, c) = crate::math::sin_cos_small(twist);
+    p * c + n.cross(p) * s
 }
 
 /// Normal-force model.
@@ -185,23 +204,34 @@ pub struct SpringHistory {
 }
 
 impl SpringLaw {
+    /// Contact radius a = √(R* δ) (m) if a slot needs it, else 0 (one square root per contact).
     #[inline]
-    fn kn(&self, c: &PairConst, overlap: f64, fn_el: f64) -> f64 {
+    fn contact_radius(&self, c: &PairConst, overlap: f64) -> f64 {
+        let hertz = matches!(self.normal, NormalModel::Hertz { .. });
+        let mindlin = matches!(self.tangential, TangentialModel::Mindlin { .. });
+        if hertz || mindlin {
+            (c.r_star * overlap).sqrt()
+        } else {
+            0.0
+        }
+    }
+    #[inline]
+    fn kn(&self, a: f64, fn_el: f64) -> f64 {
         match self.normal {
             NormalModel::Linear { stiffness } => stiffness,
             NormalModel::LinearPressure {
                 stiffness,
                 reference_force,
             } => stiffness * (fn_el.max(reference_force * 1e-3) / reference_force).cbrt(),
-            NormalModel::Hertz { e_star } => 2.0 * e_star * (c.r_star * overlap).sqrt(),
+            NormalModel::Hertz { e_star } => 2.0 * e_star * a,
         }
     }
     #[inline]
-    fn kt(&self, c: &PairConst, overlap: f64, kn: f64) -> f64 {
+    fn kt(&self, a: f64, kn: f64) -> f64 {
         match self.tangential {
             TangentialModel::Linear { stiffness } => stiffness,
             TangentialModel::ScaledNormal { ratio } => ratio * kn,
-            TangentialModel::Mindlin { g_star } => 8.0 * g_star * (c.r_star * overlap).sqrt(),
+            TangentialModel::Mindlin { g_star } => 8.0 * g_star * a,
         }
     }
 }
@@ -216,20 +246,18 @@ impl Law for SpringLaw {
 
     #[inline]
     fn force(&self, c: &PairConst, k: &Kinematics, h: &mut SpringHistory) -> LawOut {
+        let a = self.contact_radius(c, k.overlap);
         let (fn_el, kn) = match self.normal {
             NormalModel::Linear { stiffness } => (stiffness * k.overlap, stiffness),
             NormalModel::LinearPressure { .. } => {
-                let kn = self.kn(c, k.overlap, h.fn_el);
+                let kn = self.kn(a, h.fn_el);
                 let f = (h.fn_el + kn * k.overlap_rate * k.dt).max(0.0);
                 h.fn_el = f;
                 (f, kn)
             }
-            NormalModel::Hertz { e_star } => {
-                let a = (c.r_star * k.overlap).sqrt();
-                (4.0 / 3.0 * e_star * a * k.overlap, 2.0 * e_star * a)
-            }
+            NormalModel::Hertz { e_star } => (4.0 / 3.0 * e_star * a * k.overlap, 2.0 * e_star * a),
         };
-        let kt = self.kt(c, k.overlap, kn);
+        let kt = self.kt(a, kn);
         let mut ft = h.ft - k.du_t * kt;
         let cap = self.friction * fn_el;
         let mut out = LawOut::default();
@@ -254,11 +282,29 @@ impl Law for SpringLaw {
         out
     }
 
+    fn normal_force(&self, c: &PairConst, overlap: f64, h: &SpringHistory) -> f64 {
+        match self.normal {
+            NormalModel::Linear { stiffness } => stiffness * overlap,
+            NormalModel::LinearPressure { .. } => h.fn_el,
+            NormalModel::Hertz { e_star } => {
+                4.0 / 3.0 * e_star * (c.r_star * overlap).sqrt() * overlap
+            }
+        }
+    }
+
+    fn friction(&self) -> f64 {
+        self.friction
+    }
+
+    fn mirror(&self, h: &mut SpringHistory) {
+        h.ft = -h.ft;
+    }
+
     fn stiffness(&self, c: &PairConst, overlap: f64, h: &SpringHistory) -> Stiffness {
-        let kn = self.kn(c, overlap, h.fn_el);
+        let kn = self.kn(self.contact_radius(c, overlap), h.fn_el);
         Stiffness {
             kn,
-            kt: self.kt(c, overlap, kn),
+            kt: self.kt(self.contact_radius(c, overlap), kn),
         }
     }
 
@@ -269,9 +315,7 @@ impl Law for SpringLaw {
             // ∫F dδ with k ∝ F^{1/3}: (3/5) F² / k.
             NormalModel::LinearPressure { .. } => 0.6 * h.fn_el * h.fn_el / s.kn,
             // ∫ (4/3) E* √R* δ^{3/2} dδ = (2/5) F δ.
-            NormalModel::Hertz { e_star } => {
-                0.4 * (4.0 / 3.0 * e_star * (c.r_star * overlap).sqrt() * overlap) * overlap
-            }
+            NormalModel::Hertz { .. } => 0.4 * self.normal_force(c, overlap, h) * overlap,
         };
         let ut = if s.kt > 0.0 {
             0.5 * h.ft.length_squared() / s.kt

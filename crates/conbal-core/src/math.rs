@@ -127,13 +127,42 @@ pub fn rotate_about(v: DVec3, n: DVec3, angle: f64) -> DVec3 {
     if angle == 0.0 {
         return v;
     }
-    let (s, c) = angle.sin_cos();
+    let (s, c) = sin_cos_small(angle);
     v * c + n.cross(v) * s + n * (n.dot(v) * (1.0 - c))
+}
+
+/// sin and cos of an angle (rad); below 1e-3 rad by their Taylor series to θ⁵ and θ⁶, which are
+/// exact to round-off there (the first omitted terms are below 1e-21 relative), and avoid the
+/// library call that would otherwise dominate per-contact rotations of the order of 1e-6 rad.
+#[inline]
+pub fn sin_cos_small(angle: f64) -> (f64, f64) {
+    if angle.abs() < 1e-3 {
+        let t2 = angle * angle;
+        // Multiplications by the reciprocals: divisions would cost more than the library call.
+        let s = angle * (1.0 - t2 * (1.0 / 6.0) * (1.0 - t2 * (1.0 / 20.0)));
+        let c = 1.0 - t2 * 0.5 * (1.0 - t2 * (1.0 / 12.0) * (1.0 - t2 * (1.0 / 30.0)));
+        (s, c)
+    } else {
+        angle.sin_cos()
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn small_angle_sin_cos_matches_library() {
+        for &t in &[0.0, 1e-9, -3e-7, 2.5e-5, -9.99e-4, 1e-3, 0.3] {
+            let (s, c) = sin_cos_small(t);
+            let (s0, c0) = f64::sin_cos(t);
+            assert!(
+                (s - s0).abs() <= 1e-16 * t.abs().max(1e-300),
+                "sin {t}: {s} vs {s0}"
+            );
+            assert!((c - c0).abs() <= 2e-16, "cos {t}: {c} vs {c0}");
+        }
+    }
 
     #[test]
     fn triaxial_gamma_oct_matches_closed_form() {

@@ -215,6 +215,10 @@ pub struct World {
     pub time: f64,
     /// Current time step (s).
     pub dt: f64,
+    /// Time step of the previous step (s), 0 before the first: the velocity kick at t spans
+    /// ½(dt_prev + dt), which keeps central differences second-order and symplectic when the
+    /// time step is re-estimated during a run.
+    pub dt_prev: f64,
     /// Accumulated strain −∫ sym(L) dt, compression positive.
     pub strain: DMat3,
     /// Energy bookkeeping.
@@ -298,6 +302,7 @@ impl World {
             step: 0,
             time: 0.0,
             dt: 0.0,
+            dt_prev: 0.0,
             strain: DMat3::ZERO,
             energy: Energy::default(),
             measures: Measures::default(),
@@ -369,10 +374,14 @@ impl World {
     }
 
     /// Calls `f` for every pair in contact, in pair order, with its geometry and forces.
-    pub fn for_each_contact(&self, mut f: impl FnMut(ContactView)) {
+    pub fn for_each_contact(&self, f: impl FnMut(ContactView)) {
+        match (&self.law, &self.hist) {
+            (LawSpec::Spring(law), Histories::Spring(hist)) => self.contacts_of(law, hist, f),
+        }
+    }
+
+    fn contacts_of<L: Law>(&self, law: &L, hist: &[L::History], mut f: impl FnMut(ContactView)) {
         let p = &self.particles;
-        let Histories::Spring(hist) = &self.hist;
-        let LawSpec::Spring(law) = &self.law;
         for (idx, pair) in self.nb.pairs.iter().enumerate() {
             let (i, j) = (pair.i as usize, pair.j as usize);
             let l = p.pos[j] + self.cell.shift(pair.image()) - p.pos[i];
@@ -384,25 +393,18 @@ impl World {
             let c = PairConst::new(p.radius[i], p.radius[j], self.mass[i], self.mass[j]);
             let h = &hist[idx];
             let s = law.stiffness(&c, overlap, h);
-            let n = l / d;
-            let fn_el = match law.normal {
-                crate::law::NormalModel::Linear { stiffness } => stiffness * overlap,
-                crate::law::NormalModel::LinearPressure { .. } => h.fn_el,
-                crate::law::NormalModel::Hertz { e_star } => {
-                    4.0 / 3.0 * e_star * (c.r_star * overlap).sqrt() * overlap
-                }
-            };
+            let fn_el = law.normal_force(&c, overlap, h);
             let ft = law.tangential_force(h);
             f(ContactView {
                 pair: *pair,
                 branch: l,
-                normal: n,
+                normal: l / d,
                 overlap,
                 fn_el,
                 ft,
                 kn: s.kn,
                 kt: s.kt,
-                sliding: ft.length() >= law.friction * fn_el * (1.0 - 1e-9) && fn_el > 0.0,
+                sliding: ft.length() >= law.friction() * fn_el * (1.0 - 1e-9) && fn_el > 0.0,
                 elastic_energy: law.elastic_energy(&c, overlap, h),
             });
         }
@@ -566,6 +568,9 @@ pub struct Pipeline {
     csr_start: Vec<u32>,
     csr: Vec<u32>,
     csr_for: Option<(u64, usize)>,
+    consts: Vec<PairConst>,
+    inv_mass: Vec<f64>,
+    inv_inertia: Vec<f64>,
     r_max: f64,
     search: neighbour::Scratch,
 }
@@ -590,6 +595,16 @@ impl Pipeline {
             self.build_csr(w);
             self.csr_for = Some(key);
             self.r_max = w.r_max();
+            let (r, m) = (&w.particles.radius, &w.mass);
+            self.consts.clear();
+            self.consts.extend(w.nb.pairs.iter().map(|q| {
+                let (i, j) = (q.i as usize, q.j as usize);
+                PairConst::new(r[i], r[j], m[i], m[j])
+            }));
+            self.inv_mass.clear();
+            self.inv_mass.extend(w.mass.iter().map(|m| 1.0 / m));
+            self.inv_inertia.clear();
+            self.inv_inertia.extend(w.inertia.iter().map(|m| 1.0 / m));
         }
         self.out.resize(w.nb.pairs.len(), PairOut::default());
 
@@ -602,8 +617,8 @@ impl Pipeline {
                     hist,
                     &mut self.out,
                     &w.nb.pairs,
+                    &self.consts,
                     &w.particles,
-                    &w.mass,
                     &w.cell,
                     w.dt,
                     w.dynamics.rotation,
@@ -646,6 +661,7 @@ impl Pipeline {
         w.energy.boundary_work += vol * crate::math::ddot(&w.measures.stress, &d_eps);
         w.strain += d_eps;
         w.cell.advance(w.dt);
+        w.dt_prev = w.dt;
         w.time += w.dt;
         w.step += 1;
 
@@ -684,6 +700,12 @@ impl Pipeline {
 
     fn integrate(&mut self, w: &mut World) -> BodySums {
         let dt = w.dt;
+        // Kick of the velocity at t: from t − dt_prev/2 to t + dt/2.
+        let kick = if w.dt_prev > 0.0 {
+            0.5 * (w.dt_prev + dt)
+        } else {
+            dt
+        };
         let alpha = w.dynamics.local_damping;
         let rotation = w.dynamics.rotation;
         let two_d = w.dim() == Dim::Two;
@@ -693,6 +715,8 @@ impl Pipeline {
         let start = &self.csr_start;
         let mass = &w.mass;
         let inertia = &w.inertia;
+        let inv_mass = &self.inv_mass;
+        let inv_inertia = &self.inv_inertia;
         let p = &mut w.particles;
         let radius = &p.radius;
         let disp = &mut w.nb.disp;
@@ -725,8 +749,8 @@ impl Pipeline {
                         t.y = 0.0;
                     }
                     s.unbalanced += f.length();
-                    let (v_new, wd) = damped_update(vel[k], f, alpha, dt / mass[i]);
-                    s.damping += wd * dt;
+                    let (v_new, wd) = damped_update(vel[k], f, alpha, kick * inv_mass[i]);
+                    s.damping += wd * kick;
                     let v_mid = 0.5 * (vel[k] + v_new);
                     s.kinetic += 0.5 * mass[i] * v_mid.length_squared();
                     vel[k] = v_new;
@@ -738,8 +762,8 @@ impl Pipeline {
                     disp[k] += v_new * dt;
                     s.max_disp2 = s.max_disp2.max(disp[k].length_squared());
                     if rotation {
-                        let (w_new, wr) = damped_update(spin[k], t, alpha, dt / inertia[i]);
-                        s.damping += wr * dt;
+                        let (w_new, wr) = damped_update(spin[k], t, alpha, kick * inv_inertia[i]);
+                        s.damping += wr * kick;
                         let w_mid = 0.5 * (spin[k] + w_new);
                         s.kinetic += 0.5 * inertia[i] * w_mid.length_squared();
                         spin[k] = w_new;
@@ -779,8 +803,8 @@ fn pair_forces<L: Law>(
     hist: &mut [L::History],
     out: &mut [PairOut],
     pairs: &[Pair],
+    consts: &[PairConst],
     p: &Particles,
-    mass: &[f64],
     cell: &Cell,
     dt: f64,
     rotation: bool,
@@ -791,9 +815,15 @@ fn pair_forces<L: Law>(
         .par_chunks(CHUNK)
         .zip(hist.par_chunks_mut(CHUNK))
         .zip(out.par_chunks_mut(CHUNK))
-        .map(|((pairs, hist), out)| {
+        .zip(consts.par_chunks(CHUNK))
+        .map(|(((pairs, hist), out), consts)| {
             let mut s = PairSums::default();
-            for ((pair, hh), o) in pairs.iter().zip(hist.iter_mut()).zip(out.iter_mut()) {
+            for (((pair, hh), o), c) in pairs
+                .iter()
+                .zip(hist.iter_mut())
+                .zip(out.iter_mut())
+                .zip(consts)
+            {
                 let (i, j) = (pair.i as usize, pair.j as usize);
                 let l = p.pos[j] + h * pair.image().as_dvec3() - p.pos[i];
                 let (ri, rj) = (p.radius[i], p.radius[j]);
@@ -805,7 +835,7 @@ fn pair_forces<L: Law>(
                     continue;
                 }
                 let d = d2.sqrt();
-                let n = l / d;
+                let n = l * (1.0 / d);
                 let overlap = rs - d;
                 let (di, dj) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
                 let mut vrel = p.vel[j] - p.vel[i] + lg * l;
@@ -817,14 +847,13 @@ fn pair_forces<L: Law>(
                 let vn = vrel.dot(n);
                 let du_t = (vrel - n * vn) * dt;
                 law.rotate(hh, n, twist);
-                let c = PairConst::new(ri, rj, mass[i], mass[j]);
                 let k = Kinematics {
                     overlap,
                     overlap_rate: -vn,
                     du_t,
                     dt,
                 };
-                let r = law.force(&c, &k, hh);
+                let r = law.force(c, &k, hh);
                 let f = n * r.fn_total + r.ft;
                 if !f.is_finite() {
                     s.bad = s.bad.or(Some((pair.i, pair.j)));

@@ -252,8 +252,32 @@ fn periodic_invariances() {
     );
 }
 
-/// Energy: without friction and damping, kinetic + elastic energy is conserved (central difference
-/// is symplectic: the error is bounded and O(dt²); 0.5 % at the default safety factor 0.5).
+/// Worst relative deviation of kinetic + elastic energy over `steps` steps.
+/// The first step is not counted: it releases the tangential springs left by the frictional
+/// packing (their energy goes at once when μ becomes 0).
+/// Measured: 0.16 % retuned, 0.14 % at the fixed step, 0.036 % at half of it (ratio 3.8).
+fn energy_error(mut w: conbal_core::world::World, steps: usize) -> f64 {
+    let mut p = Pipeline::new();
+    w.retune();
+    p.step(&mut w).unwrap();
+    let mut totals = Vec::new();
+    for _ in 0..steps {
+        let el = w.elastic_energy();
+        p.step(&mut w).unwrap();
+        totals.push(el + w.energy.kinetic);
+    }
+    let first = totals[0];
+    totals
+        .iter()
+        .map(|t| (t / first - 1.0).abs())
+        .fold(0.0, f64::max)
+}
+
+/// Energy: without friction and damping, kinetic + elastic energy is conserved. Central
+/// differences are symplectic at a fixed step: the error stays bounded and scales as dt², so
+/// halving a fixed step must cut it about fourfold (we require > 2.5× to leave room for the chaotic
+/// trajectories). With the step re-estimated from the contact stiffnesses every 100 steps (the
+/// default, safety 0.5) it must stay within 0.5 %.
 #[test]
 fn energy_conserved_without_dissipation() {
     let mut run = packed(Dim::Three, 120, hm(), 100e3, vec![]);
@@ -266,13 +290,12 @@ fn energy_conserved_without_dissipation() {
     // Kick the particles: kinetic energy comparable to the stored energy.
     let e0 = w.elastic_energy();
     let mut s = 1u64;
-    for (i, v) in w.particles.vel.iter_mut().enumerate() {
+    for v in w.particles.vel.iter_mut() {
         s = s
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         let u = |k: u64| ((s >> k) & 0xffff) as f64 / 65535.0 - 0.5;
         *v = DVec3::new(u(0), u(16), u(32));
-        let _ = i;
     }
     let ke: f64 = w
         .particles
@@ -285,19 +308,21 @@ fn energy_conserved_without_dissipation() {
     for v in w.particles.vel.iter_mut() {
         *v *= scale;
     }
-    let mut p = Pipeline::new();
-    let mut totals = Vec::new();
-    for _ in 0..5000 {
-        let el = w.elastic_energy();
-        p.step(&mut w).unwrap();
-        totals.push(el + w.energy.kinetic);
-    }
-    let first = totals[0];
-    let worst = totals
-        .iter()
-        .map(|t| (t / first - 1.0).abs())
-        .fold(0.0, f64::max);
-    assert!(worst < 5e-3, "energy drift {worst}");
+    // The new velocities are those of a fresh start at −dt/2, not the end of the last step.
+    w.dt_prev = 0.0;
+    let retuned = energy_error(w.clone(), 5000);
+    assert!(retuned < 5e-3, "energy error with retuned dt: {retuned}");
+    let dt = w.dt;
+    let mut fixed = w.clone();
+    fixed.dynamics.time_step = conbal_core::world::TimeStep::Fixed(dt);
+    let coarse = energy_error(fixed.clone(), 5000);
+    fixed.dynamics.time_step = conbal_core::world::TimeStep::Fixed(0.5 * dt);
+    let fine = energy_error(fixed, 10000);
+    assert!(coarse < 5e-3, "energy error at fixed dt: {coarse}");
+    assert!(
+        coarse / fine > 2.5,
+        "not second order: {coarse} at dt, {fine} at dt/2"
+    );
 }
 
 /// Energy: with friction and damping, boundary work = stored elastic + kinetic + dissipated within

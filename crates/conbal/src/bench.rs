@@ -153,9 +153,10 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let w = &probe.world;
     println!(
-        "{label}: {} particles, {} contacts, porosity {:.4}, dt {:.3e} s, memory ≈ {:.0} B/particle",
+        "{label}: {} particles, {} contacts ({} listed pairs), porosity {:.4}, dt {:.3e} s, memory ≈ {:.0} B/particle",
         w.particles.len(),
         w.measures.contacts,
+        w.nb.pairs.len(),
         w.porosity(),
         w.dt,
         memory_per_particle(&probe)
