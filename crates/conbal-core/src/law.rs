@@ -117,12 +117,14 @@ pub fn rotate_tangent(v: DVec3, n: DVec3, twist: f64) -> DVec3 {
     }
     let vn = n.dot(v);
     let p = v - n * vn;
-    // Restore the length: factor 1/√(1 − x), x = (n·v)²/|v|²; a short series when x is tiny
-    // (the normal turns by ~√x rad per step), exact to round-off below 1e-6.
-    let x = vn * vn / len2;
+    // Restore the length: factor 1/√(1 − x), x = (n·v)²/|v|² ≈ θ², θ the turn of the normal in
+    // this step; for x < 1e-6 (always, in practice) by the series 1 + x/2 + 3x²/8, exact to
+    // round-off there (next term 5x³/16 < 4e-19), which saves the square root.
+    let vn2 = vn * vn;
+    let x = vn2 / len2;
     let p = if x < 1e-6 {
         p * (1.0 + x * (0.5 + 0.375 * x))
-    } else if x < 1.0 - 1e-24 {
+    } else if x < 1.0 - 1e-12 {
         p * (1.0 / (1.0 - x)).sqrt()
     } else {
         return DVec3::ZERO;

@@ -5,11 +5,14 @@
 //! 3^d neighbouring bins hold every partner, and wrapping a bin index gives the periodic image.
 //! Cells with fewer than three bins along a periodic axis fall back to an all-pairs search over
 //! every image in range (tiny cells such as one-particle lattices, including a particle touching its
-//! own images). At a rebuild, particles are wrapped into the cell, the images of existing pairs are
-//! re-expressed, and histories are carried over to the new list by key (i, j, image).
+//! own images). At a rebuild, particles are wrapped into the cell and renumbered along a Morton
+//! (Z-order) curve of their fractional coordinates, so that neighbours in space are neighbours in
+//! memory; the keys (i, j, image) of existing pairs are re-expressed in the new numbering (a pair
+//! whose ends swap has its history mirrored by the law) and histories are carried over by key.
 
+use crate::law::Law;
 use crate::math::Dim;
-use crate::world::{Histories, Pair, World};
+use crate::world::{Histories, LawSpec, Pair, World};
 use glam::{DVec3, IVec3};
 
 /// Reusable buffers of the search.
@@ -32,26 +35,37 @@ pub fn rebuild(w: &mut World, s: &mut Scratch) {
         s.shifts.push(m);
     }
     // x_new = x_old + H m, so the image of j seen from i becomes k − m_j + m_i.
-    let mut old: Vec<(Pair, usize)> =
-        w.nb.pairs
-            .iter()
-            .enumerate()
-            .map(|(idx, p)| {
-                let k = p.image() - s.shifts[p.j as usize] + s.shifts[p.i as usize];
-                (
-                    Pair {
-                        i: p.i,
-                        j: p.j,
-                        k: [k.x as i8, k.y as i8, k.z as i8],
-                    },
-                    idx,
-                )
-            })
-            .collect();
-    old.sort_unstable();
+    let remapped: Vec<(u32, u32, IVec3)> = w
+        .nb
+        .pairs
+        .iter()
+        .map(|p| {
+            let k = p.image() - s.shifts[p.j as usize] + s.shifts[p.i as usize];
+            (p.i, p.j, k)
+        })
+        .collect();
+    let inv = renumber(w, &h_inv);
+    // Old keys in the new numbering, canonical (i < j, or i = j with a positive image); the flag
+    // says the pair's ends swapped.
+    let mut old: Vec<(Pair, usize, bool)> = remapped
+        .iter()
+        .enumerate()
+        .map(|(idx, &(i, j, k))| {
+            let (a, b) = (inv[i as usize], inv[j as usize]);
+            let swap = a > b || (a == b && !canonical_self_image(k));
+            let (a, b, k) = if swap { (b, a, -k) } else { (a, b, k) };
+            let key = Pair {
+                i: a,
+                j: b,
+                k: [k.x as i8, k.y as i8, k.z as i8],
+            };
+            (key, idx, swap)
+        })
+        .collect();
+    old.sort_unstable_by_key(|o| o.0);
     let pairs = search(w, s, &h_inv);
-    match &mut w.hist {
-        Histories::Spring(h) => *h = carry_over(&old, h, &pairs),
+    match (&w.law, &mut w.hist) {
+        (LawSpec::Spring(l), Histories::Spring(h)) => *h = carry_over(l, &old, h, &pairs),
     }
     w.nb.pairs = pairs;
     w.nb.disp.clear();
@@ -61,8 +75,60 @@ pub fn rebuild(w: &mut World, s: &mut Scratch) {
     w.nb.rebuilds += 1;
 }
 
-/// New histories for `new` pairs: the old history where the key matches, a fresh one elsewhere.
-fn carry_over<H: Clone + Default>(old: &[(Pair, usize)], hist: &[H], new: &[Pair]) -> Vec<H> {
+/// Spreads the low 21 bits of `v` to every third bit (for a 3D Morton key).
+fn spread3(v: u64) -> u64 {
+    let mut x = v & 0x1f_ffff;
+    x = (x | (x << 32)) & 0x1f00000000ffff;
+    x = (x | (x << 16)) & 0x1f0000ff0000ff;
+    x = (x | (x << 8)) & 0x100f00f00f00f00f;
+    x = (x | (x << 4)) & 0x10c30c30c30c30c3;
+    x = (x | (x << 2)) & 0x1249249249249249;
+    x
+}
+
+/// Renumbers the particles of `w` along a Morton curve of their (wrapped) fractional coordinates
+/// on a 2^21 grid per axis; ties keep the old order, so the result depends only on the state.
+/// Returns the new index of each old index.
+fn renumber(w: &mut World, h_inv: &glam::DMat3) -> Vec<u32> {
+    let n = w.particles.len();
+    let q = |f: f64| ((f.clamp(0.0, 1.0) * 2_097_151.0) as u64).min(2_097_151);
+    let key: Vec<u64> = w
+        .particles
+        .pos
+        .iter()
+        .map(|x| {
+            let f = *h_inv * *x;
+            spread3(q(f.x)) | (spread3(q(f.y)) << 1) | (spread3(q(f.z)) << 2)
+        })
+        .collect();
+    let mut perm: Vec<u32> = (0..n as u32).collect();
+    perm.sort_by_key(|&i| (key[i as usize], i));
+    let mut inv = vec![0u32; n];
+    for (new, &old) in perm.iter().enumerate() {
+        inv[old as usize] = new as u32;
+    }
+    fn apply<T: Copy>(v: &mut Vec<T>, perm: &[u32]) {
+        *v = perm.iter().map(|&o| v[o as usize]).collect();
+    }
+    let p = &mut w.particles;
+    apply(&mut p.pos, &perm);
+    apply(&mut p.vel, &perm);
+    apply(&mut p.spin, &perm);
+    apply(&mut p.radius, &perm);
+    apply(&mut p.id, &perm);
+    apply(&mut w.mass, &perm);
+    apply(&mut w.inertia, &perm);
+    inv
+}
+
+/// New histories for `new` pairs: the old history where the key matches (mirrored if the pair's
+/// ends swapped), a fresh one elsewhere.
+fn carry_over<L: Law>(
+    law: &L,
+    old: &[(Pair, usize, bool)],
+    hist: &[L::History],
+    new: &[Pair],
+) -> Vec<L::History> {
     let mut out = Vec::with_capacity(new.len());
     let mut o = 0;
     for p in new {
@@ -70,9 +136,13 @@ fn carry_over<H: Clone + Default>(old: &[(Pair, usize)], hist: &[H], new: &[Pair
             o += 1;
         }
         if o < old.len() && old[o].0 == *p {
-            out.push(hist[old[o].1].clone());
+            let mut h = hist[old[o].1].clone();
+            if old[o].2 {
+                law.mirror(&mut h);
+            }
+            out.push(h);
         } else {
-            out.push(H::default());
+            out.push(L::History::default());
         }
     }
     out

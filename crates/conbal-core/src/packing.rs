@@ -158,7 +158,8 @@ pub fn generate(spec: &PackingSpec) -> Result<(Cell, Particles), PackingError> {
     Ok((cell, Particles::at_rest(pos, radius)))
 }
 
-/// Writes a packing as CSV: a comment line, three rows of H, then `x,y,z,radius` per particle (SI).
+/// Writes a packing as CSV: a comment line, three rows of H, then `x,y,z,radius` per particle (SI),
+/// in the order of the input labels.
 pub fn to_csv(cell: &Cell, p: &Particles) -> String {
     let mut s =
         String::from("# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n");
@@ -167,7 +168,8 @@ pub fn to_csv(cell: &Cell, p: &Particles) -> String {
         let r = h.row(a);
         s.push_str(&format!("{},{},{}\n", r.x, r.y, r.z));
     }
-    for (x, r) in p.pos.iter().zip(&p.radius) {
+    for i in p.order() {
+        let (x, r) = (p.pos[i], p.radius[i]);
         s.push_str(&format!("{},{},{},{}\n", x.x, x.y, x.z, r));
     }
     s

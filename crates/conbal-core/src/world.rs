@@ -32,6 +32,9 @@ pub struct Particles {
     pub spin: Vec<DVec3>,
     /// Radii (m).
     pub radius: Vec<f64>,
+    /// Label of each particle in the input (0-based). The engine reorders particles in space at
+    /// neighbour rebuilds for memory locality; exports list particles by this label.
+    pub id: Vec<u32>,
 }
 
 impl Particles {
@@ -51,7 +54,15 @@ impl Particles {
             vel: vec![DVec3::ZERO; n],
             spin: vec![DVec3::ZERO; n],
             radius,
+            id: (0..n as u32).collect(),
         }
+    }
+
+    /// Indices of the particles in label order: `order()[k]` holds the particle labelled k.
+    pub fn order(&self) -> Vec<usize> {
+        let mut o: Vec<usize> = (0..self.len()).collect();
+        o.sort_unstable_by_key(|&i| self.id[i]);
+        o
     }
 }
 
@@ -231,7 +242,7 @@ pub struct World {
 #[derive(Debug, thiserror::Error)]
 pub enum StepError {
     /// A force became NaN or infinite.
-    #[error("non-finite contact force between particles {i} and {j} at step {step}")]
+    #[error("non-finite contact force between particles {i} and {j} (input labels) at step {step}")]
     NonFinite {
         /// First particle.
         i: u32,
@@ -626,6 +637,8 @@ impl Pipeline {
             }
         };
         if let Some((i, j)) = sums.bad {
+            let id = &w.particles.id;
+            let (i, j) = (id[i as usize], id[j as usize]);
             return Err(StepError::NonFinite { i, j, step: w.step });
         }
         let vol = w.cell.volume();
@@ -736,11 +749,8 @@ impl Pipeline {
                     let mut t = DVec3::ZERO;
                     for &e in &csr[start[i] as usize..start[i + 1] as usize] {
                         let o = &out[(e >> 1) as usize];
-                        if e & 1 == 1 {
-                            f += o.f;
-                        } else {
-                            f -= o.f;
-                        }
+                        // +f on j (low bit 1), −f on i; branch-free, the bit is unpredictable.
+                        f += o.f * ((e & 1) as f64 * 2.0 - 1.0);
                         t += o.m * (radius[i] - o.half_overlap);
                     }
                     if two_d {

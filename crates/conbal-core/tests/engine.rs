@@ -353,3 +353,95 @@ fn energy_balance_with_friction() {
         out
     );
 }
+
+/// Renumbering at a rebuild (Morton order) keeps every contact and its history: keyed by input
+/// labels, oriented from the lower label, the same contacts carry bit-identical tangential forces
+/// before and after a forced rebuild, although particles (and the ends of pairs) changed index.
+#[test]
+fn renumbering_keeps_contacts_and_histories() {
+    let mut run = packed(Dim::Three, 150, hm(), 100e3, vec![]);
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+        .unwrap();
+    let mut w = run.world.clone();
+    // Scramble the order so that the rebuild must move particles and swap pair ends.
+    let n = w.particles.len();
+    let perm: Vec<usize> = (0..n).map(|k| (k * 37 + 11) % n).collect();
+    assert_eq!(
+        {
+            let mut s = perm.clone();
+            s.sort();
+            s
+        },
+        (0..n).collect::<Vec<_>>()
+    );
+    let contacts = |w: &World| {
+        let id = &w.particles.id;
+        let mut v = Vec::new();
+        w.for_each_contact(|c| {
+            let (a, b) = (id[c.pair.i as usize], id[c.pair.j as usize]);
+            let (key, ft) = if a < b { ((a, b), c.ft) } else { ((b, a), -c.ft) };
+            v.push((key, [ft.x, ft.y, ft.z], c.overlap));
+        });
+        v.sort_by(|x, y| x.0.cmp(&y.0));
+        v
+    };
+    let before = contacts(&w);
+    assert!(before.iter().any(|c| c.1 != [0.0; 3]), "histories to carry");
+    let mut s = conbal_core::neighbour::Scratch::default();
+    // Apply the scramble as a relabelling of the arrays; histories follow by a rebuild from a
+    // list expressed in the scrambled numbering.
+    let inv = {
+        let mut inv = vec![0usize; n];
+        for (new, &old) in perm.iter().enumerate() {
+            inv[old] = new;
+        }
+        inv
+    };
+    let p = w.particles.clone();
+    for (new, &old) in perm.iter().enumerate() {
+        w.particles.pos[new] = p.pos[old];
+        w.particles.vel[new] = p.vel[old];
+        w.particles.spin[new] = p.spin[old];
+        w.particles.radius[new] = p.radius[old];
+        w.particles.id[new] = p.id[old];
+        w.mass[new] = run.world.mass[old];
+        w.inertia[new] = run.world.inertia[old];
+    }
+    let Histories::Spring(h) = &mut w.hist;
+    let mut keyed: Vec<(Pair, conbal_core::law::SpringHistory)> = w
+        .nb
+        .pairs
+        .iter()
+        .zip(h.iter())
+        .map(|(q, hh)| {
+            let (a, b) = (inv[q.i as usize] as u32, inv[q.j as usize] as u32);
+            if a < b {
+                (Pair { i: a, j: b, k: q.k }, *hh)
+            } else {
+                let k = [-q.k[0], -q.k[1], -q.k[2]];
+                let mut m = *hh;
+                m.ft = -m.ft;
+                (Pair { i: b, j: a, k }, m)
+            }
+        })
+        .collect();
+    keyed.sort_by_key(|x| x.0);
+    w.nb.pairs = keyed.iter().map(|x| x.0).collect();
+    *h = keyed.iter().map(|x| x.1).collect();
+    let same = |a: &[((u32, u32), [f64; 3], f64)], b: &[((u32, u32), [f64; 3], f64)], what: &str| {
+        assert_eq!(a.len(), b.len(), "{what}: contact count");
+        for (x, y) in a.iter().zip(b) {
+            assert_eq!(x.0, y.0, "{what}: contact");
+            assert_eq!(x.1, y.1, "{what}: history of contact {:?}", x.0);
+            assert!((x.2 - y.2).abs() < 1e-15, "{what}: overlap of {:?}", x.0);
+        }
+    };
+    same(&contacts(&w), &before, "scrambled");
+    conbal_core::neighbour::rebuild(&mut w, &mut s);
+    assert_ne!(
+        w.particles.id,
+        (0..n as u32).map(|k| perm[k as usize] as u32).collect::<Vec<_>>(),
+        "the rebuild renumbered the particles"
+    );
+    same(&contacts(&w), &before, "renumbered");
+}

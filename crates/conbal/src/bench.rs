@@ -124,12 +124,19 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
             pipe.step(&mut r.world)?;
         }
         let mut contact_steps = 0.0;
+        let rebuilds = r.world.nb.rebuilds;
         let t = std::time::Instant::now();
         for _ in 0..steps {
             pipe.step(&mut r.world)?;
             contact_steps += r.world.measures.contacts as f64;
         }
         let s = t.elapsed().as_secs_f64();
+        if std::env::var_os("CONBAL_BENCH_VERBOSE").is_some() {
+            eprintln!(
+                "bench: {} neighbour rebuilds in {steps} steps",
+                r.world.nb.rebuilds - rebuilds
+            );
+        }
         Ok((
             s * 1e6 / contact_steps,
             s * 1e6 / (steps as f64 * r.world.particles.len() as f64),
@@ -182,14 +189,14 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
 
 /// Runs the benchmark.
 pub fn run(args: BenchArgs) -> Result<()> {
-    let cache = std::env::temp_dir().join(format!("conbal-bench3d-{}-v1.bin", args.particles));
+    let cache = std::env::temp_dir().join(format!("conbal-bench3d-{}-v3.bin", args.particles));
     let mut run3 = prepare(&scenario_3d(args.particles), &cache)?;
     if !matches!(run3.world.dynamics.time_step, TimeStep::Rayleigh(_)) {
         anyhow::bail!("bench: unexpected time-step rule");
     }
     report("3D triaxial, hertz-mindlin", &mut run3, &args)?;
     if !args.no_2d {
-        let cache2 = std::env::temp_dir().join("conbal-bench2d-quickstart-v1.bin");
+        let cache2 = std::env::temp_dir().join("conbal-bench2d-quickstart-v3.bin");
         let mut run2 = prepare(super::QUICKSTART, &cache2)?;
         // Skip the isotropic hold: time the constant-p shear stage.
         run2.progress.stage = run2.stages.len() - 1;
