@@ -111,6 +111,44 @@ impl Cell {
         }
     }
 
+    /// Lattice reduction: replaces the cell vectors by an equivalent basis of the same periodic
+    /// lattice (H ← H U, U integer with det U = 1) until every pair satisfies
+    /// |h_a · h_b| ≤ ½ |h_b|² (pairwise Lagrange–Gauss reduction). A cell sheared to large strain
+    /// then keeps wide faces, so the bin search stays O(N). Returns the integer matrix M = U⁻¹
+    /// that re-expresses image indices: k' = M k. Only the in-plane vectors are used in 2D.
+    pub fn reduce(&mut self) -> [[i32; 3]; 3] {
+        let nd = self.dim.n();
+        let mut m = [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
+        for _ in 0..64 {
+            let mut changed = false;
+            for a in 0..nd {
+                for b in 0..nd {
+                    if a == b {
+                        continue;
+                    }
+                    let (ha, hb) = (self.h.col(a), self.h.col(b));
+                    let r = ha.dot(hb) / hb.length_squared();
+                    if r.abs() <= 0.5 + 1e-12 {
+                        continue;
+                    }
+                    let c = r.round();
+                    // h_a ← h_a − c h_b; then k_b' = k_b + c k_a (same lattice point).
+                    *self.h.col_mut(a) = ha - hb * c;
+                    let ci = c as i32;
+                    let row_a = m[a];
+                    for (x, y) in m[b].iter_mut().zip(row_a) {
+                        *x += ci * y;
+                    }
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        m
+    }
+
     /// Advances H by one step with the current L: H ← (I + L dt) H.
     pub fn advance(&mut self, dt: f64) {
         self.h += self.l * self.h * dt;
@@ -120,6 +158,40 @@ impl Cell {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn reduction_keeps_the_lattice() {
+        // Simple shear γ = 2.7 of a 3 × 2 × 1.5 box, plus a little of x3 along x2.
+        let mut c = Cell::orthogonal(Dim::Three, DVec3::new(3.0, 2.0, 1.5), 0.0);
+        c.h.y_axis.x = 2.7 * 2.0;
+        c.h.z_axis.y = 0.4 * 1.5;
+        let before = c.clone();
+        let m = c.reduce();
+        // Every vector pair is reduced.
+        for a in 0..3 {
+            for b in 0..3 {
+                if a != b {
+                    let r = c.h.col(a).dot(c.h.col(b)) / c.h.col(b).length_squared();
+                    assert!(r.abs() <= 0.5 + 1e-12, "{a},{b}: {r}");
+                }
+            }
+        }
+        assert!((c.h.determinant() - before.h.determinant()).abs() < 1e-12);
+        assert!(c.widths().min_element() > before.widths().min_element());
+        // Any lattice point H k is the lattice point H' (M k).
+        for k in [
+            IVec3::new(1, 0, 0),
+            IVec3::new(0, 1, 0),
+            IVec3::new(-2, 3, 1),
+        ] {
+            let kk = IVec3::new(
+                m[0][0] * k.x + m[0][1] * k.y + m[0][2] * k.z,
+                m[1][0] * k.x + m[1][1] * k.y + m[1][2] * k.z,
+                m[2][0] * k.x + m[2][1] * k.y + m[2][2] * k.z,
+            );
+            assert!((before.shift(k) - c.shift(kk)).length() < 1e-12, "{k}");
+        }
+    }
     #[test]
     fn wrap_and_widths_sheared() {
         let mut c = Cell::orthogonal(Dim::Three, DVec3::new(2.0, 3.0, 4.0), 0.0);

@@ -5,7 +5,8 @@
 //! 3^d neighbouring bins hold every partner, and wrapping a bin index gives the periodic image.
 //! Cells with fewer than three bins along a periodic axis fall back to an all-pairs search over
 //! every image in range (tiny cells such as one-particle lattices, including a particle touching its
-//! own images). At a rebuild, particles are wrapped into the cell and renumbered along a Morton
+//! own images). At a rebuild, a cell sheared past ½ of a cell vector gets a reduced basis of the
+//! same lattice (`Cell::reduce`), particles are wrapped into the cell and renumbered along a Morton
 //! (Z-order) curve of their fractional coordinates, so that neighbours in space are neighbours in
 //! memory; the keys (i, j, image) of existing pairs are re-expressed in the new numbering (a pair
 //! whose ends swap has its history mirrored by the law) and histories are carried over by key.
@@ -27,6 +28,15 @@ pub struct Scratch {
 /// Rebuilds the neighbour list of `w`, keeping the history of every pair that stays listed.
 pub fn rebuild(w: &mut World, s: &mut Scratch) {
     let n = w.particles.len();
+    // A cell sheared far from rectangular gets an equivalent reduced basis; images follow.
+    let m = w.cell.reduce();
+    if m != [[1, 0, 0], [0, 1, 0], [0, 0, 1]] {
+        for p in w.nb.pairs.iter_mut() {
+            let k = p.image();
+            let r = |row: [i32; 3]| (row[0] * k.x + row[1] * k.y + row[2] * k.z) as i8;
+            p.k = [r(m[0]), r(m[1]), r(m[2])];
+        }
+    }
     let h_inv = w.cell.h.inverse();
     s.shifts.clear();
     for x in w.particles.pos.iter_mut() {
@@ -35,15 +45,14 @@ pub fn rebuild(w: &mut World, s: &mut Scratch) {
         s.shifts.push(m);
     }
     // x_new = x_old + H m, so the image of j seen from i becomes k − m_j + m_i.
-    let remapped: Vec<(u32, u32, IVec3)> = w
-        .nb
-        .pairs
-        .iter()
-        .map(|p| {
-            let k = p.image() - s.shifts[p.j as usize] + s.shifts[p.i as usize];
-            (p.i, p.j, k)
-        })
-        .collect();
+    let remapped: Vec<(u32, u32, IVec3)> =
+        w.nb.pairs
+            .iter()
+            .map(|p| {
+                let k = p.image() - s.shifts[p.j as usize] + s.shifts[p.i as usize];
+                (p.i, p.j, k)
+            })
+            .collect();
     let inv = renumber(w, &h_inv);
     // Old keys in the new numbering, canonical (i < j, or i = j with a positive image); the flag
     // says the pair's ends swapped.

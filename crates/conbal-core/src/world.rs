@@ -242,7 +242,9 @@ pub struct World {
 #[derive(Debug, thiserror::Error)]
 pub enum StepError {
     /// A force became NaN or infinite.
-    #[error("non-finite contact force between particles {i} and {j} (input labels) at step {step}")]
+    #[error(
+        "non-finite contact force between particles {i} and {j} (input labels) at step {step}"
+    )]
     NonFinite {
         /// First particle.
         i: u32,

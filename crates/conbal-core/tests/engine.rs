@@ -379,7 +379,11 @@ fn renumbering_keeps_contacts_and_histories() {
         let mut v = Vec::new();
         w.for_each_contact(|c| {
             let (a, b) = (id[c.pair.i as usize], id[c.pair.j as usize]);
-            let (key, ft) = if a < b { ((a, b), c.ft) } else { ((b, a), -c.ft) };
+            let (key, ft) = if a < b {
+                ((a, b), c.ft)
+            } else {
+                ((b, a), -c.ft)
+            };
             v.push((key, [ft.x, ft.y, ft.z], c.overlap));
         });
         v.sort_by(|x, y| x.0.cmp(&y.0));
@@ -408,40 +412,108 @@ fn renumbering_keeps_contacts_and_histories() {
         w.inertia[new] = run.world.inertia[old];
     }
     let Histories::Spring(h) = &mut w.hist;
-    let mut keyed: Vec<(Pair, conbal_core::law::SpringHistory)> = w
-        .nb
-        .pairs
-        .iter()
-        .zip(h.iter())
-        .map(|(q, hh)| {
-            let (a, b) = (inv[q.i as usize] as u32, inv[q.j as usize] as u32);
-            if a < b {
-                (Pair { i: a, j: b, k: q.k }, *hh)
-            } else {
-                let k = [-q.k[0], -q.k[1], -q.k[2]];
-                let mut m = *hh;
-                m.ft = -m.ft;
-                (Pair { i: b, j: a, k }, m)
-            }
-        })
-        .collect();
+    let mut keyed: Vec<(Pair, conbal_core::law::SpringHistory)> =
+        w.nb.pairs
+            .iter()
+            .zip(h.iter())
+            .map(|(q, hh)| {
+                let (a, b) = (inv[q.i as usize] as u32, inv[q.j as usize] as u32);
+                if a < b {
+                    (Pair { i: a, j: b, k: q.k }, *hh)
+                } else {
+                    let k = [-q.k[0], -q.k[1], -q.k[2]];
+                    let mut m = *hh;
+                    m.ft = -m.ft;
+                    (Pair { i: b, j: a, k }, m)
+                }
+            })
+            .collect();
     keyed.sort_by_key(|x| x.0);
     w.nb.pairs = keyed.iter().map(|x| x.0).collect();
     *h = keyed.iter().map(|x| x.1).collect();
-    let same = |a: &[((u32, u32), [f64; 3], f64)], b: &[((u32, u32), [f64; 3], f64)], what: &str| {
-        assert_eq!(a.len(), b.len(), "{what}: contact count");
-        for (x, y) in a.iter().zip(b) {
-            assert_eq!(x.0, y.0, "{what}: contact");
-            assert_eq!(x.1, y.1, "{what}: history of contact {:?}", x.0);
-            assert!((x.2 - y.2).abs() < 1e-15, "{what}: overlap of {:?}", x.0);
-        }
-    };
+    let same =
+        |a: &[((u32, u32), [f64; 3], f64)], b: &[((u32, u32), [f64; 3], f64)], what: &str| {
+            assert_eq!(a.len(), b.len(), "{what}: contact count");
+            for (x, y) in a.iter().zip(b) {
+                assert_eq!(x.0, y.0, "{what}: contact");
+                assert_eq!(x.1, y.1, "{what}: history of contact {:?}", x.0);
+                assert!((x.2 - y.2).abs() < 1e-15, "{what}: overlap of {:?}", x.0);
+            }
+        };
     same(&contacts(&w), &before, "scrambled");
     conbal_core::neighbour::rebuild(&mut w, &mut s);
     assert_ne!(
         w.particles.id,
-        (0..n as u32).map(|k| perm[k as usize] as u32).collect::<Vec<_>>(),
+        (0..n as u32)
+            .map(|k| perm[k as usize] as u32)
+            .collect::<Vec<_>>(),
         "the rebuild renumbered the particles"
     );
     same(&contacts(&w), &before, "renumbered");
+}
+
+/// Large simple shear: after an affine shear γ12 = 1.3 of a packed 2D cell (and 0.9 of a 3D one),
+/// a rebuild reduces the cell basis and finds exactly the contacts of a brute-force search over
+/// all images of the sheared (unreduced) lattice, with the same overlaps to 1e-15 m (round-off of
+/// millimetre coordinates re-expressed in another basis: about 10 ulp of 1 mm).
+#[test]
+fn large_shear_reduces_cell_and_keeps_contacts() {
+    for (dim, n, gamma) in [(Dim::Two, 200, 1.3), (Dim::Three, 150, 0.9)] {
+        let mut run = packed(dim, n, hm(), 100e3, vec![]);
+        run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+            .unwrap();
+        let mut w = run.world.clone();
+        let mut f = DMat3::IDENTITY;
+        f.y_axis.x = gamma;
+        // Compress slightly too, so that the sheared state has many contacts.
+        w.cell.h = f * w.cell.h * 0.999;
+        for x in w.particles.pos.iter_mut() {
+            *x = f * *x * 0.999;
+            if dim == Dim::Two {
+                x.z = 0.0;
+            }
+        }
+        let unreduced = w.cell.clone();
+        let (pos, rad) = (w.particles.pos.clone(), w.particles.radius.clone());
+        let mut brute = Vec::new();
+        let r = 4;
+        let kz = if dim == Dim::Three { r } else { 0 };
+        for i in 0..pos.len() {
+            for j in i..pos.len() {
+                for a in -r..=r {
+                    for b in -r..=r {
+                        for c in -kz..=kz {
+                            if i == j && (a, b, c) <= (0, 0, 0) {
+                                continue;
+                            }
+                            let k = glam::IVec3::new(a, b, c);
+                            let d = (pos[j] + unreduced.shift(k) - pos[i]).length();
+                            let ov = rad[i] + rad[j] - d;
+                            if ov > 0.0 {
+                                brute.push(ov);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        w.nb.pending = true;
+        conbal_core::neighbour::rebuild(&mut w, &mut conbal_core::neighbour::Scratch::default());
+        let mut found = Vec::new();
+        w.for_each_contact(|c| found.push(c.overlap));
+        brute.sort_by(f64::total_cmp);
+        found.sort_by(f64::total_cmp);
+        assert!(brute.len() > n, "{dim:?}: contacts {}", brute.len());
+        assert_eq!(found.len(), brute.len(), "{dim:?}: contact count");
+        for (a, b) in found.iter().zip(&brute) {
+            assert!((a - b).abs() < 1e-15, "{dim:?}: overlap {a} vs {b}");
+        }
+        let h = w.cell.h;
+        assert!(
+            (h.y_axis.dot(h.x_axis) / h.x_axis.length_squared()).abs() <= 0.5 + 1e-12,
+            "{dim:?}: cell not reduced"
+        );
+        assert!(w.cell.widths().min_element() > unreduced.widths().min_element());
+        assert!((w.cell.volume() / unreduced.volume() - 1.0).abs() < 1e-12);
+    }
 }
