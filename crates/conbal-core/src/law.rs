@@ -42,6 +42,8 @@ pub struct Kinematics {
     pub overlap_rate: f64,
     /// Increment of tangential displacement of j relative to i at the contact point (m), ⊥ n.
     pub du_t: DVec3,
+    /// Unit contact normal from i to j (for laws that keep a frame in the tangent plane).
+    pub normal: DVec3,
     /// Time step (s).
     pub dt: f64,
 }
@@ -97,8 +99,8 @@ pub trait Law: Sync + Send {
     fn stiffness(&self, c: &PairConst, overlap: f64, h: &Self::History) -> Stiffness;
     /// Elastic energy stored in the contact (J).
     fn elastic_energy(&self, c: &PairConst, overlap: f64, h: &Self::History) -> f64;
-    /// Tangential force currently stored (N), for statistics.
-    fn tangential_force(&self, h: &Self::History) -> DVec3;
+    /// Tangential force on j currently stored (N), for statistics; `n` is the current normal.
+    fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3;
 }
 
 /// Rotates a stored tangential vector into the tangent plane of the new unit normal `n` and then
@@ -327,7 +329,7 @@ impl Law for SpringLaw {
         un + ut
     }
 
-    fn tangential_force(&self, h: &SpringHistory) -> DVec3 {
+    fn tangential_force(&self, h: &SpringHistory, _n: DVec3) -> DVec3 {
         h.ft
     }
 }
@@ -378,6 +380,7 @@ mod tests {
             overlap,
             overlap_rate: 0.0,
             du_t: du,
+            normal: DVec3::X,
             dt: 1e-7,
         }
     }

@@ -7,6 +7,7 @@ pub mod control;
 pub mod law;
 pub mod material;
 pub mod math;
+pub mod md;
 pub mod neighbour;
 pub mod packing;
 pub mod program;

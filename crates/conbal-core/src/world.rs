@@ -407,11 +407,12 @@ impl World {
             let h = &hist[idx];
             let s = law.stiffness(&c, overlap, h);
             let fn_el = law.normal_force(&c, overlap, h);
-            let ft = law.tangential_force(h);
+            let normal = l / d;
+            let ft = law.tangential_force(h, normal);
             f(ContactView {
                 pair: *pair,
                 branch: l,
-                normal: l / d,
+                normal,
                 overlap,
                 fn_el,
                 ft,
@@ -863,6 +864,7 @@ fn pair_forces<L: Law>(
                     overlap,
                     overlap_rate: -vn,
                     du_t,
+                    normal: n,
                     dt,
                 };
                 let r = law.force(c, &k, hh);

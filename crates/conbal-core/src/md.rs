@@ -1,0 +1,486 @@
+//! The `mindlin-deresiewicz` law: Hertz normal force and the tangential response of two rough
+//! elastic spheres under arbitrarily varying normal and tangential loads (report §2.1; Mindlin &
+//! Deresiewicz 1953).
+//!
+//! # Formulation: the method of dimensionality reduction
+//!
+//! We use the method of dimensionality reduction (MDR; Popov & Heß 2015, *Method of
+//! Dimensionality Reduction in Contact Mechanics and Friction*, ch. 3 and 7): the contact of two
+//! spheres is replaced by a row of independent springs on the line x ∈ [−a, a], pressed by the
+//! equivalent profile g(x) = x²/R*. A spring at x is in contact when the overlap δ exceeds x²/R*;
+//! its normal force per unit length is E* (δ − x²/R*) and its tangential stiffness per unit length
+//! is 4G* (with G* as in physics.md, so that the total no-slip stiffness is 8G*a). Each spring
+//! obeys Coulomb's law on its own: |4G* u(x)| ≤ μ E* (δ − x²/R*). A spring that comes into contact
+//! starts with zero tangential displacement; one that leaves contact forgets its displacement.
+//! Integrating gives exactly Hertz's N = (4/3) E* √R* δ^{3/2} and, for unidirectional tangential
+//! histories under any variation of N, exactly the Cattaneo–Mindlin and Mindlin–Deresiewicz
+//! solutions (virgin loading, Masing unloading and reloading, nested loops with their memory and
+//! wiping-out, all ratios dT/dN; Popov & Heß prove the equivalence for axisymmetric profiles).
+//! The memory of turning points is not bookkept: it is the displacement field u(x) itself, which
+//! is why nested loops, their closure and their wiping-out come out without special cases.
+//!
+//! Why this rather than the alternatives the issue lists: the report's own nested-yield-surface
+//! plasticity (Seridi & Dobry 1984) and Thornton–Yin both need explicit turning-point stacks whose
+//! rules for varying N are approximations of their own and whose memory grows with the number of
+//! open loops; the MDR state has a fixed size, has no special cases for N rising or falling at any
+//! rate, and is exact in the continuum limit, so its only error is the discretization below, which
+//! we measure.
+//!
+//! In 3D the tangential displacement of each spring is a vector in the tangent plane with the
+//! isotropic Coulomb limit (radial return); for paths that turn in the tangent plane (L-shaped,
+//! circular) this is the natural vector extension of the MDR (there is no closed form for those
+//! paths to compare with), and it keeps |T| ≤ μN exactly. The springs' displacements are stored in
+//! a frame (t1, t2 = n × t1) that turns with the contact: rotating the whole history is rotating
+//! t1 by [`rotate_tangent`](crate::law::rotate_tangent).
+//!
+//! # Discretization
+//!
+//! By symmetry only x ∈ [0, a] is stored, in M cells of equal width covering [0, X]; X is doubled
+//! (pairs of cells merged, conserving ∫u dx) when a grows past it and halved (cells split, exact)
+//! when a falls to X/2, so between M/2 and M cells are always in contact and the memory is fixed:
+//! 16 M bytes of displacements plus 48 bytes. A cell partly in contact uses the exact average of
+//! the Coulomb limit over its part in contact, so the sum of the cell limits is exactly μN and
+//! |T| ≤ μN holds to round-off. Material entering a cell during an increment enters with zero
+//! displacement at mid-increment (the cell's displacement is diluted by width).
+//!
+//! Convergence study (`md::tests::convergence_table`, constant N, glass beads R* = 0.5 mm,
+//! N = 1 N, μ = 0.32): relative error of the virgin curve (max over 0 < T < 0.99 μN, 400 steps),
+//! of the unloading curve from T* = 0.8 μN, and of the energy per cycle at τ = 0.8, against the
+//! closed forms of physics.md, and the cost of one call on this machine:
+//!
+//! | cells M | virgin | unloading | energy per cycle | ns per call |
+//! | ---: | ---: | ---: | ---: | ---: |
+//! | 8 | 1.4e-2 | 1.1e-2 | 9.4e-3 | 22 |
+//! | 16 | 3.6e-3 | 3.1e-3 | 2.4e-3 | 33 |
+//! | 32 | 9.3e-4 | 8.0e-4 | 6.1e-4 | 55 |
+//! | 64 | 2.4e-4 | 2.0e-4 | 1.5e-4 | 100 |
+//! | 128 | 6.1e-5 | 5.1e-5 | 3.8e-5 | 190 |
+//!
+//! The error falls as M⁻² (cells in contact between M/2 and M). The default is M = 64 (errors
+//! ≤ 2.4e-4, within the 0.1 % the issue asks with a margin of four).
+
+use crate::law::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// Default number of cells M (see the convergence study in the module docs).
+pub const DEFAULT_CELLS: usize = 64;
+
+/// The `mindlin-deresiewicz` law.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MdLaw {
+    /// Effective modulus E* (Pa).
+    pub e_star: f64,
+    /// Effective shear modulus G* (Pa), physics.md's convention (no-slip stiffness 8G*a).
+    pub g_star: f64,
+    /// Friction coefficient μ.
+    pub friction: f64,
+    /// Cells M over the grid (between M/2 and M are in contact); even, ≥ 4.
+    pub cells: usize,
+    /// Viscous normal damping as a fraction of critical (as in the spring laws); 0 disables it.
+    pub viscous_damping: f64,
+}
+
+/// History of a `mindlin-deresiewicz` contact; `Default` is a fresh contact.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MdHistory {
+    /// First axis of the tangent-plane frame (unit); t2 = n × t1.
+    pub t1: DVec3,
+    /// Extent X of the cell grid (m).
+    pub extent: f64,
+    /// Contact radius a at the last step (m).
+    pub a: f64,
+    /// Tangential displacement of each cell's springs in the frame (t1, t2) (m).
+    pub u: Vec<[f64; 2]>,
+}
+
+/// A unit vector perpendicular to `n`, from the coordinate axis least aligned with it.
+fn perpendicular(n: DVec3) -> DVec3 {
+    let a = n.abs();
+    let e = if a.x <= a.y && a.x <= a.z {
+        DVec3::X
+    } else if a.y <= a.z {
+        DVec3::Y
+    } else {
+        DVec3::Z
+    };
+    (e - n * n.dot(e)).normalize()
+}
+
+impl MdLaw {
+    /// The law for a material pair with effective moduli and friction `mu`, at the default
+    /// resolution.
+    pub fn new(e_star: f64, g_star: f64, mu: f64, viscous_damping: f64) -> MdLaw {
+        MdLaw {
+            e_star,
+            g_star,
+            friction: mu,
+            cells: DEFAULT_CELLS,
+            viscous_damping,
+        }
+    }
+
+    /// Tangential load T in the frame (N): Σ 8G* w u (both halves of the line).
+    fn load(&self, h: &MdHistory) -> [f64; 2] {
+        let m = h.u.len();
+        if m == 0 {
+            return [0.0; 2];
+        }
+        let dx = h.extent / m as f64;
+        let mut t = [0.0; 2];
+        for (k, u) in h.u.iter().enumerate() {
+            let w = (h.a - k as f64 * dx).clamp(0.0, dx);
+            if w <= 0.0 {
+                break;
+            }
+            t[0] += w * u[0];
+            t[1] += w * u[1];
+        }
+        let k = 8.0 * self.g_star;
+        [k * t[0], k * t[1]]
+    }
+
+    /// Re-grids so that a_new ∈ (X/2, X]: merge pairs when it grows past X, split when it falls to
+    /// X/2. Widths of the old state are those at `h.a`.
+    fn regrid(&self, h: &mut MdHistory, a_new: f64) {
+        let m = h.u.len();
+        let half = m / 2;
+        let mut guard = 0;
+        while a_new > h.extent && guard < 200 {
+            guard += 1;
+            let dx = h.extent / m as f64;
+            let w = |k: usize| (h.a - k as f64 * dx).clamp(0.0, dx);
+            for k in 0..half {
+                let (w0, w1) = (w(2 * k), w(2 * k + 1));
+                let (u0, u1) = (h.u[2 * k], h.u[2 * k + 1]);
+                h.u[k] = if w0 + w1 > 0.0 {
+                    [
+                        (u0[0] * w0 + u1[0] * w1) / (w0 + w1),
+                        (u0[1] * w0 + u1[1] * w1) / (w0 + w1),
+                    ]
+                } else {
+                    [0.0; 2]
+                };
+            }
+            for u in h.u[half..].iter_mut() {
+                *u = [0.0; 2];
+            }
+            h.extent *= 2.0;
+        }
+        while a_new <= 0.5 * h.extent && guard < 200 {
+            guard += 1;
+            for k in (0..half).rev() {
+                let u = h.u[k];
+                h.u[2 * k] = u;
+                h.u[2 * k + 1] = u;
+            }
+            h.extent *= 0.5;
+            // Material beyond the new grid leaves contact in this increment anyway.
+            h.a = h.a.min(h.extent);
+        }
+    }
+}
+
+impl Law for MdLaw {
+    type History = MdHistory;
+
+    #[inline]
+    fn rotate(&self, h: &mut MdHistory, n: DVec3, twist: f64) {
+        if h.u.is_empty() {
+            return;
+        }
+        let t = rotate_tangent(h.t1, n, twist);
+        // Keep the frame unit: rotate_tangent preserves length only to round-off.
+        let l2 = t.length_squared();
+        h.t1 = if (l2 - 1.0).abs() > 1e-12 {
+            if l2 > 0.0 {
+                t / l2.sqrt()
+            } else {
+                perpendicular(n)
+            }
+        } else {
+            t
+        };
+    }
+
+    fn force(&self, c: &PairConst, k: &Kinematics, h: &mut MdHistory) -> LawOut {
+        let mut out = LawOut::default();
+        let d = k.overlap;
+        if d <= 0.0 {
+            *h = MdHistory::default();
+            return out;
+        }
+        let r = c.r_star;
+        let a = (r * d).sqrt();
+        let n_el = 4.0 / 3.0 * self.e_star * a * d;
+        let m = self.cells.max(4) & !1;
+        if h.u.len() != m {
+            *h = MdHistory {
+                t1: perpendicular(k.normal),
+                extent: a,
+                a: 0.0,
+                u: vec![[0.0; 2]; m],
+            };
+        }
+        self.regrid(h, a);
+        let n = k.normal;
+        let t2 = n.cross(h.t1);
+        let du = [k.du_t.dot(h.t1), k.du_t.dot(t2)];
+        let dx = h.extent / m as f64;
+        // Coulomb limit of a spring, in displacement: λ (δ − x²/R*), λ = μE*/(4G*).
+        let lambda = self.friction * self.e_star / (4.0 * self.g_star);
+        let inv3r = 1.0 / (3.0 * r);
+        let kcell = 8.0 * self.g_star;
+        let mut t = [0.0; 2];
+        let mut slip_work = 0.0;
+        let mut stuck = 0usize;
+        for (idx, u) in h.u.iter_mut().enumerate() {
+            let xl = idx as f64 * dx;
+            let w_old = (h.a - xl).clamp(0.0, dx);
+            let w_new = (a - xl).clamp(0.0, dx);
+            if w_new <= 0.0 {
+                // Out of contact: forget.
+                *u = [0.0; 2];
+                continue;
+            }
+            let mut v = [u[0] + du[0], u[1] + du[1]];
+            if w_new > w_old {
+                // New material enters at mid-increment with zero displacement.
+                let f_old = w_old / w_new;
+                let f_new = 1.0 - f_old;
+                v = [
+                    v[0] * f_old + 0.5 * du[0] * f_new,
+                    v[1] * f_old + 0.5 * du[1] * f_new,
+                ];
+            }
+            let xr = xl + w_new;
+            let lim = (lambda * (d - (xl * xl + xl * xr + xr * xr) * inv3r)).max(0.0);
+            let v2 = v[0] * v[0] + v[1] * v[1];
+            if v2 > lim * lim {
+                let vl = v2.sqrt();
+                let s = lim / vl;
+                v = [v[0] * s, v[1] * s];
+                slip_work += kcell * w_new * lim * (vl - lim);
+            } else {
+                stuck += 1;
+            }
+            *u = v;
+            t[0] += w_new * v[0];
+            t[1] += w_new * v[1];
+        }
+        h.a = a;
+        let t = [kcell * t[0], kcell * t[1]];
+        let cap = self.friction * n_el;
+        let tl = (t[0] * t[0] + t[1] * t[1]).sqrt();
+        out.sliding = stuck == 0 || tl >= cap * (1.0 - 1e-9);
+        out.friction_work = slip_work;
+        // The contact force on j opposes the load that displaces j.
+        out.ft = -(h.t1 * t[0] + t2 * t[1]);
+        let mut fn_total = n_el;
+        if self.viscous_damping > 0.0 {
+            let kn = 2.0 * self.e_star * a;
+            let fv = 2.0 * self.viscous_damping * (c.m_star * kn).sqrt() * k.overlap_rate;
+            fn_total = (n_el + fv).max(0.0);
+            out.viscous_work = (fn_total - n_el) * k.overlap_rate * k.dt;
+        }
+        out.fn_total = fn_total;
+        out
+    }
+
+    fn normal_force(&self, c: &PairConst, overlap: f64, _h: &MdHistory) -> f64 {
+        if overlap <= 0.0 {
+            return 0.0;
+        }
+        4.0 / 3.0 * self.e_star * (c.r_star * overlap).sqrt() * overlap
+    }
+
+    fn friction(&self) -> f64 {
+        self.friction
+    }
+
+    fn mirror(&self, h: &mut MdHistory) {
+        // n → −n makes t2 = n × t1 change sign; keep t1: u1 changes sign, u2 does not.
+        for u in h.u.iter_mut() {
+            u[0] = -u[0];
+        }
+    }
+
+    fn stiffness(&self, c: &PairConst, overlap: f64, _h: &MdHistory) -> Stiffness {
+        let a = (c.r_star * overlap.max(0.0)).sqrt();
+        Stiffness {
+            kn: 2.0 * self.e_star * a,
+            kt: 8.0 * self.g_star * a,
+        }
+    }
+
+    fn elastic_energy(&self, c: &PairConst, overlap: f64, h: &MdHistory) -> f64 {
+        if overlap <= 0.0 {
+            return 0.0;
+        }
+        let un = 0.4 * self.normal_force(c, overlap, h) * overlap;
+        let m = h.u.len();
+        let mut ut = 0.0;
+        if m > 0 {
+            let dx = h.extent / m as f64;
+            for (k, u) in h.u.iter().enumerate() {
+                let w = (h.a - k as f64 * dx).clamp(0.0, dx);
+                ut += w * (u[0] * u[0] + u[1] * u[1]);
+            }
+        }
+        // Both halves: 2 × ½ (4G* w) |u|².
+        un + 4.0 * self.g_star * ut
+    }
+
+    fn tangential_force(&self, h: &MdHistory, n: DVec3) -> DVec3 {
+        if h.u.is_empty() {
+            return DVec3::ZERO;
+        }
+        let t = self.load(h);
+        -(h.t1 * t[0] + n.cross(h.t1) * t[1])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::Material;
+
+    /// Glass beads, two 1 mm spheres (R* = 0.5 mm), constant N = 1 N, μ = 0.32.
+    struct Case {
+        law: MdLaw,
+        c: PairConst,
+        d: f64,
+        n: f64,
+        mu: f64,
+        a: f64,
+    }
+
+    fn case(cells: usize) -> Case {
+        let m = Material::GLASS_BEADS;
+        let mu = 0.32;
+        let mut law = MdLaw::new(m.e_star(), m.g_star(), mu, 0.0);
+        law.cells = cells;
+        let c = PairConst::new(1e-3, 1e-3, 1.0, 1.0);
+        let n = 1.0;
+        let d = (3.0 * n / (4.0 * m.e_star() * c.r_star.sqrt())).powf(2.0 / 3.0);
+        Case {
+            law,
+            c,
+            d,
+            n,
+            mu,
+            a: (c.r_star * d).sqrt(),
+        }
+    }
+
+    impl Case {
+        fn delta_s(&self) -> f64 {
+            3.0 * self.mu * self.n / (16.0 * self.law.g_star * self.a)
+        }
+        /// Drives the tangential displacement (along x1, n = x3) through `path`; returns (T, W).
+        fn drive(&self, h: &mut MdHistory, from: f64, path: &[f64]) -> Vec<(f64, f64)> {
+            let mut last = from;
+            path.iter()
+                .map(|&x| {
+                    let k = Kinematics {
+                        overlap: self.d,
+                        overlap_rate: 0.0,
+                        du_t: DVec3::new(x - last, 0.0, 0.0),
+                        normal: DVec3::Z,
+                        dt: 1.0,
+                    };
+                    last = x;
+                    let o = self.law.force(&self.c, &k, h);
+                    (-o.ft.x, o.friction_work)
+                })
+                .collect()
+        }
+    }
+
+    fn ramp(a: f64, b: f64, n: usize) -> Vec<f64> {
+        (1..=n).map(|i| a + (b - a) * i as f64 / n as f64).collect()
+    }
+
+    /// Errors (virgin, unloading, energy per cycle), relative to μN (curves) and to W (energy).
+    fn errors(cells: usize) -> (f64, f64, f64) {
+        let cs = case(cells);
+        let mun = cs.mu * cs.n;
+        let ds = cs.delta_s();
+        // Virgin: up to T = 0.99 μN.
+        let top = ds * (1.0 - 0.01f64.powf(2.0 / 3.0));
+        let mut h = MdHistory::default();
+        // Put the contact in place (no tangential motion).
+        cs.drive(&mut h, 0.0, &[0.0]);
+        let p = ramp(0.0, top, 400);
+        let virgin = cs
+            .drive(&mut h, 0.0, &p)
+            .iter()
+            .zip(&p)
+            .map(|((t, _), &x)| (t - mun * (1.0 - (1.0 - x / ds).powf(1.5))).abs() / mun)
+            .fold(0.0, f64::max);
+        // Unloading from τ = 0.8 to the mirror point.
+        let tau: f64 = 0.8;
+        let ustar = ds * (1.0 - (1.0 - tau).powf(2.0 / 3.0));
+        let mut h = MdHistory::default();
+        cs.drive(&mut h, 0.0, &[0.0]);
+        cs.drive(&mut h, 0.0, &ramp(0.0, ustar, 400));
+        let tstar = tau * mun;
+        // The amplitude actually reached (its own error is the virgin curve's).
+        let tau_r = cs.drive(&mut h, ustar, &[ustar])[0].0 / mun;
+        let down = ramp(ustar, -ustar, 4000);
+        let res = cs.drive(&mut h, ustar, &down);
+        let unloading = res
+            .iter()
+            .zip(&down)
+            .map(|((t, _), &x)| {
+                let cf = tstar - 2.0 * mun * (1.0 - (1.0 - (ustar - x) / (2.0 * ds)).powf(1.5));
+                (t - cf).abs() / mun
+            })
+            .fold(0.0, f64::max);
+        // Energy of the full cycle −δ* → +δ* → (the unloading above was the first half).
+        let up = ramp(-ustar, ustar, 4000);
+        let w: f64 = res.iter().map(|r| r.1).sum::<f64>()
+            + cs.drive(&mut h, -ustar, &up)
+                .iter()
+                .map(|r| r.1)
+                .sum::<f64>();
+        let w_cf = 9.0 * mun * mun / (10.0 * cs.a * cs.law.g_star)
+            * (1.0
+                - (1.0 - tau_r).powf(5.0 / 3.0)
+                - 5.0 * tau_r / 6.0 * (1.0 + (1.0 - tau_r).powf(2.0 / 3.0)));
+        (virgin, unloading, (w / w_cf - 1.0).abs())
+    }
+
+    #[test]
+    fn constant_n_against_closed_forms_and_converges() {
+        let (v, u, w) = errors(DEFAULT_CELLS);
+        assert!(v < 1e-3 && u < 1e-3 && w < 1e-3, "{v} {u} {w}");
+        let (v2, u2, w2) = errors(2 * DEFAULT_CELLS);
+        // Second order in the cell width: doubling M cuts the curve errors about fourfold. The
+        // cycle energy depends on where the stick-slip circle falls in a cell, so its error is
+        // not monotone in M; it stays within the tolerance.
+        assert!(v2 < v / 3.0 && u2 < u / 3.0 && w2 < 1e-3, "{v2} {u2} {w2}");
+    }
+
+    /// Prints the convergence table of the module docs (`cargo test --release -p conbal-core
+    /// convergence_table -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn convergence_table() {
+        for cells in [8, 16, 32, 64, 128] {
+            let (v, u, w) = errors(cells);
+            let cs = case(cells);
+            let mut h = MdHistory::default();
+            cs.drive(&mut h, 0.0, &[0.0]);
+            let ds = cs.delta_s();
+            let p: Vec<f64> = (0..200_000)
+                .map(|i| 0.5 * ds * ((i as f64) * 0.01).sin())
+                .collect();
+            let t = std::time::Instant::now();
+            let r = cs.drive(&mut h, 0.0, &p);
+            let ns = t.elapsed().as_secs_f64() * 1e9 / p.len() as f64;
+            assert!(r.len() == p.len());
+            println!("| {cells} | {v:.1e} | {u:.1e} | {w:.1e} | {ns:.0} |");
+        }
+    }
+}
