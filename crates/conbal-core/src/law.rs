@@ -344,11 +344,18 @@ pub enum LawName {
     LinearPressure,
     /// The report's simplified model: Hertz normal, incremental Mindlin 8G*a, one yield surface.
     HertzMindlin,
+    /// The report's CONTACT: full Mindlin–Deresiewicz history (see [`crate::md`]).
+    MindlinDeresiewicz,
 }
 
 impl LawName {
     /// All names, for error messages.
-    pub const ALL: [&'static str; 3] = ["linear", "linear-pressure", "hertz-mindlin"];
+    pub const ALL: [&'static str; 4] = [
+        "linear",
+        "linear-pressure",
+        "hertz-mindlin",
+        "mindlin-deresiewicz",
+    ];
 
     /// Parses a user-facing name.
     pub fn parse(s: &str) -> Option<LawName> {
@@ -356,6 +363,7 @@ impl LawName {
             "linear" => Some(LawName::Linear),
             "linear-pressure" => Some(LawName::LinearPressure),
             "hertz-mindlin" => Some(LawName::HertzMindlin),
+            "mindlin-deresiewicz" => Some(LawName::MindlinDeresiewicz),
             _ => None,
         }
     }

@@ -50,14 +50,18 @@
 //!
 //! | cells M | virgin | unloading | energy per cycle | ns per call |
 //! | ---: | ---: | ---: | ---: | ---: |
-//! | 8 | 1.4e-2 | 1.1e-2 | 9.4e-3 | 22 |
-//! | 16 | 3.6e-3 | 3.1e-3 | 2.4e-3 | 33 |
-//! | 32 | 9.3e-4 | 8.0e-4 | 6.1e-4 | 55 |
-//! | 64 | 2.4e-4 | 2.0e-4 | 1.5e-4 | 100 |
-//! | 128 | 6.1e-5 | 5.1e-5 | 3.8e-5 | 190 |
+//! | 8 | 5.4e-3 | 9.5e-3 | 1.5e-2 | 50 |
+//! | 16 | 1.4e-3 | 2.4e-3 | 3.0e-3 | 75 |
+//! | 32 | 3.6e-4 | 6.5e-4 | 1.5e-3 | 115 |
+//! | 64 | 8.5e-5 | 1.4e-4 | 6.6e-5 | 218 |
+//! | 128 | 2.2e-5 | 4.4e-5 | 1.6e-4 | 391 |
 //!
-//! The error falls as M⁻² (cells in contact between M/2 and M). The default is M = 64 (errors
-//! ≤ 2.4e-4, within the 0.1 % the issue asks with a margin of four).
+//! (energy: against the closed form at the amplitude actually reached; ns per call: one call of
+//! the kernel on a sinusoidal path of amplitude δs/2, where most cells slip and stick in turn.)
+//! The curve errors fall as M⁻² (cells in contact between M/2 and M); the cycle energy depends on
+//! where the stick-slip circle falls inside a cell and is not monotone. The default is M = 64, the
+//! smallest with every error within the 0.1 % the issue asks (virgin 0.009 %, unloading 0.014 %,
+//! energy 0.007 %).
 
 use crate::law::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
@@ -234,7 +238,32 @@ impl Law for MdLaw {
         let mut t = [0.0; 2];
         let mut slip_work = 0.0;
         let mut stuck = 0usize;
-        for (idx, u) in h.u.iter_mut().enumerate() {
+        // Cells fully in contact before and after the increment: the fast path.
+        let full = ((h.a.min(a) / dx) as usize).min(m);
+        let c3 = dx * dx * inv3r;
+        for (idx, u) in h.u[..full].iter_mut().enumerate() {
+            let kf = idx as f64;
+            // Average of δ − x²/R* over [k dx, (k+1) dx]: δ − dx² (3k² + 3k + 1) / (3R*).
+            let lim = (lambda * (d - c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0);
+            let mut v = [u[0] + du[0], u[1] + du[1]];
+            let v2 = v[0] * v[0] + v[1] * v[1];
+            if v2 > lim * lim {
+                let vl = v2.sqrt();
+                let s = lim / vl;
+                v = [v[0] * s, v[1] * s];
+                slip_work += lim * (vl - lim);
+            } else {
+                stuck += 1;
+            }
+            *u = v;
+            t[0] += v[0];
+            t[1] += v[1];
+        }
+        t = [t[0] * dx, t[1] * dx];
+        slip_work *= kcell * dx;
+        // Cells at the edge: partly in contact, entering or leaving.
+        let last = (((h.a.max(a) / dx) as usize) + 1).min(m);
+        for (idx, u) in h.u.iter_mut().enumerate().take(last).skip(full) {
             let xl = idx as f64 * dx;
             let w_old = (h.a - xl).clamp(0.0, dx);
             let w_new = (a - xl).clamp(0.0, dx);

@@ -75,6 +75,9 @@ pub fn rebuild(w: &mut World, s: &mut Scratch) {
     let pairs = search(w, s, &h_inv);
     match (&w.law, &mut w.hist) {
         (LawSpec::Spring(l), Histories::Spring(h)) => *h = carry_over(l, &old, h, &pairs),
+        (LawSpec::Md(l), Histories::Md(h)) => *h = carry_over(l, &old, h, &pairs),
+        // A mismatch (a corrupted state): start fresh histories of the law's type.
+        (law, h) => *h = law.fresh_histories(pairs.len()),
     }
     w.nb.pairs = pairs;
     w.nb.disp.clear();

@@ -12,6 +12,7 @@ use crate::control::ControlSpec;
 use crate::law::{Kinematics, Law, PairConst, SpringHistory, SpringLaw};
 use crate::material::Material;
 use crate::math::{outer, sym, Dim, VOIGT};
+use crate::md::{MdHistory, MdLaw};
 use crate::neighbour;
 use glam::{DMat3, DVec3, IVec3};
 use rayon::prelude::*;
@@ -102,6 +103,8 @@ pub struct Dynamics {
 pub enum LawSpec {
     /// `linear`, `linear-pressure`, `hertz-mindlin`.
     Spring(SpringLaw),
+    /// `mindlin-deresiewicz`.
+    Md(MdLaw),
 }
 
 impl LawSpec {
@@ -109,18 +112,38 @@ impl LawSpec {
     pub fn friction(&self) -> f64 {
         match self {
             LawSpec::Spring(l) => l.friction,
+            LawSpec::Md(l) => l.friction,
         }
     }
     /// Sets the friction coefficient.
     pub fn set_friction(&mut self, mu: f64) {
         match self {
             LawSpec::Spring(l) => l.friction = mu,
+            LawSpec::Md(l) => l.friction = mu,
         }
     }
     /// Fresh (empty) history store for this law.
     pub fn new_histories(&self) -> Histories {
         match self {
             LawSpec::Spring(_) => Histories::Spring(Vec::new()),
+            LawSpec::Md(_) => Histories::Md(Vec::new()),
+        }
+    }
+
+    /// History store of this law with `n` fresh entries.
+    pub fn fresh_histories(&self, n: usize) -> Histories {
+        match self {
+            LawSpec::Spring(_) => Histories::Spring(vec![SpringHistory::default(); n]),
+            LawSpec::Md(_) => Histories::Md(vec![MdHistory::default(); n]),
+        }
+    }
+
+    /// Whether `h` is the history store of this law with `pairs` entries (a checkpoint check).
+    pub fn matches(&self, h: &Histories, pairs: usize) -> bool {
+        match (self, h) {
+            (LawSpec::Spring(_), Histories::Spring(v)) => v.len() == pairs,
+            (LawSpec::Md(_), Histories::Md(v)) => v.len() == pairs,
+            _ => false,
         }
     }
 }
@@ -130,6 +153,8 @@ impl LawSpec {
 pub enum Histories {
     /// Histories of a [`SpringLaw`].
     Spring(Vec<SpringHistory>),
+    /// Histories of an [`MdLaw`].
+    Md(Vec<MdHistory>),
 }
 
 /// A listed pair: particles i ≤ j and the periodic image k of j (branch l = x_j + H k − x_i).
@@ -241,6 +266,9 @@ pub struct World {
 /// Error raised by a step.
 #[derive(Debug, thiserror::Error)]
 pub enum StepError {
+    /// The contact histories do not belong to the contact law (a corrupted state).
+    #[error("the contact histories do not belong to the contact law (corrupted state)")]
+    Inconsistent,
     /// A force became NaN or infinite.
     #[error(
         "non-finite contact force between particles {i} and {j} (input labels) at step {step}"
@@ -390,6 +418,9 @@ impl World {
     pub fn for_each_contact(&self, f: impl FnMut(ContactView)) {
         match (&self.law, &self.hist) {
             (LawSpec::Spring(law), Histories::Spring(hist)) => self.contacts_of(law, hist, f),
+            (LawSpec::Md(law), Histories::Md(hist)) => self.contacts_of(law, hist, f),
+            // Excluded by construction and checked when a checkpoint is read.
+            _ => {}
         }
     }
 
@@ -623,21 +654,19 @@ impl Pipeline {
         self.out.resize(w.nb.pairs.len(), PairOut::default());
 
         // 3–5: contact forces from positions at t, velocities at t − dt/2 and the last L.
-        let sums = match &w.law {
-            LawSpec::Spring(law) => {
-                let Histories::Spring(hist) = &mut w.hist;
-                pair_forces(
-                    law,
-                    hist,
-                    &mut self.out,
-                    &w.nb.pairs,
-                    &self.consts,
-                    &w.particles,
-                    &w.cell,
-                    w.dt,
-                    w.dynamics.rotation,
-                )
+        if !w.law.matches(&w.hist, w.nb.pairs.len()) {
+            return Err(StepError::Inconsistent);
+        }
+        let (pairs, consts, parts, cell) = (&w.nb.pairs, &self.consts, &w.particles, &w.cell);
+        let (dt, rot, out) = (w.dt, w.dynamics.rotation, &mut self.out);
+        let sums = match (&w.law, &mut w.hist) {
+            (LawSpec::Spring(law), Histories::Spring(hist)) => {
+                pair_forces(law, hist, out, pairs, consts, parts, cell, dt, rot)
             }
+            (LawSpec::Md(law), Histories::Md(hist)) => {
+                pair_forces(law, hist, out, pairs, consts, parts, cell, dt, rot)
+            }
+            _ => return Err(StepError::Inconsistent),
         };
         if let Some((i, j)) = sums.bad {
             let id = &w.particles.id;

@@ -9,6 +9,7 @@ use conbal_core::glam::DMat3;
 use conbal_core::law::{hertz_mindlin, LawName, NormalModel, SpringLaw, TangentialModel};
 use conbal_core::material::Material;
 use conbal_core::math::{set, Dim};
+use conbal_core::md::MdLaw;
 use conbal_core::packing::{self, PackingSpec};
 use conbal_core::program::{normalize_direction, EndRule, Progress, Run, Stage, StageKind};
 use conbal_core::world::{Dynamics, LawSpec, TimeStep, World};
@@ -93,6 +94,7 @@ struct RawContact {
     stiffness_ratio: Option<f64>,
     reference_force: Option<Quantity>,
     viscous_damping: Option<f64>,
+    cells: Option<i64>,
 }
 
 #[derive(Deserialize, Default)]
@@ -474,19 +476,28 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
         "a fraction of critical damping in [0, 1]",
     )?;
     let law_name = LawName::parse(&rc.law).ok_or_else(|| {
-        let extra = if rc.law == "mindlin-deresiewicz" {
-            " (mindlin-deresiewicz is not available yet)"
-        } else {
-            ""
-        };
         cx.bad(
             "contact.law",
             format!("{:?}", rc.law),
-            &format!("one of {}{extra}", LawName::ALL.join(", ")),
+            &format!("one of {}", LawName::ALL.join(", ")),
         )
     })?;
     let law = match law_name {
-        LawName::HertzMindlin => hertz_mindlin(&material, mu_contact, damping),
+        LawName::HertzMindlin => LawSpec::Spring(hertz_mindlin(&material, mu_contact, damping)),
+        LawName::MindlinDeresiewicz => {
+            let mut l = MdLaw::new(material.e_star(), material.g_star(), mu_contact, damping);
+            if let Some(c) = rc.cells {
+                if !(4..=1024).contains(&c) || c % 2 != 0 {
+                    return Err(cx.bad(
+                        "contact.cells",
+                        c.to_string(),
+                        "an even number of cells in [4, 1024] (default 64)",
+                    ));
+                }
+                l.cells = c as usize;
+            }
+            LawSpec::Md(l)
+        }
         LawName::Linear => {
             let kn = rc.normal_stiffness.as_ref().ok_or_else(|| {
                 cx.bad(
@@ -502,7 +513,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
                     "a stiffness for the linear law, e.g. \"1e6 N/m\"",
                 )
             })?;
-            SpringLaw {
+            LawSpec::Spring(SpringLaw {
                 normal: NormalModel::Linear {
                     stiffness: cx.positive("contact.normal_stiffness", kn, Kind::Stiffness)?,
                 },
@@ -511,7 +522,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
                 },
                 friction: mu_contact,
                 viscous_damping: damping,
-            }
+            })
         }
         LawName::LinearPressure => {
             let kn = rc.normal_stiffness.as_ref().ok_or_else(|| {
@@ -536,7 +547,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
                 100.0,
                 "k_t / k_n, a positive ratio",
             )?;
-            SpringLaw {
+            LawSpec::Spring(SpringLaw {
                 normal: NormalModel::LinearPressure {
                     stiffness: cx.positive("contact.normal_stiffness", kn, Kind::Stiffness)?,
                     reference_force: cx.positive("contact.reference_force", fr, Kind::Force)?,
@@ -544,13 +555,21 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
                 tangential: TangentialModel::ScaledNormal { ratio },
                 friction: mu_contact,
                 viscous_damping: damping,
-            }
+            })
         }
     };
     for (key, present) in [
         (
             "contact.normal_stiffness",
-            rc.normal_stiffness.is_some() && law_name == LawName::HertzMindlin,
+            rc.normal_stiffness.is_some()
+                && matches!(
+                    law_name,
+                    LawName::HertzMindlin | LawName::MindlinDeresiewicz
+                ),
+        ),
+        (
+            "contact.cells",
+            rc.cells.is_some() && law_name != LawName::MindlinDeresiewicz,
         ),
         (
             "contact.tangential_stiffness",
@@ -789,7 +808,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
         name,
         dim,
         material,
-        law: LawSpec::Spring(law),
+        law,
         dynamics,
         packing,
         output: OutputConfig {

@@ -107,6 +107,15 @@ fn memory_per_particle(run: &Run) -> f64 {
         conbal_core::world::Histories::Spring(_) => {
             std::mem::size_of::<conbal_core::law::SpringHistory>() as f64
         }
+        // The cells are allocated for contacts only, not for every listed pair.
+        conbal_core::world::Histories::Md(_) => {
+            let cells = match &w.law {
+                conbal_core::world::LawSpec::Md(l) => l.cells,
+                _ => 0,
+            };
+            std::mem::size_of::<conbal_core::md::MdHistory>() as f64
+                + (16 * cells) as f64 * w.measures.contacts as f64 / p.max(1.0)
+        }
     };
     (n * (4.0 * 24.0 + 3.0 * 8.0 + 4.0) + p * (12.0 + hist + 56.0 + 8.0)) / n
 }
