@@ -411,7 +411,9 @@ fn renumbering_keeps_contacts_and_histories() {
         w.mass[new] = run.world.mass[old];
         w.inertia[new] = run.world.inertia[old];
     }
-    let Histories::Spring(h) = &mut w.hist;
+    let Histories::Spring(h) = &mut w.hist else {
+        panic!("spring law expected")
+    };
     let mut keyed: Vec<(Pair, conbal_core::law::SpringHistory)> =
         w.nb.pairs
             .iter()
