@@ -4,6 +4,7 @@
 
 pub mod cell;
 pub mod control;
+pub mod lab;
 pub mod law;
 pub mod material;
 pub mod math;

@@ -37,11 +37,14 @@
 //!
 //! By symmetry only x ∈ [0, a] is stored, in M cells of equal width covering [0, X]; X is doubled
 //! (pairs of cells merged, conserving ∫u dx) when a grows past it and halved (cells split, exact)
-//! when a falls to X/2, so between M/2 and M cells are always in contact and the memory is fixed:
+//! when a falls to X/2, so between M/2 and M cells are always in contact and the memory is fixed
+//! (a grid holding no displacement is simply refitted to X = a, exactly):
 //! 16 M bytes of displacements plus 48 bytes. A cell partly in contact uses the exact average of
 //! the Coulomb limit over its part in contact, so the sum of the cell limits is exactly μN and
 //! |T| ≤ μN holds to round-off. Material entering a cell during an increment enters with zero
-//! displacement at mid-increment (the cell's displacement is diluted by width).
+//! displacement when the overlap reaches it and then carries its share of the increment (exact
+//! when δ and the displacement vary linearly over the increment); the cell's displacement is the
+//! width average.
 //!
 //! Convergence study (`md::tests::convergence_table`, constant N, glass beads R* = 0.5 mm,
 //! N = 1 N, μ = 0.32): relative error of the virgin curve (max over 0 < T < 0.99 μN, 400 steps),
@@ -66,6 +69,10 @@
 use crate::law::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
+
+/// A contact radius up to this factor above the grid extent is treated as the extent (the sliver
+/// beyond is ignored): round-off in a force-controlled overlap must not trigger a merge.
+const GROW: f64 = 1.0 + 1e-6;
 
 /// Default number of cells M (see the convergence study in the module docs).
 pub const DEFAULT_CELLS: usize = 64;
@@ -148,9 +155,17 @@ impl MdLaw {
     /// X/2. Widths of the old state are those at `h.a`.
     fn regrid(&self, h: &mut MdHistory, a_new: f64) {
         let m = h.u.len();
+        // An unloaded history can be re-gridded exactly: fit the grid to the contact.
+        if (a_new > h.extent * GROW || a_new <= 0.5 * h.extent)
+            && h.u.iter().all(|u| *u == [0.0; 2])
+        {
+            h.extent = a_new;
+            h.a = h.a.min(a_new);
+            return;
+        }
         let half = m / 2;
         let mut guard = 0;
-        while a_new > h.extent && guard < 200 {
+        while a_new > h.extent * GROW && guard < 200 {
             guard += 1;
             let dx = h.extent / m as f64;
             let w = |k: usize| (h.a - k as f64 * dx).clamp(0.0, dx);
@@ -226,7 +241,9 @@ impl Law for MdLaw {
                 u: vec![[0.0; 2]; m],
             };
         }
+        let d_old = h.a * h.a / r;
         self.regrid(h, a);
+        let a = a.min(h.extent);
         let n = k.normal;
         let t2 = n.cross(h.t1);
         let du = [k.du_t.dot(h.t1), k.du_t.dot(t2)];
@@ -274,12 +291,22 @@ impl Law for MdLaw {
             }
             let mut v = [u[0] + du[0], u[1] + du[1]];
             if w_new > w_old {
-                // New material enters at mid-increment with zero displacement.
+                // New material enters with zero displacement when the overlap reaches x²/R*;
+                // with δ and the displacement linear over the increment it then carries the
+                // fraction (δ − x²/R*)/(δ − δ_old) of the increment, averaged here over the part
+                // [x1, x2] of the cell that entered.
                 let f_old = w_old / w_new;
                 let f_new = 1.0 - f_old;
+                let (x1, x2) = (xl + w_old, xl + w_new);
+                let rise = d - d_old;
+                let phi = if rise > 0.0 {
+                    ((d - (x1 * x1 + x1 * x2 + x2 * x2) * inv3r) / rise).clamp(0.0, 1.0)
+                } else {
+                    0.5
+                };
                 v = [
-                    v[0] * f_old + 0.5 * du[0] * f_new,
-                    v[1] * f_old + 0.5 * du[1] * f_new,
+                    (u[0] + du[0]) * f_old + phi * du[0] * f_new,
+                    (u[1] + du[1]) * f_old + phi * du[1] * f_new,
                 ];
             }
             let xr = xl + w_new;

@@ -27,6 +27,9 @@ pub struct BenchArgs {
     /// Skip the 2D quick-start measurement.
     #[arg(long)]
     no_2d: bool,
+    /// Contact law of the 3D problem: `hertz-mindlin` (the reference) or `mindlin-deresiewicz`.
+    #[arg(long, default_value = "hertz-mindlin")]
+    law: String,
 }
 
 /// Stops a run at the first stage end, or after the first step when `after_step` is set.
@@ -50,7 +53,7 @@ impl Observer for StopEarly {
     }
 }
 
-fn scenario_3d(n: usize) -> String {
+fn scenario_3d(n: usize, law: &str) -> String {
     format!(
         r#"version = 1
 name = "bench3d"
@@ -59,7 +62,7 @@ seed = 11
 [material]
 preset = "glass-beads"
 [contact]
-law = "hertz-mindlin"
+law = "{law}"
 [dynamics]
 time_step = {{ rayleigh = 0.25 }}
 [packing]
@@ -198,12 +201,21 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
 
 /// Runs the benchmark.
 pub fn run(args: BenchArgs) -> Result<()> {
-    let cache = std::env::temp_dir().join(format!("conbal-bench3d-{}-v3.bin", args.particles));
-    let mut run3 = prepare(&scenario_3d(args.particles), &cache)?;
+    if !matches!(args.law.as_str(), "hertz-mindlin" | "mindlin-deresiewicz") {
+        anyhow::bail!(
+            "bench: --law {:?}: one of hertz-mindlin, mindlin-deresiewicz",
+            args.law
+        );
+    }
+    let cache = std::env::temp_dir().join(format!(
+        "conbal-bench3d-{}-{}-v3.bin",
+        args.particles, args.law
+    ));
+    let mut run3 = prepare(&scenario_3d(args.particles, &args.law), &cache)?;
     if !matches!(run3.world.dynamics.time_step, TimeStep::Rayleigh(_)) {
         anyhow::bail!("bench: unexpected time-step rule");
     }
-    report("3D triaxial, hertz-mindlin", &mut run3, &args)?;
+    report(&format!("3D triaxial, {}", args.law), &mut run3, &args)?;
     if !args.no_2d {
         let cache2 = std::env::temp_dir().join("conbal-bench2d-quickstart-v3.bin");
         let mut run2 = prepare(super::QUICKSTART, &cache2)?;

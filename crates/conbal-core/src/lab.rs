@@ -1,0 +1,326 @@
+//! The single-contact laboratory (`conbal contact`): drives one contact, with any law, along a
+//! path of segments, each moving linearly from the state at its start to its targets in equal
+//! increments. Normal: by force or by overlap; tangential: a 2-vector in the tangent plane, by
+//! force or by displacement. Force targets are met at every increment by solving for the
+//! displacements (Newton with a finite-difference Jacobian and backtracking).
+//!
+//! Conventions: the normal is x3, the tangent plane is (x1, x2). `disp_t` is the displacement of
+//! sphere 2 relative to sphere 1; `ft` is the tangential load transmitted by the contact, with the
+//! sign of the displacement that produced it (T = k δt on first loading; the contact force on
+//! sphere 2 is −T); `fn` is compressive positive.
+
+use crate::law::{Kinematics, Law, PairConst};
+use crate::world::LawSpec;
+use glam::DVec3;
+
+/// What a segment drives in the normal direction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Normal {
+    /// Normal force target (N), ≥ 0.
+    Force(f64),
+    /// Overlap target (m), ≥ 0.
+    Overlap(f64),
+}
+
+/// What a segment drives in the tangent plane.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Tangential {
+    /// Tangential load target (N).
+    Force([f64; 2]),
+    /// Tangential displacement target (m).
+    Displacement([f64; 2]),
+}
+
+/// One segment of a laboratory path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Segment {
+    /// Number of equal increments (≥ 1).
+    pub increments: usize,
+    /// Normal control and target.
+    pub normal: Normal,
+    /// Tangential control and target.
+    pub tangential: Tangential,
+}
+
+/// One output row (one increment).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Row {
+    /// Segment, from 1.
+    pub segment: usize,
+    /// Increment within the segment, from 1.
+    pub increment: usize,
+    /// Overlap δ (m).
+    pub overlap: f64,
+    /// Tangential displacement (m).
+    pub disp_t: [f64; 2],
+    /// Normal force (N).
+    pub fn_: f64,
+    /// Tangential load (N).
+    pub ft: [f64; 2],
+    /// Cumulative frictional dissipation (J).
+    pub dissipated: f64,
+}
+
+/// A target the law cannot reach.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("segment {segment}, increment {increment}: {msg}")]
+pub struct LabError {
+    /// Segment, from 1.
+    pub segment: usize,
+    /// Increment, from 1.
+    pub increment: usize,
+    /// What went wrong.
+    pub msg: String,
+}
+
+/// Relative residual to which force targets are met.
+pub const TOLERANCE: f64 = 1e-10;
+
+/// Runs `segments` with `law` on a pair with constants `c`; one row per increment.
+pub fn run(law: &LawSpec, c: &PairConst, segments: &[Segment]) -> Result<Vec<Row>, LabError> {
+    match law {
+        LawSpec::Spring(l) => drive(l, c, segments),
+        LawSpec::Md(l) => drive(l, c, segments),
+    }
+}
+
+struct State<H> {
+    overlap: f64,
+    disp: [f64; 2],
+    n: f64,
+    t: [f64; 2],
+    hist: H,
+    dissipated: f64,
+}
+
+/// Outcome of one trial increment.
+struct Trial<H> {
+    n: f64,
+    t: [f64; 2],
+    hist: H,
+    work: f64,
+}
+
+fn trial<L: Law>(
+    law: &L,
+    c: &PairConst,
+    s: &State<L::History>,
+    d: f64,
+    u: [f64; 2],
+) -> Trial<L::History> {
+    let mut hist = s.hist.clone();
+    if d <= 0.0 {
+        return Trial {
+            n: 0.0,
+            t: [0.0; 2],
+            hist: L::History::default(),
+            work: 0.0,
+        };
+    }
+    let k = Kinematics {
+        overlap: d,
+        overlap_rate: d - s.overlap.max(0.0),
+        du_t: DVec3::new(u[0] - s.disp[0], u[1] - s.disp[1], 0.0),
+        normal: DVec3::Z,
+        dt: 1.0,
+    };
+    let o = law.force(c, &k, &mut hist);
+    Trial {
+        n: o.fn_total,
+        t: [-o.ft.x, -o.ft.y],
+        hist,
+        work: o.friction_work,
+    }
+}
+
+fn norm(v: [f64; 2]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1]).sqrt()
+}
+
+/// Overlap giving normal force `target` from state `s` (bracketing and bisection-secant).
+fn solve_normal<L: Law>(
+    law: &L,
+    c: &PairConst,
+    s: &State<L::History>,
+    target: f64,
+) -> Result<f64, String> {
+    if target <= 0.0 {
+        return Ok(0.0);
+    }
+    let f = |d: f64| trial(law, c, s, d, s.disp).n - target;
+    let mut lo = 0.0;
+    let mut hi = if s.overlap > 0.0 { s.overlap } else { 1e-9 };
+    let mut guard = 0;
+    while f(hi) < 0.0 {
+        lo = hi;
+        hi *= 2.0;
+        guard += 1;
+        if guard > 200 {
+            return Err(format!("no overlap gives the normal force {target} N"));
+        }
+    }
+    let (mut flo, mut fhi) = (f(lo), f(hi));
+    for _ in 0..200 {
+        // Secant step inside the bracket, bisection when it falls outside.
+        let sec = hi - fhi * (hi - lo) / (fhi - flo);
+        let x = if sec > lo && sec < hi {
+            sec
+        } else {
+            0.5 * (lo + hi)
+        };
+        let fx = f(x);
+        if fx.abs() <= TOLERANCE * 1e-3 * target || hi - lo <= 1e-15 * hi {
+            return Ok(x);
+        }
+        if fx < 0.0 {
+            lo = x;
+            flo = fx;
+        } else {
+            hi = x;
+            fhi = fx;
+        }
+    }
+    Ok(0.5 * (lo + hi))
+}
+
+/// Tangential displacement giving load `target` at overlap `d` from state `s`.
+fn solve_tangential<L: Law>(
+    law: &L,
+    c: &PairConst,
+    s: &State<L::History>,
+    d: f64,
+    target: [f64; 2],
+) -> Result<[f64; 2], String> {
+    let n = trial(law, c, s, d, s.disp).n;
+    let cap = law.friction() * n;
+    let tt = norm(target);
+    if tt > cap * (1.0 + 1e-12) {
+        return Err(format!(
+            "tangential force {tt:.6e} N exceeds the friction limit μN = {cap:.6e} N"
+        ));
+    }
+    if n <= 0.0 {
+        return if tt == 0.0 {
+            Ok(s.disp)
+        } else {
+            Err("a tangential force needs a normal force".into())
+        };
+    }
+    let tol = TOLERANCE * tt.max(1e-3 * cap);
+    let kt = law.stiffness(c, d, &s.hist).kt.max(1e-300);
+    let res = |u: [f64; 2]| {
+        let t = trial(law, c, s, d, u).t;
+        [t[0] - target[0], t[1] - target[1]]
+    };
+    let cur = trial(law, c, s, d, s.disp).t;
+    let mut u = [
+        s.disp[0] + (target[0] - cur[0]) / kt,
+        s.disp[1] + (target[1] - cur[1]) / kt,
+    ];
+    let mut r = res(u);
+    // Displacement scale: the slip displacement μN / k_t.
+    let scale = cap / kt;
+    for _ in 0..100 {
+        if norm(r) <= tol {
+            return Ok(u);
+        }
+        let h = 1e-7 * scale.max(norm([u[0] - s.disp[0], u[1] - s.disp[1]]));
+        let r1 = res([u[0] + h, u[1]]);
+        let r2 = res([u[0], u[1] + h]);
+        let j = [
+            [(r1[0] - r[0]) / h, (r2[0] - r[0]) / h],
+            [(r1[1] - r[1]) / h, (r2[1] - r[1]) / h],
+        ];
+        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+        let step = if det.abs() > 1e-30 * kt * kt {
+            [
+                -(j[1][1] * r[0] - j[0][1] * r[1]) / det,
+                -(-j[1][0] * r[0] + j[0][0] * r[1]) / det,
+            ]
+        } else {
+            [-r[0] / kt, -r[1] / kt]
+        };
+        let mut alpha = 1.0;
+        let mut accepted = false;
+        for _ in 0..40 {
+            let trial_u = [u[0] + alpha * step[0], u[1] + alpha * step[1]];
+            let tr = res(trial_u);
+            if norm(tr) < norm(r) {
+                u = trial_u;
+                r = tr;
+                accepted = true;
+                break;
+            }
+            alpha *= 0.5;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    if norm(r) <= tol {
+        Ok(u)
+    } else {
+        Err(format!(
+            "could not reach the tangential force (residual {:.3e} N; near sliding at μN = {cap:.6e} N?)",
+            norm(r)
+        ))
+    }
+}
+
+fn drive<L: Law>(law: &L, c: &PairConst, segments: &[Segment]) -> Result<Vec<Row>, LabError> {
+    let mut s = State {
+        overlap: 0.0,
+        disp: [0.0; 2],
+        n: 0.0,
+        t: [0.0; 2],
+        hist: L::History::default(),
+        dissipated: 0.0,
+    };
+    let mut rows = Vec::new();
+    for (si, seg) in segments.iter().enumerate() {
+        let (d0, u0, n0, t0) = (s.overlap, s.disp, s.n, s.t);
+        let inc = seg.increments.max(1);
+        for i in 1..=inc {
+            let f = i as f64 / inc as f64;
+            let lerp = |a: f64, b: f64| a + (b - a) * f;
+            let err = |msg: String| LabError {
+                segment: si + 1,
+                increment: i,
+                msg,
+            };
+            let d = match seg.normal {
+                Normal::Overlap(target) => lerp(d0, target),
+                Normal::Force(target) => solve_normal(law, c, &s, lerp(n0, target)).map_err(err)?,
+            };
+            let u = match seg.tangential {
+                Tangential::Displacement(target) => {
+                    [lerp(u0[0], target[0]), lerp(u0[1], target[1])]
+                }
+                Tangential::Force(target) => {
+                    let tgt = [lerp(t0[0], target[0]), lerp(t0[1], target[1])];
+                    solve_tangential(law, c, &s, d, tgt).map_err(err)?
+                }
+            };
+            let tr = trial(law, c, &s, d, u);
+            s.dissipated += tr.work;
+            s = State {
+                overlap: d,
+                disp: u,
+                n: tr.n,
+                t: tr.t,
+                hist: tr.hist,
+                dissipated: s.dissipated,
+            };
+            rows.push(Row {
+                segment: si + 1,
+                increment: i,
+                overlap: d,
+                disp_t: u,
+                fn_: s.n,
+                ft: s.t,
+                dissipated: s.dissipated,
+            });
+        }
+    }
+    Ok(rows)
+}
