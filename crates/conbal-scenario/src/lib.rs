@@ -3,6 +3,7 @@
 //! the key, the bad value and what is allowed.
 #![warn(missing_docs)]
 
+pub mod contact;
 pub mod units;
 
 use conbal_core::glam::DMat3;

@@ -43,6 +43,14 @@ enum Cmd {
         #[arg(long, hide = true)]
         stop_at: Option<u64>,
     },
+    /// Drive one contact along a path of segments (the single-contact laboratory).
+    Contact {
+        /// Laboratory file (TOML).
+        path: PathBuf,
+        /// Output folder for `contact.csv` (default: a folder named after the file).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Validate a scenario without running it.
     Check {
         /// Scenario file (TOML).
@@ -217,7 +225,49 @@ fn real_main(cli: Cli) -> Result<()> {
             execute(ck.run, w, n)
         }
         Cmd::Bench(args) => bench::run(args),
+        Cmd::Contact { path, out } => contact(&path, out),
     }
+}
+
+/// `conbal contact`: parse, drive, write `contact.csv` atomically.
+fn contact(path: &Path, out: Option<PathBuf>) -> Result<()> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| InputError(format!("{}: cannot read the file ({e})", path.display())))?;
+    let file = path.display().to_string();
+    let lab = conbal_scenario::contact::parse_contact(&text, &file)
+        .map_err(|e| InputError(e.to_string()))?;
+    let rows = conbal_core::lab::run(&lab.law, &lab.pair, &lab.segments)
+        .map_err(|e| InputError(format!("{file}: {e}")))?;
+    let dir = out.unwrap_or_else(|| {
+        PathBuf::from(
+            path.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "contact".into()),
+        )
+    });
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut csv = String::from("segment,increment,overlap,disp_t1,disp_t2,fn,ft1,ft2,dissipated\n");
+    for r in &rows {
+        csv.push_str(&format!(
+            "{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
+            r.segment,
+            r.increment,
+            r.overlap,
+            r.disp_t[0],
+            r.disp_t[1],
+            r.fn_,
+            r.ft[0],
+            r.ft[1],
+            r.dissipated
+        ));
+    }
+    output::write_atomic(&dir.join("contact.csv"), csv.as_bytes())?;
+    println!(
+        "conbal contact: {} increments; {}",
+        rows.len(),
+        dir.join("contact.csv").display()
+    );
+    Ok(())
 }
 
 fn main() -> ExitCode {

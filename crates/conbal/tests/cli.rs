@@ -152,3 +152,61 @@ fn determinism_and_resume() {
     let hc = std::fs::read_to_string(c.join("history.csv")).unwrap();
     assert_eq!(hc, ha);
 }
+
+/// Every file in tests/bad-contact is rejected by `conbal contact` with exit code 2 and the
+/// message on its first line; the shipped laboratory example runs and writes the exact columns.
+#[test]
+fn contact_laboratory_files() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(here("bad-contact")).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let expect = text
+            .lines()
+            .next()
+            .unwrap()
+            .strip_prefix("# expect: ")
+            .unwrap()
+            .trim();
+        let tmp = tempfile::tempdir().unwrap();
+        let out = conbal()
+            .arg("contact")
+            .arg(&path)
+            .arg("--out")
+            .arg(tmp.path().join("o"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {err}", path.display());
+        assert!(
+            err.contains(expect),
+            "{}: expected {expect:?} in {err:?}",
+            path.display()
+        );
+        assert!(!err.contains("panicked"));
+        assert!(!tmp.path().join("o").join("contact.csv").exists());
+        n += 1;
+    }
+    assert!(n >= 10);
+    let tmp = tempfile::tempdir().unwrap();
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/contact-cycle.toml");
+    let out = conbal()
+        .arg("contact")
+        .arg(&example)
+        .arg("--out")
+        .arg(tmp.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(tmp.path().join("contact.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "segment,increment,overlap,disp_t1,disp_t2,fn,ft1,ft2,dissipated"
+    );
+    assert_eq!(lines.count(), 7100);
+}
