@@ -386,7 +386,7 @@ fn renumbering_keeps_contacts_and_histories() {
             };
             v.push((key, [ft.x, ft.y, ft.z], c.overlap));
         });
-        v.sort_by(|x, y| x.0.cmp(&y.0));
+        v.sort_by_key(|x| x.0);
         v
     };
     let before = contacts(&w);
