@@ -396,7 +396,7 @@ proptest! {
     /// force after one settling cycle, and the energy dissipated in a settled cycle equals the loop
     /// area ∮ T · dU.
     #[test]
-    fn closed_loops_settle(u1 in -1.2f64..1.2, v1 in -1.2f64..1.2, dir in 0.0f64..6.283) {
+    fn closed_loops_settle(u1 in -1.2f64..1.2, v1 in -1.2f64..1.2, dir in 0.0f64..std::f64::consts::TAU) {
         let (u2, v2) = (u1 * dir.sin(), v1 * dir.sin());
         let (u1, v1) = (u1 * dir.cos(), v1 * dir.cos());
         let (_, ds) = a_ds(1.0);
