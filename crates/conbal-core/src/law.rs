@@ -99,6 +99,10 @@ pub trait Law: Sync + Send {
     fn stiffness(&self, c: &PairConst, overlap: f64, h: &Self::History) -> Stiffness;
     /// Elastic energy stored in the contact (J).
     fn elastic_energy(&self, c: &PairConst, overlap: f64, h: &Self::History) -> f64;
+    /// Hints the processor to load the parts of `h` the next `force` call will read (a history
+    /// that lives outside the history array); a no-op unless a law overrides it.
+    #[inline]
+    fn prefetch(&self, _h: &Self::History) {}
     /// Tangential force on j currently stored (N), for statistics; `n` is the current normal.
     fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3;
 }

@@ -101,9 +101,52 @@ pub struct MdHistory {
     pub extent: f64,
     /// Contact radius a at the last step (m).
     pub a: f64,
-    /// Tangential displacement of each cell's springs in the frame (t1, t2) (m).
+    /// Tangential displacement of each cell's springs in the frame (t1, t2) (m); for the first
+    /// `lazy` cells without `pending`.
     pub u: Vec<[f64; 2]>,
+    /// Inner cells that cannot slip before the next full pass: they all move with the contact,
+    /// so their common increment is accumulated in `pending` instead of being applied cell by cell.
+    pub lazy: u32,
+    /// Steps since the last full pass.
+    pub age: u32,
+    /// Displacement not yet applied to the lazy cells (m).
+    pub pending: [f64; 2],
+    /// Σ u over the lazy cells, without `pending` (m).
+    pub lazy_sum: [f64; 2],
+    /// Overlap at the last full pass (m).
+    pub d_ref: f64,
 }
+
+impl MdHistory {
+    /// Applies the pending displacement to the lazy cells and ends the lazy period.
+    fn flush(&mut self) {
+        let p = self.pending;
+        for u in self.u[..self.lazy as usize].iter_mut() {
+            *u = [u[0] + p[0], u[1] + p[1]];
+        }
+        self.lazy = 0;
+        self.pending = [0.0; 2];
+        self.lazy_sum = [0.0; 2];
+    }
+
+    /// Displacement of cell k (m), pending included.
+    fn cell(&self, k: usize) -> [f64; 2] {
+        let u = self.u[k];
+        if k < self.lazy as usize {
+            [u[0] + self.pending[0], u[1] + self.pending[1]]
+        } else {
+            u
+        }
+    }
+}
+
+/// Steps between full passes over the cells (the lazy prefix is re-evaluated).
+const FULL_EVERY: u32 = 32;
+
+/// A cell joins the lazy prefix when its margin to the Coulomb limit exceeds this fraction of
+/// λδ (= δs, the slip distance): the prefix then stays valid until the contact has moved by that
+/// much, checked at every step.
+const LAZY_MARGIN: f64 = 0.1;
 
 /// A unit vector perpendicular to `n`, from the coordinate axis least aligned with it.
 fn perpendicular(n: DVec3) -> DVec3 {
@@ -139,11 +182,12 @@ impl MdLaw {
         }
         let dx = h.extent / m as f64;
         let mut t = [0.0; 2];
-        for (k, u) in h.u.iter().enumerate() {
+        for k in 0..m {
             let w = (h.a - k as f64 * dx).clamp(0.0, dx);
             if w <= 0.0 {
                 break;
             }
+            let u = h.cell(k);
             t[0] += w * u[0];
             t[1] += w * u[1];
         }
@@ -155,6 +199,9 @@ impl MdLaw {
     /// X/2. Widths of the old state are those at `h.a`.
     fn regrid(&self, h: &mut MdHistory, a_new: f64) {
         let m = h.u.len();
+        if a_new > h.extent * GROW || a_new <= 0.5 * h.extent {
+            h.flush();
+        }
         // An unloaded history can be re-gridded exactly: fit the grid to the contact.
         if (a_new > h.extent * GROW || a_new <= 0.5 * h.extent)
             && h.u.iter().all(|u| *u == [0.0; 2])
@@ -237,8 +284,8 @@ impl Law for MdLaw {
             *h = MdHistory {
                 t1: perpendicular(k.normal),
                 extent: a,
-                a: 0.0,
                 u: vec![[0.0; 2]; m],
+                ..MdHistory::default()
             };
         }
         let d_old = h.a * h.a / r;
@@ -258,7 +305,33 @@ impl Law for MdLaw {
         // Cells fully in contact before and after the increment: the fast path.
         let full = ((h.a.min(a) / dx) as usize).min(m);
         let c3 = dx * dx * inv3r;
-        for (idx, u) in h.u[..full].iter_mut().enumerate() {
+        // The lazy prefix holds while its cells stay fully in contact and the contact has not
+        // moved farther than their margin plus the rise of their limits, λ (δ − δ_ref).
+        let lazy_ok = h.lazy > 0 && h.age < FULL_EVERY && (h.lazy as usize) <= full && {
+            let p = [h.pending[0] + du[0], h.pending[1] + du[1]];
+            let room = lambda * (LAZY_MARGIN * h.d_ref + (d - h.d_ref));
+            room > 0.0 && p[0] * p[0] + p[1] * p[1] <= room * room
+        };
+        let first = if lazy_ok {
+            h.pending = [h.pending[0] + du[0], h.pending[1] + du[1]];
+            h.age += 1;
+            let nl = h.lazy as f64;
+            t = [
+                h.lazy_sum[0] + h.pending[0] * nl,
+                h.lazy_sum[1] + h.pending[1] * nl,
+            ];
+            stuck += h.lazy as usize;
+            h.lazy as usize
+        } else {
+            h.flush();
+            h.age = 0;
+            h.d_ref = d;
+            0
+        };
+        // Re-evaluate the prefix on a full pass: it extends while cells keep their margin.
+        let mut grow = !lazy_ok;
+        let floor = LAZY_MARGIN * lambda * d;
+        for (idx, u) in h.u[..full].iter_mut().enumerate().skip(first) {
             let kf = idx as f64;
             // Average of δ − x²/R* over [k dx, (k+1) dx]: δ − dx² (3k² + 3k + 1) / (3R*).
             let lim = (lambda * (d - c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0);
@@ -269,8 +342,18 @@ impl Law for MdLaw {
                 let s = lim / vl;
                 v = [v[0] * s, v[1] * s];
                 slip_work += lim * (vl - lim);
+                grow = false;
             } else {
                 stuck += 1;
+                if grow {
+                    let room = lim - floor;
+                    if room > 0.0 && v2 <= room * room {
+                        h.lazy = idx as u32 + 1;
+                        h.lazy_sum = [h.lazy_sum[0] + v[0], h.lazy_sum[1] + v[1]];
+                    } else {
+                        grow = false;
+                    }
+                }
             }
             *u = v;
             t[0] += v[0];
@@ -343,6 +426,22 @@ impl Law for MdLaw {
         out
     }
 
+    #[inline]
+    fn prefetch(&self, h: &MdHistory) {
+        // The cells after the lazy prefix are read on every step: three cache lines of them.
+        #[cfg(target_arch = "x86_64")]
+        if !h.u.is_empty() {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            let start = (h.lazy as usize).min(h.u.len() - 1);
+            let p = h.u[start..].as_ptr() as *const i8;
+            let bytes = (h.u.len() - start) * 16;
+            for off in (0..bytes.min(192)).step_by(64) {
+                // SAFETY: prefetching never faults; the address lies inside the live allocation.
+                unsafe { _mm_prefetch(p.add(off), _MM_HINT_T0) };
+            }
+        }
+    }
+
     fn normal_force(&self, c: &PairConst, overlap: f64, _h: &MdHistory) -> f64 {
         if overlap <= 0.0 {
             return 0.0;
@@ -359,6 +458,8 @@ impl Law for MdLaw {
         for u in h.u.iter_mut() {
             u[0] = -u[0];
         }
+        h.pending[0] = -h.pending[0];
+        h.lazy_sum[0] = -h.lazy_sum[0];
     }
 
     fn stiffness(&self, c: &PairConst, overlap: f64, _h: &MdHistory) -> Stiffness {
@@ -378,8 +479,9 @@ impl Law for MdLaw {
         let mut ut = 0.0;
         if m > 0 {
             let dx = h.extent / m as f64;
-            for (k, u) in h.u.iter().enumerate() {
+            for k in 0..m {
                 let w = (h.a - k as f64 * dx).clamp(0.0, dx);
+                let u = h.cell(k);
                 ut += w * (u[0] * u[0] + u[1] * u[1]);
             }
         }

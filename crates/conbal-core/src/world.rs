@@ -860,12 +860,11 @@ fn pair_forces<L: Law>(
         .zip(consts.par_chunks(CHUNK))
         .map(|(((pairs, hist), out), consts)| {
             let mut s = PairSums::default();
-            for (((pair, hh), o), c) in pairs
-                .iter()
-                .zip(hist.iter_mut())
-                .zip(out.iter_mut())
-                .zip(consts)
-            {
+            for q in 0..pairs.len() {
+                if q + 2 < pairs.len() {
+                    law.prefetch(&hist[q + 2]);
+                }
+                let (pair, hh, o, c) = (&pairs[q], &mut hist[q], &mut out[q], &consts[q]);
                 let (i, j) = (pair.i as usize, pair.j as usize);
                 let l = p.pos[j] + h * pair.image().as_dvec3() - p.pos[i];
                 let (ri, rj) = (p.radius[i], p.radius[j]);
