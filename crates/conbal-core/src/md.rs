@@ -53,18 +53,30 @@
 //!
 //! | cells M | virgin | unloading | energy per cycle | ns per call |
 //! | ---: | ---: | ---: | ---: | ---: |
-//! | 8 | 5.4e-3 | 9.5e-3 | 1.5e-2 | 50 |
-//! | 16 | 1.4e-3 | 2.4e-3 | 3.0e-3 | 75 |
-//! | 32 | 3.6e-4 | 6.5e-4 | 1.5e-3 | 115 |
-//! | 64 | 8.5e-5 | 1.4e-4 | 6.6e-5 | 218 |
-//! | 128 | 2.2e-5 | 4.4e-5 | 1.6e-4 | 391 |
+//! | 8 | 5.4e-3 | 9.5e-3 | 1.5e-2 | 49 |
+//! | 16 | 1.4e-3 | 2.4e-3 | 3.0e-3 | 59 |
+//! | 32 | 3.6e-4 | 6.5e-4 | 1.5e-3 | 80 |
+//! | 64 | 8.5e-5 | 1.4e-4 | 6.6e-5 | 121 |
+//! | 128 | 2.2e-5 | 4.4e-5 | 1.6e-4 | 202 |
 //!
 //! (energy: against the closed form at the amplitude actually reached; ns per call: one call of
 //! the kernel on a sinusoidal path of amplitude δs/2, where most cells slip and stick in turn.)
 //! The curve errors fall as M⁻² (cells in contact between M/2 and M); the cycle energy depends on
 //! where the stick-slip circle falls inside a cell and is not monotone. The default is M = 64, the
 //! smallest with every error within the 0.1 % the issue asks (virgin 0.009 %, unloading 0.014 %,
-//! energy 0.007 %).
+//! energy 0.007 %). These are for a grid fitted to the contact (a = X, as after any normal loading
+//! without tangential displacement); a contact that grew under tangential load by a factor of 2 in
+//! radius has between M/2 and M cells in contact, with up to four times these errors.
+//!
+//! # Cost
+//!
+//! Inner cells whose displacement is at least 0.1 δs inside their Coulomb limit cannot slip until
+//! the contact has moved by that much (less the rise of the limits with δ): they form a *lazy
+//! prefix* that moves as one, its common increment accumulated and applied on the next full pass
+//! (every 32 steps, or as soon as the bound could be violated, checked at every step). This is
+//! exact, not an approximation (a unit test compares it with the cell-by-cell update to 1e-12 of
+//! μN on a long random path), and skips most of the work of quasi-static contacts; contacts in
+//! full sliding still cost M cells per step. The cells of the next contact are prefetched.
 
 use crate::law::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
@@ -137,6 +149,24 @@ impl MdHistory {
         } else {
             u
         }
+    }
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests switch the lazy prefix off to compare with the cell-by-cell update.
+    static EAGER: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+#[inline]
+fn lazy_allowed() -> bool {
+    #[cfg(test)]
+    {
+        !EAGER.with(|e| e.get())
+    }
+    #[cfg(not(test))]
+    {
+        true
     }
 }
 
@@ -307,11 +337,12 @@ impl Law for MdLaw {
         let c3 = dx * dx * inv3r;
         // The lazy prefix holds while its cells stay fully in contact and the contact has not
         // moved farther than their margin plus the rise of their limits, λ (δ − δ_ref).
-        let lazy_ok = h.lazy > 0 && h.age < FULL_EVERY && (h.lazy as usize) <= full && {
-            let p = [h.pending[0] + du[0], h.pending[1] + du[1]];
-            let room = lambda * (LAZY_MARGIN * h.d_ref + (d - h.d_ref));
-            room > 0.0 && p[0] * p[0] + p[1] * p[1] <= room * room
-        };
+        let lazy_ok =
+            h.lazy > 0 && h.age < FULL_EVERY && (h.lazy as usize) <= full && lazy_allowed() && {
+                let p = [h.pending[0] + du[0], h.pending[1] + du[1]];
+                let room = lambda * (LAZY_MARGIN * h.d_ref + (d - h.d_ref));
+                room > 0.0 && p[0] * p[0] + p[1] * p[1] <= room * room
+            };
         let first = if lazy_ok {
             h.pending = [h.pending[0] + du[0], h.pending[1] + du[1]];
             h.age += 1;
@@ -618,6 +649,58 @@ mod tests {
         // cycle energy depends on where the stick-slip circle falls in a cell, so its error is
         // not monotone in M; it stays within the tolerance.
         assert!(v2 < v / 3.0 && u2 < u / 3.0 && w2 < 1e-3, "{v2} {u2} {w2}");
+    }
+
+    /// The lazy prefix is an exact shortcut: on a long random path (varying N, turning
+    /// displacements) lazy and cell-by-cell updates agree to round-off (1e-12 of μN).
+    #[test]
+    fn lazy_prefix_equals_cell_by_cell() {
+        let cs = case(DEFAULT_CELLS);
+        let ds = cs.delta_s();
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let path: Vec<(f64, DVec3)> = (0..20000)
+            .map(|i| {
+                let d = cs.d * (1.0 + 0.3 * (i as f64 * 0.002).sin());
+                (d, DVec3::new(rnd(), rnd(), 0.0) * (0.02 * ds))
+            })
+            .collect();
+        let go = |eager: bool| {
+            EAGER.with(|e| e.set(eager));
+            let mut h = MdHistory::default();
+            let mut lazy_steps = 0;
+            let out: Vec<(DVec3, f64)> = path
+                .iter()
+                .map(|&(d, du)| {
+                    let k = Kinematics {
+                        overlap: d,
+                        overlap_rate: 0.0,
+                        du_t: du,
+                        normal: DVec3::Z,
+                        dt: 1.0,
+                    };
+                    let o = cs.law.force(&cs.c, &k, &mut h);
+                    lazy_steps += (h.age > 0) as usize;
+                    (o.ft, o.friction_work)
+                })
+                .collect();
+            EAGER.with(|e| e.set(false));
+            (out, lazy_steps)
+        };
+        let (lazy, n_lazy) = go(false);
+        let (eager, n_eager) = go(true);
+        assert_eq!(n_eager, 0);
+        assert!(n_lazy > path.len() / 4, "the lazy path ran {n_lazy} times");
+        let mun = cs.mu * cs.n;
+        for ((a, wa), (b, wb)) in lazy.iter().zip(&eager) {
+            assert!((*a - *b).length() <= 1e-12 * mun, "{a} vs {b}");
+            assert!((wa - wb).abs() <= 1e-12 * mun * ds + 1e-9 * wb.abs());
+        }
     }
 
     /// Prints the convergence table of the module docs (`cargo test --release -p conbal-core
