@@ -652,7 +652,8 @@ mod tests {
     }
 
     /// The lazy prefix is an exact shortcut: on a long random path (varying N, turning
-    /// displacements) lazy and cell-by-cell updates agree to round-off (1e-12 of μN).
+    /// displacements) lazy and cell-by-cell updates agree to round-off (1e-12 of μN); the stored
+    /// history keeps its size throughout.
     #[test]
     fn lazy_prefix_equals_cell_by_cell() {
         let cs = case(DEFAULT_CELLS);
@@ -686,6 +687,8 @@ mod tests {
                     };
                     let o = cs.law.force(&cs.c, &k, &mut h);
                     lazy_steps += (h.age > 0) as usize;
+                    // Memory is bounded: the history never grows, however long the path.
+                    assert_eq!(h.u.len(), DEFAULT_CELLS);
                     (o.ft, o.friction_work)
                 })
                 .collect();
