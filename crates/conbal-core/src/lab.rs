@@ -194,17 +194,19 @@ fn solve_tangential<L: Law>(
     let n = trial(law, c, s, d, s.disp).n;
     let cap = law.friction() * n;
     let tt = norm(target);
-    if tt > cap * (1.0 + 1e-12) {
-        return Err(format!(
-            "tangential force {tt:.6e} N exceeds the friction limit μN = {cap:.6e} N"
-        ));
-    }
     if n <= 0.0 {
         return if tt == 0.0 {
             Ok(s.disp)
         } else {
-            Err("a tangential force needs a normal force".into())
+            Err(format!(
+                "a tangential force ({tt:.6e} N) needs a normal force; the contact is open"
+            ))
         };
+    }
+    if tt > cap * (1.0 + 1e-12) {
+        return Err(format!(
+            "tangential force {tt:.6e} N exceeds the friction limit μN = {cap:.6e} N"
+        ));
     }
     let tol = TOLERANCE * tt.max(1e-3 * cap);
     let kt = law.stiffness(c, d, &s.hist).kt.max(1e-300);
