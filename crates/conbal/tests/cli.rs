@@ -36,6 +36,8 @@ fn bad_scenarios_are_rejected_with_their_message() {
             let out = cmd.arg(&path).output().unwrap();
             let err = String::from_utf8_lossy(&out.stderr);
             assert_eq!(out.status.code(), Some(2), "{}: {err}", path.display());
+            // A parser error at line 1 would quote the `# expect` line itself: not a match.
+            let err = err.replace(text.lines().next().unwrap(), "");
             assert!(
                 err.contains(expect),
                 "{}: expected {expect:?} in {err:?}",
