@@ -65,11 +65,15 @@ fn bad_scenarios_are_rejected_with_their_message() {
 }
 
 fn run(dir: &Path, threads: &str, extra: &[&str]) {
+    run_file(dir, threads, extra, &here("tiny.toml"));
+}
+
+fn run_file(dir: &Path, threads: &str, extra: &[&str], file: &Path) {
     let out = conbal()
         .args(["run", "--quiet", "--threads", threads, "--out"])
         .arg(dir)
         .args(extra)
-        .arg(here("tiny.toml"))
+        .arg(file)
         .output()
         .unwrap();
     assert!(
@@ -77,6 +81,54 @@ fn run(dir: &Path, threads: &str, extra: &[&str]) {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// The same with `mindlin-deresiewicz`, whose histories (cells, lazy prefix) live in the
+/// checkpoint: 1 and 2 threads, and checkpoint + resume, give identical rows.
+#[test]
+fn determinism_and_resume_mindlin_deresiewicz() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(here("tiny.toml"))
+        .unwrap()
+        .replace("law = \"hertz-mindlin\"", "law = \"mindlin-deresiewicz\"");
+    assert!(text.contains("mindlin-deresiewicz"));
+    let file = tmp.path().join("tiny-md.toml");
+    std::fs::write(&file, text).unwrap();
+    let (a, b, c, d) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+        tmp.path().join("d"),
+    );
+    run_file(&a, "1", &[], &file);
+    run_file(&b, "2", &[], &file);
+    let ha = std::fs::read_to_string(a.join("history.csv")).unwrap();
+    let hb = std::fs::read_to_string(b.join("history.csv")).unwrap();
+    assert!(ha.lines().count() > 20);
+    assert_eq!(ha, hb, "history differs between 1 and 2 threads");
+    run_file(&c, "2", &["--stop-at", "3000"], &file);
+    let out = conbal()
+        .args(["resume", "--quiet", "--threads", "1", "--out"])
+        .arg(&d)
+        .arg(c.join("step-3000.ckpt"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let later = |h: &str| -> Vec<String> {
+        h.lines()
+            .skip(1)
+            .filter(|l| l.split(',').nth(1).unwrap().parse::<u64>().unwrap() > 3000)
+            .map(String::from)
+            .collect()
+    };
+    let hd = std::fs::read_to_string(d.join("history.csv")).unwrap();
+    let (la, ld) = (later(&ha), later(&hd));
+    assert!(!la.is_empty());
+    assert_eq!(la, ld, "resumed rows differ");
 }
 
 /// 1 and 2 threads give bit-identical history.csv; checkpoint + resume equals the uninterrupted run.
