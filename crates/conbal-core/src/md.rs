@@ -466,7 +466,7 @@ impl Law for MdLaw {
             let start = (h.lazy as usize).min(h.u.len() - 1);
             let p = h.u[start..].as_ptr() as *const i8;
             let bytes = (h.u.len() - start) * 16;
-            for off in (0..bytes.min(192)).step_by(64) {
+            for off in (0..bytes.min(320)).step_by(64) {
                 // SAFETY: prefetching never faults; the address lies inside the live allocation.
                 unsafe { _mm_prefetch(p.add(off), _MM_HINT_T0) };
             }

@@ -861,8 +861,8 @@ fn pair_forces<L: Law>(
         .map(|(((pairs, hist), out), consts)| {
             let mut s = PairSums::default();
             for q in 0..pairs.len() {
-                if q + 2 < pairs.len() {
-                    law.prefetch(&hist[q + 2]);
+                if q + 4 < pairs.len() {
+                    law.prefetch(&hist[q + 4]);
                 }
                 let (pair, hh, o, c) = (&pairs[q], &mut hist[q], &mut out[q], &consts[q]);
                 let (i, j) = (pair.i as usize, pair.j as usize);
