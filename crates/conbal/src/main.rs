@@ -51,6 +51,14 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Micromechanical statistics of a checkpointed state: stats.json and one CSV per distribution.
+    Stats {
+        /// Checkpoint file (`*.ckpt`).
+        checkpoint: PathBuf,
+        /// Output folder (default: `stats` beside the checkpoint).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Validate a scenario without running it.
     Check {
         /// Scenario file (TOML).
@@ -226,6 +234,43 @@ fn real_main(cli: Cli) -> Result<()> {
         }
         Cmd::Bench(args) => bench::run(args),
         Cmd::Contact { path, out } => contact(&path, out),
+        Cmd::Stats { checkpoint, out } => {
+            let ck = read_checkpoint(&checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
+            let dir = out.unwrap_or_else(|| {
+                checkpoint
+                    .parent()
+                    .map(Path::to_path_buf)
+                    .unwrap_or_default()
+                    .join("stats")
+            });
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            let st = conbal_stats::stats(&ck.run.world, &conbal_stats::Options::default());
+            output::write_atomic(
+                &dir.join("stats.json"),
+                serde_json::to_string_pretty(&st)?.as_bytes(),
+            )?;
+            for (name, h) in [
+                ("contact_angle.csv", &st.contact_angle),
+                ("mobilized_angle.csv", &st.mobilized),
+                ("normal_force.csv", &st.normal_force),
+            ] {
+                output::write_atomic(&dir.join(name), conbal_stats::histogram_csv(h).as_bytes())?;
+            }
+            let mut z = String::from("contacts,particles\n");
+            for (k, n) in st.coordination.iter().enumerate() {
+                z.push_str(&format!("{k},{n}\n"));
+            }
+            output::write_atomic(&dir.join("coordination.csv"), z.as_bytes())?;
+            println!(
+                "conbal stats: {} contacts, cn {:.3}, cn_mech {:.3}, sliding {:.3}; {}",
+                st.contacts,
+                st.cn,
+                st.cn_mech,
+                st.sliding_fraction,
+                dir.display()
+            );
+            Ok(())
+        }
     }
 }
 

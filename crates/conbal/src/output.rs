@@ -3,7 +3,6 @@
 use anyhow::{bail, Context, Result};
 use conbal_core::math::{gamma_invariant, get, mean_normal, tau_invariant, Dim};
 use conbal_core::program::{Flow, Observer, Run};
-use conbal_core::world::World;
 use conbal_scenario::OutputConfig;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -72,39 +71,13 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint> {
         .with_context(|| format!("{}: corrupt checkpoint", path.display()))
 }
 
-/// Coordination numbers: 2Nc/Np over all particles, and the mechanical value, the mean contact
-/// count of the particles that have at least d + 1 contacts (rattlers excluded, one pass).
-pub fn coordination(w: &World) -> (f64, f64) {
-    let (nc, per) = w.contact_counts();
-    let np = w.particles.len();
-    let cn = if np > 0 {
-        2.0 * nc as f64 / np as f64
-    } else {
-        0.0
-    };
-    let need = w.dim().n() as u32 + 1;
-    let (mut sum, mut count) = (0u64, 0u64);
-    for &z in &per {
-        if z >= need {
-            sum += z as u64;
-            count += 1;
-        }
-    }
-    let mech = if count > 0 {
-        sum as f64 / count as f64
-    } else {
-        0.0
-    };
-    (cn, mech)
-}
-
 /// One `history.csv` row of the current state.
 pub fn history_row(run: &Run) -> String {
     let w = &run.world;
     let dim = w.dim();
     let e = &w.strain;
     let s = &w.measures.stress;
-    let (cn, cn_mech) = coordination(w);
+    let (cn, cn_mech) = conbal_stats::coordination(w);
     let contacts = w.measures.contacts;
     let ev = match dim {
         Dim::Three => e.x_axis.x + e.y_axis.y + e.z_axis.z,
@@ -286,7 +259,7 @@ impl Writer {
         }
         let w = &run.world;
         let dim = w.dim();
-        let (cn, cn_mech) = coordination(w);
+        let (cn, cn_mech) = conbal_stats::coordination(w);
         let stages: Vec<_> = run
             .progress
             .ended

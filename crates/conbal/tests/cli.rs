@@ -153,6 +153,41 @@ fn determinism_and_resume() {
     ] {
         assert!(a.join(f).exists(), "{f} missing");
     }
+    // Statistics of the final state.
+    let st = tmp.path().join("st");
+    let out = conbal()
+        .arg("stats")
+        .arg(a.join("stage-3-2-shear.ckpt"))
+        .arg("--out")
+        .arg(&st)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(st.join("stats.json")).unwrap()).unwrap();
+    for k in [
+        "contacts",
+        "cn",
+        "cn_mech",
+        "fabric",
+        "contact_angle",
+        "mobilized",
+        "normal_force",
+    ] {
+        assert!(sj.get(k).is_some(), "stats.json lacks {k}");
+    }
+    for f in [
+        "contact_angle.csv",
+        "mobilized_angle.csv",
+        "normal_force.csv",
+        "coordination.csv",
+    ] {
+        assert!(st.join(f).exists(), "{f} missing");
+    }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
     for k in [

@@ -1,0 +1,334 @@
+//! conbal-stats: micromechanical statistics of a state (physics.md, "Micromechanical
+//! statistics"): contact-angle distribution, normalized mobilized angle, coordination numbers,
+//! contact normal-force distribution and mean force by direction, fabric tensor, sliding fraction.
+//!
+//! Conventions: a contact's normal n points from particle i to particle j and its tangential
+//! force ft is the force on j; both change sign together when i and j swap, so every statistic
+//! below is independent of the labelling.
+#![warn(missing_docs)]
+
+use conbal_core::glam::DVec3;
+use conbal_core::math::Dim;
+use conbal_core::world::World;
+use serde::Serialize;
+
+/// A histogram over `edges` (K + 1 bin edges) with counts, a density and, where it applies, the
+/// mean normal force of the contacts in each bin over the mean of all contacts.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Histogram {
+    /// Bin edges (K + 1), in the unit of the quantity (degrees for angles).
+    pub edges: Vec<f64>,
+    /// Contacts per bin.
+    pub counts: Vec<u64>,
+    /// Density: for angles, the share of contacts in the bin over the share an isotropic fabric
+    /// would put there (1 everywhere when isotropic; solid-angle weighted in 3D); otherwise the
+    /// probability density (integrates to 1 over the edges).
+    pub density: Vec<f64>,
+    /// Mean normal force in the bin over ⟨fn⟩ (angle histograms only; 0 for an empty bin).
+    pub mean_force: Vec<f64>,
+}
+
+/// Statistics of one state.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Stats {
+    /// 2 or 3.
+    pub dimension: usize,
+    /// Particles.
+    pub particles: usize,
+    /// Contacts (pairs with positive overlap).
+    pub contacts: usize,
+    /// Coordination number 2 Nc / Np.
+    pub cn: f64,
+    /// Mechanical coordination number: mean over particles with at least d + 1 contacts.
+    pub cn_mech: f64,
+    /// Particles with fewer than d + 1 contacts.
+    pub rattlers: usize,
+    /// Particles with z contacts, z = 0, 1, ...
+    pub coordination: Vec<u64>,
+    /// Share of contacts at the Coulomb limit.
+    pub sliding_fraction: f64,
+    /// Mean normal force ⟨fn⟩ (N).
+    pub mean_normal_force: f64,
+    /// Fabric tensor F_ij = ⟨n_i n_j⟩ (rows).
+    pub fabric: [[f64; 3]; 3],
+    /// Deviatoric fabric F − (tr F / d) I, in-plane in 2D (rows).
+    pub fabric_deviator: [[f64; 3]; 3],
+    /// Contact angle: 2D angle of n from x1 folded into [0°, 180°); 3D angle of the contact line
+    /// from x1, in [0°, 90°], with solid-angle weighting.
+    pub contact_angle: Histogram,
+    /// Normalized mobilized angle atan(|ft|/fn) / atan(μ): in [0, 1] in 3D, signed by ft · t in
+    /// 2D (t = n turned +90° about x3), in [−1, 1].
+    pub mobilized: Histogram,
+    /// Normal force over its mean, fn / ⟨fn⟩, on [0, `force_max`].
+    pub normal_force: Histogram,
+}
+
+/// Options of [`stats`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Options {
+    /// Bins of the contact-angle histogram.
+    pub angle_bins: usize,
+    /// Bins of the mobilized-angle histogram.
+    pub mobilized_bins: usize,
+    /// Bins of the force histogram.
+    pub force_bins: usize,
+    /// Upper edge of the force histogram, in units of ⟨fn⟩ (larger forces go to the last bin).
+    pub force_max: f64,
+}
+
+impl Default for Options {
+    fn default() -> Options {
+        Options {
+            angle_bins: 18,
+            mobilized_bins: 20,
+            force_bins: 30,
+            force_max: 3.0,
+        }
+    }
+}
+
+fn edges(lo: f64, hi: f64, k: usize) -> Vec<f64> {
+    (0..=k)
+        .map(|i| lo + (hi - lo) * i as f64 / k as f64)
+        .collect()
+}
+
+fn bin(x: f64, lo: f64, hi: f64, k: usize) -> usize {
+    (((x - lo) / (hi - lo) * k as f64).floor().max(0.0) as usize).min(k - 1)
+}
+
+/// Angle bin of a contact normal and its angle (degrees), per the convention of [`Stats`].
+fn angle_of(n: DVec3, dim: Dim) -> f64 {
+    match dim {
+        Dim::Two => n.y.atan2(n.x).to_degrees().rem_euclid(180.0),
+        Dim::Three => n.x.abs().min(1.0).acos().to_degrees(),
+    }
+}
+
+/// Computes the statistics of the current state of `w`.
+pub fn stats(w: &World, o: &Options) -> Stats {
+    let dim = w.dim();
+    let d = dim.n();
+    let mu = w.law.friction();
+    let (ka, km, kf) = (
+        o.angle_bins.max(1),
+        o.mobilized_bins.max(1),
+        o.force_bins.max(1),
+    );
+    let np = w.particles.len();
+    let mut per = vec![0u32; np];
+    let mut views = Vec::new();
+    w.for_each_contact(|c| {
+        per[c.pair.i as usize] += 1;
+        per[c.pair.j as usize] += 1;
+        views.push(c);
+    });
+    let nc = views.len();
+    let fsum: f64 = views.iter().map(|c| c.fn_el).sum();
+    let mean_fn = if nc > 0 { fsum / nc as f64 } else { 0.0 };
+    // Fabric.
+    let mut fab = [[0.0; 3]; 3];
+    for c in &views {
+        let n = c.normal.to_array();
+        for (a, row) in fab.iter_mut().enumerate() {
+            for (b, v) in row.iter_mut().enumerate() {
+                *v += n[a] * n[b];
+            }
+        }
+    }
+    if nc > 0 {
+        for row in fab.iter_mut() {
+            for v in row.iter_mut() {
+                *v /= nc as f64;
+            }
+        }
+    }
+    let tr: f64 = (0..d).map(|a| fab[a][a]).sum();
+    let mut dev = fab;
+    for (a, row) in dev.iter_mut().enumerate().take(d) {
+        row[a] -= tr / d as f64;
+    }
+    // Contact angles.
+    let (alo, ahi) = match dim {
+        Dim::Two => (0.0, 180.0),
+        Dim::Three => (0.0, 90.0),
+    };
+    let mut acount = vec![0u64; ka];
+    let mut aforce = vec![0.0; ka];
+    for c in &views {
+        let k = bin(angle_of(c.normal, dim), alo, ahi, ka);
+        acount[k] += 1;
+        aforce[k] += c.fn_el;
+    }
+    let aedges = edges(alo, ahi, ka);
+    let adensity: Vec<f64> = (0..ka)
+        .map(|k| {
+            // Share an isotropic fabric puts in the bin: equal widths in 2D; in 3D the share of
+            // the hemisphere between the two cones, cos θa − cos θb.
+            let iso = match dim {
+                Dim::Two => 1.0 / ka as f64,
+                Dim::Three => aedges[k].to_radians().cos() - aedges[k + 1].to_radians().cos(),
+            };
+            if nc > 0 {
+                acount[k] as f64 / nc as f64 / iso
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let amean: Vec<f64> = (0..ka)
+        .map(|k| {
+            if acount[k] > 0 && mean_fn > 0.0 {
+                aforce[k] / acount[k] as f64 / mean_fn
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    // Mobilized angle.
+    let (mlo, mhi) = match dim {
+        Dim::Two => (-1.0, 1.0),
+        Dim::Three => (0.0, 1.0),
+    };
+    let mut mcount = vec![0u64; km];
+    for c in &views {
+        let ft = c.ft.length();
+        let mut m = if mu > 0.0 && c.fn_el > 0.0 {
+            ((ft / c.fn_el).atan() / mu.atan()).min(1.0)
+        } else {
+            0.0
+        };
+        if dim == Dim::Two {
+            let t = DVec3::new(-c.normal.y, c.normal.x, 0.0);
+            if c.ft.dot(t) < 0.0 {
+                m = -m;
+            }
+        }
+        mcount[bin(m, mlo, mhi, km)] += 1;
+    }
+    // Normal forces.
+    let mut fcount = vec![0u64; kf];
+    if mean_fn > 0.0 {
+        for c in &views {
+            fcount[bin(c.fn_el / mean_fn, 0.0, o.force_max, kf)] += 1;
+        }
+    }
+    let pdf = |counts: &[u64], lo: f64, hi: f64| -> Vec<f64> {
+        let w = (hi - lo) / counts.len() as f64;
+        counts
+            .iter()
+            .map(|&c| {
+                if nc > 0 {
+                    c as f64 / nc as f64 / w
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    };
+    // Coordination.
+    let need = d as u32 + 1;
+    let zmax = per.iter().copied().max().unwrap_or(0) as usize;
+    let mut coordination = vec![0u64; zmax + 1];
+    let (mut zsum, mut zcount) = (0u64, 0u64);
+    for &z in &per {
+        coordination[z as usize] += 1;
+        if z >= need {
+            zsum += z as u64;
+            zcount += 1;
+        }
+    }
+    let sliding = views.iter().filter(|c| c.sliding).count();
+    Stats {
+        dimension: d,
+        particles: np,
+        contacts: nc,
+        cn: if np > 0 {
+            2.0 * nc as f64 / np as f64
+        } else {
+            0.0
+        },
+        cn_mech: if zcount > 0 {
+            zsum as f64 / zcount as f64
+        } else {
+            0.0
+        },
+        rattlers: np - zcount as usize,
+        coordination,
+        sliding_fraction: if nc > 0 {
+            sliding as f64 / nc as f64
+        } else {
+            0.0
+        },
+        mean_normal_force: mean_fn,
+        fabric: fab,
+        fabric_deviator: dev,
+        contact_angle: Histogram {
+            edges: aedges,
+            counts: acount,
+            density: adensity,
+            mean_force: amean,
+        },
+        mobilized: Histogram {
+            edges: edges(mlo, mhi, km),
+            density: pdf(&mcount, mlo, mhi),
+            counts: mcount,
+            mean_force: Vec::new(),
+        },
+        normal_force: Histogram {
+            edges: edges(0.0, o.force_max, kf),
+            density: pdf(&fcount, 0.0, o.force_max),
+            counts: fcount,
+            mean_force: Vec::new(),
+        },
+    }
+}
+
+/// Coordination number 2Nc/Np and the mechanical one (mean over particles with at least d + 1
+/// contacts), without the rest of [`stats`].
+pub fn coordination(w: &World) -> (f64, f64) {
+    let (nc, per) = w.contact_counts();
+    let np = w.particles.len();
+    let need = w.dim().n() as u32 + 1;
+    let (mut sum, mut count) = (0u64, 0u64);
+    for &z in per.iter().filter(|&&z| z >= need) {
+        sum += z as u64;
+        count += 1;
+    }
+    (
+        if np > 0 {
+            2.0 * nc as f64 / np as f64
+        } else {
+            0.0
+        },
+        if count > 0 {
+            sum as f64 / count as f64
+        } else {
+            0.0
+        },
+    )
+}
+
+/// A histogram as CSV: `lower, upper, count, density[, mean_force]`.
+pub fn histogram_csv(h: &Histogram) -> String {
+    let with_force = !h.mean_force.is_empty();
+    let mut s = String::from(if with_force {
+        "lower,upper,count,density,mean_force\n"
+    } else {
+        "lower,upper,count,density\n"
+    });
+    for k in 0..h.counts.len() {
+        s.push_str(&format!(
+            "{},{},{},{}",
+            h.edges[k],
+            h.edges[k + 1],
+            h.counts[k],
+            h.density[k]
+        ));
+        if with_force {
+            s.push_str(&format!(",{}", h.mean_force[k]));
+        }
+        s.push('\n');
+    }
+    s
+}
