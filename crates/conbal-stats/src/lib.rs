@@ -7,6 +7,8 @@
 //! below is independent of the labelling.
 #![warn(missing_docs)]
 
+pub mod picture;
+
 use conbal_core::glam::DVec3;
 use conbal_core::math::Dim;
 use conbal_core::world::World;

@@ -59,6 +59,20 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Force-chain picture of a checkpointed state (2D; a mid-plane slice of a 3D state).
+    Picture {
+        /// Checkpoint file (`*.ckpt`).
+        checkpoint: PathBuf,
+        /// Picture file, `.svg` or `.png`.
+        #[arg(long)]
+        out: PathBuf,
+        /// Pixels on the longer side.
+        #[arg(long, default_value_t = 1000)]
+        size: u32,
+        /// Draw sliding contacts in red.
+        #[arg(long)]
+        sliding: bool,
+    },
     /// Validate a scenario without running it.
     Check {
         /// Scenario file (TOML).
@@ -234,6 +248,34 @@ fn real_main(cli: Cli) -> Result<()> {
         }
         Cmd::Bench(args) => bench::run(args),
         Cmd::Contact { path, out } => contact(&path, out),
+        Cmd::Picture {
+            checkpoint,
+            out,
+            size,
+            sliding,
+        } => {
+            let ck = read_checkpoint(&checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
+            if !(100..=20000).contains(&size) {
+                return Err(InputError(format!("--size {size}: pixels in [100, 20000]")).into());
+            }
+            let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("");
+            if !matches!(ext, "svg" | "png") {
+                return Err(InputError(format!(
+                    "--out {}: the picture must end in .svg or .png",
+                    out.display()
+                ))
+                .into());
+            }
+            let scene = conbal_stats::picture::scene(&ck.run.world);
+            conbal_stats::picture::draw(&scene, &out, size, sliding).map_err(anyhow::Error::msg)?;
+            println!(
+                "conbal picture: {} spheres, {} bars; {}",
+                scene.discs.len(),
+                scene.bars.len(),
+                out.display()
+            );
+            Ok(())
+        }
         Cmd::Stats { checkpoint, out } => {
             let ck = read_checkpoint(&checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
             let dir = out.unwrap_or_else(|| {

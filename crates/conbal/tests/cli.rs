@@ -188,6 +188,31 @@ fn determinism_and_resume() {
     ] {
         assert!(st.join(f).exists(), "{f} missing");
     }
+    // Force-chain pictures; a wrong extension is bad input.
+    for name in ["chains.svg", "chains.png"] {
+        let out = conbal()
+            .arg("picture")
+            .arg(a.join("stage-3-2-shear.ckpt"))
+            .arg("--out")
+            .arg(st.join(name))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(std::fs::metadata(st.join(name)).unwrap().len() > 1000);
+    }
+    let out = conbal()
+        .arg("picture")
+        .arg(a.join("stage-3-2-shear.ckpt"))
+        .arg("--out")
+        .arg(st.join("chains.jpg"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("must end in .svg or .png"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
     for k in [

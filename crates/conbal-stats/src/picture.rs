@@ -1,0 +1,260 @@
+//! Force-chain pictures (report Figs 4, 5, 16, 17): each sphere a circle, each contact a bar along
+//! its branch vector whose width is one of four classes of the largest normal force (0–¼, ¼–½,
+//! ½–¾, ¾–1), bars across the periodic boundary drawn at both ends, the cell outline shown.
+//! 3D states are drawn as the slice of spheres cut by the mid-plane x3 = ½ (in fractional
+//! coordinates), each as its section circle, with the contacts between them.
+
+use conbal_core::glam::{DVec2, DVec3};
+use conbal_core::math::Dim;
+use conbal_core::world::World;
+use plotters::prelude::*;
+use std::path::Path;
+
+/// One bar of the picture, in cell coordinates (m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bar {
+    /// Start (centre of a sphere).
+    pub a: DVec2,
+    /// End (centre of the partner, or of its periodic image).
+    pub b: DVec2,
+    /// Width class 1–4: normal force in (0, ¼], (¼, ½], (½, ¾], (¾, 1] of the largest.
+    pub class: u8,
+    /// At the Coulomb limit.
+    pub sliding: bool,
+}
+
+/// One circle of the picture (m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Disc {
+    /// Centre.
+    pub c: DVec2,
+    /// Radius (section radius in 3D).
+    pub r: f64,
+}
+
+/// What a picture shows, before drawing.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    /// Cell vectors in the plane (m).
+    pub h1: DVec2,
+    /// Second cell vector (m).
+    pub h2: DVec2,
+    /// Circles.
+    pub discs: Vec<Disc>,
+    /// Bars; a contact across the boundary gives two.
+    pub bars: Vec<Bar>,
+    /// Largest normal force (N).
+    pub f_max: f64,
+}
+
+/// Width class of a normal force `f` of the largest `f_max`.
+pub fn class(f: f64, f_max: f64) -> u8 {
+    let q = if f_max > 0.0 { f / f_max } else { 0.0 };
+    if q <= 0.25 {
+        1
+    } else if q <= 0.5 {
+        2
+    } else if q <= 0.75 {
+        3
+    } else {
+        4
+    }
+}
+
+/// The scene of the current state of `w`.
+pub fn scene(w: &World) -> Scene {
+    let h = w.cell.h;
+    let p = &w.particles;
+    let h_inv = h.inverse();
+    let dim = w.dim();
+    // In 3D: spheres cut by the plane through the cell centre spanned by h1, h2.
+    let (mid, normal) = match dim {
+        Dim::Two => (DVec3::ZERO, DVec3::Z),
+        Dim::Three => {
+            let nz = h.x_axis.cross(h.y_axis).normalize();
+            (h * DVec3::splat(0.5), nz)
+        }
+    };
+    let wrap = |x: DVec3| -> DVec3 {
+        let (xw, _) = w.cell.wrap(&h_inv, x);
+        xw
+    };
+    let mut cut = vec![None; p.len()];
+    for (i, slot) in cut.iter_mut().enumerate() {
+        let x = wrap(p.pos[i]);
+        let (c, r) = match dim {
+            Dim::Two => (x, p.radius[i]),
+            Dim::Three => {
+                let dz = (x - mid).dot(normal);
+                if dz.abs() >= p.radius[i] {
+                    continue;
+                }
+                (
+                    x - normal * dz,
+                    (p.radius[i] * p.radius[i] - dz * dz).sqrt(),
+                )
+            }
+        };
+        *slot = Some((c, r));
+    }
+    let discs: Vec<Disc> = cut
+        .iter()
+        .flatten()
+        .map(|(c, r)| Disc {
+            c: c.truncate(),
+            r: *r,
+        })
+        .collect();
+    let mut contacts = Vec::new();
+    w.for_each_contact(|c| contacts.push(c));
+    let f_max = contacts.iter().map(|c| c.fn_el).fold(0.0, f64::max);
+    let mut bars = Vec::new();
+    for c in &contacts {
+        let (i, j) = (c.pair.i as usize, c.pair.j as usize);
+        let (Some((xi, _)), Some((xj, _))) = (cut[i], cut[j]) else {
+            continue;
+        };
+        let l = c.branch - normal * c.branch.dot(normal);
+        let class = class(c.fn_el, f_max);
+        let a = xi.truncate();
+        let b = xj.truncate();
+        let li = l.truncate();
+        // From i towards j's image; if that is not j itself, also from j back towards i's image.
+        bars.push(Bar {
+            a,
+            b: a + li,
+            class,
+            sliding: c.sliding,
+        });
+        if (a + li - b).length() > 1e-9 * li.length().max(1e-300) {
+            bars.push(Bar {
+                a: b - li,
+                b,
+                class,
+                sliding: c.sliding,
+            });
+        }
+    }
+    Scene {
+        h1: h.x_axis.truncate(),
+        h2: h.y_axis.truncate(),
+        discs,
+        bars,
+        f_max,
+    }
+}
+
+/// Draws `s` into `path` (`.svg` or `.png`), `px` pixels on the longer side.
+pub fn draw(s: &Scene, path: &Path, px: u32, show_sliding: bool) -> Result<(), String> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    let corners = [DVec2::ZERO, s.h1, s.h1 + s.h2, s.h2];
+    let r_max = s.discs.iter().map(|d| d.r).fold(0.0, f64::max);
+    let lo = corners
+        .iter()
+        .fold(DVec2::splat(f64::INFINITY), |a, c| a.min(*c))
+        - r_max;
+    let hi = corners
+        .iter()
+        .fold(DVec2::splat(f64::NEG_INFINITY), |a, c| a.max(*c))
+        + r_max;
+    let span = hi - lo;
+    let scale = (px as f64 - 20.0) / span.x.max(span.y);
+    let (wpx, hpx) = (
+        (span.x * scale + 20.0).ceil() as u32,
+        (span.y * scale + 20.0).ceil() as u32,
+    );
+    let r_min = s.discs.iter().map(|d| d.r).fold(f64::INFINITY, f64::min);
+    let m = Map {
+        lo,
+        scale,
+        hpx,
+        base: (0.125 * r_min * scale).max(0.5),
+    };
+    match ext.as_str() {
+        "svg" => paint(
+            SVGBackend::new(path, (wpx, hpx)).into_drawing_area(),
+            s,
+            &m,
+            &corners,
+            show_sliding,
+        ),
+        "png" => paint(
+            BitMapBackend::new(path, (wpx, hpx)).into_drawing_area(),
+            s,
+            &m,
+            &corners,
+            show_sliding,
+        ),
+        other => Err(format!(
+            "{}: picture format {other:?}: use .svg or .png",
+            path.display()
+        )),
+    }
+    .map_err(|x| format!("{}: {x}", path.display()))
+}
+
+/// From cell coordinates (m) to pixels.
+struct Map {
+    lo: DVec2,
+    scale: f64,
+    hpx: u32,
+    /// Bar width of class 1 (px).
+    base: f64,
+}
+
+impl Map {
+    fn to(&self, p: DVec2) -> (i32, i32) {
+        (
+            (10.0 + (p.x - self.lo.x) * self.scale).round() as i32,
+            (self.hpx as f64 - 10.0 - (p.y - self.lo.y) * self.scale).round() as i32,
+        )
+    }
+}
+
+fn paint<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    s: &Scene,
+    m: &Map,
+    corners: &[DVec2; 4],
+    show_sliding: bool,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let outline: Vec<(i32, i32)> = corners
+        .iter()
+        .chain(&corners[..1])
+        .map(|c| m.to(*c))
+        .collect();
+    root.draw(&PathElement::new(
+        outline,
+        RGBColor(120, 120, 120).stroke_width(1),
+    ))
+    .map_err(e)?;
+    for d in &s.discs {
+        let r = (d.r * m.scale).round().max(1.0) as i32;
+        root.draw(&Circle::new(
+            m.to(d.c),
+            r,
+            RGBColor(150, 150, 150).stroke_width(1),
+        ))
+        .map_err(e)?;
+    }
+    for b in &s.bars {
+        let colour = if show_sliding && b.sliding {
+            RGBColor(200, 30, 30)
+        } else {
+            BLACK
+        };
+        let width = (m.base * b.class as f64).round().max(1.0) as u32;
+        root.draw(&PathElement::new(
+            vec![m.to(b.a), m.to(b.b)],
+            colour.stroke_width(width),
+        ))
+        .map_err(e)?;
+    }
+    root.present().map_err(e)
+}
