@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod picture;
+pub mod plot;
 
 use conbal_core::glam::DVec3;
 use conbal_core::math::Dim;

@@ -213,6 +213,33 @@ fn determinism_and_resume() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("must end in .svg or .png"));
+    // Plots of the run.
+    let out = conbal().arg("plot").arg(&a).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "tau_gamma",
+        "ev_gamma",
+        "stress_path",
+        "p_gamma",
+        "cn_gamma",
+    ] {
+        for ext in ["png", "svg"] {
+            assert!(
+                a.join("plots").join(format!("{f}.{ext}")).exists(),
+                "{f}.{ext}"
+            );
+        }
+    }
+    let out = conbal().arg("plot").arg(tmp.path()).output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "a folder without outputs is bad input"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
     for k in [
@@ -323,4 +350,12 @@ fn contact_laboratory_files() {
         "segment,increment,overlap,disp_t1,disp_t2,fn,ft1,ft2,dissipated"
     );
     assert_eq!(lines.count(), 7100);
+    let out = conbal().arg("plot").arg(tmp.path()).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(tmp.path().join("plots/t_delta.png").exists());
+    assert!(tmp.path().join("plots/t_n.svg").exists());
 }
