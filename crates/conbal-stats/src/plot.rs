@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // The font is part of the binary; registering it cannot fail for a valid TTF.

@@ -208,3 +208,29 @@ strain = "2 %"
     let d = after.fabric_deviator[0][0];
     assert!(d > 0.0 && d > before + 0.005, "F11 − F22: {before} → {d}");
 }
+
+/// The figure of the statistics is written for 2D and 3D states, in both formats.
+#[test]
+fn figures_of_2d_and_3d_states() {
+    let s = 2.0 * R * 0.999;
+    for (k, w) in [
+        hexagonal(),
+        world(Dim::Three, DVec3::splat(s), vec![DVec3::splat(0.5 * s)]),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let dir = std::env::temp_dir().join(format!("conbal-fig-{}-{k}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let files = conbal_stats::figure::write(&stats(w, &Options::default()), &dir).unwrap();
+        assert_eq!(files.len(), 2);
+        for f in files {
+            assert!(
+                std::fs::metadata(&f).unwrap().len() > 1000,
+                "{}",
+                f.display()
+            );
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -372,6 +372,7 @@ fn real_main(cli: Cli) -> Result<()> {
                 z.push_str(&format!("{k},{n}\n"));
             }
             output::write_atomic(&dir.join("coordination.csv"), z.as_bytes())?;
+            conbal_stats::figure::write(&st, &dir).map_err(anyhow::Error::msg)?;
             println!(
                 "conbal stats: {} contacts, cn {:.3}, cn_mech {:.3}, sliding {:.3}; {}",
                 st.contacts,

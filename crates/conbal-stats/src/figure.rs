@@ -1,0 +1,205 @@
+//! The figure of a state's statistics, one panel per distribution (report Figs 12–15): the
+//! contact-angle rose (2D; a density histogram in 3D) with the mean force by direction, the
+//! mobilized-angle distribution, the normal-force distribution and the coordination numbers.
+
+use crate::{Histogram, Stats};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+const BAR: RGBColor = RGBColor(31, 90, 180);
+const FORCE: RGBColor = RGBColor(200, 60, 30);
+
+fn err<E: std::fmt::Display>(x: E) -> String {
+    x.to_string()
+}
+
+fn histogram_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    h: &Histogram,
+    title: &str,
+    x: &str,
+    y: &str,
+) -> Result<(), String> {
+    let lo = h.edges[0];
+    let hi = *h.edges.last().unwrap_or(&1.0);
+    let top = h.density.iter().fold(0.0f64, |a, b| a.max(*b)).max(1e-12) * 1.1;
+    let mut c = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 18))
+        .margin(8)
+        .x_label_area_size(38)
+        .y_label_area_size(55)
+        .build_cartesian_2d(lo..hi, 0.0..top)
+        .map_err(err)?;
+    c.configure_mesh()
+        .x_desc(x)
+        .y_desc(y)
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    c.draw_series(h.density.iter().enumerate().map(|(k, d)| {
+        Rectangle::new(
+            [(h.edges[k], 0.0), (h.edges[k + 1], *d)],
+            BAR.mix(0.6).filled(),
+        )
+    }))
+    .map_err(err)?;
+    Ok(())
+}
+
+/// The rose of a 2D contact-angle histogram: a wedge per bin (and its mirror at +180°) whose
+/// radius is the density (1 = isotropic, the dashed circle); the mean force by direction in red.
+fn rose_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    h: &Histogram,
+) -> Result<(), String> {
+    let rmax = h
+        .density
+        .iter()
+        .chain(&h.mean_force)
+        .fold(1.0f64, |a, b| a.max(*b))
+        * 1.1;
+    // Equal scales on both axes, so that the circle is round: stretch the longer range by the
+    // aspect of the plotting area (the panel less its caption and margins).
+    let (w, hh) = area.dim_in_pixel();
+    let aspect = (w as f64 - 16.0).max(1.0) / (hh as f64 - 46.0).max(1.0);
+    let (rx, ry) = if aspect > 1.0 {
+        (rmax * aspect, rmax)
+    } else {
+        (rmax, rmax / aspect)
+    };
+    let mut c = ChartBuilder::on(area)
+        .caption(
+            "Contact normals (density; red: mean force)",
+            ("sans-serif", 18),
+        )
+        .margin(8)
+        .build_cartesian_2d(-rx..rx, -ry..ry)
+        .map_err(err)?;
+    let circle: Vec<(f64, f64)> = (0..=72)
+        .map(|k| {
+            let t = k as f64 * std::f64::consts::PI / 36.0;
+            (t.cos(), t.sin())
+        })
+        .collect();
+    c.draw_series(std::iter::once(PathElement::new(circle, BLACK.mix(0.4))))
+        .map_err(err)?;
+    for mirror in [0.0, 180.0] {
+        c.draw_series(h.density.iter().enumerate().map(|(k, d)| {
+            let (a, b) = (
+                (h.edges[k] + mirror).to_radians(),
+                (h.edges[k + 1] + mirror).to_radians(),
+            );
+            let mut pts = vec![(0.0, 0.0)];
+            for s in 0..=6 {
+                let t = a + (b - a) * s as f64 / 6.0;
+                pts.push((d * t.cos(), d * t.sin()));
+            }
+            Polygon::new(pts, BAR.mix(0.6).filled())
+        }))
+        .map_err(err)?;
+        let force: Vec<(f64, f64)> = h
+            .mean_force
+            .iter()
+            .enumerate()
+            .map(|(k, f)| {
+                let t = (0.5 * (h.edges[k] + h.edges[k + 1]) + mirror).to_radians();
+                (f * t.cos(), f * t.sin())
+            })
+            .collect();
+        c.draw_series(std::iter::once(PathElement::new(
+            force,
+            FORCE.stroke_width(2),
+        )))
+        .map_err(err)?;
+    }
+    Ok(())
+}
+
+fn coordination_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    s: &Stats,
+) -> Result<(), String> {
+    let n = s.coordination.len().max(1);
+    let total = s.particles.max(1) as f64;
+    let top = s
+        .coordination
+        .iter()
+        .fold(0.0f64, |a, b| a.max(*b as f64 / total))
+        .max(1e-12)
+        * 1.1;
+    let mut c = ChartBuilder::on(area)
+        .caption(
+            format!("Coordination: cn {:.2}, mechanical {:.2}", s.cn, s.cn_mech),
+            ("sans-serif", 18),
+        )
+        .margin(8)
+        .x_label_area_size(38)
+        .y_label_area_size(55)
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)
+        .map_err(err)?;
+    c.configure_mesh()
+        .x_desc("contacts per particle")
+        .y_desc("share of particles")
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    c.draw_series(s.coordination.iter().enumerate().map(|(z, k)| {
+        Rectangle::new(
+            [(z as f64 - 0.4, 0.0), (z as f64 + 0.4, *k as f64 / total)],
+            BAR.mix(0.6).filled(),
+        )
+    }))
+    .map_err(err)?;
+    Ok(())
+}
+
+fn paint<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Stats) -> Result<(), String> {
+    root.fill(&WHITE).map_err(err)?;
+    let panels = root.split_evenly((2, 2));
+    if s.dimension == 2 {
+        rose_panel(&panels[0], &s.contact_angle)?;
+    } else {
+        histogram_panel(
+            &panels[0],
+            &s.contact_angle,
+            "Contact normals (solid-angle density)",
+            "angle from x1 (°)",
+            "density (1 = isotropic)",
+        )?;
+    }
+    histogram_panel(
+        &panels[1],
+        &s.mobilized,
+        &format!(
+            "Mobilized friction (sliding {:.1} %)",
+            100.0 * s.sliding_fraction
+        ),
+        "atan(|ft|/fn) / atan(μ)",
+        "probability density",
+    )?;
+    histogram_panel(
+        &panels[2],
+        &s.normal_force,
+        "Normal contact forces",
+        "fn / ⟨fn⟩",
+        "probability density",
+    )?;
+    coordination_panel(&panels[3], s)?;
+    root.present().map_err(err)
+}
+
+/// Writes the figure of `s` as `DIR/stats.png` and `DIR/stats.svg`.
+pub fn write(s: &Stats, dir: &Path) -> Result<Vec<PathBuf>, String> {
+    crate::plot::register_font();
+    let size = (1100, 900);
+    let png = dir.join("stats.png");
+    let svg = dir.join("stats.svg");
+    paint(BitMapBackend::new(&png, size).into_drawing_area(), s)
+        .map_err(|x| format!("{}: {x}", png.display()))?;
+    paint(SVGBackend::new(&svg, size).into_drawing_area(), s)
+        .map_err(|x| format!("{}: {x}", svg.display()))?;
+    Ok(vec![png, svg])
+}
