@@ -10,6 +10,7 @@
 pub mod figure;
 pub mod picture;
 pub mod plot;
+pub mod vtk;
 
 use conbal_core::glam::DVec3;
 use conbal_core::math::Dim;

@@ -79,6 +79,15 @@ enum Cmd {
         /// Run or laboratory output folder.
         dir: PathBuf,
     },
+    /// VTK XML files for ParaView: particles and contacts of each checkpoint, and `run.pvd`.
+    Vtk {
+        /// Checkpoint files (`*.ckpt`), in the order of the animation.
+        #[arg(required = true)]
+        checkpoints: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Validate a scenario without running it.
     Check {
         /// Scenario file (TOML).
@@ -342,6 +351,36 @@ fn real_main(cli: Cli) -> Result<()> {
                 "conbal plot: {n} files from {}; {}",
                 src.display(),
                 out.display()
+            );
+            Ok(())
+        }
+        Cmd::Vtk { checkpoints, out } => {
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut entries = Vec::new();
+            for ck in &checkpoints {
+                let c = read_checkpoint(ck).map_err(|e| InputError(format!("{e:#}")))?;
+                let stem = ck
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "state".into());
+                let [pp, pc] = conbal_stats::vtk::write_state(&c.run.world, &out, &stem)
+                    .map_err(anyhow::Error::msg)?;
+                let name = |p: &Path| {
+                    p.file_name()
+                        .unwrap_or_default()
+                        .to_string_lossy()
+                        .into_owned()
+                };
+                entries.push((c.run.world.time, name(&pp), name(&pc)));
+            }
+            output::write_atomic(
+                &out.join("run.pvd"),
+                conbal_stats::vtk::pvd(&entries).as_bytes(),
+            )?;
+            println!(
+                "conbal vtk: {} states; open {} in ParaView",
+                entries.len(),
+                out.join("run.pvd").display()
             );
             Ok(())
         }
