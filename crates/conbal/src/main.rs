@@ -2,6 +2,7 @@
 
 mod bench;
 mod output;
+mod report;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -87,6 +88,11 @@ enum Cmd {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// A self-contained `report.html` of a run folder: summary, plots, pictures and statistics.
+    Report {
+        /// Run output folder.
+        dir: PathBuf,
     },
     /// Validate a scenario without running it.
     Check {
@@ -352,6 +358,18 @@ fn real_main(cli: Cli) -> Result<()> {
                 src.display(),
                 out.display()
             );
+            Ok(())
+        }
+        Cmd::Report { dir } => {
+            if !dir.join("history.csv").exists() {
+                return Err(InputError(format!(
+                    "{}: not a run folder (no history.csv)",
+                    dir.display()
+                ))
+                .into());
+            }
+            let out = report::write(&dir)?;
+            println!("conbal report: {}", out.display());
             Ok(())
         }
         Cmd::Vtk { checkpoints, out } => {

@@ -240,6 +240,25 @@ fn determinism_and_resume() {
         Some(2),
         "a folder without outputs is bad input"
     );
+    // The run report: self-contained, with the plots and the state of each stage.
+    let out = conbal().arg("report").arg(&a).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let html = std::fs::read_to_string(a.join("report.html")).unwrap();
+    assert!(
+        html.matches("<svg").count() >= 5 + 2 * 3,
+        "plots, pictures and statistics"
+    );
+    for s in ["End of stage 1", "End of stage 3", "Summary", "Scenario"] {
+        assert!(html.contains(s), "report lacks {s}");
+    }
+    assert!(
+        !html.contains("src=\"report-files"),
+        "nothing outside the file"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
     for k in [

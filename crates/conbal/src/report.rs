@@ -1,0 +1,150 @@
+//! `conbal report RUN_DIR`: one self-contained `report.html` with the scenario, the summary, the
+//! plots of the run, and for the final state of each stage its force-chain picture and statistics
+//! (figures inlined as SVG, so the file needs nothing beside it).
+
+use crate::output::read_checkpoint;
+use anyhow::{Context, Result};
+use conbal_stats::plot;
+use std::path::{Path, PathBuf};
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// The stage checkpoints of a run folder, in stage order.
+fn stage_checkpoints(dir: &Path) -> Vec<(usize, String, PathBuf)> {
+    let mut v = Vec::new();
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if let Some(rest) = name
+                .strip_prefix("stage-")
+                .and_then(|r| r.strip_suffix(".ckpt"))
+            {
+                if let Some((k, label)) = rest.split_once('-') {
+                    if let Ok(k) = k.parse::<usize>() {
+                        v.push((k, label.to_string(), e.path()));
+                    }
+                }
+            }
+        }
+    }
+    v.sort();
+    v
+}
+
+/// Writes `DIR/report.html`; returns its path.
+pub fn write(dir: &Path) -> Result<PathBuf> {
+    let hist = dir.join("history.csv");
+    let text = std::fs::read_to_string(&hist)
+        .with_context(|| format!("{}: cannot read", hist.display()))?;
+    let table =
+        plot::Table::parse(&text, &hist.display().to_string()).map_err(anyhow::Error::msg)?;
+    let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or(serde_json::Value::Null);
+    let two_d = summary["dimension"].as_u64() == Some(2);
+    let dim = if two_d {
+        conbal_core::math::Dim::Two
+    } else {
+        conbal_core::math::Dim::Three
+    };
+    let names: Vec<String> = summary["stages"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
+        .iter()
+        .filter_map(|s| s["name"].as_str().map(String::from))
+        .collect();
+    let work = dir.join("report-files");
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let mut html = String::new();
+    let title = summary["name"].as_str().unwrap_or("conbal run").to_string();
+    html.push_str(&format!(
+        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>{t}</title><style>\
+         body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em;color:#222}}\
+         svg{{max-width:100%;height:auto}} table{{border-collapse:collapse}}\
+         td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}}\
+         pre{{background:#f4f4f4;padding:8px;overflow:auto}} .grid{{display:flex;flex-wrap:wrap;gap:8px}}\
+         .grid>div{{flex:1 1 480px}}</style></head><body><h1>{t}</h1>",
+        t = escape(&title)
+    ));
+    // Summary.
+    html.push_str("<h2>Summary</h2><table>");
+    for k in [
+        "particles",
+        "contacts",
+        "porosity",
+        "p",
+        "cn",
+        "cn_mech",
+        "steps",
+        "time_step",
+        "wall_seconds",
+    ] {
+        if let Some(v) = summary.get(k) {
+            html.push_str(&format!("<tr><th>{k}</th><td>{v}</td></tr>"));
+        }
+    }
+    html.push_str("</table>");
+    if let Some(st) = summary["stages"].as_array() {
+        html.push_str(
+            "<h3>Stages</h3><table><tr><th>stage</th><th>steps</th><th>ended by</th></tr>",
+        );
+        for s in st {
+            html.push_str(&format!(
+                "<tr><td>{}</td><td>{}</td><td>{}</td></tr>",
+                escape(s["name"].as_str().unwrap_or("")),
+                s["steps"],
+                escape(&s["ended_by"].to_string())
+            ));
+        }
+        html.push_str("</table>");
+    }
+    // Plots.
+    html.push_str("<h2>Response</h2><div class=\"grid\">");
+    for f in plot::run_figures(&table, dim, &names).map_err(anyhow::Error::msg)? {
+        let files = plot::write(&f, &work).map_err(anyhow::Error::msg)?;
+        let svg = std::fs::read_to_string(&files[1])?;
+        html.push_str(&format!("<div>{svg}</div>"));
+    }
+    html.push_str("</div>");
+    // Final state of each stage.
+    for (k, label, ck) in stage_checkpoints(dir) {
+        let c = read_checkpoint(&ck)?;
+        let w = &c.run.world;
+        let st = conbal_stats::stats(w, &conbal_stats::Options::default());
+        let sub = work.join(format!("stage-{k}"));
+        std::fs::create_dir_all(&sub)?;
+        conbal_stats::figure::write(&st, &sub).map_err(anyhow::Error::msg)?;
+        let pic = sub.join("chains.svg");
+        conbal_stats::picture::draw(&conbal_stats::picture::scene(w), &pic, 700, true)
+            .map_err(anyhow::Error::msg)?;
+        html.push_str(&format!(
+            "<h2>End of stage {k}: {}</h2><p>{} contacts, cn {:.3}, mechanical cn {:.3}, {} rattlers, \
+             sliding {:.1} %, ⟨fn⟩ = {:.4e} N; fabric deviator F11 − F22 = {:.4}.</p><div class=\"grid\">\
+             <div>{}</div><div>{}</div></div>",
+            escape(&label),
+            st.contacts,
+            st.cn,
+            st.cn_mech,
+            st.rattlers,
+            100.0 * st.sliding_fraction,
+            st.mean_normal_force,
+            st.fabric[0][0] - st.fabric[1][1],
+            std::fs::read_to_string(&pic)?,
+            std::fs::read_to_string(sub.join("stats.svg"))?
+        ));
+    }
+    // Scenario.
+    if let Ok(sc) = std::fs::read_to_string(dir.join("scenario.toml")) {
+        html.push_str(&format!("<h2>Scenario</h2><pre>{}</pre>", escape(&sc)));
+    }
+    html.push_str("</body></html>\n");
+    let out = dir.join("report.html");
+    crate::output::write_atomic(&out, html.as_bytes())?;
+    Ok(out)
+}
