@@ -146,6 +146,7 @@ struct RawControl {
 struct RawOutput {
     every: Option<i64>,
     checkpoint_every: Option<i64>,
+    stats: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -194,6 +195,8 @@ pub struct OutputConfig {
     pub every: u64,
     /// A checkpoint every this many steps (0: only at stage ends).
     pub checkpoint_every: u64,
+    /// Statistics of the final state of every stage (`stats-stage-K-NAME/`).
+    pub stats: bool,
 }
 
 /// A validated scenario.
@@ -815,6 +818,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
         output: OutputConfig {
             every: every as u64,
             checkpoint_every: ck as u64,
+            stats: raw.output.stats.unwrap_or(false),
         },
         raw_stages: raw.stage,
         control,

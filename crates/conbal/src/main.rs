@@ -411,25 +411,7 @@ fn real_main(cli: Cli) -> Result<()> {
                     .unwrap_or_default()
                     .join("stats")
             });
-            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-            let st = conbal_stats::stats(&ck.run.world, &conbal_stats::Options::default());
-            output::write_atomic(
-                &dir.join("stats.json"),
-                serde_json::to_string_pretty(&st)?.as_bytes(),
-            )?;
-            for (name, h) in [
-                ("contact_angle.csv", &st.contact_angle),
-                ("mobilized_angle.csv", &st.mobilized),
-                ("normal_force.csv", &st.normal_force),
-            ] {
-                output::write_atomic(&dir.join(name), conbal_stats::histogram_csv(h).as_bytes())?;
-            }
-            let mut z = String::from("contacts,particles\n");
-            for (k, n) in st.coordination.iter().enumerate() {
-                z.push_str(&format!("{k},{n}\n"));
-            }
-            output::write_atomic(&dir.join("coordination.csv"), z.as_bytes())?;
-            conbal_stats::figure::write(&st, &dir).map_err(anyhow::Error::msg)?;
+            let st = output::write_stats(&ck.run.world, &dir)?;
             println!(
                 "conbal stats: {} contacts, cn {:.3}, cn_mech {:.3}, sliding {:.3}; {}",
                 st.contacts,

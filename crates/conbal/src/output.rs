@@ -71,6 +71,30 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint> {
         .with_context(|| format!("{}: corrupt checkpoint", path.display()))
 }
 
+/// Statistics of a state into `dir`: `stats.json`, one CSV per distribution, `stats.png`/`.svg`.
+pub fn write_stats(w: &conbal_core::world::World, dir: &Path) -> Result<conbal_stats::Stats> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let st = conbal_stats::stats(w, &conbal_stats::Options::default());
+    write_atomic(
+        &dir.join("stats.json"),
+        serde_json::to_string_pretty(&st)?.as_bytes(),
+    )?;
+    for (name, h) in [
+        ("contact_angle.csv", &st.contact_angle),
+        ("mobilized_angle.csv", &st.mobilized),
+        ("normal_force.csv", &st.normal_force),
+    ] {
+        write_atomic(&dir.join(name), conbal_stats::histogram_csv(h).as_bytes())?;
+    }
+    let mut z = String::from("contacts,particles\n");
+    for (k, n) in st.coordination.iter().enumerate() {
+        z.push_str(&format!("{k},{n}\n"));
+    }
+    write_atomic(&dir.join("coordination.csv"), z.as_bytes())?;
+    conbal_stats::figure::write(&st, dir).map_err(anyhow::Error::msg)?;
+    Ok(st)
+}
+
 /// One `history.csv` row of the current state.
 pub fn history_row(run: &Run) -> String {
     let w = &run.world;
@@ -334,6 +358,12 @@ impl Observer for Writer {
             "_",
         );
         self.checkpoint(run, &format!("stage-{}-{}.ckpt", index + 1, name))?;
+        if self.cfg.stats {
+            write_stats(
+                &run.world,
+                &self.dir.join(format!("stats-stage-{}-{}", index + 1, name)),
+            )?;
+        }
         if self.stop_at.is_some_and(|s| run.world.step >= s) {
             return Ok(Flow::Stop);
         }

@@ -378,3 +378,25 @@ fn contact_laboratory_files() {
     assert!(tmp.path().join("plots/t_delta.png").exists());
     assert!(tmp.path().join("plots/t_n.svg").exists());
 }
+
+/// `output.stats = true` writes the statistics of the final state of every stage.
+#[test]
+fn statistics_at_every_stage_end() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(here("tiny.toml"))
+        .unwrap()
+        .replace("every = 50", "every = 50\nstats = true");
+    let file = tmp.path().join("tiny-stats.toml");
+    std::fs::write(&file, text).unwrap();
+    let a = tmp.path().join("a");
+    run_file(&a, "2", &[], &file);
+    for d in [
+        "stats-stage-1-compaction",
+        "stats-stage-2-1-isotropic",
+        "stats-stage-3-2-shear",
+    ] {
+        for f in ["stats.json", "stats.png", "contact_angle.csv"] {
+            assert!(a.join(d).join(f).exists(), "{d}/{f}");
+        }
+    }
+}
