@@ -144,8 +144,30 @@ pub fn scene(w: &World) -> Scene {
     }
 }
 
+/// Options of [`draw_with`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Style {
+    /// Sliding contacts in red.
+    pub sliding: bool,
+    /// Spheres filled by size, from light grey (smallest) to light blue (largest).
+    pub sizes: bool,
+}
+
 /// Draws `s` into `path` (`.svg` or `.png`), `px` pixels on the longer side.
 pub fn draw(s: &Scene, path: &Path, px: u32, show_sliding: bool) -> Result<(), String> {
+    draw_with(
+        s,
+        path,
+        px,
+        &Style {
+            sliding: show_sliding,
+            sizes: false,
+        },
+    )
+}
+
+/// [`draw`] with a [`Style`].
+pub fn draw_with(s: &Scene, path: &Path, px: u32, style: &Style) -> Result<(), String> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -180,14 +202,14 @@ pub fn draw(s: &Scene, path: &Path, px: u32, show_sliding: bool) -> Result<(), S
             s,
             &m,
             &corners,
-            show_sliding,
+            style,
         ),
         "png" => paint(
             BitMapBackend::new(path, (wpx, hpx)).into_drawing_area(),
             s,
             &m,
             &corners,
-            show_sliding,
+            style,
         ),
         other => Err(format!(
             "{}: picture format {other:?}: use .svg or .png",
@@ -220,7 +242,7 @@ fn paint<DB: DrawingBackend>(
     s: &Scene,
     m: &Map,
     corners: &[DVec2; 4],
-    show_sliding: bool,
+    style: &Style,
 ) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
     root.fill(&WHITE).map_err(e)?;
@@ -234,8 +256,22 @@ fn paint<DB: DrawingBackend>(
         RGBColor(120, 120, 120).stroke_width(1),
     ))
     .map_err(e)?;
+    let (rlo, rhi) = s.discs.iter().fold((f64::INFINITY, 0.0f64), |(a, b), d| {
+        (a.min(d.r), b.max(d.r))
+    });
     for d in &s.discs {
         let r = (d.r * m.scale).round().max(1.0) as i32;
+        if style.sizes {
+            let q = if rhi > rlo {
+                (d.r - rlo) / (rhi - rlo)
+            } else {
+                0.0
+            };
+            let mix = |a: f64, b: f64| (a + (b - a) * q).round() as u8;
+            let fill = RGBColor(mix(225.0, 170.0), mix(225.0, 200.0), mix(225.0, 240.0));
+            root.draw(&Circle::new(m.to(d.c), r, fill.filled()))
+                .map_err(e)?;
+        }
         root.draw(&Circle::new(
             m.to(d.c),
             r,
@@ -244,7 +280,7 @@ fn paint<DB: DrawingBackend>(
         .map_err(e)?;
     }
     for b in &s.bars {
-        let colour = if show_sliding && b.sliding {
+        let colour = if style.sliding && b.sliding {
             RGBColor(200, 30, 30)
         } else {
             BLACK

@@ -306,6 +306,31 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[String]) -> Result<Vec<Figure>
             "contacts per particle",
             cn_series,
         ),
+        // Signed components, where cyclic loops show: simple shear σ12 against γ12 = 2Δε12.
+        fig(
+            "loops_simple_shear",
+            "Simple-shear component (cyclic loops)",
+            "γ12 = 2Δε12 (%)",
+            "σ12 (kPa)",
+            series(&|r| {
+                let d = strain(r) - reference;
+                (200.0 * d.y_axis.x, 1e-3 * s12[r])
+            }),
+        ),
+        // ... and pure shear (σ11 − σ22)/2 against Δε11 − Δε22.
+        fig(
+            "loops_pure_shear",
+            "Pure-shear component (cyclic loops)",
+            "Δε11 − Δε22 (%)",
+            "(σ11 − σ22)/2 (kPa)",
+            series(&|r| {
+                let d = strain(r) - reference;
+                (
+                    100.0 * (d.x_axis.x - d.y_axis.y),
+                    0.5e-3 * (s11[r] - s22[r]),
+                )
+            }),
+        ),
     ])
 }
 

@@ -39,6 +39,22 @@ fn strains_are_measured_from_the_end_of_compaction() {
         ev.series[0].points.iter().all(|p| p.1.abs() < 1e-12),
         "no volume change"
     );
+    let loops = figs.iter().find(|f| f.name == "loops_pure_shear").unwrap();
+    assert!(
+        (loops.series[0].points[0].0 - 0.02).abs() < 1e-9,
+        "Δε11 − Δε22 = 2e-4 = 0.02 %"
+    );
+    assert!(
+        (loops.series[0].points[0].1 - 20.0).abs() < 1e-9,
+        "(σ11 − σ22)/2 = 20 kPa"
+    );
+    // 3D: γoct = (2√2/3)·... of the same increment; only checked to be produced and finite.
+    let f3 = run_figures(&t, Dim::Three, &["compaction".into(), "shear".into()]).unwrap();
+    assert!(f3.iter().all(|f| f
+        .series
+        .iter()
+        .all(|s| s.points.iter().all(|p| p.0.is_finite() && p.1.is_finite()))));
+    assert_eq!(f3[0].x, "γoct (%)");
     let path = figs.iter().find(|f| f.name == "stress_path").unwrap();
     assert!(
         (path.series[0].points[0].0 - 40.0).abs() < 1e-9,

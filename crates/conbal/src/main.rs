@@ -73,6 +73,9 @@ enum Cmd {
         /// Draw sliding contacts in red.
         #[arg(long)]
         sliding: bool,
+        /// Fill spheres by size (light grey smallest to light blue largest).
+        #[arg(long)]
+        sizes: bool,
     },
     /// Plots of a run folder (`history.csv`) or of a laboratory folder (`contact.csv`), as PNG and
     /// SVG in `DIR/plots`.
@@ -274,6 +277,7 @@ fn real_main(cli: Cli) -> Result<()> {
             out,
             size,
             sliding,
+            sizes,
         } => {
             let ck = read_checkpoint(&checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
             if !(100..=20000).contains(&size) {
@@ -288,7 +292,9 @@ fn real_main(cli: Cli) -> Result<()> {
                 .into());
             }
             let scene = conbal_stats::picture::scene(&ck.run.world);
-            conbal_stats::picture::draw(&scene, &out, size, sliding).map_err(anyhow::Error::msg)?;
+            let style = conbal_stats::picture::Style { sliding, sizes };
+            conbal_stats::picture::draw_with(&scene, &out, size, &style)
+                .map_err(anyhow::Error::msg)?;
             println!(
                 "conbal picture: {} spheres, {} bars; {}",
                 scene.discs.len(),
