@@ -147,6 +147,7 @@ struct RawOutput {
     every: Option<i64>,
     checkpoint_every: Option<i64>,
     stats: Option<bool>,
+    vtk: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -197,6 +198,8 @@ pub struct OutputConfig {
     pub checkpoint_every: u64,
     /// Statistics of the final state of every stage (`stats-stage-K-NAME/`).
     pub stats: bool,
+    /// VTK files of every checkpointed state in `vtk/`, with `vtk/run.pvd`.
+    pub vtk: bool,
 }
 
 /// A validated scenario.
@@ -819,6 +822,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
             every: every as u64,
             checkpoint_every: ck as u64,
             stats: raw.output.stats.unwrap_or(false),
+            vtk: raw.output.vtk.unwrap_or(false),
         },
         raw_stages: raw.stage,
         control,

@@ -157,6 +157,8 @@ pub struct Writer {
     history: std::io::BufWriter<std::fs::File>,
     bar: Option<ProgressBar>,
     bar_stage: usize,
+    /// Step and time at which the current bar started (for the rate in steps/s).
+    bar_start: (u64, std::time::Instant),
     quiet: bool,
     /// Stop after this step (tests of resume).
     pub stop_at: Option<u64>,
@@ -203,6 +205,7 @@ impl Writer {
             history,
             bar: None,
             bar_stage: usize::MAX,
+            bar_start: (0, std::time::Instant::now()),
             quiet,
             stop_at: None,
         })
@@ -225,7 +228,50 @@ impl Writer {
         };
         let path = self.dir.join(file);
         write_atomic(&path, &encode_checkpoint(&c)?)?;
+        if self.cfg.vtk {
+            self.vtk(run, file.trim_end_matches(".ckpt"))?;
+        }
         Ok(path)
+    }
+
+    /// The VTK pair of the current state in `vtk/`, and `vtk/run.pvd` listing every pair so far
+    /// (entries of an earlier, resumed run are kept up to the current time).
+    fn vtk(&mut self, run: &Run, stem: &str) -> Result<()> {
+        let dir = self.dir.join("vtk");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let [pp, pc] =
+            conbal_stats::vtk::write_state(&run.world, &dir, stem).map_err(anyhow::Error::msg)?;
+        let pvd = dir.join("run.pvd");
+        let t = run.world.time;
+        let mut entries: Vec<(f64, String, String)> = Vec::new();
+        if let Ok(old) = std::fs::read_to_string(&pvd) {
+            let attr = |l: &str, k: &str| -> Option<String> {
+                let i = l.find(&format!("{k}=\""))? + k.len() + 2;
+                Some(l[i..].split('"').next()?.to_string())
+            };
+            let mut parts: Vec<(f64, String)> = Vec::new();
+            for l in old.lines().filter(|l| l.contains("<DataSet")) {
+                if let (Some(ts), Some(f)) = (attr(l, "timestep"), attr(l, "file")) {
+                    if let Ok(ts) = ts.parse::<f64>() {
+                        parts.push((ts, f));
+                    }
+                }
+            }
+            let this = format!("{stem}-particles.vtp");
+            for pair in parts.chunks(2) {
+                if pair.len() == 2 && pair[0].0 <= t && pair[0].1 != this {
+                    entries.push((pair[0].0, pair[0].1.clone(), pair[1].1.clone()));
+                }
+            }
+        }
+        let name = |p: &Path| {
+            p.file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned()
+        };
+        entries.push((t, name(&pp), name(&pc)));
+        write_atomic(&pvd, conbal_stats::vtk::pvd(&entries).as_bytes())
     }
 
     fn update_bar(&mut self, run: &Run) {
@@ -248,6 +294,7 @@ impl Writer {
             b.set_prefix(format!("{} {}", run.progress.stage + 1, st.name));
             self.bar = Some(b);
             self.bar_stage = run.progress.stage;
+            self.bar_start = (run.world.step, std::time::Instant::now());
         }
         if let Some(b) = &self.bar {
             let w = &run.world;
@@ -264,9 +311,16 @@ impl Writer {
                 }
             });
             b.set_position((frac * 1000.0) as u64);
+            let secs = self.bar_start.1.elapsed().as_secs_f64();
+            let rate = if secs > 0.0 {
+                (w.step - self.bar_start.0) as f64 / secs
+            } else {
+                0.0
+            };
             b.set_message(format!(
-                "step {} p {:.1} kPa γ {:.3} % n {:.4} unbal {:.3}",
+                "step {} ({:.0}/s) p {:.1} kPa γ {:.3} % n {:.4} unbal {:.3}",
                 w.step,
+                rate,
                 p / 1e3,
                 100.0 * gamma_invariant(&run.stage_strain(), dim),
                 w.porosity(),

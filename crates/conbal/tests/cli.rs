@@ -379,13 +379,14 @@ fn contact_laboratory_files() {
     assert!(tmp.path().join("plots/t_n.svg").exists());
 }
 
-/// `output.stats = true` writes the statistics of the final state of every stage.
+/// `output.stats = true` writes the statistics of the final state of every stage;
+/// `output.vtk = true` a VTK pair per checkpoint and `vtk/run.pvd`.
 #[test]
 fn statistics_at_every_stage_end() {
     let tmp = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(here("tiny.toml"))
         .unwrap()
-        .replace("every = 50", "every = 50\nstats = true");
+        .replace("every = 50", "every = 50\nstats = true\nvtk = true");
     let file = tmp.path().join("tiny-stats.toml");
     std::fs::write(&file, text).unwrap();
     let a = tmp.path().join("a");
@@ -399,4 +400,11 @@ fn statistics_at_every_stage_end() {
             assert!(a.join(d).join(f).exists(), "{d}/{f}");
         }
     }
+    let pvd = std::fs::read_to_string(a.join("vtk/run.pvd")).unwrap();
+    assert_eq!(
+        pvd.matches("<DataSet").count(),
+        6,
+        "three states, two parts each"
+    );
+    assert!(a.join("vtk/stage-3-2-shear-contacts.vtp").exists());
 }
