@@ -191,7 +191,8 @@ fn solve_tangential<L: Law>(
     d: f64,
     target: [f64; 2],
 ) -> Result<[f64; 2], String> {
-    let n = trial(law, c, s, d, s.disp).n;
+    let here = trial(law, c, s, d, s.disp);
+    let (n, cur) = (here.n, here.t);
     let cap = law.friction() * n;
     let tt = norm(target);
     if n <= 0.0 {
@@ -214,7 +215,6 @@ fn solve_tangential<L: Law>(
         let t = trial(law, c, s, d, u).t;
         [t[0] - target[0], t[1] - target[1]]
     };
-    let cur = trial(law, c, s, d, s.disp).t;
     let mut u = [
         s.disp[0] + (target[0] - cur[0]) / kt,
         s.disp[1] + (target[1] - cur[1]) / kt,

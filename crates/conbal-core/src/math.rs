@@ -121,16 +121,6 @@ pub fn gamma_invariant(e: &DMat3, dim: Dim) -> f64 {
     }
 }
 
-/// Rotates a vector about the unit axis `n` by `angle` (rad), Rodrigues' formula for v ⊥ n.
-#[inline]
-pub fn rotate_about(v: DVec3, n: DVec3, angle: f64) -> DVec3 {
-    if angle == 0.0 {
-        return v;
-    }
-    let (s, c) = sin_cos_small(angle);
-    v * c + n.cross(v) * s + n * (n.dot(v) * (1.0 - c))
-}
-
 /// sin and cos of an angle (rad); below 1e-3 rad by their Taylor series to θ⁵ and θ⁶, which are
 /// exact to round-off there (the first omitted terms are below 1e-21 relative), and avoid the
 /// library call that would otherwise dominate per-contact rotations of the order of 1e-6 rad.

@@ -46,21 +46,23 @@
 //! when δ and the displacement vary linearly over the increment); the cell's displacement is the
 //! width average.
 //!
-//! Convergence study (`md::tests::convergence_table`, constant N, glass beads R* = 0.5 mm,
+//! Convergence study (`md::tests::convergence_table`; cost from `examples/md_cost.rs`; constant
+//! N, glass beads R* = 0.5 mm,
 //! N = 1 N, μ = 0.32): relative error of the virgin curve (max over 0 < T < 0.99 μN, 400 steps),
 //! of the unloading curve from T* = 0.8 μN, and of the energy per cycle at τ = 0.8, against the
 //! closed forms of physics.md, and the cost of one call on this machine:
 //!
 //! | cells M | virgin | unloading | energy per cycle | ns per call |
 //! | ---: | ---: | ---: | ---: | ---: |
-//! | 8 | 5.4e-3 | 9.5e-3 | 1.5e-2 | 49 |
-//! | 16 | 1.4e-3 | 2.4e-3 | 3.0e-3 | 59 |
-//! | 32 | 3.6e-4 | 6.5e-4 | 1.5e-3 | 80 |
-//! | 64 | 8.5e-5 | 1.4e-4 | 6.6e-5 | 121 |
-//! | 128 | 2.2e-5 | 4.4e-5 | 1.6e-4 | 202 |
+//! | 8 | 5.4e-3 | 9.5e-3 | 1.5e-2 | 63 |
+//! | 16 | 1.4e-3 | 2.4e-3 | 3.0e-3 | 74 |
+//! | 32 | 3.6e-4 | 6.5e-4 | 1.5e-3 | 98 |
+//! | 64 | 8.5e-5 | 1.4e-4 | 6.6e-5 | 140 |
+//! | 128 | 2.2e-5 | 4.4e-5 | 1.6e-4 | 218 |
 //!
 //! (energy: against the closed form at the amplitude actually reached; ns per call: one call of
-//! the kernel on a sinusoidal path of amplitude δs/2, where most cells slip and stick in turn.)
+//! the kernel on a sinusoidal path of amplitude δs/2, where most cells slip and stick in turn,
+//! median of five runs of 200,000 calls.)
 //! The curve errors fall as M⁻² (cells in contact between M/2 and M); the cycle energy depends on
 //! where the stick-slip circle falls inside a cell and is not monotone. The default is M = 64, the
 //! smallest with every error within the 0.1 % the issue asks (virgin 0.009 %, unloading 0.014 %,
@@ -706,25 +708,23 @@ mod tests {
         }
     }
 
-    /// Prints the convergence table of the module docs (`cargo test --release -p conbal-core
-    /// convergence_table -- --ignored --nocapture`).
+    /// The error columns of the module docs' convergence table (print them with
+    /// `cargo test --release -p conbal-core convergence_table -- --nocapture`; the cost column is
+    /// `cargo run --release -p conbal-core --example md_cost`): every doubling of M cuts the
+    /// curve errors at least threefold (second order), from M = 8 to 128.
     #[test]
-    #[ignore]
     fn convergence_table() {
-        for cells in [8, 16, 32, 64, 128] {
-            let (v, u, w) = errors(cells);
-            let cs = case(cells);
-            let mut h = MdHistory::default();
-            cs.drive(&mut h, 0.0, &[0.0]);
-            let ds = cs.delta_s();
-            let p: Vec<f64> = (0..200_000)
-                .map(|i| 0.5 * ds * ((i as f64) * 0.01).sin())
-                .collect();
-            let t = std::time::Instant::now();
-            let r = cs.drive(&mut h, 0.0, &p);
-            let ns = t.elapsed().as_secs_f64() * 1e9 / p.len() as f64;
-            assert!(r.len() == p.len());
-            println!("| {cells} | {v:.1e} | {u:.1e} | {w:.1e} | {ns:.0} |");
+        let rows: Vec<(usize, (f64, f64, f64))> = [8, 16, 32, 64, 128]
+            .iter()
+            .map(|&m| (m, errors(m)))
+            .collect();
+        for (m, (v, u, w)) in &rows {
+            println!("| {m} | {v:.1e} | {u:.1e} | {w:.1e} |");
+        }
+        for pair in rows.windows(2) {
+            let ((m0, (v0, u0, _)), (m1, (v1, u1, _))) = (pair[0], pair[1]);
+            assert!(v1 < v0 / 3.0, "virgin {m0} → {m1}: {v0} → {v1}");
+            assert!(u1 < u0 / 3.0, "unloading {m0} → {m1}: {u0} → {u1}");
         }
     }
 }

@@ -124,10 +124,7 @@ impl LawSpec {
     }
     /// Fresh (empty) history store for this law.
     pub fn new_histories(&self) -> Histories {
-        match self {
-            LawSpec::Spring(_) => Histories::Spring(Vec::new()),
-            LawSpec::Md(_) => Histories::Md(Vec::new()),
-        }
+        self.fresh_histories(0)
     }
 
     /// History store of this law with `n` fresh entries.

@@ -339,16 +339,21 @@ fn energy_balance_with_friction() {
     let mut run = packed(Dim::Two, 150, law, p0, vec![shear(Dim::Two, p0, 0.01)]);
     run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
         .unwrap();
-    let w = &run.world;
+    assert_energy_balance(&run.world, 0.05, "linear");
+}
+
+/// Boundary work = stored elastic + kinetic + dissipated within 1 %, with friction doing at least
+/// `min_friction` of the work (so that the test exercises it).
+fn assert_energy_balance(w: &World, min_friction: f64, label: &str) {
     let e = &w.energy;
     let out = w.elastic_energy() + e.kinetic + e.friction + e.local_damping + e.viscous;
     assert!(
-        e.friction > 0.05 * e.boundary_work,
-        "friction must matter in this test"
+        e.friction > min_friction * e.boundary_work,
+        "{label}: friction must matter in this test"
     );
     assert!(
         (out / e.boundary_work - 1.0).abs() < 0.01,
-        "work {} vs stored + dissipated {}",
+        "{label}: work {} vs stored + dissipated {}",
         e.boundary_work,
         out
     );
@@ -373,18 +378,7 @@ fn mindlin_deresiewicz_in_the_engine() {
         run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
             .unwrap();
         let w = &run.world;
-        let e = &w.energy;
-        let out = w.elastic_energy() + e.kinetic + e.friction + e.local_damping + e.viscous;
-        assert!(
-            e.friction > 0.02 * e.boundary_work,
-            "{dim:?}: friction must matter"
-        );
-        assert!(
-            (out / e.boundary_work - 1.0).abs() < 0.01,
-            "{dim:?}: work {} vs stored + dissipated {}",
-            e.boundary_work,
-            out
-        );
+        assert_energy_balance(w, 0.02, &format!("{dim:?}"));
         let p = mean_normal(&w.measures.stress, dim);
         assert!((p / p0 - 1.0).abs() < 0.01, "{dim:?}: p = {p}");
     }

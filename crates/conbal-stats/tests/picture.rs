@@ -1,41 +1,22 @@
 //! Force-chain pictures: width classes, bars across the periodic boundary, an SVG snapshot.
 
-use conbal_core::cell::Cell;
+mod common;
+
 use conbal_core::glam::DVec3;
-use conbal_core::law::hertz_mindlin;
-use conbal_core::material::Material;
 use conbal_core::math::Dim;
-use conbal_core::neighbour::{rebuild, Scratch};
-use conbal_core::world::{Dynamics, LawSpec, Particles, TimeStep, World};
+use conbal_core::world::World;
 use conbal_stats::picture::{class, draw, scene};
 
 fn tiny() -> World {
     // Three spheres in a 2D cell, two touching inside, one touching across the boundary, with
     // different overlaps so that the forces fall in different classes.
     let r = 1e-3;
-    let cell = Cell::orthogonal(Dim::Two, DVec3::new(5.965e-3, 4e-3, 0.0), 2.0 * r);
     let pos = vec![
         DVec3::new(1.0e-3, 2.0e-3, 0.0),
         DVec3::new(2.995e-3, 2.0e-3, 0.0),
         DVec3::new(4.985e-3, 2.0e-3, 0.0),
     ];
-    let m = Material::GLASS_BEADS;
-    let mut w = World::new(
-        cell,
-        Particles::at_rest(pos, vec![r; 3]),
-        m,
-        LawSpec::Spring(hertz_mindlin(&m, 0.32, 0.0)),
-        Dynamics {
-            rotation: true,
-            local_damping: 0.7,
-            density_scaling: 1.0,
-            time_step: TimeStep::Stiffness(0.5),
-            skin: 0.05e-3,
-            retune_every: 100,
-        },
-    );
-    rebuild(&mut w, &mut Scratch::default());
-    w
+    common::world(Dim::Two, DVec3::new(5.965e-3, 4e-3, 0.0), pos, r)
 }
 
 #[test]
@@ -112,23 +93,7 @@ fn three_d_slice_draws() {
     ] {
         pos.push(DVec3::new(x + 0.25, y + 0.25, z + 0.25) * a);
     }
-    let n = pos.len();
-    let m = Material::GLASS_BEADS;
-    let mut w = World::new(
-        Cell::orthogonal(Dim::Three, DVec3::splat(a), 0.0),
-        Particles::at_rest(pos, vec![r; n]),
-        m,
-        LawSpec::Spring(hertz_mindlin(&m, 0.32, 0.0)),
-        Dynamics {
-            rotation: true,
-            local_damping: 0.7,
-            density_scaling: 1.0,
-            time_step: TimeStep::Stiffness(0.5),
-            skin: 0.05e-3,
-            retune_every: 100,
-        },
-    );
-    rebuild(&mut w, &mut Scratch::default());
+    let w = common::world(Dim::Three, DVec3::splat(a), pos, r);
     let sc = scene(&w);
     // The plane x3 = a/2 cuts the spheres centred at x3 = 0.25 a and 0.75 a: all four, as
     // sections of radius √(R² − (a/4)²).

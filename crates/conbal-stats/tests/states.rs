@@ -1,56 +1,22 @@
 //! Statistics of hand-built states whose answers are known on paper, and of a loaded packing.
 
-use conbal_core::cell::Cell;
+mod common;
+
+use common::{world as world_r, MU};
 use conbal_core::glam::DVec3;
-use conbal_core::law::hertz_mindlin;
-use conbal_core::material::Material;
 use conbal_core::math::Dim;
-use conbal_core::neighbour::{rebuild, Scratch};
 use conbal_core::program::{Flow, Observer, Run};
-use conbal_core::world::{Dynamics, Histories, LawSpec, Particles, Pipeline, TimeStep, World};
+use conbal_core::world::{Histories, Pipeline, World};
 use conbal_stats::{stats, Options};
 
 const R: f64 = 1e-3;
-const MU: f64 = 0.32;
-
-fn dynamics() -> Dynamics {
-    Dynamics {
-        rotation: true,
-        local_damping: 0.7,
-        density_scaling: 1.0,
-        time_step: TimeStep::Stiffness(0.5),
-        skin: 0.05e-3,
-        retune_every: 100,
-    }
-}
 
 fn world(dim: Dim, size: DVec3, pos: Vec<DVec3>) -> World {
-    let n = pos.len();
-    let cell = Cell::orthogonal(dim, size, 2.0 * R);
-    let m = Material::GLASS_BEADS;
-    let mut w = World::new(
-        cell,
-        Particles::at_rest(pos, vec![R; n]),
-        m,
-        LawSpec::Spring(hertz_mindlin(&m, MU, 0.0)),
-        dynamics(),
-    );
-    rebuild(&mut w, &mut Scratch::default());
-    w
+    world_r(dim, size, pos, R)
 }
 
-/// Hexagonal monolayer, spacing 0.999 × 2R: two particles in a 1 × √3 cell.
 fn hexagonal() -> World {
-    let s = 2.0 * R * 0.999;
-    let h = s * 3f64.sqrt();
-    world(
-        Dim::Two,
-        DVec3::new(s, h, 0.0),
-        vec![
-            DVec3::new(0.25 * s, 0.25 * h, 0.0),
-            DVec3::new(0.75 * s, 0.75 * h, 0.0),
-        ],
-    )
+    common::hexagonal(R)
 }
 
 #[test]

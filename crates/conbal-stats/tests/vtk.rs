@@ -1,12 +1,8 @@
 //! VTK files read back with the crate hold what was written.
 
-use conbal_core::cell::Cell;
+mod common;
+
 use conbal_core::glam::DVec3;
-use conbal_core::law::hertz_mindlin;
-use conbal_core::material::Material;
-use conbal_core::math::Dim;
-use conbal_core::neighbour::{rebuild, Scratch};
-use conbal_core::world::{Dynamics, LawSpec, Particles, TimeStep, World};
 use vtkio::model::{Attribute, DataSet, IOBuffer, Piece, Vtk};
 
 fn f64s(b: &IOBuffer) -> Vec<f64> {
@@ -19,31 +15,8 @@ fn f64s(b: &IOBuffer) -> Vec<f64> {
 #[test]
 fn particles_and_contacts_read_back() {
     let r = 1e-3;
-    let s = 2.0 * r * 0.999;
-    let h = s * 3f64.sqrt();
-    let m = Material::GLASS_BEADS;
-    let mut w = World::new(
-        Cell::orthogonal(Dim::Two, DVec3::new(s, h, 0.0), 2.0 * r),
-        Particles::at_rest(
-            vec![
-                DVec3::new(0.25 * s, 0.25 * h, 0.0),
-                DVec3::new(0.75 * s, 0.75 * h, 0.0),
-            ],
-            vec![r; 2],
-        ),
-        m,
-        LawSpec::Spring(hertz_mindlin(&m, 0.32, 0.0)),
-        Dynamics {
-            rotation: true,
-            local_damping: 0.7,
-            density_scaling: 1.0,
-            time_step: TimeStep::Stiffness(0.5),
-            skin: 0.05e-3,
-            retune_every: 100,
-        },
-    );
+    let mut w = common::hexagonal(r);
     w.particles.vel[1] = DVec3::new(1e-3, -2e-3, 0.0);
-    rebuild(&mut w, &mut Scratch::default());
     let dir = std::env::temp_dir().join(format!("conbal-vtk-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let [pp, pc] = conbal_stats::vtk::write_state(&w, &dir, "hex").unwrap();

@@ -307,42 +307,14 @@ fn real_main(cli: Cli) -> Result<()> {
             use conbal_stats::plot;
             let (figs, src) = if dir.join("history.csv").exists() {
                 let f = dir.join("history.csv");
-                let text = std::fs::read_to_string(&f)
-                    .map_err(|e| InputError(format!("{}: {e}", f.display())))?;
-                let t = plot::Table::parse(&text, &f.display().to_string()).map_err(InputError)?;
-                // Dimension and stage names from summary.json; without it, 2D runs are those with
-                // no out-of-plane stress.
-                let summary: Option<serde_json::Value> =
-                    std::fs::read_to_string(dir.join("summary.json"))
-                        .ok()
-                        .and_then(|s| serde_json::from_str(&s).ok());
-                let two_d = match summary.as_ref().and_then(|s| s["dimension"].as_u64()) {
-                    Some(d) => d == 2,
-                    None => t
-                        .col("s33")
-                        .map(|c| c.iter().all(|v| *v == 0.0))
-                        .unwrap_or(false),
-                };
-                let names: Vec<String> = summary
-                    .as_ref()
-                    .and_then(|s| s["stages"].as_array().cloned())
-                    .unwrap_or_default()
-                    .iter()
-                    .filter_map(|st| st["name"].as_str().map(String::from))
-                    .collect();
-                let dim = if two_d {
-                    conbal_core::math::Dim::Two
-                } else {
-                    conbal_core::math::Dim::Three
-                };
+                let t = report::read_table(&f).map_err(InputError)?;
+                let (dim, names) = report::run_meta(&dir, &t);
                 let figs = plot::run_figures(&t, dim, &names)
                     .map_err(|e| InputError(format!("{}: {e}", f.display())))?;
                 (figs, f)
             } else if dir.join("contact.csv").exists() {
                 let f = dir.join("contact.csv");
-                let text = std::fs::read_to_string(&f)
-                    .map_err(|e| InputError(format!("{}: {e}", f.display())))?;
-                let t = plot::Table::parse(&text, &f.display().to_string()).map_err(InputError)?;
+                let t = report::read_table(&f).map_err(InputError)?;
                 let figs = plot::contact_figures(&t)
                     .map_err(|e| InputError(format!("{}: {e}", f.display())))?;
                 (figs, f)

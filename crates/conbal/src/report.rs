@@ -4,6 +4,7 @@
 
 use crate::output::read_checkpoint;
 use anyhow::{Context, Result};
+use conbal_core::math::Dim;
 use conbal_stats::plot;
 use std::path::{Path, PathBuf};
 
@@ -11,6 +12,35 @@ fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
+}
+
+/// Reads a CSV output (`history.csv`, `contact.csv`) as a table; errors name the file.
+pub fn read_table(path: &Path) -> Result<plot::Table, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    plot::Table::parse(&text, &path.display().to_string())
+}
+
+/// Dimension and stage names of a run folder, from its `summary.json`; without one, a run is
+/// 2D when its history has no out-of-plane stress.
+pub fn run_meta(dir: &Path, t: &plot::Table) -> (Dim, Vec<String>) {
+    let summary: Option<serde_json::Value> = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok());
+    let two_d = match summary.as_ref().and_then(|s| s["dimension"].as_u64()) {
+        Some(d) => d == 2,
+        None => t
+            .col("s33")
+            .map(|c| c.iter().all(|v| *v == 0.0))
+            .unwrap_or(false),
+    };
+    let names = summary
+        .as_ref()
+        .and_then(|s| s["stages"].as_array().cloned())
+        .unwrap_or_default()
+        .iter()
+        .filter_map(|st| st["name"].as_str().map(String::from))
+        .collect();
+    (if two_d { Dim::Two } else { Dim::Three }, names)
 }
 
 /// The stage checkpoints of a run folder, in stage order.
@@ -37,28 +67,12 @@ fn stage_checkpoints(dir: &Path) -> Vec<(usize, String, PathBuf)> {
 
 /// Writes `DIR/report.html`; returns its path.
 pub fn write(dir: &Path) -> Result<PathBuf> {
-    let hist = dir.join("history.csv");
-    let text = std::fs::read_to_string(&hist)
-        .with_context(|| format!("{}: cannot read", hist.display()))?;
-    let table =
-        plot::Table::parse(&text, &hist.display().to_string()).map_err(anyhow::Error::msg)?;
+    let table = read_table(&dir.join("history.csv")).map_err(anyhow::Error::msg)?;
+    let (dim, names) = run_meta(dir, &table);
     let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str(&s).ok())
         .unwrap_or(serde_json::Value::Null);
-    let two_d = summary["dimension"].as_u64() == Some(2);
-    let dim = if two_d {
-        conbal_core::math::Dim::Two
-    } else {
-        conbal_core::math::Dim::Three
-    };
-    let names: Vec<String> = summary["stages"]
-        .as_array()
-        .cloned()
-        .unwrap_or_default()
-        .iter()
-        .filter_map(|s| s["name"].as_str().map(String::from))
-        .collect();
     let work = dir.join("report-files");
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     let mut html = String::new();

@@ -11,6 +11,54 @@ fn here(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join(p)
 }
 
+/// The message a bad file must produce: its first line, `# expect: ...`.
+fn expected_message(text: &str) -> &str {
+    text.lines()
+        .next()
+        .unwrap()
+        .strip_prefix("# expect: ")
+        .expect("first line gives the message")
+        .trim()
+}
+
+/// `conbal ARGS [--out TMP/o] FILE` fails with exit code 2 and the file's expected message,
+/// without a panic and without writing `product` (e.g. `history.csv`) into the output folder.
+fn assert_rejected(args: &[&str], with_out: bool, path: &Path, product: &str) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let expect = expected_message(&text);
+    let tmp = tempfile::tempdir().unwrap();
+    let mut cmd = conbal();
+    cmd.args(args);
+    if with_out {
+        cmd.arg("--out").arg(tmp.path().join("o"));
+    }
+    let out = cmd.arg(path).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{}: {err}", path.display());
+    // A parser error at line 1 would quote the `# expect` line itself: not a match.
+    let err = err.replace(text.lines().next().unwrap(), "");
+    assert!(
+        err.contains(expect),
+        "{}: expected {expect:?} in {err:?}",
+        path.display()
+    );
+    assert!(!err.contains("panicked"), "{}: {err}", path.display());
+    assert!(
+        !tmp.path().join("o").join(product).exists(),
+        "nothing runs on bad input"
+    );
+}
+
+/// The data rows of a history after `step`.
+fn rows_after(history: &str, step: u64) -> Vec<String> {
+    history
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(1).unwrap().parse::<u64>().unwrap() > step)
+        .map(String::from)
+        .collect()
+}
+
 /// Every file in tests/bad is rejected by `conbal check` and `conbal run` with exit code 2 and the
 /// message on its first line (`# expect: ...`), without a panic.
 #[test]
@@ -18,37 +66,8 @@ fn bad_scenarios_are_rejected_with_their_message() {
     let mut n = 0;
     for entry in std::fs::read_dir(here("bad")).unwrap() {
         let path = entry.unwrap().path();
-        let text = std::fs::read_to_string(&path).unwrap();
-        let expect = text
-            .lines()
-            .next()
-            .unwrap()
-            .strip_prefix("# expect: ")
-            .expect("first line gives the message")
-            .trim();
-        for args in [vec!["check"], vec!["run", "--quiet", "--out"]] {
-            let tmp = tempfile::tempdir().unwrap();
-            let mut cmd = conbal();
-            cmd.args(&args);
-            if args[0] == "run" {
-                cmd.arg(tmp.path().join("o"));
-            }
-            let out = cmd.arg(&path).output().unwrap();
-            let err = String::from_utf8_lossy(&out.stderr);
-            assert_eq!(out.status.code(), Some(2), "{}: {err}", path.display());
-            // A parser error at line 1 would quote the `# expect` line itself: not a match.
-            let err = err.replace(text.lines().next().unwrap(), "");
-            assert!(
-                err.contains(expect),
-                "{}: expected {expect:?} in {err:?}",
-                path.display()
-            );
-            assert!(!err.contains("panicked"), "{}: {err}", path.display());
-            assert!(
-                !tmp.path().join("o").join("history.csv").exists(),
-                "nothing runs on bad input"
-            );
-        }
+        assert_rejected(&["check"], false, &path, "history.csv");
+        assert_rejected(&["run", "--quiet"], true, &path, "history.csv");
         n += 1;
     }
     assert!(n >= 15);
@@ -118,15 +137,8 @@ fn determinism_and_resume_mindlin_deresiewicz() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let later = |h: &str| -> Vec<String> {
-        h.lines()
-            .skip(1)
-            .filter(|l| l.split(',').nth(1).unwrap().parse::<u64>().unwrap() > 3000)
-            .map(String::from)
-            .collect()
-    };
     let hd = std::fs::read_to_string(d.join("history.csv")).unwrap();
-    let (la, ld) = (later(&ha), later(&hd));
+    let (la, ld) = (rows_after(&ha, 3000), rows_after(&hd, 3000));
     assert!(!la.is_empty());
     assert_eq!(la, ld, "resumed rows differ");
 }
@@ -290,13 +302,9 @@ fn determinism_and_resume() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let later: Vec<&str> = ha
-        .lines()
-        .skip(1)
-        .filter(|l| l.split(',').nth(1).unwrap().parse::<u64>().unwrap() > 3000)
-        .collect();
+    let later = rows_after(&ha, 3000);
     let hd = std::fs::read_to_string(d.join("history.csv")).unwrap();
-    let resumed: Vec<&str> = hd.lines().skip(1).collect();
+    let resumed: Vec<String> = hd.lines().skip(1).map(String::from).collect();
     assert_eq!(
         resumed, later,
         "resumed rows differ from the uninterrupted run"
@@ -319,32 +327,7 @@ fn determinism_and_resume() {
 fn contact_laboratory_files() {
     let mut n = 0;
     for entry in std::fs::read_dir(here("bad-contact")).unwrap() {
-        let path = entry.unwrap().path();
-        let text = std::fs::read_to_string(&path).unwrap();
-        let expect = text
-            .lines()
-            .next()
-            .unwrap()
-            .strip_prefix("# expect: ")
-            .unwrap()
-            .trim();
-        let tmp = tempfile::tempdir().unwrap();
-        let out = conbal()
-            .arg("contact")
-            .arg(&path)
-            .arg("--out")
-            .arg(tmp.path().join("o"))
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{}: {err}", path.display());
-        assert!(
-            err.contains(expect),
-            "{}: expected {expect:?} in {err:?}",
-            path.display()
-        );
-        assert!(!err.contains("panicked"));
-        assert!(!tmp.path().join("o").join("contact.csv").exists());
+        assert_rejected(&["contact"], true, &entry.unwrap().path(), "contact.csv");
         n += 1;
     }
     assert!(n >= 10);
