@@ -274,14 +274,15 @@ impl Law for SpringLaw {
         let cap = self.friction * fn_el;
         let mut out = LawOut::default();
         let t2 = ft.length_squared();
-        if t2 > cap * cap {
-            let t = t2.sqrt();
-            if kt > 0.0 {
-                out.friction_work = cap * (t - cap) / kt;
-            }
-            ft *= if t > 0.0 { cap / t } else { 0.0 };
-            out.sliding = true;
-        }
+        // Without branches (a third of the contacts slide, unpredictably): both outcomes are
+        // computed and one is selected, which gives the same numbers as branching.
+        let slide = t2 > cap * cap;
+        let t = t2.sqrt();
+        let scale = if t > 0.0 { cap / t } else { 0.0 };
+        let work = if kt > 0.0 { cap * (t - cap) / kt } else { 0.0 };
+        ft *= if slide { scale } else { 1.0 };
+        out.friction_work = if slide { work } else { 0.0 };
+        out.sliding = slide;
         h.ft = ft;
         out.ft = ft;
         let mut fn_total = fn_el;

@@ -9,7 +9,7 @@
 
 use crate::cell::Cell;
 use crate::control::ControlSpec;
-use crate::law::{Kinematics, Law, PairConst, SpringHistory, SpringLaw};
+use crate::law::{Kinematics, Law, LawOut, PairConst, SpringHistory, SpringLaw};
 use crate::material::Material;
 use crate::math::{outer, sym, Dim, VOIGT};
 use crate::md::{MdHistory, MdLaw};
@@ -836,6 +836,26 @@ fn damped_update(v: DVec3, f: DVec3, alpha: f64, dt_over_m: f64) -> (DVec3, f64)
     (v_new, power)
 }
 
+/// Pairs per block of the staged force loop: the stages of a block run over up to this many pairs
+/// with their scratch in L1, so consecutive contacts overlap in the processor instead of waiting
+/// on one contact's chain of square root, division and law.
+const BLOCK: usize = 64;
+
+/// Geometry and kinematics of one touching pair of a block (scratch of [`pair_forces`]).
+#[derive(Clone, Copy, Default)]
+struct Touch {
+    l: DVec3,
+    n: DVec3,
+    du_t: DVec3,
+    overlap: f64,
+    vn: f64,
+    twist: f64,
+}
+
+/// Contact forces of all listed pairs, in blocks of [`BLOCK`] pairs and four stages per block:
+/// distances (touching pairs listed, the others reset), kinematics, the law, and the sums. Each
+/// contact sees the same operations in the same order as in a single loop, and the sums run in
+/// pair order, so the results do not depend on the blocking.
 #[allow(clippy::too_many_arguments)]
 fn pair_forces<L: Law>(
     law: &L,
@@ -857,61 +877,101 @@ fn pair_forces<L: Law>(
         .zip(consts.par_chunks(CHUNK))
         .map(|(((pairs, hist), out), consts)| {
             let mut s = PairSums::default();
-            for q in 0..pairs.len() {
-                if q + 4 < pairs.len() {
-                    law.prefetch(&hist[q + 4]);
+            let mut touching = [0u16; BLOCK];
+            let mut apart = [0u16; BLOCK];
+            let mut branch = [(DVec3::ZERO, 0.0); BLOCK];
+            let mut touch = [Touch::default(); BLOCK];
+            let mut res = [LawOut::default(); BLOCK];
+            for b0 in (0..pairs.len()).step_by(BLOCK) {
+                let b1 = (b0 + BLOCK).min(pairs.len());
+                // 1: branch vectors; touching pairs are listed (without branches), the others
+                // reset. A non-finite distance counts as touching, so that it is reported.
+                let (mut m, mut a) = (0, 0);
+                for (q, pair) in pairs[b0..b1].iter().enumerate() {
+                    let (i, j) = (pair.i as usize, pair.j as usize);
+                    // Most pairs are inside the cell: skip the image shift for them.
+                    let mut l = p.pos[j] - p.pos[i];
+                    if pair.k != [0; 3] {
+                        l += h * pair.image().as_dvec3();
+                    }
+                    let rs = p.radius[i] + p.radius[j];
+                    let d2 = l.length_squared();
+                    let sep = d2 >= rs * rs;
+                    branch[m] = (l, rs);
+                    touching[m] = q as u16;
+                    apart[a] = q as u16;
+                    m += !sep as usize;
+                    a += sep as usize;
                 }
-                let (pair, hh, o, c) = (&pairs[q], &mut hist[q], &mut out[q], &consts[q]);
-                let (i, j) = (pair.i as usize, pair.j as usize);
-                // Most pairs are inside the cell: skip the image shift for them.
-                let mut l = p.pos[j] - p.pos[i];
-                if pair.k != [0; 3] {
-                    l += h * pair.image().as_dvec3();
+                for &q in &apart[..a] {
+                    let q = b0 + q as usize;
+                    hist[q] = L::History::default();
+                    out[q] = PairOut::default();
                 }
-                let (ri, rj) = (p.radius[i], p.radius[j]);
-                let rs = ri + rj;
-                let d2 = l.length_squared();
-                if d2 >= rs * rs {
-                    *hh = L::History::default();
-                    *o = PairOut::default();
-                    continue;
+                // 2: normal, overlap and relative motion at the contact point.
+                for c in 0..m {
+                    let pair = &pairs[b0 + touching[c] as usize];
+                    let (i, j) = (pair.i as usize, pair.j as usize);
+                    let (l, rs) = branch[c];
+                    let d = l.length_squared().sqrt();
+                    let n = l * (1.0 / d);
+                    let overlap = rs - d;
+                    let (ri, rj) = (p.radius[i], p.radius[j]);
+                    let (di, dj) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
+                    let mut vrel = p.vel[j] - p.vel[i] + lg * l;
+                    let mut twist = 0.0;
+                    if rotation {
+                        vrel -= (p.spin[i] * di + p.spin[j] * dj).cross(n);
+                        twist = 0.5 * (p.spin[i] + p.spin[j]).dot(n) * dt;
+                    }
+                    let vn = vrel.dot(n);
+                    touch[c] = Touch {
+                        l,
+                        n,
+                        du_t: (vrel - n * vn) * dt,
+                        overlap,
+                        vn,
+                        twist,
+                    };
                 }
-                let d = d2.sqrt();
-                let n = l * (1.0 / d);
-                let overlap = rs - d;
-                let (di, dj) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
-                let mut vrel = p.vel[j] - p.vel[i] + lg * l;
-                let mut twist = 0.0;
-                if rotation {
-                    vrel -= (p.spin[i] * di + p.spin[j] * dj).cross(n);
-                    twist = 0.5 * (p.spin[i] + p.spin[j]).dot(n) * dt;
+                // 3: the law.
+                for c in 0..m {
+                    if c + 4 < m {
+                        law.prefetch(&hist[b0 + touching[c + 4] as usize]);
+                    }
+                    let q = b0 + touching[c] as usize;
+                    let t = &touch[c];
+                    let hh = &mut hist[q];
+                    law.rotate(hh, t.n, t.twist);
+                    let k = Kinematics {
+                        overlap: t.overlap,
+                        overlap_rate: -t.vn,
+                        du_t: t.du_t,
+                        normal: t.n,
+                        dt,
+                    };
+                    res[c] = law.force(&consts[q], &k, hh);
                 }
-                let vn = vrel.dot(n);
-                let du_t = (vrel - n * vn) * dt;
-                law.rotate(hh, n, twist);
-                let k = Kinematics {
-                    overlap,
-                    overlap_rate: -vn,
-                    du_t,
-                    normal: n,
-                    dt,
-                };
-                let r = law.force(c, &k, hh);
-                let f = n * r.fn_total + r.ft;
-                if !f.is_finite() {
-                    s.bad = s.bad.or(Some((pair.i, pair.j)));
+                // 4: forces out, sums in pair order.
+                for c in 0..m {
+                    let q = b0 + touching[c] as usize;
+                    let (t, r) = (&touch[c], &res[c]);
+                    let f = t.n * r.fn_total + r.ft;
+                    if !f.is_finite() {
+                        s.bad = s.bad.or(Some((pairs[q].i, pairs[q].j)));
+                    }
+                    out[q] = PairOut {
+                        f,
+                        m: f.cross(t.n),
+                        half_overlap: 0.5 * t.overlap,
+                    };
+                    s.stress += outer(f, t.l);
+                    s.fsum += f.length();
+                    s.contacts += 1;
+                    s.sliding += r.sliding as usize;
+                    s.friction += r.friction_work;
+                    s.viscous += r.viscous_work;
                 }
-                *o = PairOut {
-                    f,
-                    m: f.cross(n),
-                    half_overlap: 0.5 * overlap,
-                };
-                s.stress += outer(f, l);
-                s.fsum += f.length();
-                s.contacts += 1;
-                s.sliding += r.sliding as usize;
-                s.friction += r.friction_work;
-                s.viscous += r.viscous_work;
             }
             s
         })
