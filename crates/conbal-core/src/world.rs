@@ -879,7 +879,10 @@ fn pair_forces<L: Law>(
             let mut s = PairSums::default();
             let mut touching = [0u16; BLOCK];
             let mut apart = [0u16; BLOCK];
-            let mut branch = [(DVec3::ZERO, 0.0); BLOCK];
+            let mut branch = [DVec3::ZERO; BLOCK];
+            let mut dist = [0.0f64; BLOCK];
+            let mut sum_r = [0.0f64; BLOCK];
+            let mut inv_d = [0.0f64; BLOCK];
             let mut touch = [Touch::default(); BLOCK];
             let mut res = [LawOut::default(); BLOCK];
             for b0 in (0..pairs.len()).step_by(BLOCK) {
@@ -897,7 +900,9 @@ fn pair_forces<L: Law>(
                     let rs = p.radius[i] + p.radius[j];
                     let d2 = l.length_squared();
                     let sep = d2 >= rs * rs;
-                    branch[m] = (l, rs);
+                    branch[m] = l;
+                    dist[m] = d2;
+                    sum_r[m] = rs;
                     touching[m] = q as u16;
                     apart[a] = q as u16;
                     m += !sep as usize;
@@ -908,14 +913,18 @@ fn pair_forces<L: Law>(
                     hist[q] = L::History::default();
                     out[q] = PairOut::default();
                 }
-                // 2: normal, overlap and relative motion at the contact point.
+                // 2: distances and their inverses, two contacts per instruction; then the
+                // normal, overlap and relative motion at the contact point.
+                for c in 0..m {
+                    dist[c] = dist[c].sqrt();
+                    inv_d[c] = 1.0 / dist[c];
+                }
                 for c in 0..m {
                     let pair = &pairs[b0 + touching[c] as usize];
                     let (i, j) = (pair.i as usize, pair.j as usize);
-                    let (l, rs) = branch[c];
-                    let d = l.length_squared().sqrt();
-                    let n = l * (1.0 / d);
-                    let overlap = rs - d;
+                    let l = branch[c];
+                    let n = l * inv_d[c];
+                    let overlap = sum_r[c] - dist[c];
                     let (ri, rj) = (p.radius[i], p.radius[j]);
                     let (di, dj) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
                     let mut vrel = p.vel[j] - p.vel[i] + lg * l;
