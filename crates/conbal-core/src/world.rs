@@ -607,8 +607,14 @@ struct BodySums {
 #[derive(Default)]
 pub struct Pipeline {
     out: Vec<PairOut>,
-    csr_start: Vec<u32>,
-    csr: Vec<u32>,
+    /// Per particle x: the first listed pair with i = x (pairs are sorted by i), n + 1 entries.
+    i_start: Vec<u32>,
+    /// Per particle x: where its pairs with j = x, i ≠ x start in `j_pairs`, n + 1 entries.
+    j_start: Vec<u32>,
+    /// Indices of the pairs with j = x, i ≠ x, by particle x and then in pair order.
+    j_pairs: Vec<u32>,
+    /// Some pair joins a particle to its own image (a cell narrower than a contact).
+    self_pairs: bool,
     csr_for: Option<(u64, usize)>,
     consts: Vec<PairConst>,
     inv_mass: Vec<f64>,
@@ -717,27 +723,38 @@ impl Pipeline {
         Ok(())
     }
 
+    /// Per-particle views of the pair list for the force sums: the pairs where a particle is i
+    /// (contiguous, the list being sorted by i) and the pairs where it is j.
     fn build_csr(&mut self, w: &World) {
         let n = w.particles.len();
+        let pairs = &w.nb.pairs;
+        debug_assert!(pairs.windows(2).all(|p| p[0] <= p[1]), "pairs must be sorted");
         let mut count = vec![0u32; n + 1];
-        for p in &w.nb.pairs {
-            count[p.i as usize + 1] += 1;
-            count[p.j as usize + 1] += 1;
+        let mut first = vec![0u32; n + 1];
+        self.self_pairs = false;
+        for p in pairs {
+            first[p.i as usize + 1] += 1;
+            if p.i != p.j {
+                count[p.j as usize + 1] += 1;
+            } else {
+                self.self_pairs = true;
+            }
         }
-        for i in 0..n {
-            count[i + 1] += count[i];
+        for x in 0..n {
+            count[x + 1] += count[x];
+            first[x + 1] += first[x];
         }
         let mut fill = count.clone();
-        self.csr.resize(count[n] as usize, 0);
-        for (idx, p) in w.nb.pairs.iter().enumerate() {
-            let i = p.i as usize;
-            self.csr[fill[i] as usize] = (idx as u32) << 1;
-            fill[i] += 1;
-            let j = p.j as usize;
-            self.csr[fill[j] as usize] = ((idx as u32) << 1) | 1;
-            fill[j] += 1;
+        self.j_pairs.resize(count[n] as usize, 0);
+        for (idx, p) in pairs.iter().enumerate() {
+            if p.i != p.j {
+                let j = p.j as usize;
+                self.j_pairs[fill[j] as usize] = idx as u32;
+                fill[j] += 1;
+            }
         }
-        self.csr_start = count;
+        self.j_start = count;
+        self.i_start = first;
     }
 
     fn integrate(&mut self, w: &mut World) -> BodySums {
@@ -753,8 +770,8 @@ impl Pipeline {
         let two_d = w.dim() == Dim::Two;
         let l = w.cell.l;
         let out = &self.out;
-        let csr = &self.csr;
-        let start = &self.csr_start;
+        let (i_start, j_start, j_pairs) = (&self.i_start, &self.j_start, &self.j_pairs);
+        let (self_pairs, pairs) = (self.self_pairs, &w.nb.pairs);
         let mass = &w.mass;
         let inertia = &w.inertia;
         let inv_mass = &self.inv_mass;
@@ -774,13 +791,30 @@ impl Pipeline {
                 let mut s = BodySums::default();
                 for k in 0..pos.len() {
                     let i = ci * CHUNK + k;
+                    // In pair order: first the pairs where i is j (their i is smaller), +f; then
+                    // those where it is i, −f (and +f too for a pair with its own image).
                     let mut f = DVec3::ZERO;
                     let mut t = DVec3::ZERO;
-                    for &e in &csr[start[i] as usize..start[i + 1] as usize] {
-                        let o = &out[(e >> 1) as usize];
-                        // +f on j (low bit 1), −f on i; branch-free, the bit is unpredictable.
-                        f += o.f * ((e & 1) as f64 * 2.0 - 1.0);
+                    for &e in &j_pairs[j_start[i] as usize..j_start[i + 1] as usize] {
+                        let o = &out[e as usize];
+                        f += o.f;
                         t += o.m * (radius[i] - o.half_overlap);
+                    }
+                    let own = i_start[i] as usize..i_start[i + 1] as usize;
+                    if self_pairs {
+                        for (o, q) in out[own.clone()].iter().zip(&pairs[own]) {
+                            f -= o.f;
+                            t += o.m * (radius[i] - o.half_overlap);
+                            if q.j as usize == i {
+                                f += o.f;
+                                t += o.m * (radius[i] - o.half_overlap);
+                            }
+                        }
+                    } else {
+                        for o in &out[own] {
+                            f -= o.f;
+                            t += o.m * (radius[i] - o.half_overlap);
+                        }
                     }
                     if two_d {
                         f.z = 0.0;
