@@ -621,6 +621,11 @@ pub struct Pipeline {
     inv_inertia: Vec<f64>,
     r_max: f64,
     search: neighbour::Scratch,
+    /// Per listed pair: it touched at the last step (its history and output may be non-zero).
+    /// Pairs apart at two steps in a row are not written again (nor their histories read).
+    touched: Vec<bool>,
+    /// The world's step count and rebuild count after the last step of this pipeline, if any.
+    next_step: Option<(u64, u64)>,
 }
 
 impl Pipeline {
@@ -655,19 +660,29 @@ impl Pipeline {
             self.inv_inertia.extend(w.inertia.iter().map(|m| 1.0 / m));
         }
         self.out.resize(w.nb.pairs.len(), PairOut::default());
+        // Unless this is the next step of the same run on the same list, any pair may carry a
+        // history or an output.
+        if self.next_step != Some((w.step, w.nb.rebuilds))
+            || just_rebuilt
+            || self.touched.len() != w.nb.pairs.len()
+        {
+            self.touched.clear();
+            self.touched.resize(w.nb.pairs.len(), true);
+        }
 
         // 3–5: contact forces from positions at t, velocities at t − dt/2 and the last L.
         if !w.law.matches(&w.hist, w.nb.pairs.len()) {
             return Err(StepError::Inconsistent);
         }
         let (pairs, consts, parts, cell) = (&w.nb.pairs, &self.consts, &w.particles, &w.cell);
-        let (dt, rot, out) = (w.dt, w.dynamics.rotation, &mut self.out);
+        let (dt, rot) = (w.dt, w.dynamics.rotation);
+        let (out, tch) = (&mut self.out, &mut self.touched);
         let sums = match (&w.law, &mut w.hist) {
             (LawSpec::Spring(law), Histories::Spring(hist)) => {
-                pair_forces(law, hist, out, pairs, consts, parts, cell, dt, rot)
+                pair_forces(law, hist, out, tch, pairs, consts, parts, cell, dt, rot)
             }
             (LawSpec::Md(law), Histories::Md(hist)) => {
-                pair_forces(law, hist, out, pairs, consts, parts, cell, dt, rot)
+                pair_forces(law, hist, out, tch, pairs, consts, parts, cell, dt, rot)
             }
             _ => return Err(StepError::Inconsistent),
         };
@@ -712,6 +727,7 @@ impl Pipeline {
         w.dt_prev = w.dt;
         w.time += w.dt;
         w.step += 1;
+        self.next_step = Some((w.step, w.nb.rebuilds));
 
         // Rebuild criterion: |r − r0| ≤ ‖H H0⁻¹ − I‖ |r0| + 2 max|disp| must stay below the skin.
         let f = w.cell.h * w.nb.h_ref.inverse() - DMat3::IDENTITY;
@@ -728,7 +744,10 @@ impl Pipeline {
     fn build_csr(&mut self, w: &World) {
         let n = w.particles.len();
         let pairs = &w.nb.pairs;
-        debug_assert!(pairs.windows(2).all(|p| p[0] <= p[1]), "pairs must be sorted");
+        debug_assert!(
+            pairs.windows(2).all(|p| p[0] <= p[1]),
+            "pairs must be sorted"
+        );
         let mut count = vec![0u32; n + 1];
         let mut first = vec![0u32; n + 1];
         self.self_pairs = false;
@@ -895,6 +914,7 @@ fn pair_forces<L: Law>(
     law: &L,
     hist: &mut [L::History],
     out: &mut [PairOut],
+    touched: &mut [bool],
     pairs: &[Pair],
     consts: &[PairConst],
     p: &Particles,
@@ -909,7 +929,8 @@ fn pair_forces<L: Law>(
         .zip(hist.par_chunks_mut(CHUNK))
         .zip(out.par_chunks_mut(CHUNK))
         .zip(consts.par_chunks(CHUNK))
-        .map(|(((pairs, hist), out), consts)| {
+        .zip(touched.par_chunks_mut(CHUNK))
+        .map(|((((pairs, hist), out), consts), touched)| {
             let mut s = PairSums::default();
             let mut touching = [0u16; BLOCK];
             let mut apart = [0u16; BLOCK];
@@ -921,8 +942,9 @@ fn pair_forces<L: Law>(
             let mut res = [LawOut::default(); BLOCK];
             for b0 in (0..pairs.len()).step_by(BLOCK) {
                 let b1 = (b0 + BLOCK).min(pairs.len());
-                // 1: branch vectors; touching pairs are listed (without branches), the others
-                // reset. A non-finite distance counts as touching, so that it is reported.
+                // 1: branch vectors; touching pairs are listed (without branches), those that
+                // touched at the last step reset. A non-finite distance counts as touching, so
+                // that it is reported.
                 let (mut m, mut a) = (0, 0);
                 for (q, pair) in pairs[b0..b1].iter().enumerate() {
                     let (i, j) = (pair.i as usize, pair.j as usize);
@@ -940,7 +962,8 @@ fn pair_forces<L: Law>(
                     touching[m] = q as u16;
                     apart[a] = q as u16;
                     m += !sep as usize;
-                    a += sep as usize;
+                    a += (sep & touched[b0 + q]) as usize;
+                    touched[b0 + q] = !sep;
                 }
                 for &q in &apart[..a] {
                     let q = b0 + q as usize;
