@@ -236,6 +236,171 @@ fn div2(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     }
 }
 
+/// The state of one step that the cells fully in contact need: the displacement increment in the
+/// (t1, t2) frame (m), λ = μE*/(4G*), the overlap δ (m), and c3 = dx²/(3R*) (m).
+struct Grid {
+    du: [f64; 2],
+    lambda: f64,
+    d: f64,
+    c3: f64,
+}
+
+/// Sums over the cells of one pass: displacement sums of even and odd cells (m), slip work per
+/// unit stiffness and width of even and odd cells (m²), and the cells that did not slip.
+#[derive(Default)]
+struct CellSums {
+    even: [f64; 2],
+    odd: [f64; 2],
+    we: f64,
+    wo: f64,
+    stuck: usize,
+}
+
+impl Grid {
+    /// Coulomb limit of cell `idx` (m): λ times the average of δ − x²/R* over
+    /// [k dx, (k+1) dx], δ − dx² (3k² + 3k + 1) / (3R*).
+    #[inline(always)]
+    fn lim(&self, idx: usize) -> f64 {
+        let kf = idx as f64;
+        (self.lambda * (self.d - self.c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0)
+    }
+
+    /// Updates cells `idx..full` in pairs (a last odd cell is left) and returns the next cell.
+    /// With AVX2 four cells at a time; both paths give the same numbers bit for bit (the same
+    /// operations in the same order, and IEEE roots and quotients are exact in every width).
+    #[inline(always)]
+    fn pass(&self, u: &mut [[f64; 2]], idx: usize, full: usize, s: &mut CellSums) -> usize {
+        #[cfg(target_arch = "x86_64")]
+        if full >= idx + 4 && std::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present (checked just above).
+            return unsafe { self.pass_avx2(u, idx, full, s) };
+        }
+        self.pass_pairs(u, idx, full, s)
+    }
+
+    #[inline(always)]
+    fn pass_pairs(
+        &self,
+        u: &mut [[f64; 2]],
+        mut idx: usize,
+        full: usize,
+        s: &mut CellSums,
+    ) -> usize {
+        let du = self.du;
+        while idx + 1 < full {
+            let (lim0, lim1) = (self.lim(idx), self.lim(idx + 1));
+            let (u0, u1) = (u[idx], u[idx + 1]);
+            let mut v0 = [u0[0] + du[0], u0[1] + du[1]];
+            let mut v1 = [u1[0] + du[0], u1[1] + du[1]];
+            let q0 = v0[0] * v0[0] + v0[1] * v0[1];
+            let q1 = v1[0] * v1[0] + v1[1] * v1[1];
+            let (s0, s1) = (q0 > lim0 * lim0, q1 > lim1 * lim1);
+            if s0 || s1 {
+                let l = sqrt2([q0, q1]);
+                let r = div2([lim0, lim1], l);
+                if s0 {
+                    v0 = [v0[0] * r[0], v0[1] * r[0]];
+                    s.we += lim0 * (l[0] - lim0);
+                }
+                if s1 {
+                    v1 = [v1[0] * r[1], v1[1] * r[1]];
+                    s.wo += lim1 * (l[1] - lim1);
+                }
+            }
+            s.stuck += (!s0) as usize + (!s1) as usize;
+            u[idx] = v0;
+            u[idx + 1] = v1;
+            s.even = [s.even[0] + v0[0], s.even[1] + v0[1]];
+            s.odd = [s.odd[0] + v1[0], s.odd[1] + v1[1]];
+            idx += 2;
+        }
+        idx
+    }
+
+    /// [`Grid::pass`] four cells at a time: cells k..k+4 are two vectors (x, y, x, y), the
+    /// sums (even x, even y, odd x, odd y) take the first pair and then the second, as two steps
+    /// of the paired loop do.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn pass_avx2(
+        &self,
+        u: &mut [[f64; 2]],
+        mut idx: usize,
+        full: usize,
+        s: &mut CellSums,
+    ) -> usize {
+        use std::arch::x86_64::*;
+        let full = full.min(u.len());
+        let du = _mm256_setr_pd(self.du[0], self.du[1], self.du[0], self.du[1]);
+        let mut acc = _mm256_setr_pd(s.even[0], s.even[1], s.odd[0], s.odd[1]);
+        let mut work = _mm_setr_pd(s.we, s.wo);
+        let (lambda, d, c3) = (
+            _mm256_set1_pd(self.lambda),
+            _mm256_set1_pd(self.d),
+            _mm256_set1_pd(self.c3),
+        );
+        let (one, three, zero) = (
+            _mm256_set1_pd(1.0),
+            _mm256_set1_pd(3.0),
+            _mm256_setzero_pd(),
+        );
+        while idx + 3 < full {
+            let kf = _mm256_setr_pd(
+                idx as f64,
+                (idx + 1) as f64,
+                (idx + 2) as f64,
+                (idx + 3) as f64,
+            );
+            // λ (δ − c3 ((3k)(k + 1) + 1)), then max(·, 0), as `lim`.
+            let poly = _mm256_add_pd(
+                _mm256_mul_pd(_mm256_mul_pd(three, kf), _mm256_add_pd(kf, one)),
+                one,
+            );
+            let lim = _mm256_mul_pd(lambda, _mm256_sub_pd(d, _mm256_mul_pd(c3, poly)));
+            let lim = _mm256_max_pd(lim, zero);
+            // SAFETY (pointer reads and writes): idx + 3 < full ≤ u.len(); a cell is two f64.
+            let p = u.as_mut_ptr().add(idx) as *mut f64;
+            let v01 = _mm256_add_pd(_mm256_loadu_pd(p), du);
+            let v23 = _mm256_add_pd(_mm256_loadu_pd(p.add(4)), du);
+            // hadd: (x0² + y0², x2² + y2², x1² + y1², x3² + y3²), then into cell order.
+            let q = _mm256_hadd_pd(_mm256_mul_pd(v01, v01), _mm256_mul_pd(v23, v23));
+            let q = _mm256_permute4x64_pd(q, 0b11_01_10_00);
+            let slip = _mm256_cmp_pd(q, _mm256_mul_pd(lim, lim), _CMP_GT_OQ);
+            let bits = _mm256_movemask_pd(slip);
+            let (mut w01, mut w23) = (v01, v23);
+            if bits != 0 {
+                let l = _mm256_sqrt_pd(q);
+                let r = _mm256_div_pd(lim, l);
+                let r01 = _mm256_permute4x64_pd(r, 0b01_01_00_00);
+                let r23 = _mm256_permute4x64_pd(r, 0b11_11_10_10);
+                let m01 = _mm256_permute4x64_pd(slip, 0b01_01_00_00);
+                let m23 = _mm256_permute4x64_pd(slip, 0b11_11_10_10);
+                w01 = _mm256_blendv_pd(v01, _mm256_mul_pd(v01, r01), m01);
+                w23 = _mm256_blendv_pd(v23, _mm256_mul_pd(v23, r23), m23);
+                // Slip work λ-limit × (|v| − limit) of the slipping cells, 0 for the others:
+                // (w0, w1) added first, then (w2, w3).
+                let w = _mm256_and_pd(_mm256_mul_pd(lim, _mm256_sub_pd(l, lim)), slip);
+                work = _mm_add_pd(work, _mm256_castpd256_pd128(w));
+                work = _mm_add_pd(work, _mm256_extractf128_pd(w, 1));
+            }
+            s.stuck += 4 - bits.count_ones() as usize;
+            _mm256_storeu_pd(p, w01);
+            _mm256_storeu_pd(p.add(4), w23);
+            acc = _mm256_add_pd(acc, w01);
+            acc = _mm256_add_pd(acc, w23);
+            idx += 4;
+        }
+        let mut a = [0.0; 4];
+        _mm256_storeu_pd(a.as_mut_ptr(), acc);
+        s.even = [a[0], a[1]];
+        s.odd = [a[2], a[3]];
+        let mut w = [0.0; 2];
+        _mm_storeu_pd(w.as_mut_ptr(), work);
+        (s.we, s.wo) = (w[0], w[1]);
+        self.pass_pairs(u, idx, full, s)
+    }
+}
+
 /// A unit vector perpendicular to `n`, from the coordinate axis least aligned with it.
 fn perpendicular(n: DVec3) -> DVec3 {
     let a = n.abs();
@@ -448,40 +613,14 @@ impl Law for MdLaw {
                 }
             }
         }
-        // The other cells two at a time, with separate sums for even and odd cells (a single
-        // running sum would chain every cell's addition to the previous one), and the square roots
-        // and divisions of two slipping cells in one vector operation.
-        let mut te = [0.0; 2];
-        let mut to = [0.0; 2];
-        let mut we = 0.0;
-        let mut wo = 0.0;
-        while idx + 1 < full {
-            let (lim0, lim1) = (lim_of(idx), lim_of(idx + 1));
-            let (u0, u1) = (h.u[idx], h.u[idx + 1]);
-            let mut v0 = [u0[0] + du[0], u0[1] + du[1]];
-            let mut v1 = [u1[0] + du[0], u1[1] + du[1]];
-            let q0 = v0[0] * v0[0] + v0[1] * v0[1];
-            let q1 = v1[0] * v1[0] + v1[1] * v1[1];
-            let (s0, s1) = (q0 > lim0 * lim0, q1 > lim1 * lim1);
-            if s0 || s1 {
-                let l = sqrt2([q0, q1]);
-                let r = div2([lim0, lim1], l);
-                if s0 {
-                    v0 = [v0[0] * r[0], v0[1] * r[0]];
-                    we += lim0 * (l[0] - lim0);
-                }
-                if s1 {
-                    v1 = [v1[0] * r[1], v1[1] * r[1]];
-                    wo += lim1 * (l[1] - lim1);
-                }
-            }
-            stuck += (!s0) as usize + (!s1) as usize;
-            h.u[idx] = v0;
-            h.u[idx + 1] = v1;
-            te = [te[0] + v0[0], te[1] + v0[1]];
-            to = [to[0] + v1[0], to[1] + v1[1]];
-            idx += 2;
-        }
+        // The other cells two at a time (four with AVX2), with separate sums for even and odd
+        // cells (a single running sum would chain every cell's addition to the previous one), and
+        // the square roots and divisions of the slipping cells in one vector operation.
+        let grid = Grid { du, lambda, d, c3 };
+        let mut sums = CellSums::default();
+        idx = grid.pass(&mut h.u, idx, full, &mut sums);
+        let (mut te, to, mut we, wo) = (sums.even, sums.odd, sums.we, sums.wo);
+        stuck += sums.stuck;
         if idx < full {
             let u = &mut h.u[idx];
             let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], lim_of(idx));
@@ -827,6 +966,59 @@ mod tests {
             let ((m0, (v0, u0, _)), (m1, (v1, u1, _))) = (pair[0], pair[1]);
             assert!(v1 < v0 / 3.0, "virgin {m0} → {m1}: {v0} → {v1}");
             assert!(u1 < u0 / 3.0, "unloading {m0} → {m1}: {u0} → {u1}");
+        }
+    }
+
+    /// The AVX2 pass over the cells gives the paired pass's numbers bit for bit: random cells
+    /// (some far beyond their limits, some inside, some exactly zero), random increments, every
+    /// start and end cell; skipped on processors without AVX2.
+    #[test]
+    fn avx2_pass_is_bit_identical_to_the_paired_pass() {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            let mut seed = 11u64;
+            let mut rnd = || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+            };
+            for trial in 0..2000 {
+                let m = 64;
+                let d = 1e-6 * (1.0 + rnd());
+                let grid = Grid {
+                    du: [1e-9 * rnd(), 1e-9 * rnd()],
+                    lambda: 0.2 + 0.1 * rnd(),
+                    d,
+                    c3: d / (m * m) as f64 * (1.0 + 0.5 * rnd()),
+                };
+                let scale = 1e-7 * (trial % 4) as f64;
+                let u: Vec<[f64; 2]> = (0..m)
+                    .map(|k| {
+                        if k % 7 == 3 {
+                            [0.0; 2]
+                        } else {
+                            [scale * rnd(), scale * rnd()]
+                        }
+                    })
+                    .collect();
+                let first = trial % 9;
+                let full = (first + trial % 61).min(m);
+                let (mut a, mut b) = (u.clone(), u);
+                let (mut sa, mut sb) = (CellSums::default(), CellSums::default());
+                let ia = grid.pass_pairs(&mut a, first, full, &mut sa);
+                // SAFETY: AVX2 was detected above.
+                let ib = unsafe { grid.pass_avx2(&mut b, first, full, &mut sb) };
+                assert_eq!(ia, ib);
+                let bits =
+                    |c: &[[f64; 2]]| c.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a), bits(&b), "trial {trial}");
+                let sums = |s: &CellSums| {
+                    [s.even[0], s.even[1], s.odd[0], s.odd[1], s.we, s.wo].map(f64::to_bits)
+                };
+                assert_eq!(sums(&sa), sums(&sb), "trial {trial}");
+                assert_eq!(sa.stuck, sb.stuck);
+            }
         }
     }
 }
