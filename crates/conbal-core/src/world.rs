@@ -548,8 +548,10 @@ pub struct ContactView {
     pub elastic_energy: f64,
 }
 
-/// Per-pair output of the force loop: force on j, the torque factor F × n, half the overlap.
+/// Per-pair output of the force loop: force on j, the torque factor F × n, half the overlap;
+/// one cache line each (the sums read them in an order of their own).
 #[derive(Clone, Copy, Debug, Default)]
+#[repr(align(64))]
 struct PairOut {
     f: DVec3,
     m: DVec3,
