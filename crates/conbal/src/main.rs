@@ -446,6 +446,13 @@ fn contact(path: &Path, out: Option<PathBuf>) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    // Output piped into a program that stops reading (`conbal bench | head`) ends conbal quietly,
+    // as for other command-line tools, instead of a panic on the failed write.
+    #[cfg(unix)]
+    // SAFETY: restoring the default action of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     match real_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
