@@ -81,7 +81,10 @@
 //! steps). This is
 //! exact, not an approximation (a unit test compares it with the cell-by-cell update to 1e-12 of
 //! μN on a long random path), and skips most of the work of quasi-static contacts; contacts in
-//! full sliding still cost M cells per step. The cells of the next contact are prefetched.
+//! full sliding still cost M cells per step, where the square roots and divisions of the radial
+//! returns dominate: the cells fully in contact are updated two at a time (SSE2) or, on processors
+//! with AVX2 (detected at run time), four at a time, bit-identical to the paired pass (tested).
+//! The cells of the contact four ahead are prefetched.
 
 use crate::law::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
