@@ -549,3 +549,59 @@ fn large_shear_reduces_cell_and_keeps_contacts() {
         assert!((w.cell.volume() / unreduced.volume() - 1.0).abs() < 1e-12);
     }
 }
+
+/// A pipeline keeps per-pair scratch between steps (which pairs touched, their outputs). Reused on
+/// a different state of the world (an earlier copy, as a program going back to a saved state
+/// does), it must give the same histories and steps bit for bit as a fresh pipeline. The packing is shaken hard (1 m/s, about one overlap per step) so
+/// that contacts open at the first step of the copy.
+#[test]
+fn reused_pipeline_equals_a_fresh_one() {
+    const STEPS: usize = 20;
+    let p0 = 100e3;
+    let mut run = packed(Dim::Three, 150, hm(), p0, vec![shear(Dim::Three, p0, 0.01)]);
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+        .unwrap();
+    let mut base = run.world.clone();
+    for (i, v) in base.particles.vel.iter_mut().enumerate() {
+        let x = i as f64;
+        *v = DVec3::new(x.sin(), (1.3 * x).cos(), (2.1 * x).sin());
+    }
+    // One step first, for the neighbour rebuild the run may have left pending.
+    Pipeline::new().step(&mut base).unwrap();
+    let bits = |w: &World| {
+        let mut v: Vec<u64> = w
+            .particles
+            .pos
+            .iter()
+            .flat_map(|x| x.to_array())
+            .map(f64::to_bits)
+            .collect();
+        v.extend(w.measures.stress.to_cols_array().map(f64::to_bits));
+        v
+    };
+    let mut pipe = Pipeline::new();
+    let mut a = base.clone();
+    for _ in 0..STEPS {
+        pipe.step(&mut a).unwrap();
+    }
+    // The same pipeline, back at the start, against a fresh one: the histories after the first
+    // step (where stale flags from `a` would keep those of contacts that just opened), then the
+    // states.
+    let mut b = base.clone();
+    let mut c = base.clone();
+    let mut fresh = Pipeline::new();
+    pipe.step(&mut b).unwrap();
+    fresh.step(&mut c).unwrap();
+    assert!(b.hist == c.hist, "histories differ after the first step");
+    for _ in 1..STEPS {
+        pipe.step(&mut b).unwrap();
+        fresh.step(&mut c).unwrap();
+    }
+    assert_eq!(
+        a.nb.rebuilds, base.nb.rebuilds,
+        "no rebuild in the steps compared"
+    );
+    assert_ne!(a.measures.contacts, base.measures.contacts);
+    assert_eq!(bits(&b), bits(&c));
+    assert_eq!(bits(&a), bits(&c));
+}
