@@ -588,15 +588,11 @@ impl Law for MdLaw {
         };
         // Re-evaluate the prefix on a full pass: it extends while cells keep their margin.
         let floor = LAZY_MARGIN * lambda * d;
-        let lim_of = |idx: usize| {
-            let kf = idx as f64;
-            // Average of δ − x²/R* over [k dx, (k+1) dx]: δ − dx² (3k² + 3k + 1) / (3R*).
-            (lambda * (d - c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0)
-        };
+        let grid = Grid { du, lambda, d, c3 };
         let mut idx = first;
         if !lazy_ok {
             while idx < full {
-                let lim = lim_of(idx);
+                let lim = grid.lim(idx);
                 let u = &mut h.u[idx];
                 let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], lim);
                 *u = v;
@@ -619,14 +615,13 @@ impl Law for MdLaw {
         // The other cells two at a time (four with AVX2), with separate sums for even and odd
         // cells (a single running sum would chain every cell's addition to the previous one), and
         // the square roots and divisions of the slipping cells in one vector operation.
-        let grid = Grid { du, lambda, d, c3 };
         let mut sums = CellSums::default();
         idx = grid.pass(&mut h.u, idx, full, &mut sums);
         let (mut te, to, mut we, wo) = (sums.even, sums.odd, sums.we, sums.wo);
         stuck += sums.stuck;
         if idx < full {
             let u = &mut h.u[idx];
-            let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], lim_of(idx));
+            let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], grid.lim(idx));
             *u = v;
             te = [te[0] + v[0], te[1] + v[1]];
             match work {
