@@ -67,6 +67,128 @@ pub struct LawOut {
     pub viscous_work: f64,
 }
 
+/// Contacts per block of the force loop: the kinematics and results of a block are held as
+/// structures of arrays of this length (lane c = the c-th touching pair of the block).
+pub const BLOCK: usize = 64;
+
+/// Kinematics of the touching contacts of one block over one step, lane by lane (the fields of
+/// [`Kinematics`], as arrays, so that laws can work on several contacts per instruction).
+#[derive(Clone, Copy, Debug)]
+pub struct Lanes {
+    /// Contacts in use (lanes `0..len`).
+    pub len: usize,
+    /// Unit normal from i to j, by component.
+    pub n: [[f64; BLOCK]; 3],
+    /// Overlap δ > 0 (m).
+    pub overlap: [f64; BLOCK],
+    /// Normal relative velocity of j from i (m/s), positive when separating: −dδ/dt.
+    pub vn: [f64; BLOCK],
+    /// Increment of tangential displacement of j relative to i at the contact point (m), by
+    /// component.
+    pub du: [[f64; BLOCK]; 3],
+    /// Rigid twist of the pair about the normal in this step (rad).
+    pub twist: [f64; BLOCK],
+}
+
+impl Default for Lanes {
+    fn default() -> Lanes {
+        Lanes {
+            len: 0,
+            n: [[0.0; BLOCK]; 3],
+            overlap: [0.0; BLOCK],
+            vn: [0.0; BLOCK],
+            du: [[0.0; BLOCK]; 3],
+            twist: [0.0; BLOCK],
+        }
+    }
+}
+
+impl Lanes {
+    /// The unit normal of lane `c`.
+    #[inline(always)]
+    pub fn normal(&self, c: usize) -> DVec3 {
+        DVec3::new(self.n[0][c], self.n[1][c], self.n[2][c])
+    }
+    /// The [`Kinematics`] of lane `c` with time step `dt` (s).
+    #[inline(always)]
+    pub fn kinematics(&self, c: usize, dt: f64) -> Kinematics {
+        Kinematics {
+            overlap: self.overlap[c],
+            overlap_rate: -self.vn[c],
+            du_t: DVec3::new(self.du[0][c], self.du[1][c], self.du[2][c]),
+            normal: self.normal(c),
+            dt,
+        }
+    }
+}
+
+/// What a law returns for the contacts of one block, lane by lane (the fields of [`LawOut`]).
+#[derive(Clone, Copy, Debug)]
+pub struct LaneOut {
+    /// Normal force magnitude including viscous damping (N).
+    pub fn_total: [f64; BLOCK],
+    /// Tangential force on j (N), by component.
+    pub ft: [[f64; BLOCK]; 3],
+    /// Whether the contact slides.
+    pub sliding: [bool; BLOCK],
+    /// Energy dissipated by friction this step (J).
+    pub friction_work: [f64; BLOCK],
+    /// Energy dissipated by viscous damping this step (J).
+    pub viscous_work: [f64; BLOCK],
+}
+
+impl Default for LaneOut {
+    fn default() -> LaneOut {
+        LaneOut {
+            fn_total: [0.0; BLOCK],
+            ft: [[0.0; BLOCK]; 3],
+            sliding: [false; BLOCK],
+            friction_work: [0.0; BLOCK],
+            viscous_work: [0.0; BLOCK],
+        }
+    }
+}
+
+impl LaneOut {
+    /// Stores the result of lane `c`.
+    #[inline(always)]
+    pub fn set(&mut self, c: usize, r: &LawOut) {
+        self.fn_total[c] = r.fn_total;
+        self.ft[0][c] = r.ft.x;
+        self.ft[1][c] = r.ft.y;
+        self.ft[2][c] = r.ft.z;
+        self.sliding[c] = r.sliding;
+        self.friction_work[c] = r.friction_work;
+        self.viscous_work[c] = r.viscous_work;
+    }
+}
+
+/// Rotates and updates the contacts of a block one at a time ([`Law::rotate`], then
+/// [`Law::force`]), prefetching the history four contacts ahead: the default of
+/// [`Law::force_lanes`]. Lane c is the pair `pair[c]` of `consts` and `hist`.
+#[inline(always)]
+pub fn force_each<L: Law + ?Sized>(
+    law: &L,
+    k: &Lanes,
+    dt: f64,
+    pair: &[usize; BLOCK],
+    consts: &[PairConst],
+    hist: &mut [L::History],
+    out: &mut LaneOut,
+) {
+    let m = k.len.min(BLOCK);
+    for c in 0..m {
+        if c + 4 < m {
+            law.prefetch(&hist[pair[c + 4]]);
+        }
+        let q = pair[c];
+        let h = &mut hist[q];
+        law.rotate(h, k.normal(c), k.twist[c]);
+        let r = law.force(&consts[q], &k.kinematics(c, dt), h);
+        out.set(c, &r);
+    }
+}
+
 /// Current tangent stiffnesses of a contact (N/m), for time-step and servo estimates.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Stiffness {
@@ -109,6 +231,21 @@ pub trait Law: Sync + Send {
     fn prefetch(&self, _h: &Self::History) {}
     /// Tangential force on j currently stored (N), for statistics; `n` is the current normal.
     fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3;
+    /// [`Law::rotate`] and [`Law::force`] for the contacts of a block (lane c is the pair
+    /// `pair[c]` of `consts` and `hist`). A law may override it to work on several contacts per
+    /// instruction, but must give the numbers of the contact-by-contact default bit for bit.
+    #[inline(always)]
+    fn force_lanes(
+        &self,
+        k: &Lanes,
+        dt: f64,
+        pair: &[usize; BLOCK],
+        consts: &[PairConst],
+        hist: &mut [Self::History],
+        out: &mut LaneOut,
+    ) {
+        force_each(self, k, dt, pair, consts, hist, out);
+    }
 }
 
 /// Rotates a stored tangential vector into the tangent plane of the new unit normal `n` and then
@@ -341,6 +478,151 @@ impl Law for SpringLaw {
     fn tangential_force(&self, h: &SpringHistory, _n: DVec3) -> DVec3 {
         h.ft
     }
+
+    #[inline(always)]
+    fn force_lanes(
+        &self,
+        k: &Lanes,
+        dt: f64,
+        pair: &[usize; BLOCK],
+        consts: &[PairConst],
+        hist: &mut [SpringHistory],
+        out: &mut LaneOut,
+    ) {
+        match (self.normal, self.tangential, self.viscous_damping > 0.0) {
+            (NormalModel::Hertz { e_star }, TangentialModel::Mindlin { g_star }, false) => {
+                self.hertz_mindlin_lanes::<false>(e_star, g_star, k, dt, pair, consts, hist, out)
+            }
+            (NormalModel::Hertz { e_star }, TangentialModel::Mindlin { g_star }, true) => {
+                self.hertz_mindlin_lanes::<true>(e_star, g_star, k, dt, pair, consts, hist, out)
+            }
+            _ => force_each(self, k, dt, pair, consts, hist, out),
+        }
+    }
+}
+
+impl SpringLaw {
+    /// `hertz-mindlin` ([`rotate_tangent`] and [`Law::force`]) lane by lane, without branches, so
+    /// that the compiler works on several contacts per instruction: every lane sees the scalar
+    /// code's operations in the scalar code's order, and the outcome of each of its branches is
+    /// selected, which gives its numbers bit for bit. Twists of 1e-3 rad or more (which take the
+    /// library sine and cosine) are redone one contact at a time.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn hertz_mindlin_lanes<const VISCOUS: bool>(
+        &self,
+        e_star: f64,
+        g_star: f64,
+        k: &Lanes,
+        dt: f64,
+        pair: &[usize; BLOCK],
+        consts: &[PairConst],
+        hist: &mut [SpringHistory],
+        out: &mut LaneOut,
+    ) {
+        let m = k.len.min(BLOCK);
+        let mut v = [[0.0f64; BLOCK]; 3];
+        let mut r_star = [0.0f64; BLOCK];
+        let mut m_star = [0.0f64; BLOCK];
+        for c in 0..m {
+            let q = pair[c];
+            let ft = hist[q].ft;
+            v[0][c] = ft.x;
+            v[1][c] = ft.y;
+            v[2][c] = ft.z;
+            r_star[c] = consts[q].r_star;
+            if VISCOUS {
+                m_star[c] = consts[q].m_star;
+            }
+        }
+        let mut ft = [[0.0f64; BLOCK]; 3];
+        for c in 0..m {
+            let (vx, vy, vz) = (v[0][c], v[1][c], v[2][c]);
+            let (nx, ny, nz) = (k.n[0][c], k.n[1][c], k.n[2][c]);
+            // rotate_tangent, every branch computed.
+            let len2 = vx * vx + vy * vy + vz * vz;
+            let vn = nx * vx + ny * vy + nz * vz;
+            let (px, py, pz) = (vx - nx * vn, vy - ny * vn, vz - nz * vn);
+            let vn2 = vn * vn;
+            let x = vn2 / len2;
+            let series = 1.0 + x * (0.5 + 0.375 * x);
+            let exact = (1.0 / (1.0 - x)).sqrt();
+            let fac = if x < 1e-6 { series } else { exact };
+            let keep = x < 1.0 - 1e-12;
+            let (px, py, pz) = (px * fac, py * fac, pz * fac);
+            let angle = k.twist[c];
+            let t2 = angle * angle;
+            let s = angle * (1.0 - t2 * (1.0 / 6.0) * (1.0 - t2 * (1.0 / 20.0)));
+            let co = 1.0 - t2 * 0.5 * (1.0 - t2 * (1.0 / 12.0) * (1.0 - t2 * (1.0 / 30.0)));
+            let (cx, cy, cz) = (ny * pz - py * nz, nz * px - pz * nx, nx * py - px * ny);
+            let (tx, ty, tz) = (px * co + cx * s, py * co + cy * s, pz * co + cz * s);
+            let twisted = angle != 0.0;
+            let (rx, ry, rz) = if len2 == 0.0 {
+                (vx, vy, vz)
+            } else if !keep {
+                (0.0, 0.0, 0.0)
+            } else if twisted {
+                (tx, ty, tz)
+            } else {
+                (px, py, pz)
+            };
+            ft[0][c] = rx;
+            ft[1][c] = ry;
+            ft[2][c] = rz;
+        }
+        for c in 0..m {
+            let angle = k.twist[c];
+            if angle.abs() >= 1e-3 || angle.is_nan() {
+                let r = rotate_tangent(DVec3::new(v[0][c], v[1][c], v[2][c]), k.normal(c), angle);
+                ft[0][c] = r.x;
+                ft[1][c] = r.y;
+                ft[2][c] = r.z;
+            }
+        }
+        let mu = self.friction;
+        let beta = self.viscous_damping;
+        for c in 0..m {
+            let overlap = k.overlap[c];
+            let a = (r_star[c] * overlap).sqrt();
+            let fn_el = 4.0 / 3.0 * e_star * a * overlap;
+            let kn = 2.0 * e_star * a;
+            let kt = 8.0 * g_star * a;
+            let mut fx = ft[0][c] - k.du[0][c] * kt;
+            let mut fy = ft[1][c] - k.du[1][c] * kt;
+            let mut fz = ft[2][c] - k.du[2][c] * kt;
+            let cap = mu * fn_el;
+            let t2 = fx * fx + fy * fy + fz * fz;
+            let slide = t2 > cap * cap;
+            let t = t2.sqrt();
+            let scale = if t > 0.0 { cap / t } else { 0.0 };
+            let work = if kt > 0.0 { cap * (t - cap) / kt } else { 0.0 };
+            let f = if slide { scale } else { 1.0 };
+            fx *= f;
+            fy *= f;
+            fz *= f;
+            ft[0][c] = fx;
+            ft[1][c] = fy;
+            ft[2][c] = fz;
+            out.ft[0][c] = fx;
+            out.ft[1][c] = fy;
+            out.ft[2][c] = fz;
+            out.sliding[c] = slide;
+            out.friction_work[c] = if slide { work } else { 0.0 };
+            let mut fn_total = fn_el;
+            if VISCOUS {
+                let rate = -k.vn[c];
+                let fv = 2.0 * beta * (m_star[c] * kn).sqrt() * rate;
+                fn_total = (fn_el + fv).max(0.0);
+                out.viscous_work[c] = (fn_total - fn_el) * rate * dt;
+            } else {
+                out.viscous_work[c] = 0.0;
+            }
+            out.fn_total[c] = fn_total;
+        }
+        for c in 0..m {
+            hist[pair[c]].ft = DVec3::new(ft[0][c], ft[1][c], ft[2][c]);
+        }
+    }
 }
 
 /// The law names users write in scenarios (physics.md, "The laws conbal offers").
@@ -443,5 +725,92 @@ mod tests {
         let z = rotate_tangent(DVec3::X, DVec3::Z, std::f64::consts::FRAC_PI_2);
         assert!((z - DVec3::Y).length() < 1e-15);
         assert_eq!(rotate_tangent(DVec3::ZERO, n, 0.3), DVec3::ZERO);
+    }
+
+    /// A deterministic generator of numbers in [−0.5, 0.5) (Knuth's MMIX LCG).
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+
+    #[test]
+    fn hertz_mindlin_lanes_equal_the_contact_by_contact_law() {
+        // The lane kernel must give the scalar kernel's numbers bit for bit, on every branch:
+        // zero, tiny (underflowing), ordinary and nearly normal histories; no, small and large
+        // twists (the last take the library sine); sticking and sliding; with and without
+        // viscous damping.
+        let mut seed = 7u64;
+        for trial in 0..400 {
+            let viscous = if trial % 2 == 0 { 0.0 } else { 0.05 };
+            let law = hertz_mindlin(&Material::GLASS_BEADS, 0.32, viscous);
+            let m = 1 + (trial * 7) % BLOCK;
+            let mut k = Lanes {
+                len: m,
+                ..Lanes::default()
+            };
+            let mut pair = [0usize; BLOCK];
+            let mut hist = vec![SpringHistory::default(); BLOCK + 3];
+            let consts: Vec<PairConst> = (0..BLOCK + 3)
+                .map(|q| PairConst::new(5e-4 + 1e-6 * q as f64, 7.5e-4, 1e-6, 2e-6))
+                .collect();
+            for c in 0..m {
+                let n = DVec3::new(lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)).normalize();
+                let t = n.any_orthonormal_vector();
+                pair[c] = (c * 5 + trial) % (BLOCK + 3);
+                // (n·f)²/|f|²: ≈ 1 − 1e-14 (dropped), ≈ 1 − 1e-11 (kept), ≈ 0.08 (the square
+                // root), below 1e-6 (the series).
+                let ft = match c % 8 {
+                    0 => DVec3::ZERO,
+                    1 => t * 1e-170,
+                    2 => n * 0.01 + t * 1e-9,
+                    3 => n * 0.01 + t * 3.2e-8,
+                    4 => (t + n * 0.3) * 0.01,
+                    _ => (t + n * 1e-4 * lcg(&mut seed)) * 0.02 * lcg(&mut seed),
+                };
+                hist[pair[c]] = SpringHistory { ft, fn_el: 0.0 };
+                for (a, v) in n.to_array().into_iter().enumerate() {
+                    k.n[a][c] = v;
+                }
+                k.overlap[c] = 1e-6 * (0.6 + lcg(&mut seed));
+                k.vn[c] = 1e-3 * lcg(&mut seed);
+                let du = t.cross(n) * (1e-8 * lcg(&mut seed)) + t * (1e-9 * lcg(&mut seed));
+                for (a, v) in du.to_array().into_iter().enumerate() {
+                    k.du[a][c] = v;
+                }
+                k.twist[c] = match c % 4 {
+                    0 => 0.0,
+                    1 => 1e-5 * lcg(&mut seed),
+                    2 => 0.05 * lcg(&mut seed),
+                    _ => 1.99e-3 * lcg(&mut seed),
+                };
+            }
+            let (mut ha, mut hb) = (hist.clone(), hist);
+            let (mut oa, mut ob) = (LaneOut::default(), LaneOut::default());
+            force_each(&law, &k, 1e-7, &pair, &consts, &mut ha, &mut oa);
+            law.force_lanes(&k, 1e-7, &pair, &consts, &mut hb, &mut ob);
+            let bits = |h: &[SpringHistory]| {
+                h.iter()
+                    .flat_map(|h| h.ft.to_array().map(f64::to_bits))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&ha), bits(&hb), "trial {trial}: histories");
+            for c in 0..m {
+                let lane = |o: &LaneOut| {
+                    [
+                        o.fn_total[c],
+                        o.ft[0][c],
+                        o.ft[1][c],
+                        o.ft[2][c],
+                        o.friction_work[c],
+                        o.viscous_work[c],
+                    ]
+                    .map(f64::to_bits)
+                };
+                assert_eq!(lane(&oa), lane(&ob), "trial {trial}, lane {c}");
+                assert_eq!(oa.sliding[c], ob.sliding[c], "trial {trial}, lane {c}");
+            }
+        }
     }
 }

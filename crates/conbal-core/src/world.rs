@@ -9,7 +9,7 @@
 
 use crate::cell::Cell;
 use crate::control::ControlSpec;
-use crate::law::{Kinematics, Law, LawOut, PairConst, SpringHistory, SpringLaw};
+use crate::law::{LaneOut, Lanes, Law, PairConst, SpringHistory, SpringLaw, BLOCK};
 use crate::material::Material;
 use crate::math::{outer, sym, Dim, VOIGT};
 use crate::md::{MdHistory, MdLaw};
@@ -891,20 +891,113 @@ fn damped_update(v: DVec3, f: DVec3, alpha: f64, dt_over_m: f64) -> (DVec3, f64)
     (v_new, power)
 }
 
-/// Pairs per block of the staged force loop: the stages of a block run over up to this many pairs
-/// with their scratch in L1, so consecutive contacts overlap in the processor instead of waiting
-/// on one contact's chain of square root, division and law.
-const BLOCK: usize = 64;
+/// What the force loop gathers for the touching pairs of a block, lane by lane (scratch of
+/// [`pair_forces`]): lane c is the pair `pair[c]` of the chunk.
+struct Gather {
+    pair: [usize; BLOCK],
+    /// Branch vector from i to j (m), then its length squared and length, its inverse.
+    l: [[f64; BLOCK]; 3],
+    dist: [f64; BLOCK],
+    inv_d: [f64; BLOCK],
+    sum_r: [f64; BLOCK],
+    ri: [f64; BLOCK],
+    rj: [f64; BLOCK],
+    /// v_j − v_i (m/s), ω_i, ω_j (rad/s).
+    dv: [[f64; BLOCK]; 3],
+    wi: [[f64; BLOCK]; 3],
+    wj: [[f64; BLOCK]; 3],
+}
 
-/// Geometry and kinematics of one touching pair of a block (scratch of [`pair_forces`]).
-#[derive(Clone, Copy, Default)]
-struct Touch {
-    l: DVec3,
-    n: DVec3,
-    du_t: DVec3,
-    overlap: f64,
-    vn: f64,
-    twist: f64,
+impl Default for Gather {
+    fn default() -> Gather {
+        Gather {
+            pair: [0; BLOCK],
+            l: [[0.0; BLOCK]; 3],
+            dist: [0.0; BLOCK],
+            inv_d: [0.0; BLOCK],
+            sum_r: [0.0; BLOCK],
+            ri: [0.0; BLOCK],
+            rj: [0.0; BLOCK],
+            dv: [[0.0; BLOCK]; 3],
+            wi: [[0.0; BLOCK]; 3],
+            wj: [[0.0; BLOCK]; 3],
+        }
+    }
+}
+
+impl Gather {
+    /// Loads the velocities of the first `m` lanes' particles.
+    #[inline(always)]
+    fn gather(&mut self, m: usize, pairs: &[Pair], p: &Particles, rotation: bool) {
+        let m = m.min(BLOCK);
+        for c in 0..m {
+            let pair = &pairs[self.pair[c]];
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let dv = p.vel[j] - p.vel[i];
+            self.dv[0][c] = dv.x;
+            self.dv[1][c] = dv.y;
+            self.dv[2][c] = dv.z;
+            if rotation {
+                let (wi, wj) = (p.spin[i], p.spin[j]);
+                self.wi[0][c] = wi.x;
+                self.wi[1][c] = wi.y;
+                self.wi[2][c] = wi.z;
+                self.wj[0][c] = wj.x;
+                self.wj[1][c] = wj.y;
+                self.wj[2][c] = wj.z;
+            }
+        }
+    }
+
+    /// Normals, overlaps and relative motion of the first `lanes.len` lanes, several contacts per
+    /// instruction; each lane sees the operations of glam's vector code in the same order.
+    #[inline(always)]
+    fn kinematics<const ROT: bool>(&mut self, lanes: &mut Lanes, lg: &DMat3, dt: f64) {
+        let m = lanes.len.min(BLOCK);
+        for c in 0..m {
+            self.dist[c] = self.dist[c].sqrt();
+            self.inv_d[c] = 1.0 / self.dist[c];
+        }
+        let (gx, gy, gz) = (lg.x_axis, lg.y_axis, lg.z_axis);
+        for c in 0..m {
+            let (lx, ly, lz) = (self.l[0][c], self.l[1][c], self.l[2][c]);
+            let inv = self.inv_d[c];
+            let (nx, ny, nz) = (lx * inv, ly * inv, lz * inv);
+            let overlap = self.sum_r[c] - self.dist[c];
+            // v_j − v_i + L l, L l summed column by column as glam does.
+            let mut vx = self.dv[0][c] + (gx.x * lx + gy.x * ly + gz.x * lz);
+            let mut vy = self.dv[1][c] + (gx.y * lx + gy.y * ly + gz.y * lz);
+            let mut vz = self.dv[2][c] + (gx.z * lx + gy.z * ly + gz.z * lz);
+            let mut twist = 0.0;
+            if ROT {
+                let di = self.ri[c] - 0.5 * overlap;
+                let dj = self.rj[c] - 0.5 * overlap;
+                let (wix, wiy, wiz) = (self.wi[0][c], self.wi[1][c], self.wi[2][c]);
+                let (wjx, wjy, wjz) = (self.wj[0][c], self.wj[1][c], self.wj[2][c]);
+                let (sx, sy, sz) = (
+                    wix * di + wjx * dj,
+                    wiy * di + wjy * dj,
+                    wiz * di + wjz * dj,
+                );
+                // (ω_i d_i + ω_j d_j) × n
+                vx -= sy * nz - ny * sz;
+                vy -= sz * nx - nz * sx;
+                vz -= sx * ny - nx * sy;
+                let spin_n = (wix + wjx) * nx + (wiy + wjy) * ny + (wiz + wjz) * nz;
+                twist = 0.5 * spin_n * dt;
+            }
+            let vn = vx * nx + vy * ny + vz * nz;
+            lanes.n[0][c] = nx;
+            lanes.n[1][c] = ny;
+            lanes.n[2][c] = nz;
+            lanes.overlap[c] = overlap;
+            lanes.vn[c] = vn;
+            lanes.du[0][c] = (vx - nx * vn) * dt;
+            lanes.du[1][c] = (vy - ny * vn) * dt;
+            lanes.du[2][c] = (vz - nz * vn) * dt;
+            lanes.twist[c] = twist;
+        }
+    }
 }
 
 /// Contact forces of all listed pairs, in blocks of [`BLOCK`] pairs and four stages per block:
@@ -934,14 +1027,10 @@ fn pair_forces<L: Law>(
         .zip(touched.par_chunks_mut(CHUNK))
         .map(|((((pairs, hist), out), consts), touched)| {
             let mut s = PairSums::default();
-            let mut touching = [0u16; BLOCK];
+            let mut g = Gather::default();
             let mut apart = [0u16; BLOCK];
-            let mut branch = [DVec3::ZERO; BLOCK];
-            let mut dist = [0.0f64; BLOCK];
-            let mut sum_r = [0.0f64; BLOCK];
-            let mut inv_d = [0.0f64; BLOCK];
-            let mut touch = [Touch::default(); BLOCK];
-            let mut res = [LawOut::default(); BLOCK];
+            let mut lanes = Lanes::default();
+            let mut res = LaneOut::default();
             for b0 in (0..pairs.len()).step_by(BLOCK) {
                 let b1 = (b0 + BLOCK).min(pairs.len());
                 // 1: branch vectors; touching pairs are listed (without branches), those that
@@ -955,13 +1044,18 @@ fn pair_forces<L: Law>(
                     if pair.k != [0; 3] {
                         l += h * pair.image().as_dvec3();
                     }
-                    let rs = p.radius[i] + p.radius[j];
+                    let (ri, rj) = (p.radius[i], p.radius[j]);
+                    let rs = ri + rj;
                     let d2 = l.length_squared();
                     let sep = d2 >= rs * rs;
-                    branch[m] = l;
-                    dist[m] = d2;
-                    sum_r[m] = rs;
-                    touching[m] = q as u16;
+                    g.l[0][m] = l.x;
+                    g.l[1][m] = l.y;
+                    g.l[2][m] = l.z;
+                    g.dist[m] = d2;
+                    g.sum_r[m] = rs;
+                    g.ri[m] = ri;
+                    g.rj[m] = rj;
+                    g.pair[m] = b0 + q;
                     apart[a] = q as u16;
                     m += !sep as usize;
                     a += (sep & touched[b0 + q]) as usize;
@@ -972,77 +1066,115 @@ fn pair_forces<L: Law>(
                     hist[q] = L::History::default();
                     out[q] = PairOut::default();
                 }
-                // 2: distances and their inverses, two contacts per instruction; then the
-                // normal, overlap and relative motion at the contact point.
-                for c in 0..m {
-                    dist[c] = dist[c].sqrt();
-                    inv_d[c] = 1.0 / dist[c];
-                }
-                for c in 0..m {
-                    let pair = &pairs[b0 + touching[c] as usize];
-                    let (i, j) = (pair.i as usize, pair.j as usize);
-                    let l = branch[c];
-                    let n = l * inv_d[c];
-                    let overlap = sum_r[c] - dist[c];
-                    let (ri, rj) = (p.radius[i], p.radius[j]);
-                    let (di, dj) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
-                    let mut vrel = p.vel[j] - p.vel[i] + lg * l;
-                    let mut twist = 0.0;
-                    if rotation {
-                        vrel -= (p.spin[i] * di + p.spin[j] * dj).cross(n);
-                        twist = 0.5 * (p.spin[i] + p.spin[j]).dot(n) * dt;
-                    }
-                    let vn = vrel.dot(n);
-                    touch[c] = Touch {
-                        l,
-                        n,
-                        du_t: (vrel - n * vn) * dt,
-                        overlap,
-                        vn,
-                        twist,
-                    };
+                // 2: the normal, overlap and relative motion at the contact point.
+                g.gather(m, pairs, p, rotation);
+                lanes.len = m;
+                if rotation {
+                    g.kinematics::<true>(&mut lanes, &lg, dt);
+                } else {
+                    g.kinematics::<false>(&mut lanes, &lg, dt);
                 }
                 // 3: the law.
-                for c in 0..m {
-                    if c + 4 < m {
-                        law.prefetch(&hist[b0 + touching[c + 4] as usize]);
-                    }
-                    let q = b0 + touching[c] as usize;
-                    let t = &touch[c];
-                    let hh = &mut hist[q];
-                    law.rotate(hh, t.n, t.twist);
-                    let k = Kinematics {
-                        overlap: t.overlap,
-                        overlap_rate: -t.vn,
-                        du_t: t.du_t,
-                        normal: t.n,
-                        dt,
-                    };
-                    res[c] = law.force(&consts[q], &k, hh);
-                }
+                law.force_lanes(&lanes, dt, &g.pair, consts, hist, &mut res);
                 // 4: forces out, sums in pair order.
                 for c in 0..m {
-                    let q = b0 + touching[c] as usize;
-                    let (t, r) = (&touch[c], &res[c]);
-                    let f = t.n * r.fn_total + r.ft;
+                    let q = g.pair[c];
+                    let n = lanes.normal(c);
+                    let ft = DVec3::new(res.ft[0][c], res.ft[1][c], res.ft[2][c]);
+                    let f = n * res.fn_total[c] + ft;
                     if !f.is_finite() {
                         s.bad = s.bad.or(Some((pairs[q].i, pairs[q].j)));
                     }
                     out[q] = PairOut {
                         f,
-                        m: f.cross(t.n),
-                        half_overlap: 0.5 * t.overlap,
+                        m: f.cross(n),
+                        half_overlap: 0.5 * lanes.overlap[c],
                     };
-                    s.stress += outer(f, t.l);
+                    let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
+                    s.stress += outer(f, l);
                     s.fsum += f.length();
                     s.contacts += 1;
-                    s.sliding += r.sliding as usize;
-                    s.friction += r.friction_work;
-                    s.viscous += r.viscous_work;
+                    s.sliding += res.sliding[c] as usize;
+                    s.friction += res.friction_work[c];
+                    s.viscous += res.viscous_work[c];
                 }
             }
             s
         })
         .collect();
     chunks.iter().fold(PairSums::default(), |a, b| a.add(b))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    }
+
+    #[test]
+    fn lane_kinematics_equal_the_vector_formulas() {
+        // The lanes must give, bit for bit, what glam's vector code gives contact by contact.
+        let mut seed = 3u64;
+        let mut r = || lcg(&mut seed);
+        for trial in 0..200 {
+            let lg = DMat3::from_cols_array(&std::array::from_fn(|_| 10.0 * r()));
+            let dt = 1e-7 * (1.0 + r());
+            let m = 1 + trial % BLOCK;
+            let mut g = Gather::default();
+            let mut lanes = Lanes {
+                len: m,
+                ..Lanes::default()
+            };
+            let mut input = Vec::new();
+            for c in 0..m {
+                let l = DVec3::new(r(), r(), r()) * 2.5e-3;
+                let (ri, rj) = (5e-4 * (1.5 + r()), 7.5e-4 * (1.5 + r()));
+                let dv = DVec3::new(r(), r(), r()) * 1e-2;
+                let (wi, wj) = (DVec3::new(r(), r(), r()), DVec3::new(r(), r(), r()) * 30.0);
+                for a in 0..3 {
+                    g.l[a][c] = l[a];
+                    g.dv[a][c] = dv[a];
+                    g.wi[a][c] = wi[a];
+                    g.wj[a][c] = wj[a];
+                }
+                g.dist[c] = l.length_squared();
+                g.sum_r[c] = l.length() * (1.0 + 1e-3 * r());
+                g.ri[c] = ri;
+                g.rj[c] = rj;
+                input.push((l, g.sum_r[c], ri, rj, dv, wi, wj));
+            }
+            let rot = trial % 2 == 0;
+            if rot {
+                g.kinematics::<true>(&mut lanes, &lg, dt);
+            } else {
+                g.kinematics::<false>(&mut lanes, &lg, dt);
+            }
+            for (c, &(l, sum_r, ri, rj, dv, wi, wj)) in input.iter().enumerate() {
+                let d = l.length_squared().sqrt();
+                let n = l * (1.0 / d);
+                let overlap = sum_r - d;
+                let (di, dj) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
+                let mut vrel = dv + lg * l;
+                let mut twist = 0.0;
+                if rot {
+                    vrel -= (wi * di + wj * dj).cross(n);
+                    twist = 0.5 * (wi + wj).dot(n) * dt;
+                }
+                let vn = vrel.dot(n);
+                let du = (vrel - n * vn) * dt;
+                let k = lanes.kinematics(c, dt);
+                let got = [k.normal, k.du_t].map(|v| v.to_array().map(f64::to_bits));
+                let want = [n, du].map(|v| v.to_array().map(f64::to_bits));
+                assert_eq!(got, want, "trial {trial}, lane {c}");
+                assert_eq!(k.overlap.to_bits(), overlap.to_bits());
+                assert_eq!((-k.overlap_rate).to_bits(), vn.to_bits());
+                assert_eq!(lanes.twist[c].to_bits(), twist.to_bits());
+            }
+        }
+    }
 }
