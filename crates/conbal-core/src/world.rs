@@ -908,6 +908,15 @@ struct Gather {
     wj: [[f64; BLOCK]; 3],
 }
 
+/// Per lane of a block: the force on j (N), its torque factor F × n (N) and magnitude (N), and
+/// whether it is finite.
+struct Forces {
+    f: [[f64; BLOCK]; 3],
+    m: [[f64; BLOCK]; 3],
+    len: [f64; BLOCK],
+    finite: [bool; BLOCK],
+}
+
 impl Default for Gather {
     fn default() -> Gather {
         Gather {
@@ -947,6 +956,35 @@ impl Gather {
                 self.wj[2][c] = wj.z;
             }
         }
+    }
+
+    /// Contact forces on j, F = f_n n + F_t, their torque factors F × n and magnitudes |F|, of
+    /// the block's lanes.
+    #[inline(always)]
+    fn forces(&mut self, lanes: &Lanes, res: &LaneOut) -> Forces {
+        let m = lanes.len.min(BLOCK);
+        let mut o = Forces {
+            f: [[0.0; BLOCK]; 3],
+            m: [[0.0; BLOCK]; 3],
+            len: [0.0; BLOCK],
+            finite: [false; BLOCK],
+        };
+        for c in 0..m {
+            let (nx, ny, nz) = (lanes.n[0][c], lanes.n[1][c], lanes.n[2][c]);
+            let fnt = res.fn_total[c];
+            let fx = nx * fnt + res.ft[0][c];
+            let fy = ny * fnt + res.ft[1][c];
+            let fz = nz * fnt + res.ft[2][c];
+            o.f[0][c] = fx;
+            o.f[1][c] = fy;
+            o.f[2][c] = fz;
+            o.m[0][c] = fy * nz - ny * fz;
+            o.m[1][c] = fz * nx - nz * fx;
+            o.m[2][c] = fx * ny - nx * fy;
+            o.len[c] = (fx * fx + fy * fy + fz * fz).sqrt();
+            o.finite[c] = fx.is_finite() & fy.is_finite() & fz.is_finite();
+        }
+        o
     }
 
     /// Normals, overlaps and relative motion of the first `lanes.len` lanes, several contacts per
@@ -1076,23 +1114,23 @@ fn pair_forces<L: Law>(
                 }
                 // 3: the law.
                 law.force_lanes(&lanes, dt, &g.pair, consts, hist, &mut res);
-                // 4: forces out, sums in pair order.
+                // 4: forces, torque factors and force magnitudes lane by lane; then out, and
+                // the sums in pair order.
+                let fm = g.forces(&lanes, &res);
                 for c in 0..m {
                     let q = g.pair[c];
-                    let n = lanes.normal(c);
-                    let ft = DVec3::new(res.ft[0][c], res.ft[1][c], res.ft[2][c]);
-                    let f = n * res.fn_total[c] + ft;
-                    if !f.is_finite() {
+                    let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
+                    if !fm.finite[c] {
                         s.bad = s.bad.or(Some((pairs[q].i, pairs[q].j)));
                     }
                     out[q] = PairOut {
                         f,
-                        m: f.cross(n),
+                        m: DVec3::new(fm.m[0][c], fm.m[1][c], fm.m[2][c]),
                         half_overlap: 0.5 * lanes.overlap[c],
                     };
                     let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
                     s.stress += outer(f, l);
-                    s.fsum += f.length();
+                    s.fsum += fm.len[c];
                     s.contacts += 1;
                     s.sliding += res.sliding[c] as usize;
                     s.friction += res.friction_work[c];
