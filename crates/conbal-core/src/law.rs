@@ -521,23 +521,23 @@ impl SpringLaw {
         out: &mut LaneOut,
     ) {
         let m = k.len.min(BLOCK);
-        let mut v = [[0.0f64; BLOCK]; 3];
-        let mut r_star = [0.0f64; BLOCK];
-        let mut m_star = [0.0f64; BLOCK];
+        // The inputs are gathered into the output arrays (no scratch to clear): the stored
+        // tangential force into `ft`, R* into `fn_total`, m* into `viscous_work`; each lane reads
+        // its input before it writes its result.
         for c in 0..m {
             let q = pair[c];
             let ft = hist[q].ft;
-            v[0][c] = ft.x;
-            v[1][c] = ft.y;
-            v[2][c] = ft.z;
-            r_star[c] = consts[q].r_star;
+            out.ft[0][c] = ft.x;
+            out.ft[1][c] = ft.y;
+            out.ft[2][c] = ft.z;
+            out.fn_total[c] = consts[q].r_star;
             if VISCOUS {
-                m_star[c] = consts[q].m_star;
+                out.viscous_work[c] = consts[q].m_star;
             }
         }
-        let mut ft = [[0.0f64; BLOCK]; 3];
+        let ft = &mut out.ft;
         for c in 0..m {
-            let (vx, vy, vz) = (v[0][c], v[1][c], v[2][c]);
+            let (vx, vy, vz) = (ft[0][c], ft[1][c], ft[2][c]);
             let (nx, ny, nz) = (k.n[0][c], k.n[1][c], k.n[2][c]);
             // rotate_tangent, every branch computed.
             let len2 = vx * vx + vy * vy + vz * vz;
@@ -573,7 +573,7 @@ impl SpringLaw {
         for c in 0..m {
             let angle = k.twist[c];
             if angle.abs() >= 1e-3 || angle.is_nan() {
-                let r = rotate_tangent(DVec3::new(v[0][c], v[1][c], v[2][c]), k.normal(c), angle);
+                let r = rotate_tangent(hist[pair[c]].ft, k.normal(c), angle);
                 ft[0][c] = r.x;
                 ft[1][c] = r.y;
                 ft[2][c] = r.z;
@@ -583,13 +583,13 @@ impl SpringLaw {
         let beta = self.viscous_damping;
         for c in 0..m {
             let overlap = k.overlap[c];
-            let a = (r_star[c] * overlap).sqrt();
+            let a = (out.fn_total[c] * overlap).sqrt();
             let fn_el = 4.0 / 3.0 * e_star * a * overlap;
             let kn = 2.0 * e_star * a;
             let kt = 8.0 * g_star * a;
-            let mut fx = ft[0][c] - k.du[0][c] * kt;
-            let mut fy = ft[1][c] - k.du[1][c] * kt;
-            let mut fz = ft[2][c] - k.du[2][c] * kt;
+            let mut fx = out.ft[0][c] - k.du[0][c] * kt;
+            let mut fy = out.ft[1][c] - k.du[1][c] * kt;
+            let mut fz = out.ft[2][c] - k.du[2][c] * kt;
             let cap = mu * fn_el;
             let t2 = fx * fx + fy * fy + fz * fz;
             let slide = t2 > cap * cap;
@@ -600,9 +600,6 @@ impl SpringLaw {
             fx *= f;
             fy *= f;
             fz *= f;
-            ft[0][c] = fx;
-            ft[1][c] = fy;
-            ft[2][c] = fz;
             out.ft[0][c] = fx;
             out.ft[1][c] = fy;
             out.ft[2][c] = fz;
@@ -611,7 +608,7 @@ impl SpringLaw {
             let mut fn_total = fn_el;
             if VISCOUS {
                 let rate = -k.vn[c];
-                let fv = 2.0 * beta * (m_star[c] * kn).sqrt() * rate;
+                let fv = 2.0 * beta * (out.viscous_work[c] * kn).sqrt() * rate;
                 fn_total = (fn_el + fv).max(0.0);
                 out.viscous_work[c] = (fn_total - fn_el) * rate * dt;
             } else {
@@ -620,7 +617,7 @@ impl SpringLaw {
             out.fn_total[c] = fn_total;
         }
         for c in 0..m {
-            hist[pair[c]].ft = DVec3::new(ft[0][c], ft[1][c], ft[2][c]);
+            hist[pair[c]].ft = DVec3::new(out.ft[0][c], out.ft[1][c], out.ft[2][c]);
         }
     }
 }

@@ -917,6 +917,39 @@ struct Forces {
     finite: [bool; BLOCK],
 }
 
+impl Default for Forces {
+    fn default() -> Forces {
+        Forces {
+            f: [[0.0; BLOCK]; 3],
+            m: [[0.0; BLOCK]; 3],
+            len: [0.0; BLOCK],
+            finite: [false; BLOCK],
+        }
+    }
+}
+
+/// The scratch of the stages of one block of [`pair_forces`].
+struct Blocks {
+    g: Gather,
+    /// Pairs of the block (offsets in it) apart now that touched at the last step.
+    apart: [u16; BLOCK],
+    lanes: Lanes,
+    res: LaneOut,
+    fm: Forces,
+}
+
+impl Default for Blocks {
+    fn default() -> Blocks {
+        Blocks {
+            g: Gather::default(),
+            apart: [0; BLOCK],
+            lanes: Lanes::default(),
+            res: LaneOut::default(),
+            fm: Forces::default(),
+        }
+    }
+}
+
 impl Default for Gather {
     fn default() -> Gather {
         Gather {
@@ -961,14 +994,8 @@ impl Gather {
     /// Contact forces on j, F = f_n n + F_t, their torque factors F × n and magnitudes |F|, of
     /// the block's lanes.
     #[inline(always)]
-    fn forces(&mut self, lanes: &Lanes, res: &LaneOut) -> Forces {
+    fn forces(&self, lanes: &Lanes, res: &LaneOut, o: &mut Forces) {
         let m = lanes.len.min(BLOCK);
-        let mut o = Forces {
-            f: [[0.0; BLOCK]; 3],
-            m: [[0.0; BLOCK]; 3],
-            len: [0.0; BLOCK],
-            finite: [false; BLOCK],
-        };
         for c in 0..m {
             let (nx, ny, nz) = (lanes.n[0][c], lanes.n[1][c], lanes.n[2][c]);
             let fnt = res.fn_total[c];
@@ -984,7 +1011,6 @@ impl Gather {
             o.len[c] = (fx * fx + fy * fy + fz * fz).sqrt();
             o.finite[c] = fx.is_finite() & fy.is_finite() & fz.is_finite();
         }
-        o
     }
 
     /// Normals, overlaps and relative motion of the first `lanes.len` lanes, several contacts per
@@ -1063,82 +1089,90 @@ fn pair_forces<L: Law>(
         .zip(out.par_chunks_mut(CHUNK))
         .zip(consts.par_chunks(CHUNK))
         .zip(touched.par_chunks_mut(CHUNK))
-        .map(|((((pairs, hist), out), consts), touched)| {
-            let mut s = PairSums::default();
-            let mut g = Gather::default();
-            let mut apart = [0u16; BLOCK];
-            let mut lanes = Lanes::default();
-            let mut res = LaneOut::default();
-            for b0 in (0..pairs.len()).step_by(BLOCK) {
-                let b1 = (b0 + BLOCK).min(pairs.len());
-                // 1: branch vectors; touching pairs are listed (without branches), those that
-                // touched at the last step reset. A non-finite distance counts as touching, so
-                // that it is reported.
-                let (mut m, mut a) = (0, 0);
-                for (q, pair) in pairs[b0..b1].iter().enumerate() {
-                    let (i, j) = (pair.i as usize, pair.j as usize);
-                    // Most pairs are inside the cell: skip the image shift for them.
-                    let mut l = p.pos[j] - p.pos[i];
-                    if pair.k != [0; 3] {
-                        l += h * pair.image().as_dvec3();
+        // The block scratch is made once per task, not per chunk: every stage writes the lanes
+        // it reads, so nothing passes from one block to the next.
+        .map_init(
+            Box::<Blocks>::default,
+            |b, ((((pairs, hist), out), consts), touched)| {
+                let mut s = PairSums::default();
+                let Blocks {
+                    g,
+                    apart,
+                    lanes,
+                    res,
+                    fm,
+                } = &mut **b;
+                for b0 in (0..pairs.len()).step_by(BLOCK) {
+                    let b1 = (b0 + BLOCK).min(pairs.len());
+                    // 1: branch vectors; touching pairs are listed (without branches), those that
+                    // touched at the last step reset. A non-finite distance counts as touching, so
+                    // that it is reported.
+                    let (mut m, mut a) = (0, 0);
+                    for (q, pair) in pairs[b0..b1].iter().enumerate() {
+                        let (i, j) = (pair.i as usize, pair.j as usize);
+                        // Most pairs are inside the cell: skip the image shift for them.
+                        let mut l = p.pos[j] - p.pos[i];
+                        if pair.k != [0; 3] {
+                            l += h * pair.image().as_dvec3();
+                        }
+                        let (ri, rj) = (p.radius[i], p.radius[j]);
+                        let rs = ri + rj;
+                        let d2 = l.length_squared();
+                        let sep = d2 >= rs * rs;
+                        g.l[0][m] = l.x;
+                        g.l[1][m] = l.y;
+                        g.l[2][m] = l.z;
+                        g.dist[m] = d2;
+                        g.sum_r[m] = rs;
+                        g.ri[m] = ri;
+                        g.rj[m] = rj;
+                        g.pair[m] = b0 + q;
+                        apart[a] = q as u16;
+                        m += !sep as usize;
+                        a += (sep & touched[b0 + q]) as usize;
+                        touched[b0 + q] = !sep;
                     }
-                    let (ri, rj) = (p.radius[i], p.radius[j]);
-                    let rs = ri + rj;
-                    let d2 = l.length_squared();
-                    let sep = d2 >= rs * rs;
-                    g.l[0][m] = l.x;
-                    g.l[1][m] = l.y;
-                    g.l[2][m] = l.z;
-                    g.dist[m] = d2;
-                    g.sum_r[m] = rs;
-                    g.ri[m] = ri;
-                    g.rj[m] = rj;
-                    g.pair[m] = b0 + q;
-                    apart[a] = q as u16;
-                    m += !sep as usize;
-                    a += (sep & touched[b0 + q]) as usize;
-                    touched[b0 + q] = !sep;
-                }
-                for &q in &apart[..a] {
-                    let q = b0 + q as usize;
-                    hist[q] = L::History::default();
-                    out[q] = PairOut::default();
-                }
-                // 2: the normal, overlap and relative motion at the contact point.
-                g.gather(m, pairs, p, rotation);
-                lanes.len = m;
-                if rotation {
-                    g.kinematics::<true>(&mut lanes, &lg, dt);
-                } else {
-                    g.kinematics::<false>(&mut lanes, &lg, dt);
-                }
-                // 3: the law.
-                law.force_lanes(&lanes, dt, &g.pair, consts, hist, &mut res);
-                // 4: forces, torque factors and force magnitudes lane by lane; then out, and
-                // the sums in pair order.
-                let fm = g.forces(&lanes, &res);
-                for c in 0..m {
-                    let q = g.pair[c];
-                    let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
-                    if !fm.finite[c] {
-                        s.bad = s.bad.or(Some((pairs[q].i, pairs[q].j)));
+                    for &q in &apart[..a] {
+                        let q = b0 + q as usize;
+                        hist[q] = L::History::default();
+                        out[q] = PairOut::default();
                     }
-                    out[q] = PairOut {
-                        f,
-                        m: DVec3::new(fm.m[0][c], fm.m[1][c], fm.m[2][c]),
-                        half_overlap: 0.5 * lanes.overlap[c],
-                    };
-                    let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
-                    s.stress += outer(f, l);
-                    s.fsum += fm.len[c];
-                    s.contacts += 1;
-                    s.sliding += res.sliding[c] as usize;
-                    s.friction += res.friction_work[c];
-                    s.viscous += res.viscous_work[c];
+                    // 2: the normal, overlap and relative motion at the contact point.
+                    g.gather(m, pairs, p, rotation);
+                    lanes.len = m;
+                    if rotation {
+                        g.kinematics::<true>(lanes, &lg, dt);
+                    } else {
+                        g.kinematics::<false>(lanes, &lg, dt);
+                    }
+                    // 3: the law.
+                    law.force_lanes(lanes, dt, &g.pair, consts, hist, res);
+                    // 4: forces, torque factors and force magnitudes lane by lane; then out, and
+                    // the sums in pair order.
+                    g.forces(lanes, res, fm);
+                    for c in 0..m {
+                        let q = g.pair[c];
+                        let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
+                        if !fm.finite[c] {
+                            s.bad = s.bad.or(Some((pairs[q].i, pairs[q].j)));
+                        }
+                        out[q] = PairOut {
+                            f,
+                            m: DVec3::new(fm.m[0][c], fm.m[1][c], fm.m[2][c]),
+                            half_overlap: 0.5 * lanes.overlap[c],
+                        };
+                        let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
+                        s.stress += outer(f, l);
+                        s.fsum += fm.len[c];
+                        s.contacts += 1;
+                        s.sliding += res.sliding[c] as usize;
+                        s.friction += res.friction_work[c];
+                        s.viscous += res.viscous_work[c];
+                    }
                 }
-            }
-            s
-        })
+                s
+            },
+        )
         .collect();
     chunks.iter().fold(PairSums::default(), |a, b| a.add(b))
 }
