@@ -507,7 +507,8 @@ impl SpringLaw {
     /// code's operations in the scalar code's order, and the outcome of each of its branches is
     /// selected, which gives its numbers bit for bit. Twists of 1e-3 rad or more (which take the
     /// library sine and cosine) are redone one contact at a time.
-    #[allow(clippy::too_many_arguments)]
+    // Lane loops index several arrays by lane, which is the shape the vectorizer needs.
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
     #[inline(always)]
     fn hertz_mindlin_lanes<const VISCOUS: bool>(
         &self,
