@@ -421,6 +421,33 @@ impl World {
         }
     }
 
+    /// Pair, stiffnesses k_n, k_t (N/m), branch vector (m) and overlap (m) of every contact in
+    /// pair order (computed in parallel): what [`World::retune`] needs of [`ContactView`].
+    fn stiffnesses<L: Law>(
+        &self,
+        law: &L,
+        hist: &[L::History],
+    ) -> Vec<(Pair, f64, f64, DVec3, f64)> {
+        let p = &self.particles;
+        self.nb
+            .pairs
+            .par_iter()
+            .zip(hist.par_iter())
+            .with_min_len(CHUNK)
+            .filter_map(|(pair, h)| {
+                let (i, j) = (pair.i as usize, pair.j as usize);
+                let l = p.pos[j] + self.cell.shift(pair.image()) - p.pos[i];
+                let overlap = p.radius[i] + p.radius[j] - l.length();
+                if overlap <= 0.0 {
+                    return None;
+                }
+                let c = PairConst::new(p.radius[i], p.radius[j], self.mass[i], self.mass[j]);
+                let s = law.stiffness(&c, overlap, h);
+                Some((*pair, s.kn, s.kt, l, overlap))
+            })
+            .collect()
+    }
+
     fn contacts_of<L: Law>(&self, law: &L, hist: &[L::History], mut f: impl FnMut(ContactView)) {
         let p = &self.particles;
         for (idx, pair) in self.nb.pairs.iter().enumerate() {
@@ -467,8 +494,13 @@ impl World {
         let mut k_rot = vec![0.0; n];
         let mut stiff = [0.0; 6];
         let radius = &self.particles.radius;
-        let mut views = Vec::new();
-        self.for_each_contact(|c| views.push((c.pair, c.kn, c.kt, c.branch, c.overlap)));
+        let views = match (&self.law, &self.hist) {
+            (LawSpec::Spring(law), Histories::Spring(hist)) => self.stiffnesses(law, hist),
+            (LawSpec::Md(law), Histories::Md(hist)) => self.stiffnesses(law, hist),
+            // Excluded by construction and checked when a checkpoint is read.
+            _ => Vec::new(),
+        };
+        // In pair order, as the sums must not depend on the number of threads.
         for (pair, kn, kt, l, overlap) in views {
             let (i, j) = (pair.i as usize, pair.j as usize);
             let kmax = kn.max(kt);
@@ -928,6 +960,11 @@ impl Default for Forces {
     }
 }
 
+thread_local! {
+    /// Each thread's block scratch for [`pair_forces`].
+    static BLOCKS: std::cell::RefCell<Box<Blocks>> = std::cell::RefCell::new(Box::default());
+}
+
 /// The scratch of the stages of one block of [`pair_forces`].
 struct Blocks {
     g: Gather,
@@ -1089,11 +1126,13 @@ fn pair_forces<L: Law>(
         .zip(out.par_chunks_mut(CHUNK))
         .zip(consts.par_chunks(CHUNK))
         .zip(touched.par_chunks_mut(CHUNK))
-        // The block scratch is made once per task, not per chunk: every stage writes the lanes
-        // it reads, so nothing passes from one block to the next.
-        .map_init(
-            Box::<Blocks>::default,
-            |b, ((((pairs, hist), out), consts), touched)| {
+        // At most four chunks per task, so that a thread that runs out of work can take over
+        // part of what is left (5 % faster on 2 threads than rayon's default splitting).
+        .with_max_len(4)
+        // The block scratch is made once per thread: every stage writes the lanes it reads, so
+        // nothing passes from one block to the next.
+        .map(|((((pairs, hist), out), consts), touched)| {
+            BLOCKS.with_borrow_mut(|b| {
                 let mut s = PairSums::default();
                 let Blocks {
                     g,
@@ -1171,8 +1210,8 @@ fn pair_forces<L: Law>(
                     }
                 }
                 s
-            },
-        )
+            })
+        })
         .collect();
     chunks.iter().fold(PairSums::default(), |a, b| a.add(b))
 }
