@@ -13,8 +13,10 @@
 
 use crate::law::Law;
 use crate::math::Dim;
+use crate::world::CHUNK;
 use crate::world::{Histories, LawSpec, Pair, World};
 use glam::{DVec3, IVec3};
+use rayon::prelude::*;
 
 /// Reusable buffers of the search.
 #[derive(Default)]
@@ -71,7 +73,8 @@ pub fn rebuild(w: &mut World, s: &mut Scratch) {
             (key, idx, swap)
         })
         .collect();
-    old.sort_unstable_by_key(|o| o.0);
+    // Keys are unique: the order does not depend on the sort or the threads.
+    old.par_sort_unstable_by_key(|o| o.0);
     let pairs = search(w, s, &h_inv);
     match (&w.law, &mut w.hist) {
         (LawSpec::Spring(l), Histories::Spring(h)) => *h = carry_over(l, &old, h, &pairs),
@@ -182,7 +185,6 @@ fn search(w: &World, s: &mut Scratch, h_inv: &glam::DMat3) -> Vec<Pair> {
     let pos = &w.particles.pos;
     let rad = &w.particles.radius;
     let n = pos.len();
-    let mut pairs = Vec::new();
     let close = |i: usize, j: usize, k: IVec3| -> bool {
         let l = pos[j] + w.cell.shift(k) - pos[i];
         let c = rad[i] + rad[j] + skin;
@@ -200,6 +202,7 @@ fn search(w: &World, s: &mut Scratch, h_inv: &glam::DMat3) -> Vec<Pair> {
         for a in 0..nd {
             range[a] = (cut / widths[a]).ceil() as i32 + 1;
         }
+        let mut pairs = Vec::new();
         for i in 0..n {
             for j in i..n {
                 for kx in -range.x..=range.x {
@@ -250,30 +253,48 @@ fn search(w: &World, s: &mut Scratch, h_inv: &glam::DMat3) -> Vec<Pair> {
         fill[b as usize] += 1;
     }
     let zr: i32 = if dim == Dim::Three { 1 } else { 0 };
-    for (i, &b) in coords.iter().enumerate() {
-        for dz in -zr..=zr {
-            for dy in -1i32..=1 {
-                for dx in -1i32..=1 {
-                    let off = [dx, dy, dz];
-                    let mut k = IVec3::ZERO;
-                    let mut c = [0usize; 3];
-                    for a in 0..3 {
-                        let nb = nbin[a] as i32;
-                        let v = b[a] as i32 + off[a];
-                        k[a] = v.div_euclid(nb);
-                        c[a] = v.rem_euclid(nb) as usize;
-                    }
-                    let bin = c[0] + nbin[0] * (c[1] + nbin[1] * c[2]);
-                    for &j in &s.order[s.bin_start[bin] as usize..s.bin_start[bin + 1] as usize] {
-                        let j = j as usize;
-                        if j > i && close(i, j, k) {
-                            push(&mut pairs, i, j, k);
+    let (order, bin_start) = (&s.order, &s.bin_start);
+    // Particles in parallel blocks; the list is the same set whatever the blocks, and sorted.
+    let found: Vec<Vec<Pair>> = coords
+        .par_chunks(CHUNK)
+        .enumerate()
+        .map(|(ci, block)| {
+            let mut pairs = Vec::new();
+            for (k0, &b) in block.iter().enumerate() {
+                let i = ci * CHUNK + k0;
+                for dz in -zr..=zr {
+                    for dy in -1i32..=1 {
+                        for dx in -1i32..=1 {
+                            let off = [dx, dy, dz];
+                            let mut k = IVec3::ZERO;
+                            let mut c = [0usize; 3];
+                            for a in 0..3 {
+                                let nb = nbin[a] as i32;
+                                let v = b[a] as i32 + off[a];
+                                k[a] = v.div_euclid(nb);
+                                c[a] = v.rem_euclid(nb) as usize;
+                            }
+                            let bin = c[0] + nbin[0] * (c[1] + nbin[1] * c[2]);
+                            let shift = w.cell.shift(k);
+                            let (lo, hi) = (bin_start[bin] as usize, bin_start[bin + 1] as usize);
+                            for &j in &order[lo..hi] {
+                                let j = j as usize;
+                                if j > i {
+                                    let l = pos[j] + shift - pos[i];
+                                    let c = rad[i] + rad[j] + skin;
+                                    if l.length_squared() < c * c {
+                                        push(&mut pairs, i, j, k);
+                                    }
+                                }
+                            }
                         }
                     }
                 }
             }
-        }
-    }
-    pairs.sort_unstable();
+            pairs
+        })
+        .collect();
+    let mut pairs: Vec<Pair> = found.concat();
+    pairs.par_sort_unstable();
     pairs
 }
