@@ -1102,9 +1102,11 @@ impl Gather {
 }
 
 /// Contact forces of all listed pairs, in blocks of [`BLOCK`] pairs and four stages per block:
-/// distances (touching pairs listed, the others reset), kinematics, the law, and the sums. Each
-/// contact sees the same operations in the same order as in a single loop, and the sums run in
-/// pair order, so the results do not depend on the blocking.
+/// distances (touching pairs listed, the others reset), kinematics, the law, and the sums. The
+/// touching contacts of a block are held lane by lane (structures of arrays, [`Lanes`]), so that
+/// the kinematics, laws that override [`Law::force_lanes`] and the forces work on several contacts
+/// per instruction. Each contact sees the same operations in the same order as in a single loop,
+/// and the sums run in pair order, so the results do not depend on the blocking.
 #[allow(clippy::too_many_arguments)]
 fn pair_forces<L: Law>(
     law: &L,
