@@ -31,7 +31,7 @@
 //! circular) this is the natural vector extension of the MDR (there is no closed form for those
 //! paths to compare with), and it keeps |T| ≤ μN exactly. The springs' displacements are stored in
 //! a frame (t1, t2 = n × t1) that turns with the contact: rotating the whole history is rotating
-//! t1 by [`rotate_tangent`](crate::law::rotate_tangent).
+//! t1 by [`rotate_tangent`].
 //!
 //! # Discretization
 //!
