@@ -44,7 +44,7 @@ fn scenario_time(path: &std::path::Path, args: &BenchArgs) -> Result<()> {
     let exe = std::env::current_exe().context("locating the conbal executable")?;
     let threads = args.threads.first().copied().unwrap_or(2);
     let mut times = Vec::new();
-    for _ in 0..args.repeat.max(1) {
+    for _ in 0..args.repeat {
         let dir = tempfile::tempdir().context("temporary folder")?;
         let t = std::time::Instant::now();
         let out = std::process::Command::new(&exe)
@@ -54,11 +54,16 @@ fn scenario_time(path: &std::path::Path, args: &BenchArgs) -> Result<()> {
             .output()
             .context("running conbal")?;
         if !out.status.success() {
-            anyhow::bail!(
+            let m = format!(
                 "bench: {}: {}",
                 path.display(),
                 String::from_utf8_lossy(&out.stderr).trim()
             );
+            // The scenario itself was bad input: keep its exit code.
+            if out.status.code() == Some(2) {
+                return Err(crate::InputError(m).into());
+            }
+            anyhow::bail!(m);
         }
         times.push(t.elapsed().as_secs_f64());
     }
@@ -230,7 +235,7 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
     for &t in &args.threads {
         let mut per_c = Vec::new();
         let mut per_p = Vec::new();
-        for _ in 0..args.repeat.max(1) {
+        for _ in 0..args.repeat {
             let (c, p, _) = time_steps(&probe, args.steps, t)?;
             per_c.push(c);
             per_p.push(p);
@@ -240,21 +245,50 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
         if base.is_none() {
             base = Some(c);
         }
-        println!("  {t} thread(s): {c:.4} µs/contact-step, {p:.4} µs/particle-step (median of {}), speed-up {speedup:.2}×", args.repeat.max(1));
+        println!("  {t} thread(s): {c:.4} µs/contact-step, {p:.4} µs/particle-step (median of {}), speed-up {speedup:.2}×", args.repeat);
+    }
+    Ok(())
+}
+
+/// Rejects options no measurement can be made with (exit code 2, as other bad input).
+fn check(args: &BenchArgs) -> Result<()> {
+    let bad = |m: String| Err(crate::InputError(format!("bench: {m}")).into());
+    if args.steps == 0 {
+        return bad("--steps 0: the number of timed steps must be ≥ 1".into());
+    }
+    if args.repeat == 0 {
+        return bad("--repeat 0: the number of repetitions must be ≥ 1".into());
+    }
+    if args.threads.is_empty() || args.threads.contains(&0) {
+        return bad("--threads: thread counts must be ≥ 1, e.g. --threads 1,2".into());
+    }
+    if !(2..=50_000_000).contains(&args.particles) {
+        return bad(format!(
+            "--particles {}: a number of spheres in [2, 50000000]",
+            args.particles
+        ));
+    }
+    if !matches!(args.law.as_str(), "hertz-mindlin" | "mindlin-deresiewicz") {
+        return bad(format!(
+            "--law {:?}: one of hertz-mindlin, mindlin-deresiewicz",
+            args.law
+        ));
+    }
+    if let Some(skin) = args.skin {
+        if !(skin.is_finite() && (0.001..=2.0).contains(&skin)) {
+            return bad(format!(
+                "--skin {skin}: a fraction of the smallest radius in [0.001, 2]"
+            ));
+        }
     }
     Ok(())
 }
 
 /// Runs the benchmark.
 pub fn run(args: BenchArgs) -> Result<()> {
+    check(&args)?;
     if let Some(path) = &args.scenario {
         return scenario_time(path, &args);
-    }
-    if !matches!(args.law.as_str(), "hertz-mindlin" | "mindlin-deresiewicz") {
-        anyhow::bail!(
-            "bench: --law {:?}: one of hertz-mindlin, mindlin-deresiewicz",
-            args.law
-        );
     }
     let cache = std::env::temp_dir().join(format!(
         "conbal-bench3d-{}-{}-v3.bin",
@@ -265,9 +299,6 @@ pub fn run(args: BenchArgs) -> Result<()> {
         anyhow::bail!("bench: unexpected time-step rule");
     }
     if let Some(skin) = args.skin {
-        if !(skin.is_finite() && (0.001..=2.0).contains(&skin)) {
-            anyhow::bail!("bench: --skin {skin}: a fraction of the smallest radius in [0.001, 2]");
-        }
         run3.world.dynamics.skin = skin * run3.world.r_min();
         run3.world.nb.pending = true;
     }

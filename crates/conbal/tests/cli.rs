@@ -77,6 +77,32 @@ fn bad_scenarios_are_rejected_with_their_message() {
     assert_eq!(out.status.code(), Some(2));
 }
 
+/// `conbal bench` rejects options it cannot measure with, before it builds anything: exit code 2
+/// and a message naming the option.
+#[test]
+fn bench_options_are_checked() {
+    for (args, expect) in [
+        (&["--steps", "0"][..], "--steps 0"),
+        (&["--repeat", "0"], "--repeat 0"),
+        (&["--threads", "1,0"], "--threads"),
+        (&["--particles", "1"], "--particles 1"),
+        (&["--law", "linear"], "--law \"linear\""),
+        (&["--skin=-1"], "--skin -1"),
+    ] {
+        let out = conbal().arg("bench").args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(expect),
+            "{args:?}: expected {expect:?} in {err:?}"
+        );
+        assert!(
+            !err.contains("panicked") && !err.contains("compacting"),
+            "{args:?}: {err}"
+        );
+    }
+}
+
 fn run(dir: &Path, threads: &str, extra: &[&str]) {
     run_file(dir, threads, extra, &here("tiny.toml"));
 }
