@@ -674,6 +674,7 @@ pub fn hertz_mindlin(m: &Material, mu: f64, viscous_damping: f64) -> SpringLaw {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::lcg;
 
     fn kin(overlap: f64, du: DVec3) -> Kinematics {
         Kinematics {
@@ -726,14 +727,6 @@ mod tests {
         let z = rotate_tangent(DVec3::X, DVec3::Z, std::f64::consts::FRAC_PI_2);
         assert!((z - DVec3::Y).length() < 1e-15);
         assert_eq!(rotate_tangent(DVec3::ZERO, n, 0.3), DVec3::ZERO);
-    }
-
-    /// A deterministic generator of numbers in [−0.5, 0.5) (Knuth's MMIX LCG).
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
     }
 
     #[test]

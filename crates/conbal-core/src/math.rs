@@ -137,6 +137,16 @@ pub fn sin_cos_small(angle: f64) -> (f64, f64) {
     }
 }
 
+/// A deterministic generator of numbers in [−0.5, 0.5) for the unit tests (Knuth's MMIX LCG):
+/// the same random cases on every machine, without a generator to build.
+#[cfg(test)]
+pub(crate) fn lcg(seed: &mut u64) -> f64 {
+    *seed = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

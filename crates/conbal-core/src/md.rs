@@ -900,12 +900,7 @@ mod tests {
         let cs = case(DEFAULT_CELLS);
         let ds = cs.delta_s();
         let mut seed = 7u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
+        let mut rnd = || crate::math::lcg(&mut seed);
         let path: Vec<(f64, DVec3)> = (0..20000)
             .map(|i| {
                 let d = cs.d * (1.0 + 0.3 * (i as f64 * 0.002).sin());
@@ -975,12 +970,7 @@ mod tests {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
             let mut seed = 11u64;
-            let mut rnd = || {
-                seed = seed
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-            };
+            let mut rnd = || crate::math::lcg(&mut seed);
             for trial in 0..2000 {
                 let m = 64;
                 let d = 1e-6 * (1.0 + rnd());

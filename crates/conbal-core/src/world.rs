@@ -1221,13 +1221,7 @@ fn pair_forces<L: Law>(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn lcg(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    }
+    use crate::math::lcg;
 
     #[test]
     fn lane_kinematics_equal_the_vector_formulas() {
