@@ -185,8 +185,9 @@ fn search(w: &World, s: &mut Scratch, h_inv: &glam::DMat3) -> Vec<Pair> {
     let pos = &w.particles.pos;
     let rad = &w.particles.radius;
     let n = pos.len();
-    let close = |i: usize, j: usize, k: IVec3| -> bool {
-        let l = pos[j] + w.cell.shift(k) - pos[i];
+    // Within the cutoff of their sum of radii plus the skin; `shift` = H k, the image of j.
+    let close = |i: usize, j: usize, shift: DVec3| -> bool {
+        let l = pos[j] + shift - pos[i];
         let c = rad[i] + rad[j] + skin;
         l.length_squared() < c * c
     };
@@ -212,7 +213,7 @@ fn search(w: &World, s: &mut Scratch, h_inv: &glam::DMat3) -> Vec<Pair> {
                             if i == j && !canonical_self_image(k) {
                                 continue;
                             }
-                            if close(i, j, k) {
+                            if close(i, j, w.cell.shift(k)) {
                                 push(&mut pairs, i, j, k);
                             }
                         }
@@ -279,12 +280,8 @@ fn search(w: &World, s: &mut Scratch, h_inv: &glam::DMat3) -> Vec<Pair> {
                             let (lo, hi) = (bin_start[bin] as usize, bin_start[bin + 1] as usize);
                             for &j in &order[lo..hi] {
                                 let j = j as usize;
-                                if j > i {
-                                    let l = pos[j] + shift - pos[i];
-                                    let c = rad[i] + rad[j] + skin;
-                                    if l.length_squared() < c * c {
-                                        push(&mut pairs, i, j, k);
-                                    }
+                                if j > i && close(i, j, shift) {
+                                    push(&mut pairs, i, j, k);
                                 }
                             }
                         }

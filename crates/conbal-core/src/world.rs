@@ -428,37 +428,38 @@ impl World {
         law: &L,
         hist: &[L::History],
     ) -> Vec<(Pair, f64, f64, DVec3, f64)> {
-        let p = &self.particles;
         self.nb
             .pairs
             .par_iter()
             .zip(hist.par_iter())
             .with_min_len(CHUNK)
             .filter_map(|(pair, h)| {
-                let (i, j) = (pair.i as usize, pair.j as usize);
-                let l = p.pos[j] + self.cell.shift(pair.image()) - p.pos[i];
-                let overlap = p.radius[i] + p.radius[j] - l.length();
-                if overlap <= 0.0 {
-                    return None;
-                }
-                let c = PairConst::new(p.radius[i], p.radius[j], self.mass[i], self.mass[j]);
+                let (l, _, overlap, c) = self.touching(pair)?;
                 let s = law.stiffness(&c, overlap, h);
                 Some((*pair, s.kn, s.kt, l, overlap))
             })
             .collect()
     }
 
-    fn contacts_of<L: Law>(&self, law: &L, hist: &[L::History], mut f: impl FnMut(ContactView)) {
+    /// Branch vector (m), distance (m), overlap (m) and constants of a pair, if it touches.
+    fn touching(&self, pair: &Pair) -> Option<(DVec3, f64, f64, PairConst)> {
         let p = &self.particles;
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        let l = p.pos[j] + self.cell.shift(pair.image()) - p.pos[i];
+        let d = l.length();
+        let overlap = p.radius[i] + p.radius[j] - d;
+        if overlap <= 0.0 {
+            return None;
+        }
+        let c = PairConst::new(p.radius[i], p.radius[j], self.mass[i], self.mass[j]);
+        Some((l, d, overlap, c))
+    }
+
+    fn contacts_of<L: Law>(&self, law: &L, hist: &[L::History], mut f: impl FnMut(ContactView)) {
         for (idx, pair) in self.nb.pairs.iter().enumerate() {
-            let (i, j) = (pair.i as usize, pair.j as usize);
-            let l = p.pos[j] + self.cell.shift(pair.image()) - p.pos[i];
-            let d = l.length();
-            let overlap = p.radius[i] + p.radius[j] - d;
-            if overlap <= 0.0 {
+            let Some((l, d, overlap, c)) = self.touching(pair) else {
                 continue;
-            }
-            let c = PairConst::new(p.radius[i], p.radius[j], self.mass[i], self.mass[j]);
+            };
             let h = &hist[idx];
             let s = law.stiffness(&c, overlap, h);
             let fn_el = law.normal_force(&c, overlap, h);
@@ -949,6 +950,31 @@ struct Forces {
     finite: [bool; BLOCK],
 }
 
+impl Forces {
+    /// Contact forces on j, F = f_n n + F_t, their torque factors F × n and magnitudes |F|, of
+    /// the block's lanes.
+    #[inline(always)]
+    fn compute(&mut self, lanes: &Lanes, res: &LaneOut) {
+        let o = self;
+        let m = lanes.len.min(BLOCK);
+        for c in 0..m {
+            let (nx, ny, nz) = (lanes.n[0][c], lanes.n[1][c], lanes.n[2][c]);
+            let fnt = res.fn_total[c];
+            let fx = nx * fnt + res.ft[0][c];
+            let fy = ny * fnt + res.ft[1][c];
+            let fz = nz * fnt + res.ft[2][c];
+            o.f[0][c] = fx;
+            o.f[1][c] = fy;
+            o.f[2][c] = fz;
+            o.m[0][c] = fy * nz - ny * fz;
+            o.m[1][c] = fz * nx - nz * fx;
+            o.m[2][c] = fx * ny - nx * fy;
+            o.len[c] = (fx * fx + fy * fy + fz * fz).sqrt();
+            o.finite[c] = fx.is_finite() & fy.is_finite() & fz.is_finite();
+        }
+    }
+}
+
 impl Default for Forces {
     fn default() -> Forces {
         Forces {
@@ -1025,28 +1051,6 @@ impl Gather {
                 self.wj[1][c] = wj.y;
                 self.wj[2][c] = wj.z;
             }
-        }
-    }
-
-    /// Contact forces on j, F = f_n n + F_t, their torque factors F × n and magnitudes |F|, of
-    /// the block's lanes.
-    #[inline(always)]
-    fn forces(&self, lanes: &Lanes, res: &LaneOut, o: &mut Forces) {
-        let m = lanes.len.min(BLOCK);
-        for c in 0..m {
-            let (nx, ny, nz) = (lanes.n[0][c], lanes.n[1][c], lanes.n[2][c]);
-            let fnt = res.fn_total[c];
-            let fx = nx * fnt + res.ft[0][c];
-            let fy = ny * fnt + res.ft[1][c];
-            let fz = nz * fnt + res.ft[2][c];
-            o.f[0][c] = fx;
-            o.f[1][c] = fy;
-            o.f[2][c] = fz;
-            o.m[0][c] = fy * nz - ny * fz;
-            o.m[1][c] = fz * nx - nz * fx;
-            o.m[2][c] = fx * ny - nx * fy;
-            o.len[c] = (fx * fx + fy * fy + fz * fz).sqrt();
-            o.finite[c] = fx.is_finite() & fy.is_finite() & fz.is_finite();
         }
     }
 
@@ -1190,7 +1194,7 @@ fn pair_forces<L: Law>(
                     law.force_lanes(lanes, dt, &g.pair, consts, hist, res);
                     // 4: forces, torque factors and force magnitudes lane by lane; then out, and
                     // the sums in pair order.
-                    g.forces(lanes, res, fm);
+                    fm.compute(lanes, res);
                     for c in 0..m {
                         let q = g.pair[c];
                         let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
