@@ -177,9 +177,6 @@ pub fn force_each<L: Law + ?Sized>(
     out: &mut LaneOut,
 ) {
     let m = k.len.min(BLOCK);
-    for &q in &pair[..m.min(4)] {
-        law.prefetch(&hist[q]);
-    }
     for c in 0..m {
         if c + 4 < m {
             law.prefetch(&hist[pair[c + 4]]);
