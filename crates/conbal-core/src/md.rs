@@ -33,7 +33,33 @@
 //! a frame (t1, t2 = n × t1) that turns with the contact: rotating the whole history is rotating
 //! t1 by [`rotate_tangent`].
 //!
-//! # Discretization
+//! # Paths along one direction: held exactly
+//!
+//! While every tangential increment of a contact lies along one direction e of its frame (every
+//! 1D laboratory path, and every contact of a 2D monolayer, whose tangent stays in the plane), the
+//! field is held exactly, with no discretization: u(x) = s(x) e with s affine in y = x² on each of
+//! a few pieces [x_i, x_{i+1}]. Every operation keeps that form: a common increment shifts every
+//! piece; a spring entering contact during an increment carries the share (a² − y)/(a² − a_old²)
+//! of it (exact for δ and the displacement linear over the increment); a slipping spring sits on
+//! its limit ±λ(δ − y/R*), itself affine in y; and the stick-slip boundaries are the roots of
+//! affine functions of y. The slip work ∫ lim (|trial| − lim) dx is a degree-4 polynomial in x,
+//! integrated exactly by a three-point Gauss rule. Adjacent pieces that hold the same function are
+//! merged, so a piece is a turning point that is still open: a constant-N cycle holds two or three,
+//! nested loops one more per open loop, and a loop that closes merges them again (the wiping-out).
+//! Memory stays bounded: beyond [`LINE_PIECES`] pieces the two closest are merged, keeping their
+//! force and first moment (a 1D path needs that many open turning points first). So these paths
+//! meet their closed forms to round-off (tests: virgin, unloading, reloading curves and the energy
+//! per cycle at every amplitude τ = 0.05 … 0.95 within 2e-11; varying-N paths within 1e-9).
+//! The first increment off the line moves the history to the grid below (each cell taking the
+//! exact average of the field over it), where it stays until the contact is lost.
+//!
+//! Why not the grid for everything: its error in the energy per cycle is set by how many cells the
+//! slip annulus spans, which vanishes with the amplitude. With M = 64, measured against the closed
+//! form: 40 % at τ = 0.05, 7 % at 0.1, 1 % at 0.25, 0.2 % at 0.5, below 0.1 % only from τ ≈ 0.75;
+//! M = 128 still gives 8 % at τ = 0.05. The energy at small amplitude is the small-strain damping
+//! of a granular material, so it has to be right.
+//!
+//! # Paths that turn: the cell grid
 //!
 //! By symmetry only x ∈ [0, a] is stored, in M cells of equal width covering [0, X]; X is doubled
 //! (pairs of cells merged, conserving ∫u dx) when a grows past it and halved (cells split, exact)
@@ -46,8 +72,8 @@
 //! when δ and the displacement vary linearly over the increment); the cell's displacement is the
 //! width average.
 //!
-//! Convergence study (`md::tests::convergence_table`; cost from `examples/md_cost.rs`; constant
-//! N, glass beads R* = 0.5 mm,
+//! Convergence study of the grid (`md::tests::convergence_table`, a 1D path forced onto the grid;
+//! cost from `examples/md_cost.rs`; constant N, glass beads R* = 0.5 mm,
 //! N = 1 N, μ = 0.32): relative error of the virgin curve (max over 0 < T < 0.99 μN, 400 steps),
 //! of the unloading curve from T* = 0.8 μN, and of the energy per cycle at τ = 0.8, against the
 //! closed forms of physics.md, and the cost of one call on this machine:
@@ -66,8 +92,8 @@
 //! machine.)
 //! The curve errors fall as M⁻² (cells in contact between M/2 and M); the cycle energy depends on
 //! where the stick-slip circle falls inside a cell and is not monotone. The default is M = 64, the
-//! smallest with every error within the 0.1 % the issue asks (virgin 0.009 %, unloading 0.014 %,
-//! energy 0.007 %). These are for a grid fitted to the contact (a = X, as after any normal loading
+//! smallest with every error within 0.1 % at this amplitude (virgin 0.009 %, unloading 0.014 %,
+//! energy 0.007 %; at smaller amplitudes the energy is worse, above). These are for a grid fitted to the contact (a = X, as after any normal loading
 //! without tangential displacement); a contact that grew under tangential load by a factor of 2 in
 //! radius has between M/2 and M cells in contact, with up to four times these errors.
 //!
@@ -135,6 +161,55 @@ pub struct MdHistory {
     pub lazy_sum: [f64; 2],
     /// Overlap at the last full pass (m).
     pub d_ref: f64,
+    /// Whether the field is held on the cell grid; until then it is held exactly on `line`.
+    pub on_grid: bool,
+    /// Direction (unit, in the frame) of every displacement while the history is on a line;
+    /// zero while the field is zero.
+    pub dir: [f64; 2],
+    /// The field while every displacement is along `dir`, innermost piece first.
+    pub line: Vec<LinePiece>,
+}
+
+/// One piece of a field held exactly: on [x0, x1] (x0 the previous piece's end, or 0) the
+/// springs at radius x are displaced by (p + q x²) along the history's direction.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LinePiece {
+    /// Outer end x1 of the piece (m).
+    pub x1: f64,
+    /// Constant part p (m).
+    pub p: f64,
+    /// Coefficient q of x² (1/m).
+    pub q: f64,
+}
+
+impl LinePiece {
+    /// Displacement at y = x² (m).
+    #[inline(always)]
+    fn at(&self, y: f64) -> f64 {
+        self.p + self.q * y
+    }
+    /// ∫ (p + q x²) dx over [x0, x1] (m²).
+    #[inline(always)]
+    fn integral(&self, x0: f64, x1: f64) -> f64 {
+        let dx = x1 - x0;
+        self.p * dx + self.q * dx * (x1 * x1 + x1 * x0 + x0 * x0) / 3.0
+    }
+}
+
+/// Most pieces a field held on a line keeps: the field of a path with that many open turning
+/// points; beyond, the two closest pieces are merged (keeping their force).
+pub const LINE_PIECES: usize = 32;
+
+/// Three-point Gauss–Legendre rule on [−1, 1]: exact for polynomials of degree 5.
+const GAUSS: [(f64, f64); 3] = [
+    (-0.774_596_669_241_483_4, 5.0 / 9.0),
+    (0.0, 8.0 / 9.0),
+    (0.774_596_669_241_483_4, 5.0 / 9.0),
+];
+
+thread_local! {
+    /// The pieces being built by one call (reused: no allocation per step).
+    static SCRATCH: std::cell::RefCell<Vec<LinePiece>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 impl MdHistory {
@@ -432,6 +507,10 @@ impl MdLaw {
 
     /// Tangential load T in the frame (N): Σ 8G* w u (both halves of the line).
     fn load(&self, h: &MdHistory) -> [f64; 2] {
+        if !h.on_grid {
+            let t = 8.0 * self.g_star * line_integral(&h.line);
+            return [t * h.dir[0], t * h.dir[1]];
+        }
         let m = h.u.len();
         if m == 0 {
             return [0.0; 2];
@@ -503,12 +582,277 @@ impl MdLaw {
     }
 }
 
+/// The slip work ∫ lim · excess dx over [xa, xb] of a piece whose springs all slip (m³): Gauss,
+/// exact (degree 4 in x); `excess(y)` = |trial| − lim.
+#[inline(always)]
+fn slip_work(xa: f64, xb: f64, lim: impl Fn(f64) -> f64, excess: impl Fn(f64) -> f64) -> f64 {
+    let (xm, hw) = (0.5 * (xa + xb), 0.5 * (xb - xa));
+    let mut w = 0.0;
+    for (g, wt) in GAUSS {
+        let x = xm + hw * g;
+        let y = x * x;
+        w += wt * lim(y) * excess(y).max(0.0);
+    }
+    w * hw
+}
+
+/// The one piece over [x0, x2] with the same ∫u dx (the force) and ∫u x² dx as `a` on [x0, x1]
+/// and `b` on [x1, x2] (moments by Gauss, exact).
+fn merged(a: &LinePiece, b: &LinePiece, x0: f64, x1: f64) -> LinePiece {
+    let x2 = b.x1;
+    let yc = 0.5 * (x0 * x0 + x2 * x2);
+    let (mut m0, mut m1, mut g0, mut g1, mut g2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (pc, l, r) in [(a, x0, x1), (b, x1, x2)] {
+        let (xm, hw) = (0.5 * (l + r), 0.5 * (r - l));
+        for (g, wt) in GAUSS {
+            let x = xm + hw * g;
+            let y = x * x;
+            let (w, z, u) = (wt * hw, y - yc, pc.at(y));
+            m0 += w * u;
+            m1 += w * u * z;
+            g0 += w;
+            g1 += w * z;
+            g2 += w * z * z;
+        }
+    }
+    let det = g0 * g2 - g1 * g1;
+    let (pc, qc) = if det > 1e-12 * g0 * g2 {
+        ((g2 * m0 - g1 * m1) / det, (g0 * m1 - g1 * m0) / det)
+    } else {
+        (m0 / g0, 0.0)
+    };
+    LinePiece {
+        x1: x2,
+        p: pc - qc * yc,
+        q: qc,
+    }
+}
+
+/// How far apart two adjacent pieces are: their largest difference over both (m) times the
+/// narrower width (m).
+fn distance(a: &LinePiece, b: &LinePiece, x0: f64, x1: f64) -> f64 {
+    let d = |y: f64| (a.at(y) - b.at(y)).abs();
+    d(x0 * x0).max(d(b.x1 * b.x1)) * (x1 - x0).min(b.x1 - x1)
+}
+
+impl MdLaw {
+    /// One step of a history held on a line, exactly. `None` (history untouched) if the
+    /// increment leaves the line: the caller moves the history to the grid.
+    fn line_step(&self, c: &PairConst, k: &Kinematics, h: &mut MdHistory) -> Option<LawOut> {
+        let d = k.overlap;
+        let r = c.r_star;
+        let big_a = r * d;
+        let a = big_a.sqrt();
+        let n = k.normal;
+        if h.line.is_empty() && h.a == 0.0 {
+            h.t1 = perpendicular(n);
+        }
+        let t2 = n.cross(h.t1);
+        let du = [k.du_t.dot(h.t1), k.du_t.dot(t2)];
+        let len = (du[0] * du[0] + du[1] * du[1]).sqrt();
+        let mut dir = h.dir;
+        if len > 0.0 {
+            if dir == [0.0; 2] {
+                dir = [du[0] / len, du[1] / len];
+            } else if (du[0] * dir[1] - du[1] * dir[0]).abs() > 1e-12 * len {
+                return None;
+            }
+        }
+        h.dir = dir;
+        let ds = du[0] * dir[0] + du[1] * dir[1];
+        let a_old = h.a;
+        // Springs beyond the new radius leave contact and forget their displacement.
+        if a < a_old {
+            while let Some(m) = std::num::NonZeroUsize::new(h.line.len()) {
+                let m = m.get();
+                let x0 = if m >= 2 { h.line[m - 2].x1 } else { 0.0 };
+                if x0 >= a {
+                    h.line.pop();
+                } else {
+                    h.line[m - 1].x1 = a;
+                    break;
+                }
+            }
+        }
+        // Trial: every spring in contact moves with the contact.
+        for pc in h.line.iter_mut() {
+            pc.p += ds;
+        }
+        // New springs enter with zero displacement when the overlap reaches x²/R*; with δ and
+        // the displacement linear over the increment, a spring at y = x² then carries the
+        // fraction (A − y)/(A − A_old) of the increment (A = a²).
+        if a > a_old {
+            let inv = 1.0 / (big_a - a_old * a_old);
+            h.line.push(LinePiece {
+                x1: a,
+                p: ds * big_a * inv,
+                q: -ds * inv,
+            });
+        }
+        h.a = a;
+        // Coulomb limit of the springs at y: κ (A − y), κ = μE*/(4G* R*).
+        let kap = self.friction * self.e_star / (4.0 * self.g_star) * c.inv_r_star;
+        let lim = |y: f64| (kap * (big_a - y)).max(0.0);
+        let (mut work, mut stuck) = (0.0, 0.0);
+        SCRATCH.with(|cell| {
+            let mut v = cell.borrow_mut();
+            v.clear();
+            let mut x0 = 0.0;
+            for pc in h.line.iter() {
+                let (y0, y1) = (x0 * x0, pc.x1 * pc.x1);
+                // Excess over the limit forwards (+) and backwards (−): both affine in y, and
+                // never both positive.
+                let up = |y: f64| pc.p - kap * big_a + (pc.q + kap) * y;
+                let down = |y: f64| -pc.p - kap * big_a + (kap - pc.q) * y;
+                let (u0, u1, d0, d1) = (up(y0) > 0.0, up(y1) > 0.0, down(y0) > 0.0, down(y1) > 0.0);
+                if !(u0 || u1 || d0 || d1) {
+                    stuck += pc.x1 - x0;
+                    v.push(*pc);
+                    x0 = pc.x1;
+                    continue;
+                }
+                let eps = ROOT_TOL * big_a;
+                let mut cuts = [0.0; 2];
+                let mut nc = 0;
+                for (changes, root) in [
+                    (u0 != u1, (kap * big_a - pc.p) / (pc.q + kap)),
+                    (d0 != d1, (pc.p + kap * big_a) / (kap - pc.q)),
+                ] {
+                    if changes && root > y0 + eps && root < y1 - eps {
+                        cuts[nc] = root;
+                        nc += 1;
+                    }
+                }
+                if nc == 2 && cuts[0] > cuts[1] {
+                    cuts.swap(0, 1);
+                }
+                let (mut ya, mut xa) = (y0, x0);
+                let ends = cuts[..nc].iter().map(|&y| (y, y.sqrt()));
+                for (yb, xb) in ends.chain(std::iter::once((y1, pc.x1))) {
+                    let ym = 0.5 * (ya + yb);
+                    let piece = if up(ym) > 0.0 {
+                        work += slip_work(xa, xb, lim, up);
+                        LinePiece {
+                            x1: xb,
+                            p: kap * big_a,
+                            q: -kap,
+                        }
+                    } else if down(ym) > 0.0 {
+                        work += slip_work(xa, xb, lim, down);
+                        LinePiece {
+                            x1: xb,
+                            p: -kap * big_a,
+                            q: kap,
+                        }
+                    } else {
+                        stuck += xb - xa;
+                        LinePiece { x1: xb, ..*pc }
+                    };
+                    match v.last_mut() {
+                        Some(last) if last.p == piece.p && last.q == piece.q => last.x1 = xb,
+                        _ => v.push(piece),
+                    }
+                    (ya, xa) = (yb, xb);
+                }
+                x0 = pc.x1;
+            }
+            // Bounded memory: merge the closest pieces (their force kept).
+            while v.len() > LINE_PIECES {
+                let (mut best, mut at, mut x0) = (f64::INFINITY, 0, 0.0);
+                for i in 0..v.len() - 1 {
+                    let dd = distance(&v[i], &v[i + 1], x0, v[i].x1);
+                    if dd < best {
+                        (best, at) = (dd, i);
+                    }
+                    x0 = v[i].x1;
+                }
+                let x0 = if at > 0 { v[at - 1].x1 } else { 0.0 };
+                v[at] = merged(&v[at], &v[at + 1], x0, v[at].x1);
+                v.remove(at + 1);
+            }
+            h.line.clear();
+            h.line.extend_from_slice(&v);
+        });
+        let kt = 8.0 * self.g_star;
+        let t = kt * line_integral(&h.line);
+        let n_el = 4.0 / 3.0 * self.e_star * a * d;
+        let cap = self.friction * n_el;
+        let mut out = LawOut {
+            sliding: stuck <= 0.0 || t.abs() >= cap * (1.0 - 1e-9),
+            friction_work: kt * work,
+            // The contact force on j opposes the load that displaces j.
+            ft: -(h.t1 * (t * dir[0]) + t2 * (t * dir[1])),
+            ..LawOut::default()
+        };
+        self.normal_out(c, k, a, n_el, &mut out);
+        Some(out)
+    }
+
+    /// Normal force with viscous damping, and its work, into `out`.
+    #[inline(always)]
+    fn normal_out(&self, c: &PairConst, k: &Kinematics, a: f64, n_el: f64, out: &mut LawOut) {
+        let mut fn_total = n_el;
+        if self.viscous_damping > 0.0 {
+            let kn = 2.0 * self.e_star * a;
+            let fv = 2.0 * self.viscous_damping * (c.m_star * kn).sqrt() * k.overlap_rate;
+            fn_total = (n_el + fv).max(0.0);
+            out.viscous_work = (fn_total - n_el) * k.overlap_rate * k.dt;
+        }
+        out.fn_total = fn_total;
+    }
+
+    /// Moves a history from its line to the cell grid, fitted to the contact (X = a): each cell
+    /// holds the exact average of the field over it.
+    fn move_to_grid(&self, h: &mut MdHistory) {
+        let m = self.cells.max(4) & !1;
+        h.on_grid = true;
+        h.u = vec![[0.0; 2]; m];
+        (h.lazy, h.age, h.pending, h.lazy_sum, h.d_ref) = (0, 0, [0.0; 2], [0.0; 2], 0.0);
+        if h.a <= 0.0 {
+            h.extent = 0.0;
+            h.line = Vec::new();
+            return;
+        }
+        h.extent = h.a;
+        let dx = h.a / m as f64;
+        let mut x0 = 0.0;
+        for pc in &h.line {
+            // The cells that [x0, pc.x1] overlaps.
+            let k0 = ((x0 / dx) as usize).min(m - 1);
+            let k1 = ((pc.x1 / dx) as usize).min(m - 1);
+            for (kk, u) in h.u.iter_mut().enumerate().take(k1 + 1).skip(k0) {
+                let (l, r) = ((kk as f64 * dx).max(x0), ((kk + 1) as f64 * dx).min(pc.x1));
+                if r > l {
+                    let s = pc.integral(l, r) / dx;
+                    *u = [u[0] + s * h.dir[0], u[1] + s * h.dir[1]];
+                }
+            }
+            x0 = pc.x1;
+        }
+        h.line = Vec::new();
+    }
+}
+
+/// ∫₀ᵃ (p + q x²) dx over the pieces of a line (m²).
+fn line_integral(line: &[LinePiece]) -> f64 {
+    let mut t = 0.0;
+    let mut x0 = 0.0;
+    for pc in line {
+        t += pc.integral(x0, pc.x1);
+        x0 = pc.x1;
+    }
+    t
+}
+
+/// A root of the slip condition this close to a piece's end (relative to a²) is taken as the end.
+const ROOT_TOL: f64 = 1e-13;
+
 impl Law for MdLaw {
     type History = MdHistory;
 
     #[inline]
     fn rotate(&self, h: &mut MdHistory, n: DVec3, twist: f64) {
-        if h.u.is_empty() {
+        if h.u.is_empty() && h.line.is_empty() {
             return;
         }
         let t = rotate_tangent(h.t1, n, twist);
@@ -532,6 +876,12 @@ impl Law for MdLaw {
             *h = MdHistory::default();
             return out;
         }
+        if !h.on_grid {
+            if let Some(out) = self.line_step(c, k, h) {
+                return out;
+            }
+            self.move_to_grid(h);
+        }
         let r = c.r_star;
         let a = (r * d).sqrt();
         let n_el = 4.0 / 3.0 * self.e_star * a * d;
@@ -541,6 +891,7 @@ impl Law for MdLaw {
                 t1: perpendicular(k.normal),
                 extent: a,
                 u: vec![[0.0; 2]; m],
+                on_grid: true,
                 ..MdHistory::default()
             };
         }
@@ -687,19 +1038,15 @@ impl Law for MdLaw {
         out.friction_work = slip_work;
         // The contact force on j opposes the load that displaces j.
         out.ft = -(h.t1 * t[0] + t2 * t[1]);
-        let mut fn_total = n_el;
-        if self.viscous_damping > 0.0 {
-            let kn = 2.0 * self.e_star * a;
-            let fv = 2.0 * self.viscous_damping * (c.m_star * kn).sqrt() * k.overlap_rate;
-            fn_total = (n_el + fv).max(0.0);
-            out.viscous_work = (fn_total - n_el) * k.overlap_rate * k.dt;
-        }
-        out.fn_total = fn_total;
+        self.normal_out(c, k, a, n_el, &mut out);
         out
     }
 
     #[inline]
     fn prefetch(&self, h: &MdHistory) {
+        if !h.on_grid {
+            return;
+        }
         // The cells after the lazy prefix are read on every step: all of their cache lines.
         #[cfg(target_arch = "x86_64")]
         if !h.u.is_empty() {
@@ -730,6 +1077,7 @@ impl Law for MdLaw {
         for u in h.u.iter_mut() {
             u[0] = -u[0];
         }
+        h.dir[0] = -h.dir[0];
         h.pending[0] = -h.pending[0];
         h.lazy_sum[0] = -h.lazy_sum[0];
     }
@@ -747,6 +1095,19 @@ impl Law for MdLaw {
             return 0.0;
         }
         let un = 0.4 * self.normal_force(c, overlap, h) * overlap;
+        if !h.on_grid {
+            let mut ut = 0.0;
+            let mut x0 = 0.0;
+            for pc in &h.line {
+                let (xm, hw) = (0.5 * (x0 + pc.x1), 0.5 * (pc.x1 - x0));
+                for (g, wt) in GAUSS {
+                    let x = xm + hw * g;
+                    ut += wt * hw * pc.at(x * x).powi(2);
+                }
+                x0 = pc.x1;
+            }
+            return un + 4.0 * self.g_star * ut;
+        }
         let m = h.u.len();
         let mut ut = 0.0;
         if m > 0 {
@@ -762,7 +1123,7 @@ impl Law for MdLaw {
     }
 
     fn tangential_force(&self, h: &MdHistory, n: DVec3) -> DVec3 {
-        if h.u.is_empty() {
+        if h.u.is_empty() && h.line.is_empty() {
             return DVec3::ZERO;
         }
         let t = self.load(h);
@@ -827,18 +1188,28 @@ mod tests {
         }
     }
 
+    /// A fresh history, held on the cell grid from the start if `grid` (a 1D path would
+    /// otherwise stay on the exact line).
+    fn fresh(grid: bool) -> MdHistory {
+        MdHistory {
+            on_grid: grid,
+            ..MdHistory::default()
+        }
+    }
+
     fn ramp(a: f64, b: f64, n: usize) -> Vec<f64> {
         (1..=n).map(|i| a + (b - a) * i as f64 / n as f64).collect()
     }
 
-    /// Errors (virgin, unloading, energy per cycle), relative to μN (curves) and to W (energy).
-    fn errors(cells: usize) -> (f64, f64, f64) {
+    /// Errors (virgin, unloading, energy per cycle at amplitude τ μN), relative to μN (curves)
+    /// and to W (energy), on the grid of `cells` or on the line.
+    fn errors(cells: usize, grid: bool, tau: f64) -> (f64, f64, f64) {
         let cs = case(cells);
         let mun = cs.mu * cs.n;
         let ds = cs.delta_s();
         // Virgin: up to T = 0.99 μN.
         let top = ds * (1.0 - 0.01f64.powf(2.0 / 3.0));
-        let mut h = MdHistory::default();
+        let mut h = fresh(grid);
         // Put the contact in place (no tangential motion).
         cs.drive(&mut h, 0.0, &[0.0]);
         let p = ramp(0.0, top, 400);
@@ -849,9 +1220,8 @@ mod tests {
             .map(|((t, _), &x)| (t - mun * (1.0 - (1.0 - x / ds).powf(1.5))).abs() / mun)
             .fold(0.0, f64::max);
         // Unloading from τ = 0.8 to the mirror point.
-        let tau: f64 = 0.8;
         let ustar = ds * (1.0 - (1.0 - tau).powf(2.0 / 3.0));
-        let mut h = MdHistory::default();
+        let mut h = fresh(grid);
         cs.drive(&mut h, 0.0, &[0.0]);
         cs.drive(&mut h, 0.0, &ramp(0.0, ustar, 400));
         let tstar = tau * mun;
@@ -881,11 +1251,25 @@ mod tests {
         (virgin, unloading, (w / w_cf - 1.0).abs())
     }
 
+    /// A path along one direction is held exactly: at constant N the virgin, unloading and
+    /// reloading curves and the energy per cycle equal the closed forms at every amplitude
+    /// τ = 0.05 … 0.95, to round-off (tolerance 1e-9; measured ≤ 2e-11).
     #[test]
-    fn constant_n_against_closed_forms_and_converges() {
-        let (v, u, w) = errors(DEFAULT_CELLS);
+    fn line_is_exact_at_every_amplitude() {
+        for i in 1..=19 {
+            let tau = 0.05 * i as f64;
+            let (v, u, w) = errors(DEFAULT_CELLS, false, tau);
+            assert!(v < 1e-9 && u < 1e-9 && w < 1e-9, "τ = {tau}: {v} {u} {w}");
+        }
+    }
+
+    /// On the grid (the 3D paths): the curves converge as M⁻² and are within 1e-3 at the
+    /// default resolution; the energy per cycle at τ = 0.8 too.
+    #[test]
+    fn grid_against_closed_forms_and_converges() {
+        let (v, u, w) = errors(DEFAULT_CELLS, true, 0.8);
         assert!(v < 1e-3 && u < 1e-3 && w < 1e-3, "{v} {u} {w}");
-        let (v2, u2, w2) = errors(2 * DEFAULT_CELLS);
+        let (v2, u2, w2) = errors(2 * DEFAULT_CELLS, true, 0.8);
         // Second order in the cell width: doubling M cuts the curve errors about fourfold. The
         // cycle energy depends on where the stick-slip circle falls in a cell, so its error is
         // not monotone in M; it stays within the tolerance.
@@ -909,7 +1293,7 @@ mod tests {
             .collect();
         let go = |eager: bool| {
             EAGER.with(|e| e.set(eager));
-            let mut h = MdHistory::default();
+            let mut h = fresh(true);
             let mut lazy_steps = 0;
             let out: Vec<(DVec3, f64)> = path
                 .iter()
@@ -950,7 +1334,7 @@ mod tests {
     fn convergence_table() {
         let rows: Vec<(usize, (f64, f64, f64))> = [8, 16, 32, 64, 128]
             .iter()
-            .map(|&m| (m, errors(m)))
+            .map(|&m| (m, errors(m, true, 0.8)))
             .collect();
         for (m, (v, u, w)) in &rows {
             println!("| {m} | {v:.1e} | {u:.1e} | {w:.1e} |");

@@ -1,10 +1,10 @@
 //! The `mindlin-deresiewicz` law through the single-contact laboratory, against closed forms
 //! (physics.md) and closed forms derived here, plus invariants on random paths.
 //!
-//! Pair: two glass-bead spheres of radius 1 mm (R* = 0.5 mm), μ = 0.32. Displacement tolerances
-//! are 1e-3 of the slip distance δs or of the quantity compared: the convergence study of the law
-//! (module `md`) puts its default-resolution error at ≤ 1.4e-4 of μN on the constant-N curves, so
-//! 1e-3 leaves room for the varying-N paths, whose edge cells enter and leave contact.
+//! Pair: two glass-bead spheres of radius 1 mm (R* = 0.5 mm), μ = 0.32. A path along one
+//! direction is held exactly by the law (module `md`), so the closed forms of those paths are met
+//! to round-off: tolerance 1e-9 of the slip distance δs, of μN or of the quantity compared. Paths
+//! that turn in the tangent plane go to the cell grid; their checks are invariants.
 
 use conbal_core::lab::{run, Normal, Row, Segment, Tangential};
 use conbal_core::law::{hertz_mindlin, PairConst};
@@ -77,7 +77,7 @@ fn constant_normal_force_cycle() {
         assert_eq!(r.ft[1], 0.0);
         let cf = ds * (1.0 - (1.0 - r.ft[0] / mun).powf(2.0 / 3.0));
         assert!(
-            (r.disp_t[0] - cf).abs() < 1e-3 * ds,
+            (r.disp_t[0] - cf).abs() < 1e-9 * ds,
             "virgin {} vs {cf}",
             r.disp_t[0]
         );
@@ -86,7 +86,7 @@ fn constant_normal_force_cycle() {
     for r in of_segment(&rows, 3) {
         let cf = ustar - 2.0 * ds * (1.0 - (1.0 - (ts - r.ft[0]) / (2.0 * mun)).powf(2.0 / 3.0));
         assert!(
-            (r.disp_t[0] - cf).abs() < 1e-3 * ds,
+            (r.disp_t[0] - cf).abs() < 1e-9 * ds,
             "unloading {} vs {cf}",
             r.disp_t[0]
         );
@@ -95,7 +95,7 @@ fn constant_normal_force_cycle() {
         // Reloading: the mirror image (Masing).
         let cf = -ustar + 2.0 * ds * (1.0 - (1.0 - (r.ft[0] + ts) / (2.0 * mun)).powf(2.0 / 3.0));
         assert!(
-            (r.disp_t[0] - cf).abs() < 1e-3 * ds,
+            (r.disp_t[0] - cf).abs() < 1e-9 * ds,
             "reloading {} vs {cf}",
             r.disp_t[0]
         );
@@ -108,7 +108,7 @@ fn constant_normal_force_cycle() {
     let d_end = |s: usize| of_segment(&rows, s).last().unwrap().dissipated;
     let w = d_end(4) - d_end(2);
     assert!(
-        (w / w_cf - 1.0).abs() < 1e-3,
+        (w / w_cf - 1.0).abs() < 1e-9,
         "energy per cycle {w} vs {w_cf}"
     );
     // The loop is stable: the second cycle repeats the first.
@@ -149,7 +149,7 @@ fn rising_normal_force_with_small_ratio_does_not_slip() {
         let cf = start.disp_t[0] + c / (8.0 * g * k) * 1.5 * (n.powf(2.0 / 3.0) - 1.0);
         let du = cf - start.disp_t[0];
         assert!(
-            (r.disp_t[0] - cf).abs() < 1e-3 * du.max(1e-12),
+            (r.disp_t[0] - cf).abs() < 1e-9 * du.max(1e-12),
             "{} vs {cf}",
             r.disp_t[0]
         );
@@ -187,7 +187,7 @@ fn proportional_path_never_slips() {
 
         let cf = c * m.e_star() * r.overlap / (4.0 * m.g_star());
         assert!(
-            (r.disp_t[0] - cf).abs() < 1e-3 * cf,
+            (r.disp_t[0] - cf).abs() < 1e-9 * cf,
             "{} vs {cf}",
             r.disp_t[0]
         );
@@ -200,15 +200,12 @@ fn proportional_path_never_slips() {
 /// After Cattaneo loading to a displacement U, raising N at fixed U leaves T unchanged (the new
 /// annulus enters unstressed); lowering N at fixed U follows the virgin curve of the current N,
 /// T = μN [1 − (1 − U/δs(N))^{3/2}] (derived here: the springs' state min(U, λ(δ − x²/R*)) is
-/// then exactly the virgin state at the new N). Tolerance 3e-3 μN: raising N doubles the cell
-/// grid (pairs of cells merged), which smears the stick-slip edge over two cells; the error falls
-/// about twofold at twice the resolution (measured 1.2e-3 → 5.4e-4 of μN).
+/// then exactly the virgin state at the new N). A path along one direction is held exactly (the
+/// field in pieces affine in x²), so the only error is round-off: tolerance 1e-9 of μN.
 #[test]
 fn normal_force_changes_at_fixed_displacement() {
-    let coarse = fixed_displacement_error(conbal_core::md::DEFAULT_CELLS);
-    let fine = fixed_displacement_error(2 * conbal_core::md::DEFAULT_CELLS);
-    assert!(coarse < 3e-3, "falling N: error {coarse} of μN");
-    assert!(fine < coarse / 1.8, "converging: {fine} at 2M vs {coarse}");
+    let err = fixed_displacement_error(conbal_core::md::DEFAULT_CELLS);
+    assert!(err < 1e-9, "falling N: error {err} of μN");
 }
 
 /// Runs the fixed-displacement path with `cells`; returns the worst error of the falling-N
@@ -237,7 +234,7 @@ fn fixed_displacement_error(cells: usize) -> f64 {
     assert!((t1 / (0.3 * MU) - 1.0).abs() < 1e-3, "τ = 0.3: {t1}");
     for r in of_segment(&rows, 3) {
         assert!(
-            (r.ft[0] - t1).abs() < 1e-3 * t1,
+            (r.ft[0] - t1).abs() < 1e-9 * t1,
             "rising N: {} vs {t1}",
             r.ft[0]
         );

@@ -291,7 +291,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         return scenario_time(path, &args);
     }
     let cache = std::env::temp_dir().join(format!(
-        "conbal-bench3d-{}-{}-v3.bin",
+        "conbal-bench3d-{}-{}-v4.bin",
         args.particles, args.law
     ));
     let mut run3 = prepare(&scenario_3d(args.particles, &args.law), &cache)?;
