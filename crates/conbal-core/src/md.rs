@@ -1393,4 +1393,166 @@ mod tests {
             }
         }
     }
+
+    /// Drives a 2D path of (overlap, tangential displacement in the plane ⊥ x3) points on a
+    /// history; returns (T1, T2, cumulative friction work).
+    fn drive_2d(cs: &Case, h: &mut MdHistory, path: &[(f64, [f64; 2])]) -> Vec<(f64, f64, f64)> {
+        let mut last = [0.0; 2];
+        let mut w = 0.0;
+        path.iter()
+            .map(|&(d, x)| {
+                let k = Kinematics {
+                    overlap: d,
+                    overlap_rate: 0.0,
+                    du_t: DVec3::new(x[0] - last[0], x[1] - last[1], 0.0),
+                    normal: DVec3::Z,
+                    dt: 1.0,
+                };
+                last = x;
+                let o = cs.law.force(&cs.c, &k, h);
+                w += o.friction_work;
+                (-o.ft.x, -o.ft.y, w)
+            })
+            .collect()
+    }
+
+    /// The exact line and a fine grid agree on a random 1D path with N rising and
+    /// falling (by a factor of two) while the contact sticks and slips both ways: an independent
+    /// check of the line's varying-N rules (entering, leaving, re-slipping springs): the gap
+    /// closes as the grid is refined (M = 256 → 512), and is within 2e-4 of μN at M = 512.
+    #[test]
+    fn line_and_fine_grid_agree_on_varying_n() {
+        let gap = |m: usize| {
+            let cs = case(m);
+            let ds = cs.delta_s();
+            let mut seed = 3u64;
+            let mut rnd = || crate::math::lcg(&mut seed);
+            let mut path = vec![(cs.d, [0.0; 2])];
+            let mut x = 0.0;
+            for i in 1..6000 {
+                let f = i as f64;
+                let d = cs.d * (1.0 + 0.45 * (f * 0.0031).sin() + 0.2 * (f * 0.011).sin());
+                x += 0.02 * ds * rnd();
+                path.push((d, [x, 0.0]));
+            }
+            let line = drive_2d(&cs, &mut fresh(false), &path);
+            let grid = drive_2d(&cs, &mut fresh(true), &path);
+            assert!(line.last().unwrap().2 > 0.0, "the path slips");
+            // μN at the largest overlap, 1.65 δ0 (N ∝ δ^{3/2}).
+            let mun = cs.mu * cs.n * 1.65f64.powf(1.5);
+            line.iter()
+                .zip(&grid)
+                .map(|(a, b)| (a.0 - b.0).abs())
+                .fold(0.0, f64::max)
+                / mun
+        };
+        let (g256, g512) = (gap(256), gap(512));
+        // Measured 1.2e-4 and 5.7e-5: first order, as the grid's edge cells.
+        assert!(
+            g512 < 2e-4 && g512 < g256 / 1.5,
+            "line vs grid: {g256} then {g512} of μN"
+        );
+    }
+
+    /// The grid on paths that turn in the tangent plane (no closed form): an L-shaped path and a
+    /// circle, at constant N, against M = 1024; prints the rows of the study in the module docs.
+    /// Errors: the largest |T − T_ref| over each path (of μN) and the work of the circle's second
+    /// turn (relative).
+    #[test]
+    fn turning_paths_converge() {
+        let paths = |cs: &Case| {
+            let ds = cs.delta_s();
+            let mut l = vec![(cs.d, [0.0; 2])];
+            for i in 1..=400 {
+                l.push((cs.d, [0.6 * ds * i as f64 / 400.0, 0.0]));
+            }
+            for i in 1..=400 {
+                l.push((cs.d, [0.6 * ds, 0.6 * ds * i as f64 / 400.0]));
+            }
+            let mut c = vec![(cs.d, [0.0; 2])];
+            for i in 1..=200 {
+                c.push((cs.d, [0.5 * ds * i as f64 / 200.0, 0.0]));
+            }
+            for i in 1..=1600 {
+                let ph = std::f64::consts::TAU * i as f64 / 800.0;
+                c.push((cs.d, [0.5 * ds * ph.cos(), 0.5 * ds * ph.sin()]));
+            }
+            [l, c]
+        };
+        let run = |m: usize| {
+            let cs = case(m);
+            let mun = cs.mu * cs.n;
+            paths(&cs).map(|p| (drive_2d(&cs, &mut fresh(true), &p), mun))
+        };
+        let reference = run(1024);
+        let mut last = [f64::INFINITY; 3];
+        for m in [16, 32, 64, 128, 256] {
+            let got = run(m);
+            let err = |k: usize| {
+                got[k]
+                    .0
+                    .iter()
+                    .zip(&reference[k].0)
+                    .map(|(a, b)| ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt())
+                    .fold(0.0, f64::max)
+                    / got[k].1
+            };
+            // Work of the second turn of the circle.
+            let turn = |r: &[(f64, f64, f64)]| r[r.len() - 1].2 - r[r.len() - 801].2;
+            let ew = (turn(&got[1].0) / turn(&reference[1].0) - 1.0).abs();
+            let e = [err(0), err(1), ew];
+            println!("| {m} | {:.1e} | {:.1e} | {:.1e} |", e[0], e[1], e[2]);
+            // Second order on the whole, but not monotone (the stick-slip circle against the
+            // cells, as for the 1D energy): at least 1.3-fold per doubling.
+            assert!(
+                e[0] < last[0] / 1.3 && e[1] < last[1] / 1.3,
+                "M = {m}: {e:?} after {last:?}"
+            );
+            if m == DEFAULT_CELLS {
+                assert!(e[0] < 1e-3 && e[1] < 1e-3 && e[2] < 5e-3, "default: {e:?}");
+            }
+
+            last = e;
+        }
+    }
+
+    /// Memory stays bounded on the line: a long random 1D path with N varying and thousands of
+    /// turning points never holds more than LINE_PIECES pieces, and |T| ≤ μN throughout.
+    #[test]
+    fn line_memory_is_bounded() {
+        let cs = case(DEFAULT_CELLS);
+        let ds = cs.delta_s();
+        let mut seed = 9u64;
+        let mut rnd = || crate::math::lcg(&mut seed);
+        let mut h = fresh(false);
+        let mut most = 0;
+        // Random steps, then a decaying oscillation: every reversal opens a turning point
+        // inside the last one, far more than the bound.
+        let mut x = 0.0;
+        for i in 0..60_000 {
+            let d = cs.d * (1.0 + 0.3 * (i as f64 * 0.001).sin());
+            let to = if i < 50_000 {
+                x + 0.05 * ds * rnd()
+            } else {
+                let j = (i - 50_000) as f64;
+                0.9 * ds * (1.0 - j / 10_000.0) * (j * 0.05).cos()
+            };
+            let dx = to - x;
+            x = to;
+            let k = Kinematics {
+                overlap: d,
+                overlap_rate: 0.0,
+                du_t: DVec3::new(dx, 0.0, 0.0),
+                normal: DVec3::Z,
+                dt: 1.0,
+            };
+            let o = cs.law.force(&cs.c, &k, &mut h);
+            assert!(!h.on_grid);
+            most = most.max(h.line.len());
+            let n = cs.law.normal_force(&cs.c, d, &h);
+            assert!(o.ft.length() <= cs.mu * n * (1.0 + 1e-12));
+        }
+        println!("most pieces: {most}");
+        assert!(most <= LINE_PIECES, "{most} pieces");
+    }
 }

@@ -389,6 +389,27 @@ proptest! {
         }
     }
 
+    /// The same along one line at a random angle (the law's exact representation): |T| ≤ μN,
+    /// the dissipation never decreases, the force stays on the line, and mirroring mirrors.
+    #[test]
+    fn invariants_on_random_line_paths(steps in prop::collection::vec((0.2f64..2.0, -1.5f64..1.5), 1..10), dir in 0.0f64..std::f64::consts::TAU) {
+        let (_, ds) = a_ds(1.0);
+        let steps: Vec<(f64, f64, f64)> =
+            steps.iter().map(|&(n, u)| (n, u * dir.cos(), u * dir.sin())).collect();
+        let rows = run(&md(), &pair(), &random_path(&steps, ds, 1.0)).unwrap();
+        let mirrored = run(&md(), &pair(), &random_path(&steps, ds, -1.0)).unwrap();
+        let mut last = 0.0;
+        for (r, m) in rows.iter().zip(&mirrored) {
+            let t = (r.ft[0].powi(2) + r.ft[1].powi(2)).sqrt();
+            prop_assert!(t <= MU * r.fn_ * (1.0 + 1e-12));
+            prop_assert!((r.ft[0] * dir.sin() - r.ft[1] * dir.cos()).abs() <= 1e-9 * MU * r.fn_);
+            prop_assert!(r.dissipated >= last);
+            last = r.dissipated;
+            prop_assert!((m.ft[0] + r.ft[0]).abs() <= 1e-12 * MU && (m.ft[1] + r.ft[1]).abs() <= 1e-12 * MU);
+            prop_assert!((m.dissipated - r.dissipated).abs() <= 1e-12 * r.dissipated.max(1e-30));
+        }
+    }
+
     /// A closed displacement loop at constant N (along one line: Masing's rule) returns to the same
     /// force after one settling cycle, and the energy dissipated in a settled cycle equals the loop
     /// area ∮ T · dU.
