@@ -224,6 +224,38 @@ impl MdHistory {
         self.lazy_sum = [0.0; 2];
     }
 
+    /// Applies the pending displacement to the lazy pieces of a line and ends the lazy period.
+    fn flush_line(&mut self) {
+        let p = self.pending[0];
+        for pc in self.line[..self.lazy as usize].iter_mut() {
+            pc.p += p;
+        }
+        self.lazy = 0;
+        self.pending = [0.0; 2];
+        self.lazy_sum = [0.0; 2];
+    }
+
+    /// ∫₀ᵃ s dx of a line (m²), the pending displacement of the lazy pieces included.
+    fn line_load(&self) -> f64 {
+        let k = self.lazy as usize;
+        let mut x0 = if k > 0 { self.line[k - 1].x1 } else { 0.0 };
+        let mut t = self.lazy_sum[0] + self.pending[0] * x0;
+        for pc in &self.line[k..] {
+            t += pc.integral(x0, pc.x1);
+            x0 = pc.x1;
+        }
+        t
+    }
+
+    /// Piece i of a line, its pending displacement included.
+    fn line_piece(&self, i: usize) -> LinePiece {
+        let mut pc = self.line[i];
+        if i < self.lazy as usize {
+            pc.p += self.pending[0];
+        }
+        pc
+    }
+
     /// Displacement of cell k (m), pending included.
     fn cell(&self, k: usize) -> [f64; 2] {
         let u = self.u[k];
@@ -508,7 +540,7 @@ impl MdLaw {
     /// Tangential load T in the frame (N): Σ 8G* w u (both halves of the line).
     fn load(&self, h: &MdHistory) -> [f64; 2] {
         if !h.on_grid {
-            let t = 8.0 * self.g_star * line_integral(&h.line);
+            let t = 8.0 * self.g_star * h.line_load();
             return [t * h.dir[0], t * h.dir[1]];
         }
         let m = h.u.len();
@@ -628,11 +660,33 @@ fn merged(a: &LinePiece, b: &LinePiece, x0: f64, x1: f64) -> LinePiece {
     }
 }
 
+/// Pieces closer than this fraction of λδ a (see [`distance`]) are merged as they are built: the
+/// narrow pieces that enter the contact at each step of a rising N otherwise pile up.
+const MERGE_TOL: f64 = 1e-12;
+
+/// Appends `pc` to `v`, merged with the last piece if they hold the same function or are closer
+/// than `tol` (m²); `x0_last` is the inner end of the last piece.
+#[inline(always)]
+fn push_merging(v: &mut Vec<LinePiece>, pc: LinePiece, x0_last: &mut f64, tol: f64) {
+    if let Some(last) = v.last_mut() {
+        if last.p == pc.p && last.q == pc.q {
+            last.x1 = pc.x1;
+            return;
+        }
+        if distance(last, &pc, *x0_last, last.x1) <= tol {
+            *last = merged(last, &pc, *x0_last, last.x1);
+            return;
+        }
+        *x0_last = last.x1;
+    }
+    v.push(pc);
+}
+
 /// How far apart two adjacent pieces are: their largest difference over both (m) times the
 /// narrower width (m).
 fn distance(a: &LinePiece, b: &LinePiece, x0: f64, x1: f64) -> f64 {
     let d = |y: f64| (a.at(y) - b.at(y)).abs();
-    d(x0 * x0).max(d(b.x1 * b.x1)) * (x1 - x0).min(b.x1 - x1)
+    d(x0 * x0).max(d(b.x1 * b.x1)) * (b.x1 - x0)
 }
 
 impl MdLaw {
@@ -661,6 +715,30 @@ impl MdLaw {
         h.dir = dir;
         let ds = du[0] * dir[0] + du[1] * dir[1];
         let a_old = h.a;
+        let kap = self.friction * self.e_star / (4.0 * self.g_star) * c.inv_r_star;
+        // The lazy prefix (as on the grid): inner pieces that cannot slip before the contact has
+        // moved by their margin plus the rise of every limit, κ (A − A_ref), stay untouched; their
+        // common displacement accumulates in `pending`. They must also stay in contact.
+        let x_lazy = if h.lazy > 0 {
+            h.line[h.lazy as usize - 1].x1
+        } else {
+            0.0
+        };
+        let lazy_ok = h.lazy > 0 && h.age < FULL_EVERY && x_lazy <= a && lazy_allowed() && {
+            let p = h.pending[0] + ds;
+            let room = kap * r * (LAZY_MARGIN * h.d_ref + (d - h.d_ref));
+            room > 0.0 && p.abs() <= room
+        };
+        let first = if lazy_ok {
+            h.pending[0] += ds;
+            h.age += 1;
+            h.lazy as usize
+        } else {
+            h.flush_line();
+            h.age = 0;
+            h.d_ref = d;
+            0
+        };
         // Springs beyond the new radius leave contact and forget their displacement.
         if a < a_old {
             while let Some(m) = std::num::NonZeroUsize::new(h.line.len()) {
@@ -675,7 +753,7 @@ impl MdLaw {
             }
         }
         // Trial: every spring in contact moves with the contact.
-        for pc in h.line.iter_mut() {
+        for pc in h.line[first..].iter_mut() {
             pc.p += ds;
         }
         // New springs enter with zero displacement when the overlap reaches x²/R*; with δ and
@@ -691,14 +769,18 @@ impl MdLaw {
         }
         h.a = a;
         // Coulomb limit of the springs at y: κ (A − y), κ = μE*/(4G* R*).
-        let kap = self.friction * self.e_star / (4.0 * self.g_star) * c.inv_r_star;
         let lim = |y: f64| (kap * (big_a - y)).max(0.0);
         let (mut work, mut stuck) = (0.0, 0.0);
         SCRATCH.with(|cell| {
             let mut v = cell.borrow_mut();
             v.clear();
-            let mut x0 = 0.0;
-            for pc in h.line.iter() {
+            let x_first = if first > 0 { h.line[first - 1].x1 } else { 0.0 };
+            let mut x0 = x_first;
+            let mut x0_last = x_first;
+            // The lazy pieces stick.
+            stuck = x_first;
+            let tol = MERGE_TOL * kap * big_a * a;
+            for pc in h.line[first..].iter() {
                 let (y0, y1) = (x0 * x0, pc.x1 * pc.x1);
                 // Excess over the limit forwards (+) and backwards (−): both affine in y, and
                 // never both positive.
@@ -707,7 +789,7 @@ impl MdLaw {
                 let (u0, u1, d0, d1) = (up(y0) > 0.0, up(y1) > 0.0, down(y0) > 0.0, down(y1) > 0.0);
                 if !(u0 || u1 || d0 || d1) {
                     stuck += pc.x1 - x0;
-                    v.push(*pc);
+                    push_merging(&mut v, *pc, &mut x0_last, tol);
                     x0 = pc.x1;
                     continue;
                 }
@@ -748,13 +830,18 @@ impl MdLaw {
                         stuck += xb - xa;
                         LinePiece { x1: xb, ..*pc }
                     };
-                    match v.last_mut() {
-                        Some(last) if last.p == piece.p && last.q == piece.q => last.x1 = xb,
-                        _ => v.push(piece),
-                    }
+                    push_merging(&mut v, piece, &mut x0_last, tol);
                     (ya, xa) = (yb, xb);
                 }
                 x0 = pc.x1;
+            }
+            h.line.truncate(first);
+            if first + v.len() > LINE_PIECES {
+                // Over the bound: every piece, the lazy ones brought up to date, is merged below.
+                h.flush_line();
+                let mut all = std::mem::take(&mut h.line);
+                all.extend_from_slice(&v);
+                *v = all;
             }
             // Bounded memory: merge the closest pieces (their force kept).
             while v.len() > LINE_PIECES {
@@ -770,11 +857,31 @@ impl MdLaw {
                 v[at] = merged(&v[at], &v[at + 1], x0, v[at].x1);
                 v.remove(at + 1);
             }
-            h.line.clear();
+            if h.lazy == 0 {
+                // A full pass: the leading pieces that stick with a margin of at least
+                // LAZY_MARGIN κA become the lazy prefix.
+                let floor = LAZY_MARGIN * kap * big_a;
+                let mut x0 = 0.0;
+                let mut sum = 0.0;
+                for pc in v.iter() {
+                    let (y0, y1) = (x0 * x0, pc.x1 * pc.x1);
+                    let excess = (pc.at(y0).abs() - lim(y0)).max(pc.at(y1).abs() - lim(y1));
+                    if -excess < floor || pc.x1 >= a {
+                        break;
+                    }
+                    sum += pc.integral(x0, pc.x1);
+                    h.lazy += 1;
+                    x0 = pc.x1;
+                }
+                h.lazy_sum[0] = sum;
+                // The prefix holds from this state (also after a flush for the bound).
+                h.d_ref = d;
+                h.age = 0;
+            }
             h.line.extend_from_slice(&v);
         });
         let kt = 8.0 * self.g_star;
-        let t = kt * line_integral(&h.line);
+        let t = kt * h.line_load();
         let n_el = 4.0 / 3.0 * self.e_star * a * d;
         let cap = self.friction * n_el;
         let mut out = LawOut {
@@ -804,6 +911,7 @@ impl MdLaw {
     /// Moves a history from its line to the cell grid, fitted to the contact (X = a): each cell
     /// holds the exact average of the field over it.
     fn move_to_grid(&self, h: &mut MdHistory) {
+        h.flush_line();
         let m = self.cells.max(4) & !1;
         h.on_grid = true;
         h.u = vec![[0.0; 2]; m];
@@ -831,17 +939,6 @@ impl MdLaw {
         }
         h.line = Vec::new();
     }
-}
-
-/// ∫₀ᵃ (p + q x²) dx over the pieces of a line (m²).
-fn line_integral(line: &[LinePiece]) -> f64 {
-    let mut t = 0.0;
-    let mut x0 = 0.0;
-    for pc in line {
-        t += pc.integral(x0, pc.x1);
-        x0 = pc.x1;
-    }
-    t
 }
 
 /// A root of the slip condition this close to a piece's end (relative to a²) is taken as the end.
@@ -1077,9 +1174,12 @@ impl Law for MdLaw {
         for u in h.u.iter_mut() {
             u[0] = -u[0];
         }
+        // On a line the pieces and their pending shift are along dir: only dir changes.
         h.dir[0] = -h.dir[0];
-        h.pending[0] = -h.pending[0];
-        h.lazy_sum[0] = -h.lazy_sum[0];
+        if h.on_grid {
+            h.pending[0] = -h.pending[0];
+            h.lazy_sum[0] = -h.lazy_sum[0];
+        }
     }
 
     fn stiffness(&self, c: &PairConst, overlap: f64, _h: &MdHistory) -> Stiffness {
@@ -1098,7 +1198,8 @@ impl Law for MdLaw {
         if !h.on_grid {
             let mut ut = 0.0;
             let mut x0 = 0.0;
-            for pc in &h.line {
+            for i in 0..h.line.len() {
+                let pc = h.line_piece(i);
                 let (xm, hw) = (0.5 * (x0 + pc.x1), 0.5 * (pc.x1 - x0));
                 for (g, wt) in GAUSS {
                     let x = xm + hw * g;
@@ -1554,5 +1655,56 @@ mod tests {
         }
         println!("most pieces: {most}");
         assert!(most <= LINE_PIECES, "{most} pieces");
+    }
+
+    /// The line's lazy prefix is exact too: on a long random 1D path with N varying by a factor
+    /// of 2.5 (enough open turning points to reach the bound on pieces), lazy and piece-by-piece
+    /// updates agree to round-off (1e-12 of μN), and the prefix is used.
+    #[test]
+    fn line_lazy_prefix_equals_piece_by_piece() {
+        let cs = case(DEFAULT_CELLS);
+        let ds = cs.delta_s();
+        let mut seed = 5u64;
+        let mut rnd = || crate::math::lcg(&mut seed);
+        let path: Vec<(f64, [f64; 2])> = (0..20000)
+            .scan(0.0, |x, i| {
+                *x += 0.02 * ds * rnd();
+                let f = i as f64;
+                let d = cs.d * (1.0 + 0.45 * (f * 0.0031).sin() + 0.2 * (f * 0.011).sin());
+                Some((d, [*x, 0.0]))
+            })
+            .collect();
+        let go = |eager: bool| {
+            EAGER.with(|e| e.set(eager));
+            let mut h = fresh(false);
+            let mut lazy_steps = 0;
+            let mut out = Vec::new();
+            let mut last = [0.0; 2];
+            for &(d, x) in &path {
+                let k = Kinematics {
+                    overlap: d,
+                    overlap_rate: 0.0,
+                    du_t: DVec3::new(x[0] - last[0], 0.0, 0.0),
+                    normal: DVec3::Z,
+                    dt: 1.0,
+                };
+                last = x;
+                let o = cs.law.force(&cs.c, &k, &mut h);
+                lazy_steps += (h.age > 0) as usize;
+                out.push((o.ft, o.friction_work, o.sliding));
+            }
+            EAGER.with(|e| e.set(false));
+            (out, lazy_steps)
+        };
+        let (lazy, n_lazy) = go(false);
+        let (eager, n_eager) = go(true);
+        assert_eq!(n_eager, 0);
+        assert!(n_lazy > path.len() / 4, "the lazy path ran {n_lazy} times");
+        let mun = cs.mu * cs.n;
+        for ((a, wa, sa), (b, wb, sb)) in lazy.iter().zip(&eager) {
+            assert!((*a - *b).length() <= 1e-12 * mun, "{a} vs {b}");
+            assert!((wa - wb).abs() <= 1e-12 * mun * ds + 1e-9 * wb.abs());
+            assert_eq!(sa, sb);
+        }
     }
 }

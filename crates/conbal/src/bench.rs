@@ -161,14 +161,17 @@ fn memory_per_particle(run: &Run) -> f64 {
         conbal_core::world::Histories::Spring(_) => {
             std::mem::size_of::<conbal_core::law::SpringHistory>() as f64
         }
-        // The cells are allocated for contacts only, not for every listed pair.
-        conbal_core::world::Histories::Md(_) => {
-            let cells = match &w.law {
-                conbal_core::world::LawSpec::Md(l) => l.cells,
-                _ => 0,
-            };
-            std::mem::size_of::<conbal_core::md::MdHistory>() as f64
-                + (16 * cells) as f64 * w.measures.contacts as f64 / p.max(1.0)
+        // The field is allocated for contacts only, not for every listed pair: the cells of
+        // the histories on the grid and the pieces of those on a line, as held now.
+        conbal_core::world::Histories::Md(h) => {
+            let heap: usize = h
+                .iter()
+                .map(|x| {
+                    16 * x.u.capacity()
+                        + std::mem::size_of::<conbal_core::md::LinePiece>() * x.line.capacity()
+                })
+                .sum();
+            std::mem::size_of::<conbal_core::md::MdHistory>() as f64 + heap as f64 / p.max(1.0)
         }
     };
     (n * (4.0 * 24.0 + 5.0 * 8.0 + 4.0 + 8.0) + p * (12.0 + hist + 64.0 + 24.0 + 4.0 + 1.0)) / n
@@ -199,6 +202,19 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
                 "bench: {} neighbour rebuilds in {steps} steps",
                 r.world.nb.rebuilds - rebuilds
             );
+            if let conbal_core::world::Histories::Md(h) = &r.world.hist {
+                let line: Vec<usize> = h
+                    .iter()
+                    .filter(|x| !x.on_grid && !x.line.is_empty())
+                    .map(|x| x.line.len())
+                    .collect();
+                let grid = h.iter().filter(|x| x.on_grid).count();
+                eprintln!(
+                    "bench: {grid} histories on the grid, {} on a line ({:.1} pieces on average)",
+                    line.len(),
+                    line.iter().sum::<usize>() as f64 / line.len().max(1) as f64
+                );
+            }
         }
         Ok((
             s * 1e6 / contact_steps,
@@ -304,11 +320,24 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     report(&format!("3D triaxial, {}", args.law), &mut run3, &args)?;
     if !args.no_2d {
-        let cache2 = std::env::temp_dir().join("conbal-bench2d-quickstart-v3.bin");
-        let mut run2 = prepare(super::QUICKSTART, &cache2)?;
+        // The quick start with the chosen law (its own default is `hertz-mindlin`).
+        if !super::QUICKSTART.contains("law = \"hertz-mindlin\"") {
+            anyhow::bail!("bench: the quick start's law line is not `law = \"hertz-mindlin\"`");
+        }
+        let text = super::QUICKSTART.replace(
+            "law = \"hertz-mindlin\"",
+            &format!("law = \"{}\"", args.law),
+        );
+        let cache2 =
+            std::env::temp_dir().join(format!("conbal-bench2d-quickstart-{}-v4.bin", args.law));
+        let mut run2 = prepare(&text, &cache2)?;
         // Skip the isotropic hold: time the constant-p shear stage.
         run2.progress.stage = run2.stages.len() - 1;
-        report("2D quick start (shear)", &mut run2, &args)?;
+        report(
+            &format!("2D quick start (shear), {}", args.law),
+            &mut run2,
+            &args,
+        )?;
     }
     Ok(())
 }
