@@ -673,7 +673,7 @@ fn push_merging(v: &mut Vec<LinePiece>, pc: LinePiece, x0_last: &mut f64, tol: f
             last.x1 = pc.x1;
             return;
         }
-        if distance(last, &pc, *x0_last, last.x1) <= tol {
+        if distance(last, &pc, *x0_last) <= tol {
             *last = merged(last, &pc, *x0_last, last.x1);
             return;
         }
@@ -682,9 +682,10 @@ fn push_merging(v: &mut Vec<LinePiece>, pc: LinePiece, x0_last: &mut f64, tol: f
     v.push(pc);
 }
 
-/// How far apart two adjacent pieces are: their largest difference over both (m) times the
-/// narrower width (m).
-fn distance(a: &LinePiece, b: &LinePiece, x0: f64, x1: f64) -> f64 {
+/// How far apart two adjacent pieces `a` on [x0, a.x1] and `b` on [a.x1, b.x1] are: their largest
+/// difference over both (m) times the width of both (m), which bounds the change of ∫u dx that
+/// replacing them by one piece can make.
+fn distance(a: &LinePiece, b: &LinePiece, x0: f64) -> f64 {
     let d = |y: f64| (a.at(y) - b.at(y)).abs();
     d(x0 * x0).max(d(b.x1 * b.x1)) * (b.x1 - x0)
 }
@@ -847,7 +848,7 @@ impl MdLaw {
             while v.len() > LINE_PIECES {
                 let (mut best, mut at, mut x0) = (f64::INFINITY, 0, 0.0);
                 for i in 0..v.len() - 1 {
-                    let dd = distance(&v[i], &v[i + 1], x0, v[i].x1);
+                    let dd = distance(&v[i], &v[i + 1], x0);
                     if dd < best {
                         (best, at) = (dd, i);
                     }
