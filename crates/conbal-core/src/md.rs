@@ -97,7 +97,27 @@
 //! without tangential displacement); a contact that grew under tangential load by a factor of 2 in
 //! radius has between M/2 and M cells in contact, with up to four times these errors.
 //!
+//! What the default has to resolve now are the paths that turn, which have no closed form
+//! (`md::tests::turning_paths_converge`): an L-shaped path (0.6 δs along t1, then 0.6 δs along
+//! t2) and a circle of radius δs/2 (two turns), at constant N, against M = 1024; the largest
+//! |T − T_ref| over each path (of μN) and the work of the circle's second turn:
+//!
+//! | cells M | L path | circle | work of a turn |
+//! | ---: | ---: | ---: | ---: |
+//! | 16 | 1.4e-3 | 2.4e-3 | 2.5e-2 |
+//! | 32 | 3.5e-4 | 7.5e-4 | 7.5e-3 |
+//! | 64 | 8.7e-5 | 1.7e-4 | 1.6e-3 |
+//! | 128 | 2.2e-5 | 1.2e-4 | 1.2e-3 |
+//! | 256 | 5.5e-6 | 1.7e-5 | 1.8e-4 |
+//!
+//! M = 64 keeps the forces within 2e-4 of μN and the work of a turn within 0.2 %; M = 32 would
+//! leave that work 0.75 % off.
+//!
 //! # Cost
+//!
+//! On the line the inner pieces get the same lazy prefix as the cells below (the same margin
+//! and period; exact, tested against the piece-by-piece update), so a step costs the pieces near
+//! the edge and the pieces' bookkeeping.
 //!
 //! Inner cells whose displacement is at least 0.05 δs inside their Coulomb limit cannot slip until
 //! the contact has moved by that much (less the rise of the limits with δ): they form a *lazy
