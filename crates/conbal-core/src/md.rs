@@ -212,7 +212,7 @@ impl LinePiece {
     #[inline(always)]
     fn integral(&self, x0: f64, x1: f64) -> f64 {
         let dx = x1 - x0;
-        self.p * dx + self.q * dx * (x1 * x1 + x1 * x0 + x0 * x0) / 3.0
+        self.p * dx + self.q * dx * (x1 * x1 + x1 * x0 + x0 * x0) * (1.0 / 3.0)
     }
 }
 
@@ -680,24 +680,15 @@ fn merged(a: &LinePiece, b: &LinePiece, x0: f64, x1: f64) -> LinePiece {
     }
 }
 
-/// Pieces closer than this fraction of λδ a (see [`distance`]) are merged as they are built: the
-/// narrow pieces that enter the contact at each step of a rising N otherwise pile up.
-const MERGE_TOL: f64 = 1e-12;
-
-/// Appends `pc` to `v`, merged with the last piece if they hold the same function or are closer
-/// than `tol` (m²); `x0_last` is the inner end of the last piece.
+/// Appends `pc` to `v`, or extends the last piece if it holds the same function (slipped pieces
+/// are computed by one formula, so pieces that slipped together compare equal).
 #[inline(always)]
-fn push_merging(v: &mut Vec<LinePiece>, pc: LinePiece, x0_last: &mut f64, tol: f64) {
+fn push_merging(v: &mut Vec<LinePiece>, pc: LinePiece) {
     if let Some(last) = v.last_mut() {
         if last.p == pc.p && last.q == pc.q {
             last.x1 = pc.x1;
             return;
         }
-        if distance(last, &pc, *x0_last) <= tol {
-            *last = merged(last, &pc, *x0_last, last.x1);
-            return;
-        }
-        *x0_last = last.x1;
     }
     v.push(pc);
 }
@@ -797,10 +788,8 @@ impl MdLaw {
             v.clear();
             let x_first = if first > 0 { h.line[first - 1].x1 } else { 0.0 };
             let mut x0 = x_first;
-            let mut x0_last = x_first;
             // The lazy pieces stick.
             stuck = x_first;
-            let tol = MERGE_TOL * kap * big_a * a;
             for pc in h.line[first..].iter() {
                 let (y0, y1) = (x0 * x0, pc.x1 * pc.x1);
                 // Excess over the limit forwards (+) and backwards (−): both affine in y, and
@@ -810,21 +799,24 @@ impl MdLaw {
                 let (u0, u1, d0, d1) = (up(y0) > 0.0, up(y1) > 0.0, down(y0) > 0.0, down(y1) > 0.0);
                 if !(u0 || u1 || d0 || d1) {
                     stuck += pc.x1 - x0;
-                    push_merging(&mut v, *pc, &mut x0_last, tol);
+                    push_merging(&mut v, *pc);
                     x0 = pc.x1;
                     continue;
                 }
                 let eps = ROOT_TOL * big_a;
                 let mut cuts = [0.0; 2];
                 let mut nc = 0;
-                for (changes, root) in [
-                    (u0 != u1, (kap * big_a - pc.p) / (pc.q + kap)),
-                    (d0 != d1, (pc.p + kap * big_a) / (kap - pc.q)),
-                ] {
-                    if changes && root > y0 + eps && root < y1 - eps {
+                let mut cut = |root: f64| {
+                    if root > y0 + eps && root < y1 - eps {
                         cuts[nc] = root;
                         nc += 1;
                     }
+                };
+                if u0 != u1 {
+                    cut((kap * big_a - pc.p) / (pc.q + kap));
+                }
+                if d0 != d1 {
+                    cut((pc.p + kap * big_a) / (kap - pc.q));
                 }
                 if nc == 2 && cuts[0] > cuts[1] {
                     cuts.swap(0, 1);
@@ -851,7 +843,7 @@ impl MdLaw {
                         stuck += xb - xa;
                         LinePiece { x1: xb, ..*pc }
                     };
-                    push_merging(&mut v, piece, &mut x0_last, tol);
+                    push_merging(&mut v, piece);
                     (ya, xa) = (yb, xb);
                 }
                 x0 = pc.x1;
@@ -1162,6 +1154,8 @@ impl Law for MdLaw {
 
     #[inline]
     fn prefetch(&self, h: &MdHistory) {
+        // A line's pieces are few and stay in cache in the problems measured: prefetching them
+        // made the 2D benchmark 3 % slower.
         if !h.on_grid {
             return;
         }
