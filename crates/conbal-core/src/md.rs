@@ -772,12 +772,17 @@ impl MdLaw {
         // the displacement linear over the increment, a spring at y = x² then carries the
         // fraction (A − y)/(A − A_old) of the increment (A = a²).
         if a > a_old {
-            let inv = 1.0 / (big_a - a_old * a_old);
-            h.line.push(LinePiece {
-                x1: a,
-                p: ds * big_a * inv,
-                q: -ds * inv,
-            });
+            let da = big_a - a_old * a_old;
+            // Defensive: a sliver (the radius grown by less than 5e-10, or not at all in a²
+            // after rounding) takes the share's mean, half the increment, where the exact form
+            // would cancel.
+            let (p, q) = if da > 1e-9 * big_a {
+                let inv = 1.0 / da;
+                (ds * big_a * inv, -ds * inv)
+            } else {
+                (0.5 * ds, 0.0)
+            };
+            h.line.push(LinePiece { x1: a, p, q });
         }
         h.a = a;
         // Coulomb limit of the springs at y: κ (A − y), κ = μE*/(4G* R*).
@@ -1720,6 +1725,36 @@ mod tests {
             assert!((*a - *b).length() <= 1e-12 * mun, "{a} vs {b}");
             assert!((wa - wb).abs() <= 1e-12 * mun * ds + 1e-9 * wb.abs());
             assert_eq!(sa, sb);
+        }
+    }
+
+    /// A contact that grows by round-off while it moves (overlaps a few ulps apart) keeps finite
+    /// forces within the Coulomb limit, on the line and on the grid.
+    #[test]
+    fn slivers_stay_finite() {
+        let cs = case(DEFAULT_CELLS);
+        let ds = cs.delta_s();
+        for grid in [false, true] {
+            let mut h = fresh(grid);
+            let mut d = cs.d;
+            for i in 0..5000 {
+                d = if i % 3 == 0 {
+                    d * (1.0 + 1e-15)
+                } else {
+                    f64::from_bits(d.to_bits() + 1)
+                };
+                let k = Kinematics {
+                    overlap: d,
+                    overlap_rate: 0.0,
+                    du_t: DVec3::new(1e-3 * ds, 0.0, 0.0),
+                    normal: DVec3::Z,
+                    dt: 1.0,
+                };
+                let o = cs.law.force(&cs.c, &k, &mut h);
+                let n = cs.law.normal_force(&cs.c, d, &h);
+                assert!(o.ft.is_finite() && o.friction_work.is_finite(), "step {i}");
+                assert!(o.ft.length() <= cs.mu * n * (1.0 + 1e-12), "step {i}");
+            }
         }
     }
 }
