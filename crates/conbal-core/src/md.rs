@@ -73,23 +73,19 @@
 //! width average.
 //!
 //! Convergence study of the grid (`md::tests::convergence_table`, a 1D path forced onto the grid;
-//! cost from `examples/md_cost.rs`; constant N, glass beads R* = 0.5 mm,
-//! N = 1 N, μ = 0.32): relative error of the virgin curve (max over 0 < T < 0.99 μN, 400 steps),
-//! of the unloading curve from T* = 0.8 μN, and of the energy per cycle at τ = 0.8, against the
-//! closed forms of physics.md, and the cost of one call on this machine:
+//! constant N, glass beads R* = 0.5 mm, N = 1 N, μ = 0.32): relative error of the virgin curve
+//! (max over 0 < T < 0.99 μN, 400 steps), of the unloading curve from T* = 0.8 μN, and of the
+//! energy per cycle at τ = 0.8, against the closed forms of physics.md:
 //!
-//! | cells M | virgin | unloading | energy per cycle | ns per call |
-//! | ---: | ---: | ---: | ---: | ---: |
-//! | 8 | 5.4e-3 | 9.5e-3 | 1.5e-2 | 53–63 |
-//! | 16 | 1.4e-3 | 2.4e-3 | 3.0e-3 | 56–74 |
-//! | 32 | 3.6e-4 | 6.5e-4 | 1.5e-3 | 87–90 |
-//! | 64 | 8.5e-5 | 1.4e-4 | 6.6e-5 | 93–126 |
-//! | 128 | 2.2e-5 | 4.4e-5 | 1.6e-4 | 187–195 |
+//! | cells M | virgin | unloading | energy per cycle |
+//! | ---: | ---: | ---: | ---: |
+//! | 8 | 5.4e-3 | 9.5e-3 | 1.5e-2 |
+//! | 16 | 1.4e-3 | 2.4e-3 | 3.0e-3 |
+//! | 32 | 3.6e-4 | 6.5e-4 | 1.5e-3 |
+//! | 64 | 8.5e-5 | 1.4e-4 | 6.6e-5 |
+//! | 128 | 2.2e-5 | 4.4e-5 | 1.6e-4 |
 //!
-//! (energy: against the closed form at the amplitude actually reached; ns per call: one call of
-//! the kernel on a sinusoidal path of amplitude δs/2, where most cells slip and stick in turn,
-//! median of five runs of 200,000 calls; the range of two such measurements on this virtual
-//! machine.)
+//! (energy: against the closed form at the amplitude actually reached.)
 //! The curve errors fall as M⁻² (cells in contact between M/2 and M); the cycle energy depends on
 //! where the stick-slip circle falls inside a cell and is not monotone. The default is M = 64, the
 //! smallest with every error within 0.1 % at this amplitude (virgin 0.009 %, unloading 0.014 %,
@@ -102,14 +98,16 @@
 //! t2) and a circle of radius δs/2 (two turns), at constant N, against M = 1024; the largest
 //! |T − T_ref| over each path (of μN) and the work of the circle's second turn:
 //!
-//! | cells M | L path | circle | work of a turn |
-//! | ---: | ---: | ---: | ---: |
-//! | 16 | 1.4e-3 | 2.4e-3 | 2.5e-2 |
-//! | 32 | 3.5e-4 | 7.5e-4 | 7.5e-3 |
-//! | 64 | 8.7e-5 | 1.7e-4 | 1.6e-3 |
-//! | 128 | 2.2e-5 | 1.2e-4 | 1.2e-3 |
-//! | 256 | 5.5e-6 | 1.7e-5 | 1.8e-4 |
+//! | cells M | L path | circle | work of a turn | ns per call |
+//! | ---: | ---: | ---: | ---: | ---: |
+//! | 16 | 1.4e-3 | 2.4e-3 | 2.5e-2 | 62 |
+//! | 32 | 3.5e-4 | 7.5e-4 | 7.5e-3 | 74 |
+//! | 64 | 8.7e-5 | 1.7e-4 | 1.6e-3 | 99 |
+//! | 128 | 2.2e-5 | 1.2e-4 | 1.2e-3 | 152 |
+//! | 256 | 5.5e-6 | 1.7e-5 | 1.8e-4 | |
 //!
+//! (ns per call: `examples/md_cost.rs`, one call on a circle of radius δs/2, median of five runs
+//! of 200,000 calls; the exact line on a sine along one axis of the same amplitude: 89 ns.)
 //! M = 64 keeps the forces within 2e-4 of μN and the work of a turn within 0.2 %; M = 32 would
 //! leave that work 0.75 % off.
 //!
