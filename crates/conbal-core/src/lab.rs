@@ -222,26 +222,54 @@ fn solve_tangential<L: Law>(
     let mut r = res(u);
     // Displacement scale: the slip displacement μN / k_t.
     let scale = cap / kt;
+    // The Jacobian is probed along e, the direction of the force change, and across it: a path
+    // along one line then probes along that line, and the cross probe (which a law may answer
+    // with a different representation, as `mindlin-deresiewicz` leaving its exact line) cannot
+    // enter the step along e, since the cross residual and response are zero.
+    let e = {
+        let d = [target[0] - cur[0], target[1] - cur[1]];
+        let l = norm(d);
+        if l > 0.0 {
+            [d[0] / l, d[1] / l]
+        } else if tt > 0.0 {
+            [target[0] / tt, target[1] / tt]
+        } else {
+            [1.0, 0.0]
+        }
+    };
+    let pv = [-e[1], e[0]];
+    let along = |v: [f64; 2]| [v[0] * e[0] + v[1] * e[1], v[0] * pv[0] + v[1] * pv[1]];
+    // Once within the tolerance, up to two more steps polish the solution while they still
+    // lower the residual: a force along a line then gives displacements on that line to
+    // round-off, not to the tolerance (which would turn the path by up to 1e-9 rad).
+    let mut polish = 0;
     for _ in 0..100 {
         if norm(r) <= tol {
-            return Ok(u);
+            if polish == 2 || norm(r) == 0.0 {
+                return Ok(u);
+            }
+            polish += 1;
         }
         let h = 1e-7 * scale.max(norm([u[0] - s.disp[0], u[1] - s.disp[1]]));
-        let r1 = res([u[0] + h, u[1]]);
-        let r2 = res([u[0], u[1] + h]);
+        let (ra, r1, r2) = (
+            along(r),
+            along(res([u[0] + h * e[0], u[1] + h * e[1]])),
+            along(res([u[0] + h * pv[0], u[1] + h * pv[1]])),
+        );
         let j = [
-            [(r1[0] - r[0]) / h, (r2[0] - r[0]) / h],
-            [(r1[1] - r[1]) / h, (r2[1] - r[1]) / h],
+            [(r1[0] - ra[0]) / h, (r2[0] - ra[0]) / h],
+            [(r1[1] - ra[1]) / h, (r2[1] - ra[1]) / h],
         ];
         let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-        let step = if det.abs() > 1e-30 * kt * kt {
-            [
-                -(j[1][1] * r[0] - j[0][1] * r[1]) / det,
-                -(-j[1][0] * r[0] + j[0][0] * r[1]) / det,
-            ]
+        let (se, sp) = if det.abs() > 1e-30 * kt * kt {
+            (
+                -(j[1][1] * ra[0] - j[0][1] * ra[1]) / det,
+                -(-j[1][0] * ra[0] + j[0][0] * ra[1]) / det,
+            )
         } else {
-            [-r[0] / kt, -r[1] / kt]
+            (-ra[0] / kt, -ra[1] / kt)
         };
+        let step = [se * e[0] + sp * pv[0], se * e[1] + sp * pv[1]];
         let mut alpha = 1.0;
         let mut accepted = false;
         for _ in 0..40 {

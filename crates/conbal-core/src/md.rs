@@ -214,6 +214,12 @@ impl LinePiece {
     }
 }
 
+/// An increment whose component across the line is at most this fraction of it stays on the line
+/// (projected onto it: an error of at most 1e-9 of the increment, the laboratory's force
+/// tolerance). Tighter, the round-off of a force-controlled solve (measured up to 7e-12) would
+/// move a 1D laboratory path onto the grid.
+const LINE_TOL: f64 = 1e-9;
+
 /// Most pieces a field held on a line keeps: the field of a path with that many open turning
 /// points; beyond, the two closest pieces are merged (keeping their force).
 pub const LINE_PIECES: usize = 32;
@@ -718,7 +724,7 @@ impl MdLaw {
         if len > 0.0 {
             if dir == [0.0; 2] {
                 dir = [du[0] / len, du[1] / len];
-            } else if (du[0] * dir[1] - du[1] * dir[0]).abs() > 1e-12 * len {
+            } else if (du[0] * dir[1] - du[1] * dir[0]).abs() > LINE_TOL * len {
                 return None;
             }
         }

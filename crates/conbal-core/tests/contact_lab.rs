@@ -122,6 +122,63 @@ fn constant_normal_force_cycle() {
     assert!(((d_end(6) - d_end(4)) / w - 1.0).abs() < 1e-9);
 }
 
+/// The force-controlled cycle along lines at 30°, 45° and 135° in the tangent plane: the same
+/// closed forms (virgin and unloading curves within 1e-9 δs in |u|, the energy per cycle within
+/// 1e-9) as along t1, and the force stays on its line. (The lab's Newton solver probes along
+/// and across the force change, so its cross probe cannot spoil a step along the line.)
+#[test]
+fn force_cycles_along_any_line() {
+    let n = 1.0;
+    let (a, ds) = a_ds(n);
+    let mun = MU * n;
+    let tau: f64 = 0.6;
+    let ts = tau * mun;
+    for deg in [30.0f64, 45.0, 135.0] {
+        let (c, s) = (deg.to_radians().cos(), deg.to_radians().sin());
+        let f = |t: f64| Tangential::Force([t * c, t * s]);
+        let rows = run(
+            &md(),
+            &pair(),
+            &[
+                seg(10, Normal::Force(n), f(0.0)),
+                seg(300, Normal::Force(n), f(ts)),
+                seg(600, Normal::Force(n), f(-ts)),
+                seg(600, Normal::Force(n), f(ts)),
+            ],
+        )
+        .unwrap();
+        let along = |r: &Row| (r.ft[0] * c + r.ft[1] * s, r.disp_t[0] * c + r.disp_t[1] * s);
+        for r in rows.iter().filter(|r| r.segment > 1) {
+            assert!(
+                (r.ft[1] * c - r.ft[0] * s).abs() <= 1e-9 * mun,
+                "{deg}°: off the line"
+            );
+        }
+        for r in of_segment(&rows, 2) {
+            let (t, u) = along(&r);
+            let cf = ds * (1.0 - (1.0 - t / mun).powf(2.0 / 3.0));
+            assert!((u - cf).abs() < 1e-9 * ds, "{deg}°: virgin {u} vs {cf}");
+        }
+        let ustar = along(of_segment(&rows, 2).last().unwrap()).1;
+        for r in of_segment(&rows, 3) {
+            let (t, u) = along(&r);
+            let cf = ustar - 2.0 * ds * (1.0 - (1.0 - (ts - t) / (2.0 * mun)).powf(2.0 / 3.0));
+            assert!((u - cf).abs() < 1e-9 * ds, "{deg}°: unloading {u} vs {cf}");
+        }
+        let g = Material::GLASS_BEADS.g_star();
+        let w_cf = 9.0 * mun * mun / (10.0 * a * g)
+            * (1.0
+                - (1.0 - tau).powf(5.0 / 3.0)
+                - 5.0 * tau / 6.0 * (1.0 + (1.0 - tau).powf(2.0 / 3.0)));
+        let d_end = |k: usize| of_segment(&rows, k).last().unwrap().dissipated;
+        let w = d_end(4) - d_end(2);
+        assert!(
+            (w / w_cf - 1.0).abs() < 1e-9,
+            "{deg}°: energy per cycle {w} vs {w_cf}"
+        );
+    }
+}
+
 /// Varying N with |dT| ≤ μ dN: no new slip (no dissipation), and every displacement increment is
 /// dT / (8 G* a): integrated, δt(N) = c/(8G* k) · (3/2)(N^{2/3} − N1^{2/3}) with a = k N^{1/3},
 /// k = (3R*/(4E*))^{1/3}, c = dT/dN (derived here from Mindlin's no-slip stiffness).
