@@ -83,10 +83,11 @@ fn reduced_fig9() {
         assert!((r["p"] / 132e3 - 1.0).abs() < 0.02, "p = {}", r["p"]);
     }
     // The locus shortens along the prestrain direction. That it shortens the more the larger the
-    // prestrain is the full Fig. 9 array's result (531 spheres, 16 probes: 131.8, 103.1, 87.4
-    // kPa); this 150-sphere array with 8 probes gives 121.9, 104.6, 106.4 kPa with the exact
-    // line law (the 2 % locus 1.7 % wider than the 0.5 % one, within its scatter), so here the
-    // larger prestrain only must not widen the locus by more than 3 %.
+    // prestrain is the full Fig. 9 array's result (531 spheres, 16 probes: 128.2, 94.0, 89.9 kPa),
+    // and even there within the scatter of a chaotic array (docs/report-reproduction.md); this
+    // 150-sphere array with 8 probes gave 121.9, 104.6, 106.4 kPa with the exact line law (the 2 %
+    // locus 1.7 % wider than the 0.5 % one), so here the larger prestrain only must not widen the
+    // locus by more than 3 %.
     let along: Vec<f64> = sum.iter().map(|s| s["width_along"]).collect();
     assert!(
         along[1] < 0.95 * along[0] && along[2] < 0.95 * along[0] && along[2] < 1.03 * along[1],
