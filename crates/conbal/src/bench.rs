@@ -307,8 +307,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
         return scenario_time(path, &args);
     }
     let cache = std::env::temp_dir().join(format!(
-        "conbal-bench3d-{}-{}-v4.bin",
-        args.particles, args.law
+        "conbal-bench3d-{}-{}-f{}.bin",
+        args.particles,
+        args.law,
+        crate::output::FORMAT
     ));
     let mut run3 = prepare(&scenario_3d(args.particles, &args.law), &cache)?;
     if !matches!(run3.world.dynamics.time_step, TimeStep::Rayleigh(_)) {
@@ -328,8 +330,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "law = \"hertz-mindlin\"",
             &format!("law = \"{}\"", args.law),
         );
-        let cache2 =
-            std::env::temp_dir().join(format!("conbal-bench2d-quickstart-{}-v4.bin", args.law));
+        let cache2 = std::env::temp_dir().join(format!(
+            "conbal-bench2d-quickstart-{}-f{}.bin",
+            args.law,
+            crate::output::FORMAT
+        ));
         let mut run2 = prepare(&text, &cache2)?;
         // Skip the isotropic hold: time the constant-p shear stage.
         run2.progress.stage = run2.stages.len() - 1;

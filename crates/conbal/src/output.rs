@@ -13,7 +13,9 @@ use std::path::{Path, PathBuf};
 pub const COLUMNS: &str = "stage,step,time,e11,e22,e33,e12,e13,e23,s11,s22,s33,s12,s13,s23,p,tau_oct,gamma_oct,ev,porosity,contacts,cn,cn_mech,sliding_fraction,unbalanced,dt,w_boundary,e_elastic,e_kinetic,d_friction,d_damping,d_viscous";
 
 const MAGIC: &[u8; 8] = b"CONBALCK";
-const FORMAT: u32 = 4;
+/// Checkpoint format; bumped whenever the serialized state changes. The benchmark's cached states
+/// carry it in their file names, so a changed state is never decoded from a stale cache.
+pub(crate) const FORMAT: u32 = 4;
 
 /// What a checkpoint file holds.
 #[derive(Serialize, Deserialize)]
