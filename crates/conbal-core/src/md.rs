@@ -168,14 +168,17 @@ pub struct MdHistory {
     /// Tangential displacement of each cell's springs in the frame (t1, t2) (m); for the first
     /// `lazy` cells without `pending`.
     pub u: Vec<[f64; 2]>,
-    /// Inner cells that cannot slip before the next full pass: they all move with the contact,
-    /// so their common increment is accumulated in `pending` instead of being applied cell by cell.
+    /// Inner cells (on a line: pieces) that cannot slip before the next full pass: they all move
+    /// with the contact, so their common increment is accumulated in `pending` instead of being
+    /// applied one by one.
     pub lazy: u32,
     /// Steps since the last full pass.
     pub age: u32,
-    /// Displacement not yet applied to the lazy cells (m).
+    /// Displacement not yet applied to the lazy cells, in the frame (m); on a line, `pending[0]`
+    /// along `dir`.
     pub pending: [f64; 2],
-    /// Σ u over the lazy cells, without `pending` (m).
+    /// Σ u over the lazy cells, without `pending` (m); on a line, `lazy_sum[0]` = ∫ s dx over the
+    /// lazy pieces (m²).
     pub lazy_sum: [f64; 2],
     /// Overlap at the last full pass (m).
     pub d_ref: f64,
@@ -1289,6 +1292,18 @@ mod tests {
         }
     }
 
+    /// Kinematics of a quasi-static step at overlap `d` (m) with tangential increment `du` (m)
+    /// in the plane ⊥ n = x3.
+    fn kin(d: f64, du: [f64; 2]) -> Kinematics {
+        Kinematics {
+            overlap: d,
+            overlap_rate: 0.0,
+            du_t: DVec3::new(du[0], du[1], 0.0),
+            normal: DVec3::Z,
+            dt: 1.0,
+        }
+    }
+
     impl Case {
         fn delta_s(&self) -> f64 {
             3.0 * self.mu * self.n / (16.0 * self.law.g_star * self.a)
@@ -1298,13 +1313,7 @@ mod tests {
             let mut last = from;
             path.iter()
                 .map(|&x| {
-                    let k = Kinematics {
-                        overlap: self.d,
-                        overlap_rate: 0.0,
-                        du_t: DVec3::new(x - last, 0.0, 0.0),
-                        normal: DVec3::Z,
-                        dt: 1.0,
-                    };
+                    let k = kin(self.d, [x - last, 0.0]);
                     last = x;
                     let o = self.law.force(&self.c, &k, h);
                     (-o.ft.x, o.friction_work)
@@ -1410,33 +1419,39 @@ mod tests {
         let ds = cs.delta_s();
         let mut seed = 7u64;
         let mut rnd = || crate::math::lcg(&mut seed);
-        let path: Vec<(f64, DVec3)> = (0..20000)
-            .map(|i| {
-                let d = cs.d * (1.0 + 0.3 * (i as f64 * 0.002).sin());
-                (d, DVec3::new(rnd(), rnd(), 0.0) * (0.02 * ds))
+        let path: Vec<(f64, [f64; 2])> = (0..20000)
+            .scan([0.0; 2], |x, i| {
+                *x = [x[0] + 0.02 * ds * rnd(), x[1] + 0.02 * ds * rnd()];
+                Some((cs.d * (1.0 + 0.3 * (i as f64 * 0.002).sin()), *x))
             })
             .collect();
+        lazy_equals_eager(&cs, &path, true);
+    }
+
+    /// Drives `path` (overlap, tangential position) with the lazy prefix and without it, on the
+    /// grid or on the line: forces agree to 1e-12 of μN, the slip work to round-off, the sliding
+    /// flags exactly; the prefix is used on a quarter of the steps or more; the history stays on
+    /// its representation, the grid at its size.
+    fn lazy_equals_eager(cs: &Case, path: &[(f64, [f64; 2])], grid: bool) {
         let go = |eager: bool| {
             EAGER.with(|e| e.set(eager));
-            let mut h = fresh(true);
+            let mut h = fresh(grid);
             let mut lazy_steps = 0;
-            let out: Vec<(DVec3, f64)> = path
-                .iter()
-                .map(|&(d, du)| {
-                    let k = Kinematics {
-                        overlap: d,
-                        overlap_rate: 0.0,
-                        du_t: du,
-                        normal: DVec3::Z,
-                        dt: 1.0,
-                    };
-                    let o = cs.law.force(&cs.c, &k, &mut h);
-                    lazy_steps += (h.age > 0) as usize;
+            let mut last = [0.0; 2];
+            let mut out = Vec::new();
+            for &(d, x) in path {
+                let o = cs
+                    .law
+                    .force(&cs.c, &kin(d, [x[0] - last[0], x[1] - last[1]]), &mut h);
+                last = x;
+                lazy_steps += (h.age > 0) as usize;
+                assert_eq!(h.on_grid, grid);
+                if grid {
                     // Memory is bounded: the history never grows, however long the path.
                     assert_eq!(h.u.len(), DEFAULT_CELLS);
-                    (o.ft, o.friction_work)
-                })
-                .collect();
+                }
+                out.push((o.ft, o.friction_work, o.sliding));
+            }
             EAGER.with(|e| e.set(false));
             (out, lazy_steps)
         };
@@ -1444,11 +1459,29 @@ mod tests {
         let (eager, n_eager) = go(true);
         assert_eq!(n_eager, 0);
         assert!(n_lazy > path.len() / 4, "the lazy path ran {n_lazy} times");
-        let mun = cs.mu * cs.n;
-        for ((a, wa), (b, wb)) in lazy.iter().zip(&eager) {
+        let (mun, ds) = (cs.mu * cs.n, cs.delta_s());
+        for ((a, wa, sa), (b, wb, sb)) in lazy.iter().zip(&eager) {
             assert!((*a - *b).length() <= 1e-12 * mun, "{a} vs {b}");
             assert!((wa - wb).abs() <= 1e-12 * mun * ds + 1e-9 * wb.abs());
+            assert_eq!(sa, sb);
         }
+    }
+
+    /// A random 1D path of 20,000 steps of up to ±0.02 δs with N varying 2.5-fold (overlap
+    /// between 0.35 and 1.65 of the case's): many open turning points, contacts growing and
+    /// shrinking under load.
+    fn varying_n_line_path(cs: &Case, seed: u64, steps: usize) -> Vec<(f64, [f64; 2])> {
+        let ds = cs.delta_s();
+        let mut seed = seed;
+        let mut rnd = || crate::math::lcg(&mut seed);
+        (0..steps)
+            .scan(0.0, |x, i| {
+                *x += 0.02 * ds * rnd();
+                let f = i as f64;
+                let d = cs.d * (1.0 + 0.45 * (f * 0.0031).sin() + 0.2 * (f * 0.011).sin());
+                Some((d, [*x, 0.0]))
+            })
+            .collect()
     }
 
     /// The error columns of the module docs' convergence table (print them with
@@ -1526,13 +1559,7 @@ mod tests {
         let mut w = 0.0;
         path.iter()
             .map(|&(d, x)| {
-                let k = Kinematics {
-                    overlap: d,
-                    overlap_rate: 0.0,
-                    du_t: DVec3::new(x[0] - last[0], x[1] - last[1], 0.0),
-                    normal: DVec3::Z,
-                    dt: 1.0,
-                };
+                let k = kin(d, [x[0] - last[0], x[1] - last[1]]);
                 last = x;
                 let o = cs.law.force(&cs.c, &k, h);
                 w += o.friction_work;
@@ -1549,17 +1576,7 @@ mod tests {
     fn line_and_fine_grid_agree_on_varying_n() {
         let gap = |m: usize| {
             let cs = case(m);
-            let ds = cs.delta_s();
-            let mut seed = 3u64;
-            let mut rnd = || crate::math::lcg(&mut seed);
-            let mut path = vec![(cs.d, [0.0; 2])];
-            let mut x = 0.0;
-            for i in 1..6000 {
-                let f = i as f64;
-                let d = cs.d * (1.0 + 0.45 * (f * 0.0031).sin() + 0.2 * (f * 0.011).sin());
-                x += 0.02 * ds * rnd();
-                path.push((d, [x, 0.0]));
-            }
+            let path = varying_n_line_path(&cs, 3, 6000);
             let line = drive_2d(&cs, &mut fresh(false), &path);
             let grid = drive_2d(&cs, &mut fresh(true), &path);
             assert!(line.last().unwrap().2 > 0.0, "the path slips");
@@ -1572,7 +1589,8 @@ mod tests {
                 / mun
         };
         let (g256, g512) = (gap(256), gap(512));
-        // Measured 1.2e-4 and 5.7e-5: first order, as the grid's edge cells.
+        println!("line vs grid: {g256:.2e} at M = 256, {g512:.2e} at M = 512");
+        // Measured 9.9e-5 and 5.2e-5: first order, as the grid's edge cells.
         assert!(
             g512 < 2e-4 && g512 < g256 / 1.5,
             "line vs grid: {g256} then {g512} of μN"
@@ -1664,14 +1682,7 @@ mod tests {
             };
             let dx = to - x;
             x = to;
-            let k = Kinematics {
-                overlap: d,
-                overlap_rate: 0.0,
-                du_t: DVec3::new(dx, 0.0, 0.0),
-                normal: DVec3::Z,
-                dt: 1.0,
-            };
-            let o = cs.law.force(&cs.c, &k, &mut h);
+            let o = cs.law.force(&cs.c, &kin(d, [dx, 0.0]), &mut h);
             assert!(!h.on_grid);
             most = most.max(h.line.len());
             let n = cs.law.normal_force(&cs.c, d, &h);
@@ -1687,49 +1698,7 @@ mod tests {
     #[test]
     fn line_lazy_prefix_equals_piece_by_piece() {
         let cs = case(DEFAULT_CELLS);
-        let ds = cs.delta_s();
-        let mut seed = 5u64;
-        let mut rnd = || crate::math::lcg(&mut seed);
-        let path: Vec<(f64, [f64; 2])> = (0..20000)
-            .scan(0.0, |x, i| {
-                *x += 0.02 * ds * rnd();
-                let f = i as f64;
-                let d = cs.d * (1.0 + 0.45 * (f * 0.0031).sin() + 0.2 * (f * 0.011).sin());
-                Some((d, [*x, 0.0]))
-            })
-            .collect();
-        let go = |eager: bool| {
-            EAGER.with(|e| e.set(eager));
-            let mut h = fresh(false);
-            let mut lazy_steps = 0;
-            let mut out = Vec::new();
-            let mut last = [0.0; 2];
-            for &(d, x) in &path {
-                let k = Kinematics {
-                    overlap: d,
-                    overlap_rate: 0.0,
-                    du_t: DVec3::new(x[0] - last[0], 0.0, 0.0),
-                    normal: DVec3::Z,
-                    dt: 1.0,
-                };
-                last = x;
-                let o = cs.law.force(&cs.c, &k, &mut h);
-                lazy_steps += (h.age > 0) as usize;
-                out.push((o.ft, o.friction_work, o.sliding));
-            }
-            EAGER.with(|e| e.set(false));
-            (out, lazy_steps)
-        };
-        let (lazy, n_lazy) = go(false);
-        let (eager, n_eager) = go(true);
-        assert_eq!(n_eager, 0);
-        assert!(n_lazy > path.len() / 4, "the lazy path ran {n_lazy} times");
-        let mun = cs.mu * cs.n;
-        for ((a, wa, sa), (b, wb, sb)) in lazy.iter().zip(&eager) {
-            assert!((*a - *b).length() <= 1e-12 * mun, "{a} vs {b}");
-            assert!((wa - wb).abs() <= 1e-12 * mun * ds + 1e-9 * wb.abs());
-            assert_eq!(sa, sb);
-        }
+        lazy_equals_eager(&cs, &varying_n_line_path(&cs, 5, 20000), false);
     }
 
     /// A contact that grows by round-off while it moves (overlaps a few ulps apart) keeps finite
@@ -1747,14 +1716,7 @@ mod tests {
                 } else {
                     f64::from_bits(d.to_bits() + 1)
                 };
-                let k = Kinematics {
-                    overlap: d,
-                    overlap_rate: 0.0,
-                    du_t: DVec3::new(1e-3 * ds, 0.0, 0.0),
-                    normal: DVec3::Z,
-                    dt: 1.0,
-                };
-                let o = cs.law.force(&cs.c, &k, &mut h);
+                let o = cs.law.force(&cs.c, &kin(d, [1e-3 * ds, 0.0]), &mut h);
                 let n = cs.law.normal_force(&cs.c, d, &h);
                 assert!(o.ft.is_finite() && o.friction_work.is_finite(), "step {i}");
                 assert!(o.ft.length() <= cs.mu * n * (1.0 + 1e-12), "step {i}");

@@ -32,6 +32,26 @@ fn a_ds(n: f64) -> (f64, f64) {
     (a, 3.0 * MU * n / (16.0 * m.g_star() * a))
 }
 
+/// Mindlin's energy per cycle (J) of a constant-N cycle between ±τμN (physics.md), at μN = `mun`
+/// (N) and contact radius `a` (m).
+fn cycle_energy_cf(mun: f64, a: f64, tau: f64) -> f64 {
+    let g = Material::GLASS_BEADS.g_star();
+    9.0 * mun * mun / (10.0 * a * g)
+        * (1.0
+            - (1.0 - tau).powf(5.0 / 3.0)
+            - 5.0 * tau / 6.0 * (1.0 + (1.0 - tau).powf(2.0 / 3.0)))
+}
+
+/// Cattaneo–Mindlin virgin displacement (m) at tangential force `t` (N).
+fn virgin_cf(ds: f64, mun: f64, t: f64) -> f64 {
+    ds * (1.0 - (1.0 - t / mun).powf(2.0 / 3.0))
+}
+
+/// Masing unloading displacement (m) at force `t` after virgin loading to (`ustar`, `ts`).
+fn unloading_cf(ds: f64, mun: f64, ustar: f64, ts: f64, t: f64) -> f64 {
+    ustar - 2.0 * ds * (1.0 - (1.0 - (ts - t) / (2.0 * mun)).powf(2.0 / 3.0))
+}
+
 fn seg(increments: usize, normal: Normal, tangential: Tangential) -> Segment {
     Segment {
         increments,
@@ -75,7 +95,7 @@ fn constant_normal_force_cycle() {
         let target = ts * r.increment as f64 / 400.0;
         assert!((r.ft[0] - target).abs() <= 1e-9 * target.max(1e-3 * mun));
         assert_eq!(r.ft[1], 0.0);
-        let cf = ds * (1.0 - (1.0 - r.ft[0] / mun).powf(2.0 / 3.0));
+        let cf = virgin_cf(ds, mun, r.ft[0]);
         assert!(
             (r.disp_t[0] - cf).abs() < 1e-9 * ds,
             "virgin {} vs {cf}",
@@ -84,7 +104,7 @@ fn constant_normal_force_cycle() {
     }
     let ustar = of_segment(&rows, 2).last().unwrap().disp_t[0];
     for r in of_segment(&rows, 3) {
-        let cf = ustar - 2.0 * ds * (1.0 - (1.0 - (ts - r.ft[0]) / (2.0 * mun)).powf(2.0 / 3.0));
+        let cf = unloading_cf(ds, mun, ustar, ts, r.ft[0]);
         assert!(
             (r.disp_t[0] - cf).abs() < 1e-9 * ds,
             "unloading {} vs {cf}",
@@ -100,11 +120,7 @@ fn constant_normal_force_cycle() {
             r.disp_t[0]
         );
     }
-    let g = Material::GLASS_BEADS.g_star();
-    let w_cf = 9.0 * mun * mun / (10.0 * a * g)
-        * (1.0
-            - (1.0 - tau).powf(5.0 / 3.0)
-            - 5.0 * tau / 6.0 * (1.0 + (1.0 - tau).powf(2.0 / 3.0)));
+    let w_cf = cycle_energy_cf(mun, a, tau);
     let d_end = |s: usize| of_segment(&rows, s).last().unwrap().dissipated;
     let w = d_end(4) - d_end(2);
     assert!(
@@ -156,20 +172,16 @@ fn force_cycles_along_any_line() {
         }
         for r in of_segment(&rows, 2) {
             let (t, u) = along(&r);
-            let cf = ds * (1.0 - (1.0 - t / mun).powf(2.0 / 3.0));
+            let cf = virgin_cf(ds, mun, t);
             assert!((u - cf).abs() < 1e-9 * ds, "{deg}°: virgin {u} vs {cf}");
         }
         let ustar = along(of_segment(&rows, 2).last().unwrap()).1;
         for r in of_segment(&rows, 3) {
             let (t, u) = along(&r);
-            let cf = ustar - 2.0 * ds * (1.0 - (1.0 - (ts - t) / (2.0 * mun)).powf(2.0 / 3.0));
+            let cf = unloading_cf(ds, mun, ustar, ts, t);
             assert!((u - cf).abs() < 1e-9 * ds, "{deg}°: unloading {u} vs {cf}");
         }
-        let g = Material::GLASS_BEADS.g_star();
-        let w_cf = 9.0 * mun * mun / (10.0 * a * g)
-            * (1.0
-                - (1.0 - tau).powf(5.0 / 3.0)
-                - 5.0 * tau / 6.0 * (1.0 + (1.0 - tau).powf(2.0 / 3.0)));
+        let w_cf = cycle_energy_cf(mun, a, tau);
         let d_end = |k: usize| of_segment(&rows, k).last().unwrap().dissipated;
         let w = d_end(4) - d_end(2);
         assert!(
