@@ -178,6 +178,11 @@ pub fn force_each<L: Law + ?Sized>(
 ) {
     let m = k.len.min(BLOCK);
     for c in 0..m {
+        // Two stages: the history itself eight contacts ahead, so that the law can read it four
+        // contacts ahead to prefetch what it points to.
+        if c + 8 < m {
+            prefetch_value(&hist[pair[c + 8]]);
+        }
         if c + 4 < m {
             law.prefetch(&hist[pair[c + 4]]);
         }
@@ -187,6 +192,24 @@ pub fn force_each<L: Law + ?Sized>(
         let r = law.force(&consts[q], &k.kinematics(c, dt), h);
         out.set(c, &r);
     }
+}
+
+/// Prefetches the cache lines of one value into L1 (a hint: no effect on results).
+#[inline(always)]
+fn prefetch_value<T>(v: &T) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // Every line from the one holding the first byte to the one holding the last.
+        let start = v as *const T as usize;
+        let end = start + std::mem::size_of::<T>().max(1);
+        for line in (start & !63..end).step_by(64) {
+            // SAFETY: prefetching never faults, whatever the address.
+            unsafe { _mm_prefetch(line as *const i8, _MM_HINT_T0) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = v;
 }
 
 /// Current tangent stiffnesses of a contact (N/m), for time-step and servo estimates.

@@ -156,8 +156,10 @@ pub struct MdLaw {
     pub viscous_damping: f64,
 }
 
-/// History of a `mindlin-deresiewicz` contact; `Default` is a fresh contact.
+/// History of a `mindlin-deresiewicz` contact; `Default` is a fresh contact. Its 160 bytes are
+/// aligned to 32 so that each history spans three cache lines, never four.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[repr(align(32))]
 pub struct MdHistory {
     /// First axis of the tangent-plane frame (unit); t2 = n × t1.
     pub t1: DVec3,
@@ -1175,10 +1177,17 @@ impl Law for MdLaw {
         #[cfg(target_arch = "x86_64")]
         if !h.u.is_empty() {
             use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-            let start = (h.lazy as usize).min(h.u.len() - 1);
+            // Up to the cell holding the edge, and the one after it (entering material).
+            let m = h.u.len();
+            let edge = if h.extent > 0.0 {
+                ((h.a / h.extent * m as f64) as usize + 2).min(m)
+            } else {
+                m
+            };
+            let start = (h.lazy as usize).min(edge.saturating_sub(1));
             let p = h.u[start..].as_ptr() as *const i8;
-            let bytes = (h.u.len() - start) * 16;
-            for off in (0..bytes.min(1024)).step_by(64) {
+            let bytes = (edge - start) * 16;
+            for off in (0..bytes).step_by(64) {
                 // SAFETY: prefetching never faults; the address lies inside the live allocation.
                 unsafe { _mm_prefetch(p.add(off), _MM_HINT_T0) };
             }
