@@ -30,6 +30,9 @@ pub struct BenchArgs {
     /// Contact law of the 3D problem: `hertz-mindlin` (the reference) or `mindlin-deresiewicz`.
     #[arg(long, default_value = "hertz-mindlin")]
     law: String,
+    /// Cells M of the 3D problem's `mindlin-deresiewicz` grid for paths that turn (default 64).
+    #[arg(long)]
+    cells: Option<usize>,
     /// Verlet skin as a fraction of the smallest radius (default: the scenario default, 0.1).
     #[arg(long)]
     skin: Option<f64>,
@@ -102,7 +105,8 @@ impl Observer for StopEarly {
     }
 }
 
-fn scenario_3d(n: usize, law: &str) -> String {
+fn scenario_3d(n: usize, law: &str, cells: Option<usize>) -> String {
+    let cells = cells.map(|m| format!("cells = {m}\n")).unwrap_or_default();
     format!(
         r#"version = 1
 name = "bench3d"
@@ -112,7 +116,7 @@ seed = 11
 preset = "glass-beads"
 [contact]
 law = "{law}"
-[dynamics]
+{cells}[dynamics]
 time_step = {{ rayleigh = 0.25 }}
 [packing]
 count = {n}
@@ -290,6 +294,13 @@ fn check(args: &BenchArgs) -> Result<()> {
             args.law
         ));
     }
+    if let Some(m) = args.cells {
+        if args.law != "mindlin-deresiewicz" || m % 2 != 0 || !(4..=1024).contains(&m) {
+            return bad(format!(
+                "--cells {m}: an even number of cells in [4, 1024], with --law mindlin-deresiewicz"
+            ));
+        }
+    }
     if let Some(skin) = args.skin {
         if !(skin.is_finite() && (0.001..=2.0).contains(&skin)) {
             return bad(format!(
@@ -306,13 +317,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if let Some(path) = &args.scenario {
         return scenario_time(path, &args);
     }
+    // The law's name and resolution name the cache: a history of another resolution is reset.
+    let law = match args.cells {
+        Some(m) => format!("{}-m{m}", args.law),
+        None => args.law.clone(),
+    };
     let cache = std::env::temp_dir().join(format!(
-        "conbal-bench3d-{}-{}-f{}.bin",
+        "conbal-bench3d-{}-{law}-f{}.bin",
         args.particles,
-        args.law,
         crate::output::FORMAT
     ));
-    let mut run3 = prepare(&scenario_3d(args.particles, &args.law), &cache)?;
+    let mut run3 = prepare(&scenario_3d(args.particles, &args.law, args.cells), &cache)?;
     if !matches!(run3.world.dynamics.time_step, TimeStep::Rayleigh(_)) {
         anyhow::bail!("bench: unexpected time-step rule");
     }

@@ -88,6 +88,11 @@ fn bench_options_are_checked() {
         (&["--particles", "1"], "--particles 1"),
         (&["--law", "linear"], "--law \"linear\""),
         (&["--skin=-1"], "--skin -1"),
+        (
+            &["--law", "mindlin-deresiewicz", "--cells", "7"],
+            "--cells 7",
+        ),
+        (&["--cells", "32"], "--cells 32"),
     ] {
         let out = conbal().arg("bench").args(args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
