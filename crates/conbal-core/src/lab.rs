@@ -156,7 +156,7 @@ fn solve_normal<L: Law>(
         hi *= 2.0;
         guard += 1;
         if guard > 200 {
-            return Err(format!("no overlap gives the normal force {target} N"));
+            return Err(format!("no overlap gives the normal force {target:.6e} N"));
         }
     }
     let (mut flo, mut fhi) = (f(lo), f(hi));
