@@ -111,6 +111,11 @@
 //! M = 64 keeps the forces within 2e-4 of μN and the work of a turn within 0.2 %; M = 32 would
 //! leave that work 0.75 % off.
 //!
+//! What M costs in the engine (`conbal bench --law mindlin-deresiewicz --cells M`, the 3D
+//! triaxial benchmark of 8000 spheres, one thread, three rounds alternating with
+//! `hertz-mindlin`; median ratio to it): M = 8: 2.75×, 16: 3.0×, 32: 3.7×, 64: 4.4×. Below
+//! M = 64 the gain is bought with the accuracy above; `contact.cells` sets it per scenario.
+//!
 //! # Cost
 //!
 //! On the line the inner pieces get the same lazy prefix as the cells below (the same margin
@@ -128,7 +133,9 @@
 //! full sliding still cost M cells per step, where the square roots and divisions of the radial
 //! returns dominate: the cells fully in contact are updated two at a time (SSE2) or, on processors
 //! with AVX2 (detected at run time), four at a time, bit-identical to the paired pass (tested).
-//! The cells of the contact four ahead are prefetched.
+//! The engine prefetches the history eight contacts ahead and, four ahead, its cells from the
+//! lazy prefix to the contact's edge; histories are aligned to 32 bytes, so that each spans
+//! three cache lines, never four (together about 10 % in the 3D benchmark).
 
 use crate::law::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
