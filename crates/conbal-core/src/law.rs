@@ -197,19 +197,25 @@ pub fn force_each<L: Law + ?Sized>(
 /// Prefetches the cache lines of one value into L1 (a hint: no effect on results).
 #[inline(always)]
 fn prefetch_value<T>(v: &T) {
+    prefetch_bytes(v as *const T as *const u8, std::mem::size_of::<T>());
+}
+
+/// Prefetches into L1 every cache line holding one of the `len` bytes from `start` (a hint: no
+/// effect on results, and never a fault, whatever the address).
+#[inline(always)]
+pub(crate) fn prefetch_bytes(start: *const u8, len: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        // Every line from the one holding the first byte to the one holding the last.
-        let start = v as *const T as usize;
-        let end = start + std::mem::size_of::<T>().max(1);
+        let start = start as usize;
+        let end = start + len.max(1);
         for line in (start & !63..end).step_by(64) {
             // SAFETY: prefetching never faults, whatever the address.
             unsafe { _mm_prefetch(line as *const i8, _MM_HINT_T0) };
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = v;
+    let _ = (start, len);
 }
 
 /// Current tangent stiffnesses of a contact (N/m), for time-step and servo estimates.

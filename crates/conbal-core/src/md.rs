@@ -137,7 +137,7 @@
 //! lazy prefix to the contact's edge; histories are aligned to 32 bytes, so that each spans
 //! three cache lines, never four (together about 10 % in the 3D benchmark).
 
-use crate::law::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
+use crate::law::{prefetch_bytes, rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -147,6 +147,11 @@ const GROW: f64 = 1.0 + 1e-6;
 
 /// Default number of cells M (see the convergence study in the module docs).
 pub const DEFAULT_CELLS: usize = 64;
+
+/// Whether `m` is a number of cells the grid accepts: even (cells merge in pairs), in [4, 1024].
+pub fn cells_allowed(m: usize) -> bool {
+    m.is_multiple_of(2) && (4..=1024).contains(&m)
+}
 
 /// The `mindlin-deresiewicz` law.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -1180,24 +1185,18 @@ impl Law for MdLaw {
         if !h.on_grid {
             return;
         }
-        // The cells after the lazy prefix are read on every step: all of their cache lines.
-        #[cfg(target_arch = "x86_64")]
-        if !h.u.is_empty() {
-            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-            // Up to the cell holding the edge, and the one after it (entering material).
-            let m = h.u.len();
+        // The cells after the lazy prefix are read on every step: all of their cache lines, up to
+        // the cell holding the edge and the one after it (entering material).
+        let m = h.u.len();
+        if m > 0 {
             let edge = if h.extent > 0.0 {
                 ((h.a / h.extent * m as f64) as usize + 2).min(m)
             } else {
                 m
             };
-            let start = (h.lazy as usize).min(edge.saturating_sub(1));
-            let p = h.u[start..].as_ptr() as *const i8;
-            let bytes = (edge - start) * 16;
-            for off in (0..bytes).step_by(64) {
-                // SAFETY: prefetching never faults; the address lies inside the live allocation.
-                unsafe { _mm_prefetch(p.add(off), _MM_HINT_T0) };
-            }
+            let start = (h.lazy as usize).min(edge - 1);
+            let cells = &h.u[start..edge];
+            prefetch_bytes(cells.as_ptr() as *const u8, std::mem::size_of_val(cells));
         }
     }
 

@@ -64,29 +64,65 @@ fn of_segment(rows: &[Row], s: usize) -> Vec<Row> {
     rows.iter().filter(|r| r.segment == s).copied().collect()
 }
 
+/// A force-controlled cycle of `md()` at constant N = `n` along the unit direction `e`: 10
+/// increments to T = 0, `first` to T = +ts, then `halves` half-cycles of 2·`first` increments
+/// to −ts, +ts, … (segments 3, 4, …).
+fn force_cycle(n: f64, e: [f64; 2], ts: f64, first: usize, halves: usize) -> Vec<Row> {
+    let f = |t: f64| Tangential::Force([t * e[0], t * e[1]]);
+    let mut segments = vec![
+        seg(10, Normal::Force(n), f(0.0)),
+        seg(first, Normal::Force(n), f(ts)),
+    ];
+    for k in 0..halves {
+        let t = if k % 2 == 0 { -ts } else { ts };
+        segments.push(seg(2 * first, Normal::Force(n), f(t)));
+    }
+    run(&md(), &pair(), &segments).unwrap()
+}
+
+/// Checks a [`force_cycle`] along `e` against the closed forms: the virgin curve (segment 2) and
+/// the unloading curve (segment 3) within 1e-9 δs of displacement along `e`, and the energy of
+/// the first cycle (segments 3 and 4) within 1e-9 of Mindlin's.
+fn check_cycle(rows: &[Row], e: [f64; 2], n: f64, tau: f64, label: &str) {
+    let (a, ds) = a_ds(n);
+    let mun = MU * n;
+    let ts = tau * mun;
+    let along = |r: &Row| {
+        (
+            r.ft[0] * e[0] + r.ft[1] * e[1],
+            r.disp_t[0] * e[0] + r.disp_t[1] * e[1],
+        )
+    };
+    for r in of_segment(rows, 2) {
+        let (t, u) = along(&r);
+        let cf = virgin_cf(ds, mun, t);
+        assert!((u - cf).abs() < 1e-9 * ds, "{label}: virgin {u} vs {cf}");
+    }
+    let ustar = along(of_segment(rows, 2).last().unwrap()).1;
+    for r in of_segment(rows, 3) {
+        let (t, u) = along(&r);
+        let cf = unloading_cf(ds, mun, ustar, ts, t);
+        assert!((u - cf).abs() < 1e-9 * ds, "{label}: unloading {u} vs {cf}");
+    }
+    let w_cf = cycle_energy_cf(mun, a, tau);
+    let d_end = |k: usize| of_segment(rows, k).last().unwrap().dissipated;
+    let w = d_end(4) - d_end(2);
+    assert!(
+        (w / w_cf - 1.0).abs() < 1e-9,
+        "{label}: energy per cycle {w} vs {w_cf}"
+    );
+}
+
 /// Constant N, force-controlled: virgin loading, unloading, reloading against the closed forms;
 /// the energy of a cycle; the stabilized loop repeats; force targets met to 1e-9.
 #[test]
 fn constant_normal_force_cycle() {
     let n = 1.0;
-    let (a, ds) = a_ds(n);
+    let ds = a_ds(n).1;
     let mun = MU * n;
     let tau: f64 = 0.8;
     let ts = tau * mun;
-    let f = |t: f64| Tangential::Force([t, 0.0]);
-    let rows = run(
-        &md(),
-        &pair(),
-        &[
-            seg(10, Normal::Force(n), f(0.0)),
-            seg(400, Normal::Force(n), f(ts)),
-            seg(800, Normal::Force(n), f(-ts)),
-            seg(800, Normal::Force(n), f(ts)),
-            seg(800, Normal::Force(n), f(-ts)),
-            seg(800, Normal::Force(n), f(ts)),
-        ],
-    )
-    .unwrap();
+    let rows = force_cycle(n, [1.0, 0.0], ts, 400, 4);
     for r in rows.iter().filter(|r| r.segment > 1) {
         assert!((r.fn_ - n).abs() <= 1e-9 * n, "normal force {}", r.fn_);
     }
@@ -95,22 +131,9 @@ fn constant_normal_force_cycle() {
         let target = ts * r.increment as f64 / 400.0;
         assert!((r.ft[0] - target).abs() <= 1e-9 * target.max(1e-3 * mun));
         assert_eq!(r.ft[1], 0.0);
-        let cf = virgin_cf(ds, mun, r.ft[0]);
-        assert!(
-            (r.disp_t[0] - cf).abs() < 1e-9 * ds,
-            "virgin {} vs {cf}",
-            r.disp_t[0]
-        );
     }
+    check_cycle(&rows, [1.0, 0.0], n, tau, "along t1");
     let ustar = of_segment(&rows, 2).last().unwrap().disp_t[0];
-    for r in of_segment(&rows, 3) {
-        let cf = unloading_cf(ds, mun, ustar, ts, r.ft[0]);
-        assert!(
-            (r.disp_t[0] - cf).abs() < 1e-9 * ds,
-            "unloading {} vs {cf}",
-            r.disp_t[0]
-        );
-    }
     for r in of_segment(&rows, 4) {
         // Reloading: the mirror image (Masing).
         let cf = -ustar + 2.0 * ds * (1.0 - (1.0 - (r.ft[0] + ts) / (2.0 * mun)).powf(2.0 / 3.0));
@@ -120,13 +143,6 @@ fn constant_normal_force_cycle() {
             r.disp_t[0]
         );
     }
-    let w_cf = cycle_energy_cf(mun, a, tau);
-    let d_end = |s: usize| of_segment(&rows, s).last().unwrap().dissipated;
-    let w = d_end(4) - d_end(2);
-    assert!(
-        (w / w_cf - 1.0).abs() < 1e-9,
-        "energy per cycle {w} vs {w_cf}"
-    );
     // The loop is stable: the second cycle repeats the first.
     let (c1, c2) = (
         [of_segment(&rows, 3), of_segment(&rows, 4)].concat(),
@@ -135,6 +151,8 @@ fn constant_normal_force_cycle() {
     for (x, y) in c1.iter().zip(&c2) {
         assert!((x.disp_t[0] - y.disp_t[0]).abs() < 1e-9 * ds);
     }
+    let d_end = |s: usize| of_segment(&rows, s).last().unwrap().dissipated;
+    let w = d_end(4) - d_end(2);
     assert!(((d_end(6) - d_end(4)) / w - 1.0).abs() < 1e-9);
 }
 
@@ -145,49 +163,18 @@ fn constant_normal_force_cycle() {
 #[test]
 fn force_cycles_along_any_line() {
     let n = 1.0;
-    let (a, ds) = a_ds(n);
     let mun = MU * n;
     let tau: f64 = 0.6;
-    let ts = tau * mun;
     for deg in [30.0f64, 45.0, 135.0] {
         let (c, s) = (deg.to_radians().cos(), deg.to_radians().sin());
-        let f = |t: f64| Tangential::Force([t * c, t * s]);
-        let rows = run(
-            &md(),
-            &pair(),
-            &[
-                seg(10, Normal::Force(n), f(0.0)),
-                seg(300, Normal::Force(n), f(ts)),
-                seg(600, Normal::Force(n), f(-ts)),
-                seg(600, Normal::Force(n), f(ts)),
-            ],
-        )
-        .unwrap();
-        let along = |r: &Row| (r.ft[0] * c + r.ft[1] * s, r.disp_t[0] * c + r.disp_t[1] * s);
+        let rows = force_cycle(n, [c, s], tau * mun, 300, 2);
         for r in rows.iter().filter(|r| r.segment > 1) {
             assert!(
                 (r.ft[1] * c - r.ft[0] * s).abs() <= 1e-9 * mun,
                 "{deg}°: off the line"
             );
         }
-        for r in of_segment(&rows, 2) {
-            let (t, u) = along(&r);
-            let cf = virgin_cf(ds, mun, t);
-            assert!((u - cf).abs() < 1e-9 * ds, "{deg}°: virgin {u} vs {cf}");
-        }
-        let ustar = along(of_segment(&rows, 2).last().unwrap()).1;
-        for r in of_segment(&rows, 3) {
-            let (t, u) = along(&r);
-            let cf = unloading_cf(ds, mun, ustar, ts, t);
-            assert!((u - cf).abs() < 1e-9 * ds, "{deg}°: unloading {u} vs {cf}");
-        }
-        let w_cf = cycle_energy_cf(mun, a, tau);
-        let d_end = |k: usize| of_segment(&rows, k).last().unwrap().dissipated;
-        let w = d_end(4) - d_end(2);
-        assert!(
-            (w / w_cf - 1.0).abs() < 1e-9,
-            "{deg}°: energy per cycle {w} vs {w_cf}"
-        );
+        check_cycle(&rows, [c, s], n, tau, &format!("{deg}°"));
     }
 }
 

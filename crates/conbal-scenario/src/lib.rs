@@ -10,7 +10,7 @@ use conbal_core::glam::DMat3;
 use conbal_core::law::{hertz_mindlin, LawName, NormalModel, SpringLaw, TangentialModel};
 use conbal_core::material::Material;
 use conbal_core::math::{set, Dim};
-use conbal_core::md::MdLaw;
+use conbal_core::md::{cells_allowed, MdLaw};
 use conbal_core::packing::{self, PackingSpec};
 use conbal_core::program::{normalize_direction, EndRule, Progress, Run, Stage, StageKind};
 use conbal_core::world::{Dynamics, LawSpec, TimeStep, World};
@@ -509,7 +509,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
         LawName::MindlinDeresiewicz => {
             let mut l = MdLaw::new(material.e_star(), material.g_star(), mu_contact, damping);
             if let Some(c) = rc.cells {
-                if !(4..=1024).contains(&c) || c % 2 != 0 {
+                if !usize::try_from(c).is_ok_and(cells_allowed) {
                     return Err(cx.bad(
                         "contact.cells",
                         c.to_string(),

@@ -295,7 +295,7 @@ fn check(args: &BenchArgs) -> Result<()> {
         ));
     }
     if let Some(m) = args.cells {
-        if args.law != "mindlin-deresiewicz" || m % 2 != 0 || !(4..=1024).contains(&m) {
+        if args.law != "mindlin-deresiewicz" || !conbal_core::md::cells_allowed(m) {
             return bad(format!(
                 "--cells {m}: an even number of cells in [4, 1024], with --law mindlin-deresiewicz"
             ));
