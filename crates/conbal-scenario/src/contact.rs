@@ -5,7 +5,7 @@ use crate::units::{show, to_si, Kind, Quantity};
 use crate::ScenarioError;
 use conbal_core::lab::{Normal, Segment, Tangential};
 use conbal_core::law::{LawName, NormalModel, PairConst, SpringLaw, TangentialModel};
-use conbal_core::md::MdLaw;
+use conbal_core::md::{cells_allowed, MdLaw};
 use conbal_core::world::LawSpec;
 use serde::Deserialize;
 
@@ -169,7 +169,7 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
         LawName::MindlinDeresiewicz => {
             let mut l = MdLaw::new(e_star, g_star, mu, 0.0);
             if let Some(c) = raw.cells {
-                if !(4..=1024).contains(&c) || c % 2 != 0 {
+                if !usize::try_from(c).is_ok_and(cells_allowed) {
                     return Err(cx.bad(
                         "cells",
                         c.to_string(),
