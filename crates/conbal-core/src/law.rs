@@ -194,28 +194,30 @@ pub fn force_each<L: Law + ?Sized>(
     }
 }
 
-/// Prefetches the cache lines of one value into L1 (a hint: no effect on results).
+/// Prefetches the cache lines of one value into L1 (a hint: no effect on results). The number of
+/// lines is fixed by the type (its size and alignment), so the loop has no data-dependent exit
+/// to mispredict.
 #[inline(always)]
 fn prefetch_value<T>(v: &T) {
-    prefetch_bytes(v as *const T as *const u8, std::mem::size_of::<T>());
+    let misalign = 64 - std::mem::align_of::<T>().min(64);
+    let lines = (std::mem::size_of::<T>() + misalign % 64).div_ceil(64);
+    let start = (v as *const T as usize) & !63;
+    for l in 0..lines {
+        prefetch_line(start + 64 * l);
+    }
 }
 
-/// Prefetches into L1 every cache line holding one of the `len` bytes from `start` (a hint: no
-/// effect on results, and never a fault, whatever the address).
+/// Prefetches one cache line into L1 (a hint: never a fault, whatever the address).
 #[inline(always)]
-pub(crate) fn prefetch_bytes(start: *const u8, len: usize) {
+pub(crate) fn prefetch_line(addr: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        let start = start as usize;
-        let end = start + len.max(1);
-        for line in (start & !63..end).step_by(64) {
-            // SAFETY: prefetching never faults, whatever the address.
-            unsafe { _mm_prefetch(line as *const i8, _MM_HINT_T0) };
-        }
+        // SAFETY: prefetching never faults, whatever the address.
+        unsafe { _mm_prefetch(addr as *const i8, _MM_HINT_T0) };
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (start, len);
+    let _ = addr;
 }
 
 /// Current tangent stiffnesses of a contact (N/m), for time-step and servo estimates.

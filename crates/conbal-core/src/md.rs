@@ -133,11 +133,13 @@
 //! full sliding still cost M cells per step, where the square roots and divisions of the radial
 //! returns dominate: the cells fully in contact are updated two at a time (SSE2) or, on processors
 //! with AVX2 (detected at run time), four at a time, bit-identical to the paired pass (tested).
-//! The engine prefetches the history eight contacts ahead and, four ahead, its cells from the
-//! lazy prefix to the contact's edge; histories are aligned to 32 bytes, so that each spans
-//! three cache lines, never four (together about 10 % in the 3D benchmark).
+//! The engine prefetches the history eight contacts ahead (its three lines, in a loop of fixed
+//! length) and, four ahead, the first two lines of its cells after the lazy prefix, from which the
+//! processor's prefetcher follows the stream; histories are aligned to 32 bytes, so that each
+//! spans three cache lines, never four. (The earlier loops over every line of the history and of
+//! the cells up to the edge, whose exits are hard to predict, were 12 % slower on an Intel Xeon.)
 
-use crate::law::{prefetch_bytes, rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
+use crate::law::{prefetch_line, rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -495,13 +497,17 @@ impl Grid {
             _mm256_set1_pd(3.0),
             _mm256_setzero_pd(),
         );
-        while idx + 3 < full {
-            let kf = _mm256_setr_pd(
+        // Cell indices as f64 (exact: small integers), advanced by 4 with each block.
+        let (mut kf, four) = (
+            _mm256_setr_pd(
                 idx as f64,
                 (idx + 1) as f64,
                 (idx + 2) as f64,
                 (idx + 3) as f64,
-            );
+            ),
+            _mm256_set1_pd(4.0),
+        );
+        while idx + 3 < full {
             // λ (δ − c3 ((3k)(k + 1) + 1)), then max(·, 0), as `lim`.
             let poly = _mm256_add_pd(
                 _mm256_mul_pd(_mm256_mul_pd(three, kf), _mm256_add_pd(kf, one)),
@@ -540,6 +546,7 @@ impl Grid {
             acc = _mm256_add_pd(acc, w01);
             acc = _mm256_add_pd(acc, w23);
             idx += 4;
+            kf = _mm256_add_pd(kf, four);
         }
         let mut a = [0.0; 4];
         _mm256_storeu_pd(a.as_mut_ptr(), acc);
@@ -1185,18 +1192,13 @@ impl Law for MdLaw {
         if !h.on_grid {
             return;
         }
-        // The cells after the lazy prefix are read on every step: all of their cache lines, up to
-        // the cell holding the edge and the one after it (entering material).
-        let m = h.u.len();
-        if m > 0 {
-            let edge = if h.extent > 0.0 {
-                ((h.a / h.extent * m as f64) as usize + 2).min(m)
-            } else {
-                m
-            };
-            let start = (h.lazy as usize).min(edge - 1);
-            let cells = &h.u[start..edge];
-            prefetch_bytes(cells.as_ptr() as *const u8, std::mem::size_of_val(cells));
+        // The cells after the lazy prefix are read on every step: their first two cache lines.
+        // The processor's own prefetcher follows the stream from there. Prefetching every line up
+        // to the edge (a loop whose exit is hard to predict) was 5-8 % slower on an Intel Xeon.
+        if let Some(first) = h.u.get((h.lazy as usize).min(h.u.len().saturating_sub(1))) {
+            let line = first.as_ptr() as usize & !63;
+            prefetch_line(line);
+            prefetch_line(line + 64);
         }
     }
 
