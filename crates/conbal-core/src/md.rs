@@ -389,6 +389,14 @@ fn div2(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     }
 }
 
+/// Whether the processor has AVX2: known when compiling for it (`target-cpu=native` on such a
+/// machine), otherwise detected at run time (a cached check, but about 20 instructions a call).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn avx2() -> bool {
+    cfg!(target_feature = "avx2") || std::is_x86_feature_detected!("avx2")
+}
+
 /// The state of one step that the cells fully in contact need: the displacement increment in the
 /// (t1, t2) frame (m), λ = μE*/(4G*), the overlap δ (m), and c3 = dx²/(3R*) (m).
 struct Grid {
@@ -424,7 +432,7 @@ impl Grid {
     #[inline(always)]
     fn pass(&self, u: &mut [[f64; 2]], idx: usize, full: usize, s: &mut CellSums) -> usize {
         #[cfg(target_arch = "x86_64")]
-        if full >= idx + 4 && std::is_x86_feature_detected!("avx2") {
+        if full >= idx + 4 && avx2() {
             // SAFETY: AVX2 is present (checked just above).
             return unsafe { self.pass_avx2(u, idx, full, s) };
         }
@@ -1129,7 +1137,9 @@ impl Law for MdLaw {
         slip_work *= kcell * dx;
         // Cells at the edge: partly in contact, entering or leaving.
         let last = (((h.a.max(a) * inv_dx) as usize) + 1).min(m);
-        for (idx, u) in h.u.iter_mut().enumerate().take(last).skip(full) {
+        // (An index loop: the iterator adaptors' skip cost about 40 instructions per call.)
+        for idx in full..last {
+            let u = &mut h.u[idx];
             let xl = idx as f64 * dx;
             let w_old = (h.a - xl).clamp(0.0, dx);
             let w_new = (a - xl).clamp(0.0, dx);
