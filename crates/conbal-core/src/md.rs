@@ -1020,6 +1020,9 @@ impl Law for MdLaw {
         };
     }
 
+    // Inlined into the engine's loop over a block's contacts: 3-6 % faster in the 3D benchmark
+    // (the call passed its kinematics and result through memory), 1-2 % slower on the 2D line.
+    #[inline(always)]
     fn force(&self, c: &PairConst, k: &Kinematics, h: &mut MdHistory) -> LawOut {
         let mut out = LawOut::default();
         let d = k.overlap;
