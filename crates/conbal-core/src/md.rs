@@ -134,8 +134,8 @@
 //! returns dominate: the cells fully in contact are updated two at a time (SSE2) or, on processors
 //! with AVX2 (detected at run time), four at a time, bit-identical to the paired pass (tested).
 //! The engine prefetches the history eight contacts ahead (its three lines, in a loop of fixed
-//! length) and, four ahead, the first two lines of its cells after the lazy prefix, from which the
-//! processor's prefetcher follows the stream; histories are aligned to 32 bytes, so that each
+//! length) and, four ahead, the first four lines of its cells after the lazy prefix, from which
+//! the processor's prefetcher follows the stream; histories are aligned to 32 bytes, so that each
 //! spans three cache lines, never four. (The earlier loops over every line of the history and of
 //! the cells up to the edge, whose exits are hard to predict, were 12 % slower on an Intel Xeon.)
 
@@ -1205,13 +1205,17 @@ impl Law for MdLaw {
         if !h.on_grid {
             return;
         }
-        // The cells after the lazy prefix are read on every step: their first two cache lines.
-        // The processor's own prefetcher follows the stream from there. Prefetching every line up
-        // to the edge (a loop whose exit is hard to predict) was 5-8 % slower on an Intel Xeon.
+        // The cells after the lazy prefix are read on every step: their first four cache lines
+        // (16 cells; a contact that keeps its prefix updates 7 on average), in a fixed number of
+        // instructions. The processor's own prefetcher follows the stream from there (sliding
+        // contacts read about 12 lines). On an Intel Xeon, 4 lines were 2 % faster than 2 and as
+        // fast as 6 or 8; a loop over every line up to the edge, whose exit is hard to predict,
+        // was 5-8 % slower than 2 lines.
         if let Some(first) = h.u.get((h.lazy as usize).min(h.u.len().saturating_sub(1))) {
             let line = first.as_ptr() as usize & !63;
-            prefetch_line(line);
-            prefetch_line(line + 64);
+            for l in 0..4 {
+                prefetch_line(line + 64 * l);
+            }
         }
     }
 
