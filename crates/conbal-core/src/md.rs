@@ -113,7 +113,9 @@
 //!
 //! What M costs in the engine (`conbal bench --law mindlin-deresiewicz --cells M`, the 3D
 //! triaxial benchmark of 8000 spheres, one thread, three rounds alternating with
-//! `hertz-mindlin`; median ratio to it): M = 8: 2.75×, 16: 3.0×, 32: 3.7×, 64: 4.4×. Below
+//! `hertz-mindlin`; median ratio to it; on an AMD EPYC before the fixed-length prefetches and the
+//! inlined call, which brought M = 64 to 3.0× on an Intel Xeon): M = 8: 2.75×, 16: 3.0×, 32: 3.7×,
+//! 64: 4.4×. Below
 //! M = 64 the gain is bought with the accuracy above; `contact.cells` sets it per scenario.
 //!
 //! # Cost
