@@ -115,8 +115,8 @@
 //! triaxial benchmark of 8000 spheres, one thread, three rounds alternating with
 //! `hertz-mindlin`; median ratio to it; on an AMD EPYC before the fixed-length prefetches and the
 //! inlined call, which brought M = 64 to 3.0× on an Intel Xeon): M = 8: 2.75×, 16: 3.0×, 32: 3.7×,
-//! 64: 4.4×. Below
-//! M = 64 the gain is bought with the accuracy above; `contact.cells` sets it per scenario.
+//! 64: 4.4×. Below M = 64 the gain is bought with the accuracy above; `contact.cells` sets it per
+//! scenario.
 //!
 //! # Cost
 //!
@@ -134,14 +134,15 @@
 //! μN on a long random path), and skips most of the work of quasi-static contacts; contacts in
 //! full sliding still cost M cells per step, where the square roots and divisions of the radial
 //! returns dominate: the cells fully in contact are updated two at a time (SSE2) or, on processors
-//! with AVX2 (detected at run time), four at a time, bit-identical to the paired pass (tested).
+//! with AVX2 (known at compile time in this repository's native build, otherwise detected at run
+//! time), four at a time, bit-identical to the paired pass (tested).
 //! The engine prefetches the history eight contacts ahead (its three lines, in a loop of fixed
 //! length) and, four ahead, the first four lines of its cells after the lazy prefix, from which
 //! the processor's prefetcher follows the stream; histories are aligned to 32 bytes, so that each
 //! spans three cache lines, never four. (The earlier loops over every line of the history and of
 //! the cells up to the edge, whose exits are hard to predict, were 12 % slower on an Intel Xeon.)
 
-use crate::law::{prefetch_line, rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
+use crate::law::{prefetch_lines, rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -1214,10 +1215,7 @@ impl Law for MdLaw {
         // fast as 6 or 8; a loop over every line up to the edge, whose exit is hard to predict,
         // was 5-8 % slower than 2 lines.
         if let Some(first) = h.u.get((h.lazy as usize).min(h.u.len().saturating_sub(1))) {
-            let line = first.as_ptr() as usize & !63;
-            for l in 0..4 {
-                prefetch_line(line + 64 * l);
-            }
+            prefetch_lines(first.as_ptr() as *const u8, 4);
         }
     }
 
