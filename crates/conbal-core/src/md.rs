@@ -208,6 +208,9 @@ pub struct MdHistory {
     pub dir: [f64; 2],
     /// The field while every displacement is along `dir`, innermost piece first.
     pub line: Vec<LinePiece>,
+    /// Whether the grid's cells are held in pairs, in the first half of `u`, while every cell
+    /// slips (module docs).
+    pub coarse: bool,
 }
 
 /// One piece of a field held exactly: on [x0, x1] (x0 the previous piece's end, or 0) the
@@ -254,6 +257,8 @@ const GAUSS: [(f64, f64); 3] = [
 ];
 
 thread_local! {
+    /// The cells of the grid of pairs before a step (reused: no allocation per step).
+    static SAVED: std::cell::RefCell<Vec<[f64; 2]>> = const { std::cell::RefCell::new(Vec::new()) };
     /// The pieces being built by one call (reused: no allocation per step).
     static SCRATCH: std::cell::RefCell<Vec<LinePiece>> = const { std::cell::RefCell::new(Vec::new()) };
 }
@@ -302,6 +307,37 @@ impl MdHistory {
         pc
     }
 
+    /// Onto the grid of pairs of cells, in the first half of `u`, when every cell slips: each pair
+    /// holds the average of its two cells over their widths in contact, so ∫u dx is kept.
+    fn coarsen(&mut self) {
+        let m = self.u.len();
+        let dx = self.extent / m as f64;
+        let w = |k: usize| (self.a - k as f64 * dx).clamp(0.0, dx);
+        for j in 0..m / 2 {
+            let (w0, w1) = (w(2 * j), w(2 * j + 1));
+            let (u0, u1) = (self.u[2 * j], self.u[2 * j + 1]);
+            self.u[j] = if w0 + w1 > 0.0 {
+                [
+                    (u0[0] * w0 + u1[0] * w1) / (w0 + w1),
+                    (u0[1] * w0 + u1[1] * w1) / (w0 + w1),
+                ]
+            } else {
+                [0.0; 2]
+            };
+        }
+        self.coarse = true;
+    }
+
+    /// The number of cells that hold the field: all of `u`, or its first half on the grid of
+    /// pairs.
+    fn active(&self) -> usize {
+        if self.coarse {
+            self.u.len() / 2
+        } else {
+            self.u.len()
+        }
+    }
+
     /// Displacement of cell k (m), pending included.
     fn cell(&self, k: usize) -> [f64; 2] {
         let u = self.u[k];
@@ -324,6 +360,24 @@ fn lazy_allowed() -> bool {
     #[cfg(test)]
     {
         !EAGER.with(|e| e.get())
+    }
+    #[cfg(not(test))]
+    {
+        true
+    }
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests switch the grid of pairs off to compare with the fine grid throughout.
+    static FINE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+#[inline]
+fn coarsen_allowed() -> bool {
+    #[cfg(test)]
+    {
+        !FINE_ONLY.with(|e| e.get())
     }
     #[cfg(not(test))]
     {
@@ -737,7 +791,7 @@ impl MdLaw {
             let t = 8.0 * self.g_star * h.line_load();
             return [t * h.dir[0], t * h.dir[1]];
         }
-        let m = h.u.len();
+        let m = h.active();
         if m == 0 {
             return [0.0; 2];
         }
@@ -1100,6 +1154,174 @@ impl MdLaw {
         out.fn_total = fn_total;
     }
 
+    /// One step of a history on the cell grid, the fine one or (`COARSE`) the grid of pairs of
+    /// cells that a history in full sliding is held on; `a` is the contact radius √(R*δ) (m),
+    /// `n_el` the Hertz force (N). `None` when a coarse step does not slip everywhere: the
+    /// history is then back on the fine grid as before the step, which is to be redone there.
+    #[inline(always)]
+    fn grid_step<const COARSE: bool>(
+        &self,
+        c: &PairConst,
+        k: &Kinematics,
+        h: &mut MdHistory,
+        a: f64,
+        n_el: f64,
+    ) -> Option<LawOut> {
+        let mut out = LawOut::default();
+        let d = k.overlap;
+        let m = if COARSE { h.u.len() / 2 } else { h.u.len() };
+        let d_old = h.a * h.a * c.inv_r_star;
+        if !COARSE {
+            self.regrid(h, a);
+        }
+        let a = a.min(h.extent);
+        let n = k.normal;
+        let t2 = n.cross(h.t1);
+        let du = [k.du_t.dot(h.t1), k.du_t.dot(t2)];
+        let dx = h.extent / m as f64;
+        let inv_dx = m as f64 / h.extent;
+        // Coulomb limit of a spring, in displacement: λ (δ − x²/R*), λ = μE*/(4G*).
+        let lambda = self.friction * self.e_star / (4.0 * self.g_star);
+        let inv3r = c.inv_r_star * (1.0 / 3.0);
+        let kcell = 8.0 * self.g_star;
+        let mut t = [0.0; 2];
+        let mut slip_work = 0.0;
+        let mut stuck = 0usize;
+        // Cells fully in contact before and after the increment: the fast path.
+        let full = ((h.a.min(a) * inv_dx) as usize).min(m);
+        let c3 = dx * dx * inv3r;
+        // The lazy prefix holds while its cells stay fully in contact and the contact has not
+        // moved farther than their margin plus the rise of their limits, λ (δ − δ_ref).
+        let lazy_ok =
+            h.lazy > 0 && h.age < FULL_EVERY && (h.lazy as usize) <= full && lazy_allowed() && {
+                let p = [h.pending[0] + du[0], h.pending[1] + du[1]];
+                let room = lambda * (LAZY_MARGIN * h.d_ref + (d - h.d_ref));
+                room > 0.0 && p[0] * p[0] + p[1] * p[1] <= room * room
+            };
+        let first = if COARSE {
+            0
+        } else if lazy_ok {
+            h.pending = [h.pending[0] + du[0], h.pending[1] + du[1]];
+            h.age += 1;
+            let nl = h.lazy as f64;
+            t = [
+                h.lazy_sum[0] + h.pending[0] * nl,
+                h.lazy_sum[1] + h.pending[1] * nl,
+            ];
+            stuck += h.lazy as usize;
+            h.lazy as usize
+        } else {
+            h.flush();
+            h.age = 0;
+            h.d_ref = d;
+            0
+        };
+        // Re-evaluate the prefix on a full pass: it extends while cells keep their margin.
+        let floor = LAZY_MARGIN * lambda * d;
+        let grid = Grid { du, lambda, d, c3 };
+        let mut idx = first;
+        if !COARSE && !lazy_ok {
+            while idx < full {
+                let lim = grid.lim(idx);
+                let u = &mut h.u[idx];
+                let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], lim);
+                *u = v;
+                t = [t[0] + v[0], t[1] + v[1]];
+                idx += 1;
+                if let Some(w) = work {
+                    slip_work += w;
+                    break;
+                }
+                stuck += 1;
+                let room = lim - floor;
+                if room > 0.0 && v[0] * v[0] + v[1] * v[1] <= room * room {
+                    h.lazy = idx as u32;
+                    h.lazy_sum = [h.lazy_sum[0] + v[0], h.lazy_sum[1] + v[1]];
+                } else {
+                    break;
+                }
+            }
+        }
+        let sweep = Sweep {
+            grid,
+            dx,
+            a_old: h.a,
+            a,
+            d_old,
+            inv3r,
+            kcell,
+        };
+        let last = (((h.a.max(a) * inv_dx) as usize) + 1).min(m);
+        // Coarse: the cells before the step are kept (in cache, not in the history), so that a
+        // step that does not slip everywhere can be redone on the fine grid from that state.
+        if COARSE {
+            SAVED.with_borrow_mut(|v| {
+                v.clear();
+                v.extend_from_slice(&h.u[..last]);
+            });
+        }
+        let p = h.u.as_mut_ptr();
+        // SAFETY: full ≤ last ≤ m ≤ h.u.len(); read and written in place.
+        let (t, slip_work, stuck) =
+            unsafe { sweep.run(p, p, idx, full, last, t, slip_work, stuck) };
+        if COARSE && stuck > 0 {
+            SAVED.with_borrow(|v| h.u[..last].copy_from_slice(v));
+            self.refine(h, c);
+            return None;
+        }
+        h.a = a;
+        let t = [kcell * t[0], kcell * t[1]];
+        let cap = self.friction * n_el;
+        let cap_slide = cap * (1.0 - 1e-9);
+        out.sliding = stuck == 0 || t[0] * t[0] + t[1] * t[1] >= cap_slide * cap_slide;
+        out.friction_work = slip_work;
+        // The contact force on j opposes the load that displaces j.
+        out.ft = -(h.t1 * t[0] + t2 * t[1]);
+        self.normal_out(c, k, a, n_el, &mut out);
+        if !COARSE && stuck == 0 && coarsen_allowed() {
+            h.coarsen();
+        }
+        Some(out)
+    }
+
+    /// Back from the grid of pairs to the fine grid, at the state of the last step: each cell
+    /// takes its pair's direction, at its own share of the pair's Coulomb limit (every pair was
+    /// slipping, so each cell is on its own limit), which keeps ∫u dx of every pair exactly.
+    fn refine(&self, h: &mut MdHistory, c: &PairConst) {
+        let m = h.u.len();
+        let half = m / 2;
+        let dx = h.extent / m as f64;
+        let d = h.a * h.a * c.inv_r_star;
+        let lambda = self.friction * self.e_star / (4.0 * self.g_star);
+        let inv3r = c.inv_r_star * (1.0 / 3.0);
+        // Width in contact and Coulomb limit of fine cell k.
+        let cell = |k: usize| {
+            let xl = k as f64 * dx;
+            let w = (h.a - xl).clamp(0.0, dx);
+            let xr = xl + w;
+            let lim = (lambda * (d - (xl * xl + xl * xr + xr * xr) * inv3r)).max(0.0);
+            (w, if w > 0.0 { lim } else { 0.0 })
+        };
+        let split = |uc: [f64; 2], j: usize| {
+            let ((w0, l0), (w1, l1)) = (cell(2 * j), cell(2 * j + 1));
+            let wl = w0 * l0 + w1 * l1;
+            if wl > 0.0 {
+                let f = (w0 + w1) / wl;
+                let (f0, f1) = (l0 * f, l1 * f);
+                ([uc[0] * f0, uc[1] * f0], [uc[0] * f1, uc[1] * f1])
+            } else {
+                ([0.0; 2], [0.0; 2])
+            }
+        };
+        // In place, backwards: pair j moves to cells 2j and 2j + 1, after every pair above it.
+        let mut u = std::mem::take(&mut h.u);
+        for j in (0..half).rev() {
+            (u[2 * j], u[2 * j + 1]) = split(u[j], j);
+        }
+        h.u = u;
+        h.coarse = false;
+    }
+
     /// Moves a history from its line to the cell grid, fitted to the contact (X = a): each cell
     /// holds the exact average of the field over it.
     fn move_to_grid(&self, h: &mut MdHistory) {
@@ -1162,11 +1384,10 @@ impl Law for MdLaw {
     // (the call passed its kinematics and result through memory), 1-2 % slower on the 2D line.
     #[inline(always)]
     fn force(&self, c: &PairConst, k: &Kinematics, h: &mut MdHistory) -> LawOut {
-        let mut out = LawOut::default();
         let d = k.overlap;
         if d <= 0.0 {
             *h = MdHistory::default();
-            return out;
+            return LawOut::default();
         }
         if !h.on_grid {
             if let Some(out) = self.line_step(c, k, h) {
@@ -1174,8 +1395,7 @@ impl Law for MdLaw {
             }
             self.move_to_grid(h);
         }
-        let r = c.r_star;
-        let a = (r * d).sqrt();
+        let a = (c.r_star * d).sqrt();
         let n_el = 4.0 / 3.0 * self.e_star * a * d;
         let m = self.cells.max(4) & !1;
         if h.u.len() != m {
@@ -1187,98 +1407,15 @@ impl Law for MdLaw {
                 ..MdHistory::default()
             };
         }
-        let d_old = h.a * h.a * c.inv_r_star;
-        self.regrid(h, a);
-        let a = a.min(h.extent);
-        let n = k.normal;
-        let t2 = n.cross(h.t1);
-        let du = [k.du_t.dot(h.t1), k.du_t.dot(t2)];
-        let dx = h.extent / m as f64;
-        let inv_dx = m as f64 / h.extent;
-        // Coulomb limit of a spring, in displacement: λ (δ − x²/R*), λ = μE*/(4G*).
-        let lambda = self.friction * self.e_star / (4.0 * self.g_star);
-        let inv3r = c.inv_r_star * (1.0 / 3.0);
-        let kcell = 8.0 * self.g_star;
-        let mut t = [0.0; 2];
-        let mut slip_work = 0.0;
-        let mut stuck = 0usize;
-        // Cells fully in contact before and after the increment: the fast path.
-        let full = ((h.a.min(a) * inv_dx) as usize).min(m);
-        let c3 = dx * dx * inv3r;
-        // The lazy prefix holds while its cells stay fully in contact and the contact has not
-        // moved farther than their margin plus the rise of their limits, λ (δ − δ_ref).
-        let lazy_ok =
-            h.lazy > 0 && h.age < FULL_EVERY && (h.lazy as usize) <= full && lazy_allowed() && {
-                let p = [h.pending[0] + du[0], h.pending[1] + du[1]];
-                let room = lambda * (LAZY_MARGIN * h.d_ref + (d - h.d_ref));
-                room > 0.0 && p[0] * p[0] + p[1] * p[1] <= room * room
-            };
-        let first = if lazy_ok {
-            h.pending = [h.pending[0] + du[0], h.pending[1] + du[1]];
-            h.age += 1;
-            let nl = h.lazy as f64;
-            t = [
-                h.lazy_sum[0] + h.pending[0] * nl,
-                h.lazy_sum[1] + h.pending[1] * nl,
-            ];
-            stuck += h.lazy as usize;
-            h.lazy as usize
-        } else {
-            h.flush();
-            h.age = 0;
-            h.d_ref = d;
-            0
-        };
-        // Re-evaluate the prefix on a full pass: it extends while cells keep their margin.
-        let floor = LAZY_MARGIN * lambda * d;
-        let grid = Grid { du, lambda, d, c3 };
-        let mut idx = first;
-        if !lazy_ok {
-            while idx < full {
-                let lim = grid.lim(idx);
-                let u = &mut h.u[idx];
-                let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], lim);
-                *u = v;
-                t = [t[0] + v[0], t[1] + v[1]];
-                idx += 1;
-                if let Some(w) = work {
-                    slip_work += w;
-                    break;
-                }
-                stuck += 1;
-                let room = lim - floor;
-                if room > 0.0 && v[0] * v[0] + v[1] * v[1] <= room * room {
-                    h.lazy = idx as u32;
-                    h.lazy_sum = [h.lazy_sum[0] + v[0], h.lazy_sum[1] + v[1]];
-                } else {
-                    break;
-                }
+        if h.coarse {
+            if a > h.extent * GROW || a <= 0.5 * h.extent || !coarsen_allowed() {
+                self.refine(h, c);
+            } else if let Some(out) = self.grid_step::<true>(c, k, h, a, n_el) {
+                return out;
             }
         }
-        let sweep = Sweep {
-            grid,
-            dx,
-            a_old: h.a,
-            a,
-            d_old,
-            inv3r,
-            kcell,
-        };
-        let last = (((h.a.max(a) * inv_dx) as usize) + 1).min(m);
-        let p = h.u.as_mut_ptr();
-        // SAFETY: full ≤ last ≤ m = h.u.len(); read and written in place.
-        let (t, slip_work, stuck) =
-            unsafe { sweep.run(p, p, idx, full, last, t, slip_work, stuck) };
-        h.a = a;
-        let t = [kcell * t[0], kcell * t[1]];
-        let cap = self.friction * n_el;
-        let cap_slide = cap * (1.0 - 1e-9);
-        out.sliding = stuck == 0 || t[0] * t[0] + t[1] * t[1] >= cap_slide * cap_slide;
-        out.friction_work = slip_work;
-        // The contact force on j opposes the load that displaces j.
-        out.ft = -(h.t1 * t[0] + t2 * t[1]);
-        self.normal_out(c, k, a, n_el, &mut out);
-        out
+        self.grid_step::<false>(c, k, h, a, n_el)
+            .unwrap_or_default()
     }
 
     #[inline]
@@ -1350,7 +1487,7 @@ impl Law for MdLaw {
             }
             return un + 4.0 * self.g_star * ut;
         }
-        let m = h.u.len();
+        let m = h.active();
         let mut ut = 0.0;
         if m > 0 {
             let dx = h.extent / m as f64;
@@ -1774,6 +1911,129 @@ mod tests {
 
             last = e;
         }
+    }
+
+    /// The grid of pairs that a contact in full sliding is held on (module docs): on paths that
+    /// slide and turn, against the fine grid of M = 1024 throughout, the default M = 64 with
+    /// pairs is never worse than M = 32 without (the pairs' resolution), within 5e-4 of μN at
+    /// constant N, and the work of the circle's second turn within 1e-4; after sliding along one
+    /// direction and reversing, the unloading curve meets the closed form within 3e-4 of μN.
+    /// The paths: an L (3 δs along t1, then 3 δs along t2), a circle of radius 2 δs (two turns),
+    /// and a slowly turning slide with N varying by ±30 %.
+    #[test]
+    fn sliding_on_pairs_is_accurate() {
+        let paths = |cs: &Case| {
+            let ds = cs.delta_s();
+            let mut l = vec![(cs.d, [0.0; 2])];
+            for i in 1..=600 {
+                l.push((cs.d, [3.0 * ds * i as f64 / 600.0, 0.0]));
+            }
+            for i in 1..=600 {
+                l.push((cs.d, [3.0 * ds, 3.0 * ds * i as f64 / 600.0]));
+            }
+            let mut c = vec![(cs.d, [0.0; 2])];
+            for i in 1..=400 {
+                c.push((cs.d, [2.0 * ds * i as f64 / 400.0, 0.0]));
+            }
+            for i in 1..=3200 {
+                let ph = std::f64::consts::TAU * i as f64 / 1600.0;
+                c.push((cs.d, [2.0 * ds * ph.cos(), 2.0 * ds * ph.sin()]));
+            }
+            let mut v = vec![(cs.d, [0.0; 2])];
+            let mut x = [0.0; 2];
+            for i in 1..=3000 {
+                let f = i as f64;
+                let th = 0.8 * (f / 3000.0) * std::f64::consts::PI;
+                let step = 8.0 * ds / 3000.0;
+                x = [x[0] + step * th.cos(), x[1] + step * th.sin()];
+                let d = cs.d * (1.0 + 0.3 * (f * 0.004).sin()).powf(2.0 / 3.0);
+                v.push((d, x));
+            }
+            [l, c, v]
+        };
+        let run = |m: usize, pairs: bool| {
+            FINE_ONLY.with(|e| e.set(!pairs));
+            let cs = case(m);
+            let mut held = 0;
+            let out = paths(&cs).map(|p| {
+                let mut h = fresh(true);
+                let mut w = 0.0;
+                let mut last = [0.0; 2];
+                p.iter()
+                    .map(|&(d, x)| {
+                        let k = kin(d, [x[0] - last[0], x[1] - last[1]]);
+                        last = x;
+                        let o = cs.law.force(&cs.c, &k, &mut h);
+                        held += h.coarse as usize;
+                        w += o.friction_work;
+                        let mun = cs.mu * cs.law.normal_force(&cs.c, d, &h);
+                        assert!(o.ft.length() <= mun * (1.0 + 1e-12));
+                        (-o.ft.x, -o.ft.y, w)
+                    })
+                    .collect::<Vec<_>>()
+            });
+            FINE_ONLY.with(|e| e.set(false));
+            (out, held, cs.mu * cs.n)
+        };
+        let (reference, _, _) = run(1024, false);
+        let (fine, held_fine, mun) = run(DEFAULT_CELLS, false);
+        let (pairs, held, _) = run(DEFAULT_CELLS, true);
+        let (half, _, _) = run(DEFAULT_CELLS / 2, false);
+        assert_eq!(held_fine, 0);
+        // The pairs are used for most of these paths (they slide most of the time).
+        assert!(held > 5000, "held on pairs for {held} steps");
+        let err = |got: &[Vec<(f64, f64, f64)>; 3], k: usize| {
+            got[k]
+                .iter()
+                .zip(&reference[k])
+                .map(|(a, b)| ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt())
+                .fold(0.0, f64::max)
+                / mun
+        };
+        let turn = |r: &[(f64, f64, f64)]| r[r.len() - 1].2 - r[r.len() - 1601].2;
+        let e: Vec<(f64, f64, f64)> = (0..3)
+            .map(|k| (err(&fine, k), err(&pairs, k), err(&half, k)))
+            .collect();
+        println!("paths (M = 64, with pairs): {e:?}");
+        let (wf, wp) = (
+            (turn(&fine[1]) / turn(&reference[1]) - 1.0).abs(),
+            (turn(&pairs[1]) / turn(&reference[1]) - 1.0).abs(),
+        );
+        println!("work of a turn: M = 64 {wf:.2e}, with pairs {wp:.2e}");
+        let wh = (turn(&half[1]) / turn(&reference[1]) - 1.0).abs();
+        println!("work of a turn at M = 32: {wh:.2e}");
+        // Sliding is resolved by the pairs, M/2 cells: never worse than M = 32 throughout.
+        for (k, (ef, ep, eh)) in e.iter().enumerate() {
+            assert!(ep <= eh, "path {k}: {ep:e} with pairs, {eh:e} at M = 32");
+            // At constant N within the 0.1 % that chose the default, with room; with N varying
+            // the grid's own error (regridding as the contact grows) dominates.
+            let bound = if k < 2 { 5e-4 } else { 1.05 * ef };
+            assert!(*ep <= bound, "path {k}: {ep:e} with pairs, {ef:e} without");
+        }
+        assert!(
+            wp <= 1.05 * wh && wp < 1e-4,
+            "work {wp:e} with pairs, {wf:e} without"
+        );
+
+        // Slide 2 δs along t1 (full sliding from δs on), then back: the unloading curve from
+        // T* = μN is Mindlin–Deresiewicz's T = μN (1 − 2 (1 − (1 − Δ/(2δs))^{3/2})) for a
+        // displacement Δ back, until it slides the other way at Δ = 2δs.
+        let cs = case(DEFAULT_CELLS);
+        let ds = cs.delta_s();
+        let mut h = fresh(true);
+        cs.drive(&mut h, 0.0, &[0.0]);
+        cs.drive(&mut h, 0.0, &ramp(0.0, 2.0 * ds, 400));
+        assert!(h.coarse, "full sliding is held on pairs");
+        let back = ramp(2.0 * ds, 0.0, 400);
+        let got = cs.drive(&mut h, 2.0 * ds, &back);
+        let mut worst = 0.0f64;
+        for (x, (t, _)) in back.iter().zip(&got) {
+            let dl = (2.0 * ds - x).min(2.0 * ds);
+            let exact = mun * (1.0 - 2.0 * (1.0 - (1.0 - dl / (2.0 * ds)).powf(1.5)));
+            worst = worst.max((t - exact).abs() / mun);
+        }
+        println!("unloading from sliding: {worst:.2e} of μN");
+        assert!(worst < 3e-4, "unloading from sliding: {worst:e}");
     }
 
     /// Memory stays bounded on the line: a long random 1D path with N varying and thousands of
