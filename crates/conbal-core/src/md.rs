@@ -1171,7 +1171,7 @@ impl MdLaw {
         let d = k.overlap;
         let m = if COARSE { h.u.len() / 2 } else { h.u.len() };
         let d_old = h.a * h.a * c.inv_r_star;
-        if !COARSE {
+        if !COARSE && (a > h.extent * GROW || a <= 0.5 * h.extent) {
             self.regrid(h, a);
         }
         let a = a.min(h.extent);
