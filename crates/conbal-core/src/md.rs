@@ -118,6 +118,36 @@
 //! 64: 4.4×. Below M = 64 the gain is bought with the accuracy above; `contact.cells` sets it per
 //! scenario.
 //!
+//! # Full sliding: the grid of pairs
+//!
+//! When a step leaves every cell slipping (full sliding, |T| = μN), the field is λ(δ − x²/R*)
+//! ê(x): every magnitude is known exactly and only the directions ê are free. The history then
+//! moves onto the grid of M/2 pairs of cells (each the average of its two cells over their
+//! widths in contact, so T is kept exactly), and its steps are computed there while every pair
+//! slips. The first step in which a pair sticks is redone on the fine grid from the state before
+//! it (kept for the step in a per-thread buffer, not in the history): each cell takes its pair's
+//! direction at its own Coulomb limit (every pair was slipping), which keeps ∫u dx of every pair;
+//! a re-grid returns to the fine grid first in the same way. Along one direction (a 1D path on
+//! the grid) the pairs are exact; when a sliding contact turns, the directions lag by each
+//! cell's own limit and the pairs resolve them as M/2 cells would
+//! (`md::tests::sliding_on_pairs_is_accurate`, constant N except the last path, against
+//! M = 1024 throughout, largest |T − T_ref| of μN):
+//!
+//! | path | M = 64 | M = 64 with pairs | M = 32 |
+//! | :--- | ---: | ---: | ---: |
+//! | L while sliding: 3 δs along t1, then 3 δs along t2 | 8.4e-5 | 2.2e-4 | 3.4e-4 |
+//! | circle of radius 2 δs, two turns | 8.4e-5 | 2.2e-4 | 3.4e-4 |
+//! | work of the circle's second turn (relative) | 7.4e-6 | 3.0e-5 | 3.0e-5 |
+//! | slow turn (0.8π over 8 δs), N varying by ±30 % | 3.6e-3 | 3.6e-3 | 9.3e-3 |
+//!
+//! and unloading after 2 δs of sliding meets the Mindlin–Deresiewicz closed form within 1.7e-4
+//! of μN. The pairs stay well within the 0.1 % that chose M = 64, and they halve the cells that
+//! contacts in full sliding update: in the 3D engine benchmark 28 % of the calls are in full
+//! sliding, 99.7 % of them after another one, and on pairs they update 23.6 cells instead of
+//! about 46 (the benchmark 5–8 % faster). (The last row is the grid's largest error measured: N
+//! varying while the contact slides makes the grid double as the contact grows, leaving M/2 to M
+//! cells in contact; the exact line avoids it for 1D paths.)
+//!
 //! # Cost
 //!
 //! On the line the inner pieces get the same lazy prefix as the cells below (the same margin
@@ -132,7 +162,7 @@
 //! steps). This is
 //! exact, not an approximation (a unit test compares it with the cell-by-cell update to 1e-12 of
 //! μN on a long random path), and skips most of the work of quasi-static contacts; contacts in
-//! full sliding still cost M cells per step, where the square roots and divisions of the radial
+//! full sliding cost M/2 pairs per step, where the square roots and divisions of the radial
 //! returns dominate: the cells fully in contact are updated two at a time (SSE2) or, on processors
 //! with AVX2 (known at compile time in this repository's native build, otherwise detected at run
 //! time), four at a time, bit-identical to the paired pass (tested).
