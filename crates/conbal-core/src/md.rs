@@ -513,40 +513,23 @@ impl Grid {
         (self.lambda * (self.d - self.c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0)
     }
 
-    /// Updates cells `idx..full` in pairs (a last odd cell is left), reading `src` and writing
-    /// `dst`, and returns the next cell. With AVX2 four cells at a time; both paths give the same
-    /// numbers bit for bit (the same operations in the same order, and IEEE roots and quotients
-    /// are exact in every width).
-    ///
-    /// # Safety
-    /// `src` and `dst` address at least `full` cells each, and are equal or do not overlap.
+    /// Updates cells `idx..full` in pairs (a last odd cell is left) and returns the next cell.
+    /// With AVX2 four cells at a time; both paths give the same numbers bit for bit (the same
+    /// operations in the same order, and IEEE roots and quotients are exact in every width).
     #[inline(always)]
-    unsafe fn pass(
-        &self,
-        src: *const [f64; 2],
-        dst: *mut [f64; 2],
-        idx: usize,
-        full: usize,
-        s: &mut CellSums,
-    ) -> usize {
+    fn pass(&self, u: &mut [[f64; 2]], idx: usize, full: usize, s: &mut CellSums) -> usize {
         #[cfg(target_arch = "x86_64")]
         if full >= idx + 4 && avx2() {
-            // SAFETY: AVX2 is present (checked just above); the caller's contract.
-            return unsafe { self.pass_avx2(src, dst, idx, full, s) };
+            // SAFETY: AVX2 is present (checked just above).
+            return unsafe { self.pass_avx2(u, idx, full, s) };
         }
-        // SAFETY: the caller's contract.
-        unsafe { self.pass_pairs(src, dst, idx, full, s) }
+        self.pass_pairs(u, idx, full, s)
     }
 
-    /// [`Grid::pass`] two cells at a time.
-    ///
-    /// # Safety
-    /// As [`Grid::pass`].
     #[inline(always)]
-    unsafe fn pass_pairs(
+    fn pass_pairs(
         &self,
-        src: *const [f64; 2],
-        dst: *mut [f64; 2],
+        u: &mut [[f64; 2]],
         mut idx: usize,
         full: usize,
         s: &mut CellSums,
@@ -554,8 +537,7 @@ impl Grid {
         let du = self.du;
         while idx + 1 < full {
             let (lim0, lim1) = (self.lim(idx), self.lim(idx + 1));
-            // SAFETY: idx + 1 < full, within both buffers (the caller's contract).
-            let (u0, u1) = unsafe { (*src.add(idx), *src.add(idx + 1)) };
+            let (u0, u1) = (u[idx], u[idx + 1]);
             let mut v0 = [u0[0] + du[0], u0[1] + du[1]];
             let mut v1 = [u1[0] + du[0], u1[1] + du[1]];
             let q0 = v0[0] * v0[0] + v0[1] * v0[1];
@@ -574,11 +556,8 @@ impl Grid {
                 }
             }
             s.stuck += (!s0) as usize + (!s1) as usize;
-            // SAFETY: as the reads.
-            unsafe {
-                *dst.add(idx) = v0;
-                *dst.add(idx + 1) = v1;
-            }
+            u[idx] = v0;
+            u[idx + 1] = v1;
             s.even = [s.even[0] + v0[0], s.even[1] + v0[1]];
             s.odd = [s.odd[0] + v1[0], s.odd[1] + v1[1]];
             idx += 2;
@@ -593,13 +572,13 @@ impl Grid {
     #[target_feature(enable = "avx2")]
     unsafe fn pass_avx2(
         &self,
-        src: *const [f64; 2],
-        dst: *mut [f64; 2],
+        u: &mut [[f64; 2]],
         mut idx: usize,
         full: usize,
         s: &mut CellSums,
     ) -> usize {
         use std::arch::x86_64::*;
+        let full = full.min(u.len());
         let du = _mm256_setr_pd(self.du[0], self.du[1], self.du[0], self.du[1]);
         let mut acc = _mm256_setr_pd(s.even[0], s.even[1], s.odd[0], s.odd[1]);
         let mut work = _mm_setr_pd(s.we, s.wo);
@@ -631,9 +610,8 @@ impl Grid {
             );
             let lim = _mm256_mul_pd(lambda, _mm256_sub_pd(d, _mm256_mul_pd(c3, poly)));
             let lim = _mm256_max_pd(lim, zero);
-            // SAFETY (pointer reads and writes): idx + 3 < full, within both buffers (the
-            // caller's contract); a cell is two f64.
-            let (p, o) = (src.add(idx) as *const f64, dst.add(idx) as *mut f64);
+            // SAFETY (pointer reads and writes): idx + 3 < full ≤ u.len(); a cell is two f64.
+            let p = u.as_mut_ptr().add(idx) as *mut f64;
             let v01 = _mm256_add_pd(_mm256_loadu_pd(p), du);
             let v23 = _mm256_add_pd(_mm256_loadu_pd(p.add(4)), du);
             // hadd: (x0² + y0², x2² + y2², x1² + y1², x3² + y3²), then into cell order.
@@ -658,8 +636,8 @@ impl Grid {
                 work = _mm_add_pd(work, _mm256_extractf128_pd(w, 1));
             }
             s.stuck += 4 - bits.count_ones() as usize;
-            _mm256_storeu_pd(o, w01);
-            _mm256_storeu_pd(o.add(4), w23);
+            _mm256_storeu_pd(p, w01);
+            _mm256_storeu_pd(p.add(4), w23);
             acc = _mm256_add_pd(acc, w01);
             acc = _mm256_add_pd(acc, w23);
             idx += 4;
@@ -672,13 +650,14 @@ impl Grid {
         let mut w = [0.0; 2];
         _mm_storeu_pd(w.as_mut_ptr(), work);
         (s.we, s.wo) = (w[0], w[1]);
-        self.pass_pairs(src, dst, idx, full, s)
+        self.pass_pairs(u, idx, full, s)
     }
 }
 
-/// One step of the cells after the lazy prefix or the scalar cells before them: the grid of the
-/// step, the cell width dx (m), the contact radius before and after (m), the overlap before (m),
-/// 1/(3R*) (1/m) and the stiffness per unit width of both halves of the line, 8G* (Pa).
+/// One step of the cells after the lazy prefix (and the scalar cells that re-build it), on the
+/// fine grid or the grid of pairs: the grid of the step, its cell width dx (m), the contact
+/// radius before and after (m), the overlap before (m), 1/(3R*) (1/m) and the stiffness per unit
+/// width of both halves of the line, 8G* (Pa).
 struct Sweep {
     grid: Grid,
     dx: f64,
@@ -690,21 +669,15 @@ struct Sweep {
 }
 
 impl Sweep {
-    /// Updates cells `idx..last`, reading `src` and writing `dst`: those fully in contact before
-    /// and after (`idx..full`) by [`Grid::pass`], then those at the edge (partly in contact,
-    /// entering or leaving). `t` (Σ u, m), `work` (per unit stiffness and width, m²) and `stuck`
-    /// hold the cells before `idx`; returns the load Σ w u (m²), the slip work (J) and the cells
-    /// that did not slip.
-    ///
-    /// # Safety
-    /// `src` and `dst` address at least `last` cells each, and are equal or do not overlap;
-    /// `idx ≤ full ≤ last`.
+    /// Updates cells `idx..last` of `u`: those fully in contact before and after (`idx..full`)
+    /// by [`Grid::pass`], then those at the edge (partly in contact, entering or leaving). `t`
+    /// (Σ u, m), `slip_work` (per unit stiffness and width, m²) and `stuck` hold the cells before
+    /// `idx`; returns the load Σ w u (m²), the slip work (J) and the cells that did not slip.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    unsafe fn run(
+    fn run(
         &self,
-        src: *const [f64; 2],
-        dst: *mut [f64; 2],
+        u: &mut [[f64; 2]],
         idx: usize,
         full: usize,
         last: usize,
@@ -718,16 +691,13 @@ impl Sweep {
         // (a single running sum would chain every cell's addition to the previous one), and the
         // square roots and divisions of the slipping cells in one vector operation.
         let mut sums = CellSums::default();
-        // SAFETY: the caller's contract.
-        let idx = unsafe { grid.pass(src, dst, idx, full, &mut sums) };
+        let idx = grid.pass(u, idx, full, &mut sums);
         let (mut te, to, mut we, wo) = (sums.even, sums.odd, sums.we, sums.wo);
         stuck += sums.stuck;
         if idx < full {
-            // SAFETY: idx < full, within both buffers.
-            let u = unsafe { *src.add(idx) };
+            let u = &mut u[idx];
             let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], grid.lim(idx));
-            // SAFETY: as the read.
-            unsafe { *dst.add(idx) = v };
+            *u = v;
             te = [te[0] + v[0], te[1] + v[1]];
             match work {
                 Some(w) => we += w,
@@ -740,14 +710,13 @@ impl Sweep {
         slip_work *= kcell * dx;
         // (An index loop: the iterator adaptors' skip cost about 40 instructions per call.)
         for idx in full..last {
-            // SAFETY: idx < last, within both buffers.
-            let (u, out) = unsafe { (*src.add(idx), &mut *dst.add(idx)) };
+            let u = &mut u[idx];
             let xl = idx as f64 * dx;
             let w_old = (self.a_old - xl).clamp(0.0, dx);
             let w_new = (self.a - xl).clamp(0.0, dx);
             if w_new <= 0.0 {
                 // Out of contact: forget.
-                *out = [0.0; 2];
+                *u = [0.0; 2];
                 continue;
             }
             let mut v = [u[0] + du[0], u[1] + du[1]];
@@ -781,7 +750,7 @@ impl Sweep {
             } else {
                 stuck += 1;
             }
-            *out = v;
+            *u = v;
             t[0] += w_new * v[0];
             t[1] += w_new * v[1];
         }
@@ -1290,10 +1259,7 @@ impl MdLaw {
                 v.extend_from_slice(&h.u[..last]);
             });
         }
-        let p = h.u.as_mut_ptr();
-        // SAFETY: full ≤ last ≤ m ≤ h.u.len(); read and written in place.
-        let (t, slip_work, stuck) =
-            unsafe { sweep.run(p, p, idx, full, last, t, slip_work, stuck) };
+        let (t, slip_work, stuck) = sweep.run(&mut h.u, idx, full, last, t, slip_work, stuck);
         if COARSE && stuck > 0 {
             SAVED.with_borrow(|v| h.u[..last].copy_from_slice(v));
             self.refine(h, c);
@@ -1817,12 +1783,9 @@ mod tests {
                 let full = (first + trial % 61).min(m);
                 let (mut a, mut b) = (u.clone(), u);
                 let (mut sa, mut sb) = (CellSums::default(), CellSums::default());
-                // SAFETY: each buffer holds m ≥ full cells, read and written in place.
-                let ia =
-                    unsafe { grid.pass_pairs(a.as_ptr(), a.as_mut_ptr(), first, full, &mut sa) };
-                // SAFETY: as above, and AVX2 was detected above.
-                let ib =
-                    unsafe { grid.pass_avx2(b.as_ptr(), b.as_mut_ptr(), first, full, &mut sb) };
+                let ia = grid.pass_pairs(&mut a, first, full, &mut sa);
+                // SAFETY: AVX2 was detected above.
+                let ib = unsafe { grid.pass_avx2(&mut b, first, full, &mut sb) };
                 assert_eq!(ia, ib);
                 let bits =
                     |c: &[[f64; 2]]| c.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
