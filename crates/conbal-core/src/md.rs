@@ -719,37 +719,35 @@ impl Sweep {
                 *u = [0.0; 2];
                 continue;
             }
-            let mut v = [u[0] + du[0], u[1] + du[1]];
-            if w_new > w_old {
-                // New material enters with zero displacement when the overlap reaches x²/R*;
-                // with δ and the displacement linear over the increment it then carries the
-                // fraction (δ − x²/R*)/(δ − δ_old) of the increment, averaged here over the part
-                // [x1, x2] of the cell that entered.
-                let f_old = w_old / w_new;
-                let f_new = 1.0 - f_old;
-                let (x1, x2) = (xl + w_old, xl + w_new);
-                let rise = d - self.d_old;
-                let phi = if rise > 0.0 {
-                    ((d - (x1 * x1 + x1 * x2 + x2 * x2) * inv3r) / rise).clamp(0.0, 1.0)
-                } else {
-                    0.5
-                };
-                v = [
-                    (u[0] + du[0]) * f_old + phi * du[0] * f_new,
-                    (u[1] + du[1]) * f_old + phi * du[1] * f_new,
-                ];
-            }
+            // Both outcomes of each test are computed and one is selected: whether a cell enters
+            // and whether it slips differ from contact to contact, and mispredicted branches
+            // here cost more than the arithmetic.
+            let select = std::hint::select_unpredictable::<f64>;
+            let plain = [u[0] + du[0], u[1] + du[1]];
+            // New material enters with zero displacement when the overlap reaches x²/R*; with δ
+            // and the displacement linear over the increment it then carries the fraction
+            // (δ − x²/R*)/(δ − δ_old) of the increment, averaged here over the part [x1, x2] of
+            // the cell that entered.
+            let entering = w_new > w_old;
+            let f_old = w_old / w_new;
+            let f_new = 1.0 - f_old;
+            let (x1, x2) = (xl + w_old, xl + w_new);
+            let rise = d - self.d_old;
+            let share = ((d - (x1 * x1 + x1 * x2 + x2 * x2) * inv3r) / rise).clamp(0.0, 1.0);
+            let phi = select(rise > 0.0, share, 0.5);
+            let mut v = [
+                select(entering, plain[0] * f_old + phi * du[0] * f_new, plain[0]),
+                select(entering, plain[1] * f_old + phi * du[1] * f_new, plain[1]),
+            ];
             let xr = xl + w_new;
             let lim = (lambda * (d - (xl * xl + xl * xr + xr * xr) * inv3r)).max(0.0);
             let v2 = v[0] * v[0] + v[1] * v[1];
-            if v2 > lim * lim {
-                let vl = v2.sqrt();
-                let s = lim / vl;
-                v = [v[0] * s, v[1] * s];
-                slip_work += kcell * w_new * lim * (vl - lim);
-            } else {
-                stuck += 1;
-            }
+            let slip = v2 > lim * lim;
+            let vl = v2.sqrt();
+            let sc = lim / vl;
+            v = [select(slip, v[0] * sc, v[0]), select(slip, v[1] * sc, v[1])];
+            slip_work += select(slip, kcell * w_new * lim * (vl - lim), 0.0);
+            stuck += !slip as usize;
             *u = v;
             t[0] += w_new * v[0];
             t[1] += w_new * v[1];
