@@ -513,19 +513,37 @@ impl Grid {
         (self.lambda * (self.d - self.c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0)
     }
 
-    /// Updates cells `idx..full` in pairs (a last odd cell is left) and returns the next cell.
-    /// With AVX2 four cells at a time; both paths give the same numbers bit for bit (the same
-    /// operations in the same order, and IEEE roots and quotients are exact in every width).
+    /// Updates cells `idx..full` in pairs, a last odd cell on its own (it counts as even). With
+    /// AVX2 four cells at a time, the last one to three under a mask; both paths give the same
+    /// numbers bit for bit (the same operations in the same order, and IEEE roots and quotients
+    /// are exact in every width).
     #[inline(always)]
-    fn pass(&self, u: &mut [[f64; 2]], idx: usize, full: usize, s: &mut CellSums) -> usize {
+    fn pass(&self, u: &mut [[f64; 2]], idx: usize, full: usize, s: &mut CellSums) {
         #[cfg(target_arch = "x86_64")]
-        if full >= idx + 4 && avx2() {
+        if avx2() {
             // SAFETY: AVX2 is present (checked just above).
             return unsafe { self.pass_avx2(u, idx, full, s) };
         }
-        self.pass_pairs(u, idx, full, s)
+        self.pass_portable(u, idx, full, s)
     }
 
+    /// [`Grid::pass`] without AVX2: the pairs, then a last odd cell.
+    #[inline(always)]
+    fn pass_portable(&self, u: &mut [[f64; 2]], idx: usize, full: usize, s: &mut CellSums) {
+        let idx = self.pass_pairs(u, idx, full, s);
+        if idx < full {
+            let c = &mut u[idx];
+            let (v, work) = slip_cell([c[0] + self.du[0], c[1] + self.du[1]], self.lim(idx));
+            *c = v;
+            s.even = [s.even[0] + v[0], s.even[1] + v[1]];
+            match work {
+                Some(w) => s.we += w,
+                None => s.stuck += 1,
+            }
+        }
+    }
+
+    /// The pairs of [`Grid::pass`]; returns the next cell (a last odd cell is left).
     #[inline(always)]
     fn pass_pairs(
         &self,
@@ -567,18 +585,15 @@ impl Grid {
 
     /// [`Grid::pass`] four cells at a time: cells k..k+4 are two vectors (x, y, x, y), the
     /// sums (even x, even y, odd x, odd y) take the first pair and then the second, as two steps
-    /// of the paired loop do.
+    /// of the paired loop do. The last one to three cells are loaded, stored and summed under a
+    /// mask instead of by the paired loop and a last odd cell, whose branches the processor
+    /// mispredicts (their number differs from contact to contact).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn pass_avx2(
-        &self,
-        u: &mut [[f64; 2]],
-        mut idx: usize,
-        full: usize,
-        s: &mut CellSums,
-    ) -> usize {
+    unsafe fn pass_avx2(&self, u: &mut [[f64; 2]], mut idx: usize, full: usize, s: &mut CellSums) {
         use std::arch::x86_64::*;
         let full = full.min(u.len());
+        let lane = _mm256_setr_epi64x(0, 1, 2, 3);
         let du = _mm256_setr_pd(self.du[0], self.du[1], self.du[0], self.du[1]);
         let mut acc = _mm256_setr_pd(s.even[0], s.even[1], s.odd[0], s.odd[1]);
         let mut work = _mm_setr_pd(s.we, s.wo);
@@ -602,7 +617,12 @@ impl Grid {
             ),
             _mm256_set1_pd(4.0),
         );
-        while idx + 3 < full {
+        while idx < full {
+            // Cells in this step (1 to 4), and the masks of their doubles and of the cells.
+            let r = (full - idx).min(4) as i64;
+            let m01 = _mm256_cmpgt_epi64(_mm256_set1_epi64x(2 * r), lane);
+            let m23 = _mm256_cmpgt_epi64(_mm256_set1_epi64x(2 * r - 4), lane);
+            let cells = _mm256_castsi256_pd(_mm256_cmpgt_epi64(_mm256_set1_epi64x(r), lane));
             // λ (δ − c3 ((3k)(k + 1) + 1)), then max(·, 0), as `lim`.
             let poly = _mm256_add_pd(
                 _mm256_mul_pd(_mm256_mul_pd(three, kf), _mm256_add_pd(kf, one)),
@@ -610,14 +630,15 @@ impl Grid {
             );
             let lim = _mm256_mul_pd(lambda, _mm256_sub_pd(d, _mm256_mul_pd(c3, poly)));
             let lim = _mm256_max_pd(lim, zero);
-            // SAFETY (pointer reads and writes): idx + 3 < full ≤ u.len(); a cell is two f64.
+            // SAFETY (pointer reads and writes): the cells idx..idx + r are below full ≤ u.len(),
+            // and the masked loads and stores touch no other; a cell is two f64.
             let p = u.as_mut_ptr().add(idx) as *mut f64;
-            let v01 = _mm256_add_pd(_mm256_loadu_pd(p), du);
-            let v23 = _mm256_add_pd(_mm256_loadu_pd(p.add(4)), du);
+            let v01 = _mm256_add_pd(_mm256_maskload_pd(p, m01), du);
+            let v23 = _mm256_add_pd(_mm256_maskload_pd(p.add(4), m23), du);
             // hadd: (x0² + y0², x2² + y2², x1² + y1², x3² + y3²), then into cell order.
             let q = _mm256_hadd_pd(_mm256_mul_pd(v01, v01), _mm256_mul_pd(v23, v23));
             let q = _mm256_permute4x64_pd(q, 0b11_01_10_00);
-            let slip = _mm256_cmp_pd(q, _mm256_mul_pd(lim, lim), _CMP_GT_OQ);
+            let slip = _mm256_and_pd(_mm256_cmp_pd(q, _mm256_mul_pd(lim, lim), _CMP_GT_OQ), cells);
             let bits = _mm256_movemask_pd(slip);
             let (mut w01, mut w23) = (v01, v23);
             if bits != 0 {
@@ -635,12 +656,14 @@ impl Grid {
                 work = _mm_add_pd(work, _mm256_castpd256_pd128(w));
                 work = _mm_add_pd(work, _mm256_extractf128_pd(w, 1));
             }
-            s.stuck += 4 - bits.count_ones() as usize;
-            _mm256_storeu_pd(p, w01);
-            _mm256_storeu_pd(p.add(4), w23);
-            acc = _mm256_add_pd(acc, w01);
-            acc = _mm256_add_pd(acc, w23);
-            idx += 4;
+            s.stuck += r as usize - bits.count_ones() as usize;
+            _mm256_maskstore_pd(p, m01, w01);
+            _mm256_maskstore_pd(p.add(4), m23, w23);
+            // Masked-off cells leave the sums as they are (adding zero would turn −0 into +0).
+            let (k01, k23) = (_mm256_castsi256_pd(m01), _mm256_castsi256_pd(m23));
+            acc = _mm256_blendv_pd(acc, _mm256_add_pd(acc, w01), k01);
+            acc = _mm256_blendv_pd(acc, _mm256_add_pd(acc, w23), k23);
+            idx += r as usize;
             kf = _mm256_add_pd(kf, four);
         }
         let mut a = [0.0; 4];
@@ -650,7 +673,6 @@ impl Grid {
         let mut w = [0.0; 2];
         _mm_storeu_pd(w.as_mut_ptr(), work);
         (s.we, s.wo) = (w[0], w[1]);
-        self.pass_pairs(u, idx, full, s)
     }
 }
 
@@ -691,19 +713,9 @@ impl Sweep {
         // (a single running sum would chain every cell's addition to the previous one), and the
         // square roots and divisions of the slipping cells in one vector operation.
         let mut sums = CellSums::default();
-        let idx = grid.pass(u, idx, full, &mut sums);
-        let (mut te, to, mut we, wo) = (sums.even, sums.odd, sums.we, sums.wo);
+        grid.pass(u, idx, full, &mut sums);
+        let (te, to, we, wo) = (sums.even, sums.odd, sums.we, sums.wo);
         stuck += sums.stuck;
-        if idx < full {
-            let u = &mut u[idx];
-            let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], grid.lim(idx));
-            *u = v;
-            te = [te[0] + v[0], te[1] + v[1]];
-            match work {
-                Some(w) => we += w,
-                None => stuck += 1,
-            }
-        }
         t = [t[0] + (te[0] + to[0]), t[1] + (te[1] + to[1])];
         slip_work += we + wo;
         t = [t[0] * dx, t[1] * dx];
@@ -1749,9 +1761,10 @@ mod tests {
         }
     }
 
-    /// The AVX2 pass over the cells gives the paired pass's numbers bit for bit: random cells
-    /// (some far beyond their limits, some inside, some exactly zero), random increments, every
-    /// start and end cell; skipped on processors without AVX2.
+    /// The AVX2 pass over the cells (its last cells under a mask) gives the portable pass's
+    /// numbers bit for bit: random cells (some far beyond their limits, some inside, some exactly
+    /// +0 or −0), random increments, every start and end cell, and the cells beyond untouched;
+    /// skipped on processors without AVX2.
     #[test]
     fn avx2_pass_is_bit_identical_to_the_paired_pass() {
         #[cfg(target_arch = "x86_64")]
@@ -1772,6 +1785,8 @@ mod tests {
                     .map(|k| {
                         if k % 7 == 3 {
                             [0.0; 2]
+                        } else if k % 11 == 5 {
+                            [-0.0; 2]
                         } else {
                             [scale * rnd(), scale * rnd()]
                         }
@@ -1781,10 +1796,9 @@ mod tests {
                 let full = (first + trial % 61).min(m);
                 let (mut a, mut b) = (u.clone(), u);
                 let (mut sa, mut sb) = (CellSums::default(), CellSums::default());
-                let ia = grid.pass_pairs(&mut a, first, full, &mut sa);
+                grid.pass_portable(&mut a, first, full, &mut sa);
                 // SAFETY: AVX2 was detected above.
-                let ib = unsafe { grid.pass_avx2(&mut b, first, full, &mut sb) };
-                assert_eq!(ia, ib);
+                unsafe { grid.pass_avx2(&mut b, first, full, &mut sb) };
                 let bits =
                     |c: &[[f64; 2]]| c.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&a), bits(&b), "trial {trial}");
