@@ -640,22 +640,21 @@ impl Grid {
             let q = _mm256_permute4x64_pd(q, 0b11_01_10_00);
             let slip = _mm256_and_pd(_mm256_cmp_pd(q, _mm256_mul_pd(lim, lim), _CMP_GT_OQ), cells);
             let bits = _mm256_movemask_pd(slip);
-            let (mut w01, mut w23) = (v01, v23);
-            if bits != 0 {
-                let l = _mm256_sqrt_pd(q);
-                let r = _mm256_div_pd(lim, l);
-                let r01 = _mm256_permute4x64_pd(r, 0b01_01_00_00);
-                let r23 = _mm256_permute4x64_pd(r, 0b11_11_10_10);
-                let m01 = _mm256_permute4x64_pd(slip, 0b01_01_00_00);
-                let m23 = _mm256_permute4x64_pd(slip, 0b11_11_10_10);
-                w01 = _mm256_blendv_pd(v01, _mm256_mul_pd(v01, r01), m01);
-                w23 = _mm256_blendv_pd(v23, _mm256_mul_pd(v23, r23), m23);
-                // Slip work λ-limit × (|v| − limit) of the slipping cells, 0 for the others:
-                // (w0, w1) added first, then (w2, w3).
-                let w = _mm256_and_pd(_mm256_mul_pd(lim, _mm256_sub_pd(l, lim)), slip);
-                work = _mm_add_pd(work, _mm256_castpd256_pd128(w));
-                work = _mm_add_pd(work, _mm256_extractf128_pd(w, 1));
-            }
+            // The radial returns of the slipping cells, computed whether any slips or not (a
+            // branch on it mispredicts); the others keep their trial displacement.
+            let l = _mm256_sqrt_pd(q);
+            let ratio = _mm256_div_pd(lim, l);
+            let r01 = _mm256_permute4x64_pd(ratio, 0b01_01_00_00);
+            let r23 = _mm256_permute4x64_pd(ratio, 0b11_11_10_10);
+            let s01 = _mm256_permute4x64_pd(slip, 0b01_01_00_00);
+            let s23 = _mm256_permute4x64_pd(slip, 0b11_11_10_10);
+            let w01 = _mm256_blendv_pd(v01, _mm256_mul_pd(v01, r01), s01);
+            let w23 = _mm256_blendv_pd(v23, _mm256_mul_pd(v23, r23), s23);
+            // Slip work λ-limit × (|v| − limit) of the slipping cells, 0 for the others:
+            // (w0, w1) added first, then (w2, w3).
+            let w = _mm256_and_pd(_mm256_mul_pd(lim, _mm256_sub_pd(l, lim)), slip);
+            work = _mm_add_pd(work, _mm256_castpd256_pd128(w));
+            work = _mm_add_pd(work, _mm256_extractf128_pd(w, 1));
             s.stuck += r as usize - bits.count_ones() as usize;
             _mm256_maskstore_pd(p, m01, w01);
             _mm256_maskstore_pd(p.add(4), m23, w23);
