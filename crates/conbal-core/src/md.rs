@@ -114,7 +114,8 @@
 //! What M costs in the engine (`conbal bench --law mindlin-deresiewicz --cells M`, the 3D
 //! triaxial benchmark of 8000 spheres, one thread, three rounds alternating with
 //! `hertz-mindlin`; median ratio to it; on an AMD EPYC before the fixed-length prefetches and the
-//! inlined call, which brought M = 64 to 3.0× on an Intel Xeon): M = 8: 2.75×, 16: 3.0×, 32: 3.7×,
+//! inlined call, which brought M = 64 to 3.0× on an Intel Xeon, and the grid of pairs and the
+//! branch-free pass to 2.6×): M = 8: 2.75×, 16: 3.0×, 32: 3.7×,
 //! 64: 4.4×. Below M = 64 the gain is bought with the accuracy above; `contact.cells` sets it per
 //! scenario.
 //!
@@ -166,6 +167,14 @@
 //! returns dominate: the cells fully in contact are updated two at a time (SSE2) or, on processors
 //! with AVX2 (known at compile time in this repository's native build, otherwise detected at run
 //! time), four at a time, bit-identical to the paired pass (tested).
+//!
+//! What a step costs beyond its arithmetic is mostly mispredicted branches: how many cells a
+//! contact updates, whether its edge cell enters or slips, differ from one contact to the next.
+//! So the AVX2 pass takes its last one to three cells under a mask (not a paired loop and an
+//! odd cell), computes the radial returns of every four cells whether any slips or not, and the
+//! edge cells select both outcomes of each test without branching; each was measured faster in
+//! the engine benchmark (4.5 %, 3 %, 2 %), and valgrind's simulated predictor counts 4.4
+//! mispredictions per contact-step where it counted 6.6 (`hertz-mindlin`: 2.1).
 //! The engine prefetches the history eight contacts ahead (its three lines, in a loop of fixed
 //! length) and, four ahead, the first four lines of its cells after the lazy prefix, from which
 //! the processor's prefetcher follows the stream; histories are aligned to 32 bytes, so that each
