@@ -210,6 +210,9 @@ pub struct MdLaw {
     pub cells: usize,
     /// Viscous normal damping as a fraction of critical (as in the spring laws); 0 disables it.
     pub viscous_damping: f64,
+    /// Whether contacts in full sliding are held on the grid of pairs (module docs; default
+    /// true); false keeps every step on the M cells.
+    pub sliding_pairs: bool,
 }
 
 /// History of a `mindlin-deresiewicz` contact; `Default` is a fresh contact. Its 160 bytes are
@@ -399,24 +402,6 @@ fn lazy_allowed() -> bool {
     #[cfg(test)]
     {
         !EAGER.with(|e| e.get())
-    }
-    #[cfg(not(test))]
-    {
-        true
-    }
-}
-
-#[cfg(test)]
-thread_local! {
-    /// Tests switch the grid of pairs off to compare with the fine grid throughout.
-    static FINE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-#[inline]
-fn coarsen_allowed() -> bool {
-    #[cfg(test)]
-    {
-        !FINE_ONLY.with(|e| e.get())
     }
     #[cfg(not(test))]
     {
@@ -799,6 +784,7 @@ impl MdLaw {
             friction: mu,
             cells: DEFAULT_CELLS,
             viscous_damping,
+            sliding_pairs: true,
         }
     }
 
@@ -1292,7 +1278,7 @@ impl MdLaw {
         // The contact force on j opposes the load that displaces j.
         out.ft = -(h.t1 * t[0] + t2 * t[1]);
         self.normal_out(c, k, a, n_el, &mut out);
-        if !COARSE && stuck == 0 && coarsen_allowed() {
+        if !COARSE && stuck == 0 && self.sliding_pairs {
             h.coarsen();
         }
         Some(out)
@@ -1422,7 +1408,7 @@ impl Law for MdLaw {
             };
         }
         if h.coarse {
-            if a > h.extent * GROW || a <= 0.5 * h.extent || !coarsen_allowed() {
+            if a > h.extent * GROW || a <= 0.5 * h.extent || !self.sliding_pairs {
                 self.refine(h, c);
             } else if let Some(out) = self.grid_step::<true>(c, k, h, a, n_el) {
                 return out;
@@ -1965,8 +1951,8 @@ mod tests {
             [l, c, v]
         };
         let run = |m: usize, pairs: bool| {
-            FINE_ONLY.with(|e| e.set(!pairs));
-            let cs = case(m);
+            let mut cs = case(m);
+            cs.law.sliding_pairs = pairs;
             let mut held = 0;
             let out = paths(&cs).map(|p| {
                 let mut h = fresh(true);
@@ -1985,7 +1971,6 @@ mod tests {
                     })
                     .collect::<Vec<_>>()
             });
-            FINE_ONLY.with(|e| e.set(false));
             (out, held, cs.mu * cs.n)
         };
         let (reference, _, _) = run(1024, false);

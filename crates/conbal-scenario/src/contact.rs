@@ -16,6 +16,7 @@ struct Raw {
     law: String,
     friction: f64,
     cells: Option<i64>,
+    sliding_pairs: Option<bool>,
     normal_stiffness: Option<Quantity>,
     tangential_stiffness: Option<Quantity>,
     reference_force: Option<Quantity>,
@@ -178,6 +179,9 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
                 }
                 l.cells = c as usize;
             }
+            if let Some(p) = raw.sliding_pairs {
+                l.sliding_pairs = p;
+            }
             LawSpec::Md(l)
         }
         LawName::Linear => LawSpec::Spring(SpringLaw {
@@ -209,6 +213,13 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
     if raw.cells.is_some() && name != LawName::MindlinDeresiewicz {
         return Err(cx.bad(
             "cells",
+            "(given)",
+            &format!("not used by law {:?}; remove it", raw.law),
+        ));
+    }
+    if raw.sliding_pairs.is_some() && name != LawName::MindlinDeresiewicz {
+        return Err(cx.bad(
+            "sliding_pairs",
             "(given)",
             &format!("not used by law {:?}; remove it", raw.law),
         ));

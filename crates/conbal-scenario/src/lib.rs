@@ -96,6 +96,7 @@ struct RawContact {
     reference_force: Option<Quantity>,
     viscous_damping: Option<f64>,
     cells: Option<i64>,
+    sliding_pairs: Option<bool>,
 }
 
 #[derive(Deserialize, Default)]
@@ -518,6 +519,9 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
                 }
                 l.cells = c as usize;
             }
+            if let Some(p) = rc.sliding_pairs {
+                l.sliding_pairs = p;
+            }
             LawSpec::Md(l)
         }
         LawName::Linear => {
@@ -592,6 +596,10 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
         (
             "contact.cells",
             rc.cells.is_some() && law_name != LawName::MindlinDeresiewicz,
+        ),
+        (
+            "contact.sliding_pairs",
+            rc.sliding_pairs.is_some() && law_name != LawName::MindlinDeresiewicz,
         ),
         (
             "contact.tangential_stiffness",

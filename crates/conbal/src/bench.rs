@@ -33,6 +33,10 @@ pub struct BenchArgs {
     /// Cells M of the 3D problem's `mindlin-deresiewicz` grid for paths that turn (default 64).
     #[arg(long)]
     cells: Option<usize>,
+    /// `mindlin-deresiewicz`: keep contacts in full sliding on the M cells instead of the grid of
+    /// pairs (`contact.sliding_pairs = false`).
+    #[arg(long)]
+    no_sliding_pairs: bool,
     /// Verlet skin as a fraction of the smallest radius (default: the scenario default, 0.1).
     #[arg(long)]
     skin: Option<f64>,
@@ -105,8 +109,11 @@ impl Observer for StopEarly {
     }
 }
 
-fn scenario_3d(n: usize, law: &str, cells: Option<usize>) -> String {
-    let cells = cells.map(|m| format!("cells = {m}\n")).unwrap_or_default();
+fn scenario_3d(n: usize, law: &str, cells: Option<usize>, pairs: bool) -> String {
+    let mut cells = cells.map(|m| format!("cells = {m}\n")).unwrap_or_default();
+    if !pairs {
+        cells.push_str("sliding_pairs = false\n");
+    }
     format!(
         r#"version = 1
 name = "bench3d"
@@ -301,6 +308,9 @@ fn check(args: &BenchArgs) -> Result<()> {
             ));
         }
     }
+    if args.no_sliding_pairs && args.law != "mindlin-deresiewicz" {
+        return bad("--no-sliding-pairs: only with --law mindlin-deresiewicz".to_string());
+    }
     if let Some(skin) = args.skin {
         if !(skin.is_finite() && (0.001..=2.0).contains(&skin)) {
             return bad(format!(
@@ -318,16 +328,27 @@ pub fn run(args: BenchArgs) -> Result<()> {
         return scenario_time(path, &args);
     }
     // The law's name and resolution name the cache: a history of another resolution is reset.
-    let law = match args.cells {
+    let mut law = match args.cells {
         Some(m) => format!("{}-m{m}", args.law),
         None => args.law.clone(),
     };
+    if args.no_sliding_pairs {
+        law.push_str("-nopairs");
+    }
     let cache = std::env::temp_dir().join(format!(
         "conbal-bench3d-{}-{law}-f{}.bin",
         args.particles,
         crate::output::FORMAT
     ));
-    let mut run3 = prepare(&scenario_3d(args.particles, &args.law, args.cells), &cache)?;
+    let mut run3 = prepare(
+        &scenario_3d(
+            args.particles,
+            &args.law,
+            args.cells,
+            !args.no_sliding_pairs,
+        ),
+        &cache,
+    )?;
     if !matches!(run3.world.dynamics.time_step, TimeStep::Rayleigh(_)) {
         anyhow::bail!("bench: unexpected time-step rule");
     }

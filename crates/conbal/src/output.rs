@@ -15,7 +15,7 @@ pub const COLUMNS: &str = "stage,step,time,e11,e22,e33,e12,e13,e23,s11,s22,s33,s
 const MAGIC: &[u8; 8] = b"CONBALCK";
 /// Checkpoint format; bumped whenever the serialized state changes. The benchmark's cached states
 /// carry it in their file names, so a changed state is never decoded from a stale cache.
-pub(crate) const FORMAT: u32 = 5;
+pub(crate) const FORMAT: u32 = 6;
 
 /// What a checkpoint file holds.
 #[derive(Serialize, Deserialize)]

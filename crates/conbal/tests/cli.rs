@@ -93,6 +93,7 @@ fn bench_options_are_checked() {
             "--cells 7",
         ),
         (&["--cells", "32"], "--cells 32"),
+        (&["--no-sliding-pairs"], "--no-sliding-pairs"),
     ] {
         let out = conbal().arg("bench").args(args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
@@ -315,6 +316,62 @@ fn contact_laboratory_files() {
     ok(conbal().arg("plot").arg(tmp.path()));
     assert!(tmp.path().join("plots/t_delta.png").exists());
     assert!(tmp.path().join("plots/t_n.svg").exists());
+}
+
+/// `sliding_pairs` reaches the law: a laboratory path that slides 3 µm along t1 and then turns to
+/// slide 3 µm along t2 gives other forces with the grid of pairs (default) than without, by less
+/// than 5e-4 of μN (the pairs' error measured in `md.rs` is 2.2e-4), and both keep |T| ≤ μN.
+#[test]
+fn sliding_pairs_option_reaches_the_law() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lab = |extra: &str, name: &str| -> Vec<[f64; 3]> {
+        let text = format!(
+            r#"version = 1
+law = "mindlin-deresiewicz"
+friction = 0.32
+{extra}
+[sphere1]
+radius = "1 mm"
+shear_modulus = "30 GPa"
+poisson_ratio = 0.15
+[[segment]]
+increments = 5
+normal = {{ force = "1 N" }}
+tangential = {{ force = ["0 N", "0 N"] }}
+[[segment]]
+increments = 300
+normal = {{ force = "1 N" }}
+tangential = {{ displacement = ["3 um", "0 um"] }}
+[[segment]]
+increments = 300
+normal = {{ force = "1 N" }}
+tangential = {{ displacement = ["3 um", "3 um"] }}
+"#
+        );
+        let file = tmp.path().join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out = tmp.path().join(name);
+        ok(conbal().arg("contact").arg(&file).arg("--out").arg(&out));
+        let csv = std::fs::read_to_string(out.join("contact.csv")).unwrap();
+        csv.lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+                [v[5], v[6], v[7]]
+            })
+            .collect()
+    };
+    let (pairs, fine) = (lab("", "pairs"), lab("sliding_pairs = false", "fine"));
+    assert_eq!(pairs.len(), fine.len());
+    let mut most = 0.0f64;
+    for (p, f) in pairs.iter().zip(&fine) {
+        for r in [p, f] {
+            assert!(r[1].hypot(r[2]) <= 0.32 * r[0] * (1.0 + 1e-12));
+        }
+        most = most.max((p[1] - f[1]).hypot(p[2] - f[2]) / (0.32 * f[0]));
+    }
+    assert!(most > 0.0, "the option changed nothing");
+    assert!(most < 5e-4, "pairs and fine grid differ by {most:e} of μN");
 }
 
 /// `output.stats = true` writes the statistics of the final state of every stage;
