@@ -349,9 +349,10 @@ impl MdHistory {
         pc
     }
 
-    /// Onto the grid of pairs of cells, in the first half of `u`, when every cell slips: each pair
-    /// holds the average of its two cells over their widths in contact, so ∫u dx is kept.
-    fn coarsen(&mut self) {
+    /// Merges the cells in pairs into the first half of `u`: each pair holds the average of its
+    /// two cells over their widths in contact at `a`, so ∫u dx is kept (the second half is left
+    /// as it is).
+    fn merge_pairs(&mut self) {
         let m = self.u.len();
         let dx = self.extent / m as f64;
         let w = |k: usize| (self.a - k as f64 * dx).clamp(0.0, dx);
@@ -367,6 +368,11 @@ impl MdHistory {
                 [0.0; 2]
             };
         }
+    }
+
+    /// Onto the grid of pairs of cells, in the first half of `u`, when every cell slips.
+    fn coarsen(&mut self) {
+        self.merge_pairs();
         self.coarse = true;
     }
 
@@ -669,96 +675,11 @@ impl Grid {
     }
 }
 
-/// One step of the cells after the lazy prefix (and the scalar cells that re-build it), on the
-/// fine grid or the grid of pairs: the grid of the step, its cell width dx (m), the contact
-/// radius before and after (m), the overlap before (m), 1/(3R*) (1/m) and the stiffness per unit
-/// width of both halves of the line, 8G* (Pa).
-struct Sweep {
-    grid: Grid,
-    dx: f64,
-    a_old: f64,
-    a: f64,
-    d_old: f64,
-    inv3r: f64,
-    kcell: f64,
-}
-
-impl Sweep {
-    /// Updates cells `idx..last` of `u`: those fully in contact before and after (`idx..full`)
-    /// by [`Grid::pass`], then those at the edge (partly in contact, entering or leaving). `t`
-    /// (Σ u, m), `slip_work` (per unit stiffness and width, m²) and `stuck` hold the cells before
-    /// `idx`; returns the load Σ w u (m²), the slip work (J) and the cells that did not slip.
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn run(
-        &self,
-        u: &mut [[f64; 2]],
-        idx: usize,
-        full: usize,
-        last: usize,
-        mut t: [f64; 2],
-        mut slip_work: f64,
-        mut stuck: usize,
-    ) -> ([f64; 2], f64, usize) {
-        let (grid, dx, kcell, inv3r) = (&self.grid, self.dx, self.kcell, self.inv3r);
-        let (du, lambda, d) = (grid.du, grid.lambda, grid.d);
-        // The cells two at a time (four with AVX2), with separate sums for even and odd cells
-        // (a single running sum would chain every cell's addition to the previous one), and the
-        // square roots and divisions of the slipping cells in one vector operation.
-        let mut sums = CellSums::default();
-        grid.pass(u, idx, full, &mut sums);
-        let (te, to, we, wo) = (sums.even, sums.odd, sums.we, sums.wo);
-        stuck += sums.stuck;
-        t = [t[0] + (te[0] + to[0]), t[1] + (te[1] + to[1])];
-        slip_work += we + wo;
-        t = [t[0] * dx, t[1] * dx];
-        slip_work *= kcell * dx;
-        // (An index loop: the iterator adaptors' skip cost about 40 instructions per call.)
-        for idx in full..last {
-            let u = &mut u[idx];
-            let xl = idx as f64 * dx;
-            let w_old = (self.a_old - xl).clamp(0.0, dx);
-            let w_new = (self.a - xl).clamp(0.0, dx);
-            if w_new <= 0.0 {
-                // Out of contact: forget.
-                *u = [0.0; 2];
-                continue;
-            }
-            // Both outcomes of each test are computed and one is selected: whether a cell enters
-            // and whether it slips differ from contact to contact, and mispredicted branches
-            // here cost more than the arithmetic.
-            let select = std::hint::select_unpredictable::<f64>;
-            let plain = [u[0] + du[0], u[1] + du[1]];
-            // New material enters with zero displacement when the overlap reaches x²/R*; with δ
-            // and the displacement linear over the increment it then carries the fraction
-            // (δ − x²/R*)/(δ − δ_old) of the increment, averaged here over the part [x1, x2] of
-            // the cell that entered.
-            let entering = w_new > w_old;
-            let f_old = w_old / w_new;
-            let f_new = 1.0 - f_old;
-            let (x1, x2) = (xl + w_old, xl + w_new);
-            let rise = d - self.d_old;
-            let share = ((d - (x1 * x1 + x1 * x2 + x2 * x2) * inv3r) / rise).clamp(0.0, 1.0);
-            let phi = select(rise > 0.0, share, 0.5);
-            let mut v = [
-                select(entering, plain[0] * f_old + phi * du[0] * f_new, plain[0]),
-                select(entering, plain[1] * f_old + phi * du[1] * f_new, plain[1]),
-            ];
-            let xr = xl + w_new;
-            let lim = (lambda * (d - (xl * xl + xl * xr + xr * xr) * inv3r)).max(0.0);
-            let v2 = v[0] * v[0] + v[1] * v[1];
-            let slip = v2 > lim * lim;
-            let vl = v2.sqrt();
-            let sc = lim / vl;
-            v = [select(slip, v[0] * sc, v[0]), select(slip, v[1] * sc, v[1])];
-            slip_work += select(slip, kcell * w_new * lim * (vl - lim), 0.0);
-            stuck += !slip as usize;
-            *u = v;
-            t[0] += w_new * v[0];
-            t[1] += w_new * v[1];
-        }
-        (t, slip_work, stuck)
-    }
+/// Coulomb limit (m) of the springs of a cell's part [xl, xr] in contact: λ times the average of
+/// δ − x²/R* over it, with `inv3r` = 1/(3R*).
+#[inline(always)]
+fn part_limit(lambda: f64, d: f64, xl: f64, xr: f64, inv3r: f64) -> f64 {
+    (lambda * (d - (xl * xl + xl * xr + xr * xr) * inv3r)).max(0.0)
 }
 
 /// A unit vector perpendicular to `n`, from the coordinate axis least aligned with it.
@@ -814,16 +735,12 @@ impl MdLaw {
     }
 
     /// Re-grids so that a_new ∈ (X/2, X]: merge pairs when it grows past X, split when it falls to
-    /// X/2. Widths of the old state are those at `h.a`.
+    /// X/2. Widths of the old state are those at `h.a`. Called only when a_new is outside.
     fn regrid(&self, h: &mut MdHistory, a_new: f64) {
         let m = h.u.len();
-        if a_new > h.extent * GROW || a_new <= 0.5 * h.extent {
-            h.flush();
-        }
+        h.flush();
         // An unloaded history can be re-gridded exactly: fit the grid to the contact.
-        if (a_new > h.extent * GROW || a_new <= 0.5 * h.extent)
-            && h.u.iter().all(|u| *u == [0.0; 2])
-        {
+        if h.u.iter().all(|u| *u == [0.0; 2]) {
             h.extent = a_new;
             h.a = h.a.min(a_new);
             return;
@@ -832,20 +749,7 @@ impl MdLaw {
         let mut guard = 0;
         while a_new > h.extent * GROW && guard < 200 {
             guard += 1;
-            let dx = h.extent / m as f64;
-            let w = |k: usize| (h.a - k as f64 * dx).clamp(0.0, dx);
-            for k in 0..half {
-                let (w0, w1) = (w(2 * k), w(2 * k + 1));
-                let (u0, u1) = (h.u[2 * k], h.u[2 * k + 1]);
-                h.u[k] = if w0 + w1 > 0.0 {
-                    [
-                        (u0[0] * w0 + u1[0] * w1) / (w0 + w1),
-                        (u0[1] * w0 + u1[1] * w1) / (w0 + w1),
-                    ]
-                } else {
-                    [0.0; 2]
-                };
-            }
+            h.merge_pairs();
             for u in h.u[half..].iter_mut() {
                 *u = [0.0; 2];
             }
@@ -1245,15 +1149,7 @@ impl MdLaw {
                 }
             }
         }
-        let sweep = Sweep {
-            grid,
-            dx,
-            a_old: h.a,
-            a,
-            d_old,
-            inv3r,
-            kcell,
-        };
+        let a_old = h.a;
         let last = (((h.a.max(a) * inv_dx) as usize) + 1).min(m);
         // Coarse: the cells before the step are kept (in cache, not in the history), so that a
         // step that does not slip everywhere can be redone on the fine grid from that state.
@@ -1263,7 +1159,60 @@ impl MdLaw {
                 v.extend_from_slice(&h.u[..last]);
             });
         }
-        let (t, slip_work, stuck) = sweep.run(&mut h.u, idx, full, last, t, slip_work, stuck);
+        // The cells two at a time (four with AVX2), with separate sums for even and odd cells
+        // (a single running sum would chain every cell's addition to the previous one), and the
+        // square roots and divisions of the slipping cells in one vector operation.
+        let mut sums = CellSums::default();
+        grid.pass(&mut h.u, idx, full, &mut sums);
+        let (te, to, we, wo) = (sums.even, sums.odd, sums.we, sums.wo);
+        stuck += sums.stuck;
+        t = [t[0] + (te[0] + to[0]), t[1] + (te[1] + to[1])];
+        slip_work += we + wo;
+        t = [t[0] * dx, t[1] * dx];
+        slip_work *= kcell * dx;
+        // (An index loop: the iterator adaptors' skip cost about 40 instructions per call.)
+        for idx in full..last {
+            let u = &mut h.u[idx];
+            let xl = idx as f64 * dx;
+            let w_old = (a_old - xl).clamp(0.0, dx);
+            let w_new = (a - xl).clamp(0.0, dx);
+            if w_new <= 0.0 {
+                // Out of contact: forget.
+                *u = [0.0; 2];
+                continue;
+            }
+            // Both outcomes of each test are computed and one is selected: whether a cell enters
+            // and whether it slips differ from contact to contact, and mispredicted branches
+            // here cost more than the arithmetic.
+            let select = std::hint::select_unpredictable::<f64>;
+            let plain = [u[0] + du[0], u[1] + du[1]];
+            // New material enters with zero displacement when the overlap reaches x²/R*; with δ
+            // and the displacement linear over the increment it then carries the fraction
+            // (δ − x²/R*)/(δ − δ_old) of the increment, averaged here over the part [x1, x2] of
+            // the cell that entered.
+            let entering = w_new > w_old;
+            let f_old = w_old / w_new;
+            let f_new = 1.0 - f_old;
+            let (x1, x2) = (xl + w_old, xl + w_new);
+            let rise = d - d_old;
+            let share = ((d - (x1 * x1 + x1 * x2 + x2 * x2) * inv3r) / rise).clamp(0.0, 1.0);
+            let phi = select(rise > 0.0, share, 0.5);
+            let mut v = [
+                select(entering, plain[0] * f_old + phi * du[0] * f_new, plain[0]),
+                select(entering, plain[1] * f_old + phi * du[1] * f_new, plain[1]),
+            ];
+            let lim = part_limit(lambda, d, xl, xl + w_new, inv3r);
+            let v2 = v[0] * v[0] + v[1] * v[1];
+            let slip = v2 > lim * lim;
+            let vl = v2.sqrt();
+            let sc = lim / vl;
+            v = [select(slip, v[0] * sc, v[0]), select(slip, v[1] * sc, v[1])];
+            slip_work += select(slip, kcell * w_new * lim * (vl - lim), 0.0);
+            stuck += !slip as usize;
+            *u = v;
+            t[0] += w_new * v[0];
+            t[1] += w_new * v[1];
+        }
         if COARSE && stuck > 0 {
             SAVED.with_borrow(|v| h.u[..last].copy_from_slice(v));
             self.refine(h, c);
@@ -1298,8 +1247,7 @@ impl MdLaw {
         let cell = |k: usize| {
             let xl = k as f64 * dx;
             let w = (h.a - xl).clamp(0.0, dx);
-            let xr = xl + w;
-            let lim = (lambda * (d - (xl * xl + xl * xr + xr * xr) * inv3r)).max(0.0);
+            let lim = part_limit(lambda, d, xl, xl + w, inv3r);
             (w, if w > 0.0 { lim } else { 0.0 })
         };
         let split = |uc: [f64; 2], j: usize| {
@@ -1850,6 +1798,32 @@ mod tests {
         );
     }
 
+    /// An L-shaped path at constant N: `leg` (m) along t1, then `leg` along t2, `n` steps each.
+    fn l_path(cs: &Case, leg: f64, n: usize) -> Vec<(f64, [f64; 2])> {
+        let mut l = vec![(cs.d, [0.0; 2])];
+        for i in 1..=n {
+            l.push((cs.d, [leg * i as f64 / n as f64, 0.0]));
+        }
+        for i in 1..=n {
+            l.push((cs.d, [leg, leg * i as f64 / n as f64]));
+        }
+        l
+    }
+
+    /// A circle at constant N: out to `radius` (m) along t1 in `n_out` steps, then two turns of
+    /// `per_turn` steps each.
+    fn circle_path(cs: &Case, radius: f64, n_out: usize, per_turn: usize) -> Vec<(f64, [f64; 2])> {
+        let mut c = vec![(cs.d, [0.0; 2])];
+        for i in 1..=n_out {
+            c.push((cs.d, [radius * i as f64 / n_out as f64, 0.0]));
+        }
+        for i in 1..=2 * per_turn {
+            let ph = std::f64::consts::TAU * i as f64 / per_turn as f64;
+            c.push((cs.d, [radius * ph.cos(), radius * ph.sin()]));
+        }
+        c
+    }
+
     /// The grid on paths that turn in the tangent plane (no closed form): an L-shaped path and a
     /// circle, at constant N, against M = 1024; prints the rows of the study in the module docs.
     /// Errors: the largest |T − T_ref| over each path (of μN) and the work of the circle's second
@@ -1858,22 +1832,10 @@ mod tests {
     fn turning_paths_converge() {
         let paths = |cs: &Case| {
             let ds = cs.delta_s();
-            let mut l = vec![(cs.d, [0.0; 2])];
-            for i in 1..=400 {
-                l.push((cs.d, [0.6 * ds * i as f64 / 400.0, 0.0]));
-            }
-            for i in 1..=400 {
-                l.push((cs.d, [0.6 * ds, 0.6 * ds * i as f64 / 400.0]));
-            }
-            let mut c = vec![(cs.d, [0.0; 2])];
-            for i in 1..=200 {
-                c.push((cs.d, [0.5 * ds * i as f64 / 200.0, 0.0]));
-            }
-            for i in 1..=1600 {
-                let ph = std::f64::consts::TAU * i as f64 / 800.0;
-                c.push((cs.d, [0.5 * ds * ph.cos(), 0.5 * ds * ph.sin()]));
-            }
-            [l, c]
+            [
+                l_path(cs, 0.6 * ds, 400),
+                circle_path(cs, 0.5 * ds, 200, 800),
+            ]
         };
         let run = |m: usize| {
             let cs = case(m);
@@ -1923,21 +1885,8 @@ mod tests {
     fn sliding_on_pairs_is_accurate() {
         let paths = |cs: &Case| {
             let ds = cs.delta_s();
-            let mut l = vec![(cs.d, [0.0; 2])];
-            for i in 1..=600 {
-                l.push((cs.d, [3.0 * ds * i as f64 / 600.0, 0.0]));
-            }
-            for i in 1..=600 {
-                l.push((cs.d, [3.0 * ds, 3.0 * ds * i as f64 / 600.0]));
-            }
-            let mut c = vec![(cs.d, [0.0; 2])];
-            for i in 1..=400 {
-                c.push((cs.d, [2.0 * ds * i as f64 / 400.0, 0.0]));
-            }
-            for i in 1..=3200 {
-                let ph = std::f64::consts::TAU * i as f64 / 1600.0;
-                c.push((cs.d, [2.0 * ds * ph.cos(), 2.0 * ds * ph.sin()]));
-            }
+            let l = l_path(cs, 3.0 * ds, 600);
+            let c = circle_path(cs, 2.0 * ds, 400, 1600);
             let mut v = vec![(cs.d, [0.0; 2])];
             let mut x = [0.0; 2];
             for i in 1..=3000 {
