@@ -6,9 +6,9 @@
 //! `cargo run --release -p conbal-core --example md_cost`
 
 use conbal_core::glam::DVec3;
+use conbal_core::law::mindlin_deresiewicz::{MdHistory, MdLaw};
 use conbal_core::law::{Kinematics, Law, PairConst};
 use conbal_core::material::Material;
-use conbal_core::md::{MdHistory, MdLaw};
 
 /// Median ns per call of `law` along `path(i)` (the tangential position at call i).
 fn cost(law: &MdLaw, c: &PairConst, d: f64, path: impl Fn(f64) -> [f64; 2]) -> f64 {

@@ -9,8 +9,8 @@
 //! sign of the displacement that produced it (T = k δt on first loading; the contact force on
 //! sphere 2 is −T); `fn` is compressive positive.
 
+use crate::law::LawSpec;
 use crate::law::{Kinematics, Law, PairConst};
-use crate::world::LawSpec;
 use glam::DVec3;
 
 /// What a segment drives in the normal direction.

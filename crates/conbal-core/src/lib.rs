@@ -1,18 +1,34 @@
-//! conbal-core: the physics of conbal — periodic cell, spheres, neighbour search, contact laws,
-//! explicit integration, stress-path control and measurements. No file or terminal I/O.
+//! conbal-core: the physics of conbal — discrete element simulation of spheres in a deforming
+//! periodic cell, laid out as the step pipeline. No file or terminal I/O.
+//!
+//! - [`state`]: the persistent state, [`state::World`] (particles, cell, contacts, clock, energy);
+//! - [`contact`]: pair keys, the Verlet list, the pure neighbour search, history carry-over;
+//! - [`law`]: the contact laws, one module per law, and [`law::ContactLaw`], a law with its
+//!   histories;
+//! - [`step`]: [`step::Pipeline::step`], one explicit step as the list of its stages;
+//! - [`control`]: stress and strain targets turned into the cell's velocity gradient;
+//! - [`program`]: loading programs (stages, each kind with its control and end rule), the
+//!   resumable [`program::Run`] and yield-locus probing;
+//! - [`measures`], [`lab`] (the single-contact laboratory), [`packing`] (generation, CSV);
+//! - [`material`], [`math`]; [`simd`] holds every processor intrinsic behind a safe API.
 #![warn(missing_docs)]
+#![deny(unsafe_code)]
 
-pub mod cell;
+pub mod contact;
 pub mod control;
 pub mod lab;
 pub mod law;
-pub mod locus;
 pub mod material;
 pub mod math;
-pub mod md;
-pub mod neighbour;
+pub mod measures;
 pub mod packing;
 pub mod program;
-pub mod world;
+pub mod simd;
+pub mod state;
+pub mod step;
 
 pub use glam;
+
+/// Fixed chunk length of every parallel loop: reductions are summed per chunk, then over chunks
+/// in order, which makes them independent of the thread count.
+pub const CHUNK: usize = 512;

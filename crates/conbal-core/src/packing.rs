@@ -2,9 +2,9 @@
 //! a loose periodic cell, reproducible from a seed; compaction is a program stage), and the CSV
 //! packing format (cell matrix, then x, y, z, radius per particle).
 
-use crate::cell::Cell;
 use crate::math::Dim;
-use crate::world::Particles;
+use crate::state::Cell;
+use crate::state::Particles;
 use glam::{DMat3, DVec3};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;

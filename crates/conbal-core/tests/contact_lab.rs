@@ -7,10 +7,10 @@
 //! that turn in the tangent plane go to the cell grid; their checks are invariants.
 
 use conbal_core::lab::{run, Normal, Row, Segment, Tangential};
+use conbal_core::law::mindlin_deresiewicz::MdLaw;
+use conbal_core::law::LawSpec;
 use conbal_core::law::{hertz_mindlin, PairConst};
 use conbal_core::material::Material;
-use conbal_core::md::MdLaw;
-use conbal_core::world::LawSpec;
 use proptest::prelude::*;
 
 const MU: f64 = 0.32;
@@ -260,7 +260,7 @@ fn proportional_path_never_slips() {
 /// field in pieces affine in x²), so the only error is round-off: tolerance 1e-9 of μN.
 #[test]
 fn normal_force_changes_at_fixed_displacement() {
-    let err = fixed_displacement_error(conbal_core::md::DEFAULT_CELLS);
+    let err = fixed_displacement_error(conbal_core::law::mindlin_deresiewicz::DEFAULT_CELLS);
     assert!(err < 1e-9, "falling N: error {err} of μN");
 }
 

@@ -1,11 +1,14 @@
 //! Engine physics: periodicity, stress control, energy balance.
 
+use conbal_core::contact::*;
 use conbal_core::law::{hertz_mindlin, NormalModel, SpringLaw, TangentialModel};
+use conbal_core::law::{ContactLaw, LawSpec};
 use conbal_core::material::Material;
 use conbal_core::math::{get, mean_normal, Dim};
 use conbal_core::packing::{generate, PackingSpec};
 use conbal_core::program::*;
-use conbal_core::world::*;
+use conbal_core::state::*;
+use conbal_core::step::*;
 use glam::{DMat3, DVec3};
 
 struct Record {
@@ -196,10 +199,10 @@ fn periodic_invariances() {
         *x += shift;
     }
     shifted.nb.pairs.clear();
-    shifted.hist = shifted.law.new_histories();
+    shifted.law = ContactLaw::new(shifted.law.spec());
     let mut fresh = base.clone();
     fresh.nb.pairs.clear();
-    fresh.hist = fresh.law.new_histories();
+    fresh.law = ContactLaw::new(fresh.law.spec());
     // Histories are cleared in both, so only geometry and normal forces compare.
     let sf = stress_of(&fresh);
     assert!(rel(&stress_of(&shifted), &sf) < 1e-9);
@@ -220,7 +223,7 @@ fn periodic_invariances() {
     // Two spheres: across the boundary vs inside.
     let m = Material::GLASS_BEADS;
     let two = |x1: DVec3, x2: DVec3| {
-        let cell = conbal_core::cell::Cell::orthogonal(Dim::Three, DVec3::splat(10e-3), 0.0);
+        let cell = conbal_core::state::Cell::orthogonal(Dim::Three, DVec3::splat(10e-3), 0.0);
         let mut w = World::new(
             cell,
             Particles::at_rest(vec![x1, x2], vec![1e-3, 1e-3]),
@@ -256,7 +259,7 @@ fn periodic_invariances() {
 /// The first step is not counted: it releases the tangential springs left by the frictional
 /// packing (their energy goes at once when μ becomes 0).
 /// Measured: 0.16 % retuned, 0.14 % at the fixed step, 0.036 % at half of it (ratio 3.8).
-fn energy_error(mut w: conbal_core::world::World, steps: usize) -> f64 {
+fn energy_error(mut w: conbal_core::state::World, steps: usize) -> f64 {
     let mut p = Pipeline::new();
     w.retune();
     p.step(&mut w).unwrap();
@@ -314,9 +317,9 @@ fn energy_conserved_without_dissipation() {
     assert!(retuned < 5e-3, "energy error with retuned dt: {retuned}");
     let dt = w.dt;
     let mut fixed = w.clone();
-    fixed.dynamics.time_step = conbal_core::world::TimeStep::Fixed(dt);
+    fixed.dynamics.time_step = conbal_core::state::TimeStep::Fixed(dt);
     let coarse = energy_error(fixed.clone(), 5000);
-    fixed.dynamics.time_step = conbal_core::world::TimeStep::Fixed(0.5 * dt);
+    fixed.dynamics.time_step = conbal_core::state::TimeStep::Fixed(0.5 * dt);
     let fine = energy_error(fixed, 10000);
     assert!(coarse < 5e-3, "energy error at fixed dt: {coarse}");
     assert!(
@@ -366,7 +369,7 @@ fn assert_energy_balance(w: &World, min_friction: f64, label: &str) {
 fn mindlin_deresiewicz_in_the_engine() {
     let m = Material::GLASS_BEADS;
     for (dim, rotation) in [(Dim::Two, true), (Dim::Three, false)] {
-        let law = LawSpec::Md(conbal_core::md::MdLaw::new(
+        let law = LawSpec::Md(conbal_core::law::mindlin_deresiewicz::MdLaw::new(
             m.e_star(),
             m.g_star(),
             0.32,
@@ -421,7 +424,6 @@ fn renumbering_keeps_contacts_and_histories() {
     };
     let before = contacts(&w);
     assert!(before.iter().any(|c| c.1 != [0.0; 3]), "histories to carry");
-    let mut s = conbal_core::neighbour::Scratch::default();
     // Apply the scramble as a relabelling of the arrays; histories follow by a rebuild from a
     // list expressed in the scrambled numbering.
     let inv = {
@@ -441,7 +443,7 @@ fn renumbering_keeps_contacts_and_histories() {
         w.mass[new] = run.world.mass[old];
         w.inertia[new] = run.world.inertia[old];
     }
-    let Histories::Spring(h) = &mut w.hist else {
+    let ContactLaw::Spring { hist: h, .. } = &mut w.law else {
         panic!("spring law expected")
     };
     let mut keyed: Vec<(Pair, conbal_core::law::SpringHistory)> =
@@ -473,7 +475,7 @@ fn renumbering_keeps_contacts_and_histories() {
             }
         };
     same(&contacts(&w), &before, "scrambled");
-    conbal_core::neighbour::rebuild(&mut w, &mut s);
+    conbal_core::step::Pipeline::new().rebuild(&mut w);
     assert_ne!(
         w.particles.id,
         (0..n as u32)
@@ -530,7 +532,7 @@ fn large_shear_reduces_cell_and_keeps_contacts() {
             }
         }
         w.nb.pending = true;
-        conbal_core::neighbour::rebuild(&mut w, &mut conbal_core::neighbour::Scratch::default());
+        conbal_core::step::Pipeline::new().rebuild(&mut w);
         let mut found = Vec::new();
         w.for_each_contact(|c| found.push(c.overlap));
         brute.sort_by(f64::total_cmp);
@@ -592,7 +594,7 @@ fn reused_pipeline_equals_a_fresh_one() {
     let mut fresh = Pipeline::new();
     pipe.step(&mut b).unwrap();
     fresh.step(&mut c).unwrap();
-    assert!(b.hist == c.hist, "histories differ after the first step");
+    assert!(b.law == c.law, "histories differ after the first step");
     for _ in 1..STEPS {
         pipe.step(&mut b).unwrap();
         fresh.step(&mut c).unwrap();

@@ -23,12 +23,14 @@
 //! times larger, so round-off is amplified 1e4-fold); moduli 2e-4 (what remains is the change of the
 //! tangent stiffnesses over the ±1e-8 strain of the central difference and terms of order (δ/a)²).
 
-use conbal_core::cell::Cell;
 use conbal_core::control::{Component, ControlSpec};
 use conbal_core::law::hertz_mindlin;
+use conbal_core::law::LawSpec;
 use conbal_core::material::Material;
 use conbal_core::math::{get, Dim};
-use conbal_core::world::*;
+use conbal_core::state::Cell;
+use conbal_core::state::*;
+use conbal_core::step::*;
 use glam::{DMat3, DVec3};
 
 const R: f64 = 1e-3;
@@ -302,7 +304,7 @@ fn hexagonal_monolayer() {
 /// 0.2 %.
 #[test]
 fn square_monolayer_locus_is_the_elastic_ellipse() {
-    use conbal_core::locus::{plane, LocusSpec, NoBranches};
+    use conbal_core::program::locus::{plane, LocusSpec, NoBranches};
     use conbal_core::program::{EndRule, Progress, Run, Stage, StageKind};
     let delta = 2e-5; // δ/R = 2e-2: the probe's Δγ = 2.4e-5 changes δ by 0.1 %
     let a = 2.0 * R - delta;
@@ -355,7 +357,7 @@ fn square_monolayer_locus_is_the_elastic_ellipse() {
         }],
         progress: Progress::default(),
     };
-    let loci = conbal_core::locus::run_stage(&run, 0, 1, &NoBranches).unwrap();
+    let loci = conbal_core::program::locus::run_stage(&run, 0, 1, &NoBranches).unwrap();
     assert_eq!(loci.len(), 1);
     let l = &loci[0];
     assert_eq!(l.points.len(), 8);

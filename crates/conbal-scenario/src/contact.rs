@@ -4,9 +4,9 @@
 use crate::units::{show, to_si, Kind, Quantity};
 use crate::ScenarioError;
 use conbal_core::lab::{Normal, Segment, Tangential};
+use conbal_core::law::mindlin_deresiewicz::{cells_allowed, MdLaw};
+use conbal_core::law::LawSpec;
 use conbal_core::law::{LawName, NormalModel, PairConst, SpringLaw, TangentialModel};
-use conbal_core::md::{cells_allowed, MdLaw};
-use conbal_core::world::LawSpec;
 use serde::Deserialize;
 
 #[derive(Deserialize)]

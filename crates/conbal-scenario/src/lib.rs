@@ -7,13 +7,14 @@ pub mod contact;
 pub mod units;
 
 use conbal_core::glam::DMat3;
+use conbal_core::law::mindlin_deresiewicz::{cells_allowed, MdLaw};
+use conbal_core::law::LawSpec;
 use conbal_core::law::{hertz_mindlin, LawName, NormalModel, SpringLaw, TangentialModel};
 use conbal_core::material::Material;
 use conbal_core::math::{set, Dim};
-use conbal_core::md::{cells_allowed, MdLaw};
 use conbal_core::packing::{self, PackingSpec};
 use conbal_core::program::{normalize_direction, EndRule, Progress, Run, Stage, StageKind};
-use conbal_core::world::{Dynamics, LawSpec, TimeStep, World};
+use conbal_core::state::{Dynamics, TimeStep, World};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -1276,7 +1277,7 @@ impl Scenario {
                     };
                     let d1 = direction(&cx, &key("plane[1]"), &given[0], self.dim)?;
                     let d2 = direction(&cx, &key("plane[2]"), &given[1], self.dim)?;
-                    let plane = conbal_core::locus::plane(&d1, &d2, self.dim).ok_or_else(|| {
+                    let plane = conbal_core::program::locus::plane(&d1, &d2, self.dim).ok_or_else(|| {
                         cx.bad(
                             &key("plane"),
                             format!("[{}, {}]", given[0], given[1]),
@@ -1291,7 +1292,7 @@ impl Scenario {
                                 cx.bad(&dk, "(missing)", "a direction, e.g. \"compression\"")
                             })?;
                             let d = direction(&cx, &dk, dv, self.dim)?;
-                            let c = conbal_core::locus::plane_coords(&plane, &d, self.dim);
+                            let c = conbal_core::program::locus::plane_coords(&plane, &d, self.dim);
                             if c[0].hypot(c[1]) < 1e-6 {
                                 return Err(cx.bad(
                                     &dk,
@@ -1326,14 +1327,14 @@ impl Scenario {
                                 }
                                 levels.push(v);
                             }
-                            Some(conbal_core::locus::Prestrain {
+                            Some(conbal_core::program::locus::Prestrain {
                                 direction: d,
                                 levels,
                             })
                         }
                     };
                     (
-                        StageKind::YieldLocus(conbal_core::locus::LocusSpec {
+                        StageKind::YieldLocus(conbal_core::program::locus::LocusSpec {
                             probes,
                             increment,
                             plane,

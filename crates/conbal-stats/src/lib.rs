@@ -14,7 +14,7 @@ pub mod vtk;
 
 use conbal_core::glam::DVec3;
 use conbal_core::math::Dim;
-use conbal_core::world::World;
+use conbal_core::state::World;
 use serde::Serialize;
 
 /// A histogram over `edges` (K + 1 bin edges) with counts, a density and, where it applies, the

@@ -6,7 +6,7 @@
 
 use conbal_core::glam::{DVec2, DVec3};
 use conbal_core::math::Dim;
-use conbal_core::world::World;
+use conbal_core::state::World;
 use plotters::prelude::*;
 use std::path::Path;
 

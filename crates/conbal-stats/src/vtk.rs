@@ -3,7 +3,7 @@
 //! from each centre along the branch vector, with normal force, normal, tangential force and the
 //! sliding flag), and a `.pvd` collection that opens a series of states as an animation.
 
-use conbal_core::world::World;
+use conbal_core::state::World;
 use std::path::{Path, PathBuf};
 use vtkio::model::{
     Attribute, Attributes, ByteOrder, DataArray, DataSet, ElementType, IOBuffer, PolyDataPiece,

@@ -4,7 +4,7 @@ mod common;
 
 use conbal_core::glam::DVec3;
 use conbal_core::math::Dim;
-use conbal_core::world::World;
+use conbal_core::state::World;
 use conbal_stats::picture::{class, draw, scene};
 
 fn tiny() -> World {

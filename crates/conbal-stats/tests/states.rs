@@ -4,9 +4,11 @@ mod common;
 
 use common::{world as world_r, MU};
 use conbal_core::glam::DVec3;
+use conbal_core::law::ContactLaw;
 use conbal_core::math::Dim;
 use conbal_core::program::{Flow, Observer, Run};
-use conbal_core::world::{Histories, Pipeline, World};
+use conbal_core::state::World;
+use conbal_core::step::Pipeline;
 use conbal_stats::{stats, Options};
 
 const R: f64 = 1e-3;
@@ -91,7 +93,7 @@ fn imposed_tangential_forces_give_signed_mobilized_angles() {
     // (sliding) for the others.
     let mut views = Vec::new();
     w.for_each_contact(|c| views.push(c));
-    let Histories::Spring(h) = &mut w.hist else {
+    let ContactLaw::Spring { hist: h, .. } = &mut w.law else {
         panic!("spring law")
     };
     let mut expected = Vec::new();

@@ -6,8 +6,10 @@
 //! the shear steps are timed; the compacted state is cached in the system temp folder.
 
 use anyhow::{Context, Result};
+use conbal_core::law::ContactLaw;
 use conbal_core::program::{Flow, Observer, Run};
-use conbal_core::world::{Pipeline, TimeStep};
+use conbal_core::state::TimeStep;
+use conbal_core::step::Pipeline;
 
 /// Options of `conbal bench`.
 #[derive(clap::Args)]
@@ -168,21 +170,21 @@ fn memory_per_particle(run: &Run) -> f64 {
     // (5 × 8 B); label 4 B; where its pairs start as i and as j (2 × 4 B).
     // Pairs: key 12 B + history + pipeline output 64 B + constants 24 B + index as j 4 B +
     // touched flag 1 B.
-    let hist = match &w.hist {
-        conbal_core::world::Histories::Spring(_) => {
-            std::mem::size_of::<conbal_core::law::SpringHistory>() as f64
-        }
+    let hist = match &w.law {
+        ContactLaw::Spring { .. } => std::mem::size_of::<conbal_core::law::SpringHistory>() as f64,
         // The field is allocated for contacts only, not for every listed pair: the cells of
         // the histories on the grid and the pieces of those on a line, as held now.
-        conbal_core::world::Histories::Md(h) => {
+        ContactLaw::Md { hist: h, .. } => {
             let heap: usize = h
                 .iter()
                 .map(|x| {
                     16 * x.u.capacity()
-                        + std::mem::size_of::<conbal_core::md::LinePiece>() * x.line.capacity()
+                        + std::mem::size_of::<conbal_core::law::mindlin_deresiewicz::LinePiece>()
+                            * x.line.capacity()
                 })
                 .sum();
-            std::mem::size_of::<conbal_core::md::MdHistory>() as f64 + heap as f64 / p.max(1.0)
+            std::mem::size_of::<conbal_core::law::mindlin_deresiewicz::MdHistory>() as f64
+                + heap as f64 / p.max(1.0)
         }
     };
     (n * (4.0 * 24.0 + 5.0 * 8.0 + 4.0 + 8.0) + p * (12.0 + hist + 64.0 + 24.0 + 4.0 + 1.0)) / n
@@ -213,7 +215,7 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
                 "bench: {} neighbour rebuilds in {steps} steps",
                 r.world.nb.rebuilds - rebuilds
             );
-            if let conbal_core::world::Histories::Md(h) = &r.world.hist {
+            if let ContactLaw::Md { hist: h, .. } = &r.world.law {
                 let line: Vec<usize> = h
                     .iter()
                     .filter(|x| !x.on_grid && !x.line.is_empty())
@@ -302,7 +304,9 @@ fn check(args: &BenchArgs) -> Result<()> {
         ));
     }
     if let Some(m) = args.cells {
-        if args.law != "mindlin-deresiewicz" || !conbal_core::md::cells_allowed(m) {
+        if args.law != "mindlin-deresiewicz"
+            || !conbal_core::law::mindlin_deresiewicz::cells_allowed(m)
+        {
             return bad(format!(
                 "--cells {m}: an even number of cells in [4, 1024], with --law mindlin-deresiewicz"
             ));

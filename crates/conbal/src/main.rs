@@ -6,7 +6,7 @@ mod report;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use conbal_core::world::Pipeline;
+use conbal_core::step::Pipeline;
 use output::{read_checkpoint, Writer};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

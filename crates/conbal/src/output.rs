@@ -15,7 +15,7 @@ pub const COLUMNS: &str = "stage,step,time,e11,e22,e33,e12,e13,e23,s11,s22,s33,s
 const MAGIC: &[u8; 8] = b"CONBALCK";
 /// Checkpoint format; bumped whenever the serialized state changes. The benchmark's cached states
 /// carry it in their file names, so a changed state is never decoded from a stale cache.
-pub(crate) const FORMAT: u32 = 6;
+pub(crate) const FORMAT: u32 = 7;
 
 /// What a checkpoint file holds.
 #[derive(Serialize, Deserialize)]
@@ -74,7 +74,7 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint> {
 }
 
 /// Statistics of a state into `dir`: `stats.json`, one CSV per distribution, `stats.png`/`.svg`.
-pub fn write_stats(w: &conbal_core::world::World, dir: &Path) -> Result<conbal_stats::Stats> {
+pub fn write_stats(w: &conbal_core::state::World, dir: &Path) -> Result<conbal_stats::Stats> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let st = conbal_stats::stats(w, &conbal_stats::Options::default());
     write_atomic(
@@ -448,7 +448,7 @@ impl Observer for BranchWriter {
     }
 }
 
-impl conbal_core::locus::LocusObserver for LociSink {
+impl conbal_core::program::locus::LocusObserver for LociSink {
     fn branch(&self, locus: usize, name: &str) -> Box<dyn Observer + Send> {
         Box::new(BranchWriter {
             path: self
@@ -512,7 +512,7 @@ fn merge_loci(path: &Path, header: &str, first: usize, rows: &str) -> Result<()>
 }
 
 /// Appends the loci of a stage to `loci.csv` and `loci-summary.csv` and redraws `loci.png`/`.svg`.
-pub fn write_loci(dir: &Path, dim: Dim, loci: &[conbal_core::locus::Locus]) -> Result<()> {
+pub fn write_loci(dir: &Path, dim: Dim, loci: &[conbal_core::program::locus::Locus]) -> Result<()> {
     let Some(first) = loci.first().map(|l| l.id) else {
         return Ok(());
     };
@@ -574,7 +574,7 @@ impl Observer for Writer {
         Ok(Flow::Continue)
     }
 
-    fn branches(&self) -> Option<&dyn conbal_core::locus::LocusObserver> {
+    fn branches(&self) -> Option<&dyn conbal_core::program::locus::LocusObserver> {
         Some(&self.loci)
     }
 
@@ -582,7 +582,7 @@ impl Observer for Writer {
         &mut self,
         run: &Run,
         _index: usize,
-        loci: &[conbal_core::locus::Locus],
+        loci: &[conbal_core::program::locus::Locus],
     ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         write_loci(&self.dir, run.world.dim(), loci)?;
         Ok(())

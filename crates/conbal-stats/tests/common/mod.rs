@@ -3,13 +3,14 @@
 #![allow(dead_code)]
 // Each test file compiles this module on its own and uses part of it.
 
-use conbal_core::cell::Cell;
 use conbal_core::glam::DVec3;
 use conbal_core::law::hertz_mindlin;
+use conbal_core::law::LawSpec;
 use conbal_core::material::Material;
 use conbal_core::math::Dim;
-use conbal_core::neighbour::{rebuild, Scratch};
-use conbal_core::world::{Dynamics, LawSpec, Particles, TimeStep, World};
+use conbal_core::state::Cell;
+use conbal_core::state::{Dynamics, Particles, TimeStep, World};
+use conbal_core::step::Pipeline;
 
 /// Friction of the hand-built states.
 pub const MU: f64 = 0.32;
@@ -32,7 +33,7 @@ pub fn world(dim: Dim, size: DVec3, pos: Vec<DVec3>, r: f64) -> World {
             retune_every: 100,
         },
     );
-    rebuild(&mut w, &mut Scratch::default());
+    Pipeline::new().rebuild(&mut w);
     w
 }
 

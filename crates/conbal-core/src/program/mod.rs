@@ -1,9 +1,12 @@
 //! Loading programs: stages that drive the controller and decide when they end, and [`Run`], the
 //! whole resumable simulation (world + stages + progress), which is what a checkpoint holds.
 
+pub mod locus;
+
 use crate::control::{Component, ControlSpec};
 use crate::math::{ddot, deviator, gamma_invariant, get, Dim, VOIGT};
-use crate::world::{Pipeline, StepError, World};
+use crate::state::World;
+use crate::step::{Pipeline, StepError};
 use glam::DMat3;
 use serde::{Deserialize, Serialize};
 
@@ -80,8 +83,8 @@ pub enum StageKind {
         simple: bool,
     },
     /// Yield-locus probing (Phillips): probes, with optional prestraining, run on copies of the
-    /// state at the stage start, which the stage leaves unchanged (see [`crate::locus`]).
-    YieldLocus(crate::locus::LocusSpec),
+    /// state at the stage start, which the stage leaves unchanged (see [`locus`]).
+    YieldLocus(locus::LocusSpec),
 }
 
 /// When a stage may end.
@@ -186,7 +189,7 @@ pub trait Observer {
         index: usize,
     ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>>;
     /// Where the branches of a yield-locus stage report (None: they are not recorded).
-    fn branches(&self) -> Option<&dyn crate::locus::LocusObserver> {
+    fn branches(&self) -> Option<&dyn locus::LocusObserver> {
         None
     }
     /// Called with the loci of yield-locus stage `index`, before its `stage_end`.
@@ -194,7 +197,7 @@ pub trait Observer {
         &mut self,
         _run: &Run,
         _index: usize,
-        _loci: &[crate::locus::Locus],
+        _loci: &[locus::Locus],
     ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         Ok(())
     }
@@ -482,8 +485,8 @@ impl Run {
             let ended = if matches!(self.stages[idx].kind, StageKind::YieldLocus(_)) {
                 let first = self.first_locus_id(idx);
                 let loci = match obs.branches() {
-                    Some(sink) => crate::locus::run_stage(self, idx, first, sink)?,
-                    None => crate::locus::run_stage(self, idx, first, &crate::locus::NoBranches)?,
+                    Some(sink) => locus::run_stage(self, idx, first, sink)?,
+                    None => locus::run_stage(self, idx, first, &locus::NoBranches)?,
                 };
                 obs.loci(self, idx, &loci).map_err(RunError::Observer)?;
                 Some(EndReason::Experiment)

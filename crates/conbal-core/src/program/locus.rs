@@ -27,7 +27,8 @@ use crate::program::{
     normalize_direction, strain_along, EndRule, Flow, Observer, Progress, Run, RunError, Stage,
     StageKind,
 };
-use crate::world::{Pipeline, World};
+use crate::state::World;
+use crate::step::Pipeline;
 use glam::DMat3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,160 @@
+//! Neighbour search: a Verlet list with skin built on a bin grid in fractional coordinates, so it
+//! is O(N) and correct in sheared (non-orthogonal) cells. A pure function of the cell, the
+//! positions and the radii: it returns the pairs it found and changes nothing.
+//!
+//! Bins are cells of the fractional grid; bin widths across faces are at least the cutoff, so the
+//! 3^d neighbouring bins hold every partner, and wrapping a bin index gives the periodic image.
+//! Cells with fewer than three bins along a periodic axis fall back to an all-pairs search over
+//! every image in range (tiny cells such as one-particle lattices, including a particle touching
+//! its own images).
+
+use super::{canonical_self_image, Pair};
+use crate::math::Dim;
+use crate::state::Cell;
+use crate::CHUNK;
+use glam::{DMat3, DVec3, IVec3};
+use rayon::prelude::*;
+
+/// Reusable buffers of the search.
+#[derive(Default)]
+pub struct Scratch {
+    bin_of: Vec<u32>,
+    bin_start: Vec<u32>,
+    order: Vec<u32>,
+}
+
+/// Every pair closer than the sum of its radii plus `skin` (m), sorted and canonical, for
+/// particles at `pos` (wrapped into the cell, `h_inv` = H⁻¹) with radii `rad`.
+pub fn search(
+    cell: &Cell,
+    h_inv: &DMat3,
+    pos: &[DVec3],
+    rad: &[f64],
+    skin: f64,
+    s: &mut Scratch,
+) -> Vec<Pair> {
+    let r_max = rad.iter().cloned().fold(0.0, f64::max);
+    let cut = 2.0 * r_max + skin;
+    let widths = cell.widths();
+    let dim = cell.dim;
+    let nd = dim.n();
+    let mut nbin = [1usize; 3];
+    let mut small = false;
+    for a in 0..nd {
+        let b = (widths[a] / cut).floor();
+        if b < 3.0 {
+            small = true;
+        }
+        nbin[a] = b.clamp(1.0, 2048.0) as usize;
+    }
+    let n = pos.len();
+    // Within the cutoff of their sum of radii plus the skin; `shift` = H k, the image of j.
+    let close = |i: usize, j: usize, shift: DVec3| -> bool {
+        let l = pos[j] + shift - pos[i];
+        let c = rad[i] + rad[j] + skin;
+        l.length_squared() < c * c
+    };
+    let push = |pairs: &mut Vec<Pair>, i: usize, j: usize, k: IVec3| {
+        pairs.push(Pair {
+            i: i as u32,
+            j: j as u32,
+            k: [k.x as i8, k.y as i8, k.z as i8],
+        })
+    };
+    if small {
+        let mut range = IVec3::ZERO;
+        for a in 0..nd {
+            range[a] = (cut / widths[a]).ceil() as i32 + 1;
+        }
+        let mut pairs = Vec::new();
+        for i in 0..n {
+            for j in i..n {
+                for kx in -range.x..=range.x {
+                    for ky in -range.y..=range.y {
+                        for kz in -range.z..=range.z {
+                            let k = IVec3::new(kx, ky, kz);
+                            if i == j && !canonical_self_image(k) {
+                                continue;
+                            }
+                            if close(i, j, cell.shift(k)) {
+                                push(&mut pairs, i, j, k);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        pairs.sort_unstable();
+        return pairs;
+    }
+    // Bin particles by fractional coordinate (counting sort).
+    let total = nbin[0] * nbin[1] * nbin[2];
+    s.bin_of.clear();
+    let mut coords = Vec::with_capacity(n);
+    for x in pos {
+        let f = *h_inv * *x;
+        let mut b = [0usize; 3];
+        for a in 0..nd {
+            b[a] = ((f[a] * nbin[a] as f64).floor().max(0.0) as usize).min(nbin[a] - 1);
+        }
+        coords.push(b);
+        s.bin_of
+            .push((b[0] + nbin[0] * (b[1] + nbin[1] * b[2])) as u32);
+    }
+    s.bin_start.clear();
+    s.bin_start.resize(total + 1, 0);
+    for &b in &s.bin_of {
+        s.bin_start[b as usize + 1] += 1;
+    }
+    for b in 0..total {
+        s.bin_start[b + 1] += s.bin_start[b];
+    }
+    let mut fill = s.bin_start.clone();
+    s.order.clear();
+    s.order.resize(n, 0);
+    for (i, &b) in s.bin_of.iter().enumerate() {
+        s.order[fill[b as usize] as usize] = i as u32;
+        fill[b as usize] += 1;
+    }
+    let zr: i32 = if dim == Dim::Three { 1 } else { 0 };
+    let (order, bin_start) = (&s.order, &s.bin_start);
+    // Particles in parallel blocks; the list is the same set whatever the blocks, and sorted.
+    let found: Vec<Vec<Pair>> = coords
+        .par_chunks(CHUNK)
+        .enumerate()
+        .map(|(ci, block)| {
+            let mut pairs = Vec::new();
+            for (k0, &b) in block.iter().enumerate() {
+                let i = ci * CHUNK + k0;
+                for dz in -zr..=zr {
+                    for dy in -1i32..=1 {
+                        for dx in -1i32..=1 {
+                            let off = [dx, dy, dz];
+                            let mut k = IVec3::ZERO;
+                            let mut c = [0usize; 3];
+                            for a in 0..3 {
+                                let nb = nbin[a] as i32;
+                                let v = b[a] as i32 + off[a];
+                                k[a] = v.div_euclid(nb);
+                                c[a] = v.rem_euclid(nb) as usize;
+                            }
+                            let bin = c[0] + nbin[0] * (c[1] + nbin[1] * c[2]);
+                            let shift = cell.shift(k);
+                            let (lo, hi) = (bin_start[bin] as usize, bin_start[bin + 1] as usize);
+                            for &j in &order[lo..hi] {
+                                let j = j as usize;
+                                if j > i && close(i, j, shift) {
+                                    push(&mut pairs, i, j, k);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            pairs
+        })
+        .collect();
+    let mut pairs: Vec<Pair> = found.concat();
+    pairs.par_sort_unstable();
+    pairs
+}

@@ -1,0 +1,125 @@
+//! Measurements of a state: the last step's stress and counts ([`Measures`]), and views of its
+//! contacts for statistics, energies and pictures ([`ContactView`]).
+
+use crate::contact::Pair;
+use crate::law::{with_law, Law, PairConst};
+use crate::state::World;
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// Measurements of the last step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Measures {
+    /// Love–Weber stress (Pa), compression positive, symmetric part.
+    pub stress: DMat3,
+    /// Unbalanced-force ratio: mean |ΣF| per particle / mean contact force.
+    pub unbalanced: f64,
+    /// Contacts (pairs with overlap).
+    pub contacts: usize,
+    /// Sliding contacts.
+    pub sliding: usize,
+    /// Servo stiffness per Voigt component (Pa per unit strain), Σ k_n l_a l_b ... / V.
+    pub stiffness: [f64; 6],
+}
+
+impl Default for Measures {
+    fn default() -> Measures {
+        Measures {
+            stress: DMat3::ZERO,
+            unbalanced: 1.0,
+            contacts: 0,
+            sliding: 0,
+            stiffness: [0.0; 6],
+        }
+    }
+}
+
+/// One contact as seen by measurements and statistics.
+#[derive(Clone, Copy, Debug)]
+pub struct ContactView {
+    /// The pair.
+    pub pair: Pair,
+    /// Branch vector x_j + H k − x_i (m).
+    pub branch: DVec3,
+    /// Unit normal from i to j.
+    pub normal: DVec3,
+    /// Overlap (m).
+    pub overlap: f64,
+    /// Elastic normal force (N).
+    pub fn_el: f64,
+    /// Tangential force on j (N).
+    pub ft: DVec3,
+    /// Normal stiffness (N/m).
+    pub kn: f64,
+    /// Tangential stiffness (N/m).
+    pub kt: f64,
+    /// At the Coulomb limit.
+    pub sliding: bool,
+    /// Stored elastic energy (J).
+    pub elastic_energy: f64,
+}
+
+impl World {
+    /// Number of listed pairs in contact and, per particle, its contact count.
+    pub fn contact_counts(&self) -> (usize, Vec<u32>) {
+        let mut per = vec![0u32; self.particles.len()];
+        let mut n = 0;
+        self.for_each_contact(|c| {
+            n += 1;
+            per[c.pair.i as usize] += 1;
+            per[c.pair.j as usize] += 1;
+        });
+        (n, per)
+    }
+
+    /// Calls `f` for every pair in contact, in pair order, with its geometry and forces.
+    pub fn for_each_contact(&self, f: impl FnMut(ContactView)) {
+        with_law!(&self.law, |law, hist| self.contacts_of(law, hist, f))
+    }
+
+    /// Branch vector (m), distance (m), overlap (m) and constants of a pair, if it touches.
+    pub(crate) fn touching(&self, pair: &Pair) -> Option<(DVec3, f64, f64, PairConst)> {
+        let p = &self.particles;
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        let l = p.pos[j] + self.cell.shift(pair.image()) - p.pos[i];
+        let d = l.length();
+        let overlap = p.radius[i] + p.radius[j] - d;
+        if overlap <= 0.0 {
+            return None;
+        }
+        let c = PairConst::new(p.radius[i], p.radius[j], self.mass[i], self.mass[j]);
+        Some((l, d, overlap, c))
+    }
+
+    fn contacts_of<L: Law>(&self, law: &L, hist: &[L::History], mut f: impl FnMut(ContactView)) {
+        for (idx, pair) in self.nb.pairs.iter().enumerate() {
+            let Some((l, d, overlap, c)) = self.touching(pair) else {
+                continue;
+            };
+            let h = &hist[idx];
+            let s = law.stiffness(&c, overlap, h);
+            let fn_el = law.normal_force(&c, overlap, h);
+            let normal = l / d;
+            let ft = law.tangential_force(h, normal);
+            f(ContactView {
+                pair: *pair,
+                branch: l,
+                normal,
+                overlap,
+                fn_el,
+                ft,
+                kn: s.kn,
+                kt: s.kt,
+                sliding: ft.length() >= law.friction() * fn_el * (1.0 - 1e-9) && fn_el > 0.0,
+                elastic_energy: law.elastic_energy(&c, overlap, h),
+            });
+        }
+    }
+
+    /// Elastic energy stored in all contacts (J).
+    pub fn elastic_energy(&self) -> f64 {
+        let mut e = 0.0;
+        self.for_each_contact(|c| e += c.elastic_energy);
+        e
+    }
+}

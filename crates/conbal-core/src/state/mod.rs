@@ -1,0 +1,228 @@
+//! The persistent state of a simulation: [`World`] (what a checkpoint holds), its particles and
+//! its periodic cell. Nothing here advances the state; the step pipeline is in [`crate::step`].
+//!
+//! Particle velocities are *fluctuations* about the affine field v = L x; a particle moves by
+//! (v + L x) dt and the cell by dH = L H dt, so a particle with zero fluctuation follows the cell
+//! exactly.
+
+pub mod cell;
+pub mod particles;
+
+pub use cell::Cell;
+pub use particles::Particles;
+
+use crate::contact::Neighbours;
+use crate::control::ControlSpec;
+use crate::law::{ContactLaw, LawSpec};
+use crate::material::Material;
+use crate::math::Dim;
+use crate::measures::Measures;
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// Rule for the time step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum TimeStep {
+    /// A fixed step (s).
+    Fixed(f64),
+    /// A fraction of the Rayleigh step of the smallest sphere.
+    Rayleigh(f64),
+    /// `safety` × min over particles of √(m/K) (and √(I/K_rot) with rotation), K the sum of the
+    /// current contact stiffnesses on the particle; re-estimated at every neighbour rebuild and
+    /// every [`Dynamics::retune_every`] steps, never above the Rayleigh step of the smallest sphere.
+    /// √(m/K) is itself 1/√2 of the Gershgorin bound √(2m/K) of the central-difference limit.
+    Stiffness(f64),
+}
+
+/// Integration settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Dynamics {
+    /// Particles rotate (false: spins stay zero, as in CONBAL-P's full-law runs).
+    pub rotation: bool,
+    /// Cundall's local non-viscous damping coefficient α in [0, 1).
+    pub local_damping: f64,
+    /// Mass scaling factor (≥ 1 scales inertia up for larger steps; 1 = true density).
+    pub density_scaling: f64,
+    /// Time-step rule.
+    pub time_step: TimeStep,
+    /// Verlet skin (m): pairs closer than r_i + r_j + skin are listed.
+    pub skin: f64,
+    /// Steps between time-step and servo-stiffness re-estimates.
+    pub retune_every: u64,
+}
+
+/// Energy bookkeeping (J), accumulated since the start of the run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Energy {
+    /// Work done on the sample by the cell: ∫ V σ : dε.
+    pub boundary_work: f64,
+    /// Dissipated by contact friction.
+    pub friction: f64,
+    /// Dissipated by local non-viscous damping.
+    pub local_damping: f64,
+    /// Dissipated by viscous contact damping.
+    pub viscous: f64,
+    /// Kinetic energy of the fluctuations (translation + rotation), at the last step.
+    pub kinetic: f64,
+}
+
+/// The persistent state of a simulation; a checkpoint is a serialized `World` (plus the program).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct World {
+    /// Periodic cell.
+    pub cell: Cell,
+    /// The spheres.
+    pub particles: Particles,
+    /// Masses (kg), density-scaled.
+    pub mass: Vec<f64>,
+    /// Moments of inertia (kg m²), density-scaled.
+    pub inertia: Vec<f64>,
+    /// Grain material.
+    pub material: Material,
+    /// Contact law with the histories of the listed pairs (parallel to `nb.pairs`).
+    pub law: ContactLaw,
+    /// Integration settings.
+    pub dynamics: Dynamics,
+    /// Neighbour list.
+    pub nb: Neighbours,
+    /// Control of the cell.
+    pub control: ControlSpec,
+    /// Steps done.
+    pub step: u64,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Current time step (s).
+    pub dt: f64,
+    /// Time step of the previous step (s), 0 before the first: the velocity kick at t spans
+    /// ½(dt_prev + dt), which keeps central differences second-order and symplectic when the
+    /// time step is re-estimated during a run.
+    pub dt_prev: f64,
+    /// Accumulated strain −∫ sym(L) dt, compression positive.
+    pub strain: DMat3,
+    /// Energy bookkeeping.
+    pub energy: Energy,
+    /// Last step's measurements.
+    pub measures: Measures,
+}
+
+impl World {
+    /// Builds a world; masses from the material density times `dynamics.density_scaling`.
+    pub fn new(
+        cell: Cell,
+        particles: Particles,
+        material: Material,
+        law: LawSpec,
+        dynamics: Dynamics,
+    ) -> World {
+        let rho = material.density * dynamics.density_scaling;
+        let dim = cell.dim;
+        let mass: Vec<f64> = particles
+            .radius
+            .iter()
+            .map(|r| rho * 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
+            .collect();
+        let inertia = mass
+            .iter()
+            .zip(&particles.radius)
+            .map(|(m, r)| 0.4 * m * r * r)
+            .collect();
+        let n = particles.len();
+        let mut particles = particles;
+        if dim == Dim::Two {
+            for p in particles.pos.iter_mut() {
+                p.z = 0.0;
+            }
+        }
+        let mut w = World {
+            nb: Neighbours {
+                disp: vec![DVec3::ZERO; n],
+                h_ref: cell.h,
+                pending: true,
+                ..Default::default()
+            },
+            cell,
+            particles,
+            mass,
+            inertia,
+            material,
+            law: ContactLaw::new(law),
+            dynamics,
+            control: ControlSpec::fixed(),
+            step: 0,
+            time: 0.0,
+            dt: 0.0,
+            dt_prev: 0.0,
+            strain: DMat3::ZERO,
+            energy: Energy::default(),
+            measures: Measures::default(),
+        };
+        w.dt = w.rayleigh_cap();
+        w
+    }
+
+    /// Dimension of the world.
+    pub fn dim(&self) -> Dim {
+        self.cell.dim
+    }
+
+    /// Smallest radius (m).
+    pub fn r_min(&self) -> f64 {
+        self.particles
+            .radius
+            .iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Largest radius (m).
+    pub fn r_max(&self) -> f64 {
+        self.particles.radius.iter().cloned().fold(0.0, f64::max)
+    }
+
+    /// The Rayleigh step of the smallest sphere (s) under the time-step rule: the cap of every
+    /// estimate, and the rule's value when it is fixed or a fraction of the Rayleigh step.
+    pub fn rayleigh_cap(&self) -> f64 {
+        let r = self.r_min();
+        let mut m = self.material;
+        m.density *= self.dynamics.density_scaling;
+        match self.dynamics.time_step {
+            TimeStep::Fixed(dt) => dt,
+            TimeStep::Rayleigh(f) => f * m.rayleigh_time_step(r),
+            TimeStep::Stiffness(_) => m.rayleigh_time_step(r),
+        }
+    }
+
+    /// Porosity: 1 − V_solid / V_cell in 3D; area porosity on the plane x3 = 0 in 2D.
+    pub fn porosity(&self) -> f64 {
+        let pi = std::f64::consts::PI;
+        match self.dim() {
+            Dim::Three => {
+                let vs: f64 = self
+                    .particles
+                    .radius
+                    .iter()
+                    .map(|r| 4.0 / 3.0 * pi * r * r * r)
+                    .sum();
+                1.0 - vs / self.cell.volume()
+            }
+            Dim::Two => {
+                let a: f64 = self.particles.radius.iter().map(|r| pi * r * r).sum();
+                1.0 - a / self.cell.area()
+            }
+        }
+    }
+
+    /// Number of listed pairs in contact and, per particle, its contact count.
+    /// Kinetic energy of the fluctuating motion at mid-step velocities (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        let p = &self.particles;
+        let mut e = 0.0;
+        for i in 0..p.len() {
+            e += 0.5 * self.mass[i] * p.vel[i].length_squared();
+            if self.dynamics.rotation {
+                e += 0.5 * self.inertia[i] * p.spin[i].length_squared();
+            }
+        }
+        e
+    }
+}

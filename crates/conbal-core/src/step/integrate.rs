@@ -1,0 +1,154 @@
+//! Per-particle force sums in the fixed order of the [`Csr`] views (step 6 of the flow) and
+//! explicit central-difference integration with Cundall's local non-viscous damping (step 7).
+
+use super::accumulate::Csr;
+use super::forces::PairOut;
+use crate::math::Dim;
+use crate::state::World;
+use crate::CHUNK;
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Sums over the particles of one step.
+#[derive(Clone, Copy, Default)]
+pub(super) struct BodySums {
+    /// Σ |ΣF| over particles (N).
+    pub(super) unbalanced: f64,
+    /// Energy dissipated by local damping (J).
+    pub(super) damping: f64,
+    /// Kinetic energy of the fluctuations at mid-step velocities (J).
+    pub(super) kinetic: f64,
+    /// Largest squared displacement since the last rebuild (m²).
+    pub(super) max_disp2: f64,
+}
+
+/// Scratch of the integration: inverse masses and inertias (rebuilt with the pair list, in the
+/// particles' current order) and the per-chunk sums.
+#[derive(Default)]
+pub(super) struct Integrator {
+    pub(super) inv_mass: Vec<f64>,
+    pub(super) inv_inertia: Vec<f64>,
+    sums: Vec<BodySums>,
+}
+
+impl Integrator {
+    /// Refreshes the inverse masses and inertias after the particles were renumbered.
+    pub(super) fn refresh(&mut self, w: &World) {
+        self.inv_mass.clear();
+        self.inv_mass.extend(w.mass.iter().map(|m| 1.0 / m));
+        self.inv_inertia.clear();
+        self.inv_inertia.extend(w.inertia.iter().map(|m| 1.0 / m));
+    }
+
+    /// Sums the pair outputs `out` on every particle and advances velocities, spins and positions
+    /// by one step of `w.dt` under the velocity gradient `w.cell.l`.
+    pub(super) fn run(&mut self, w: &mut World, csr: &Csr, out: &[PairOut]) -> BodySums {
+        let dt = w.dt;
+        // Kick of the velocity at t: from t − dt_prev/2 to t + dt/2.
+        let kick = if w.dt_prev > 0.0 {
+            0.5 * (w.dt_prev + dt)
+        } else {
+            dt
+        };
+        let alpha = w.dynamics.local_damping;
+        let rotation = w.dynamics.rotation;
+        let two_d = w.dim() == Dim::Two;
+        let l = w.cell.l;
+        let (i_start, j_start, j_pairs) = (&csr.i_start, &csr.j_start, &csr.j_pairs);
+        let (self_pairs, pairs) = (csr.self_pairs, &w.nb.pairs);
+        let mass = &w.mass;
+        let inertia = &w.inertia;
+        let inv_mass = &self.inv_mass;
+        let inv_inertia = &self.inv_inertia;
+        let p = &mut w.particles;
+        let radius = &p.radius;
+        let disp = &mut w.nb.disp;
+        p.pos
+            .as_mut_slice()
+            .par_chunks_mut(CHUNK)
+            .zip(p.vel.par_chunks_mut(CHUNK))
+            .zip(p.spin.par_chunks_mut(CHUNK))
+            .zip(disp.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(ci, (((pos, vel), spin), disp))| {
+                let mut s = BodySums::default();
+                for k in 0..pos.len() {
+                    let i = ci * CHUNK + k;
+                    // In pair order: first the pairs where i is j (their i is smaller), +f; then
+                    // those where it is i, −f (and +f too for a pair with its own image).
+                    let mut f = DVec3::ZERO;
+                    let mut t = DVec3::ZERO;
+                    for &e in &j_pairs[j_start[i] as usize..j_start[i + 1] as usize] {
+                        let o = &out[e as usize];
+                        f += o.f;
+                        t += o.m * (radius[i] - o.half_overlap);
+                    }
+                    let own = i_start[i] as usize..i_start[i + 1] as usize;
+                    if self_pairs {
+                        for (o, q) in out[own.clone()].iter().zip(&pairs[own]) {
+                            f -= o.f;
+                            t += o.m * (radius[i] - o.half_overlap);
+                            if q.j as usize == i {
+                                f += o.f;
+                                t += o.m * (radius[i] - o.half_overlap);
+                            }
+                        }
+                    } else {
+                        for o in &out[own] {
+                            f -= o.f;
+                            t += o.m * (radius[i] - o.half_overlap);
+                        }
+                    }
+                    if two_d {
+                        f.z = 0.0;
+                        t.x = 0.0;
+                        t.y = 0.0;
+                    }
+                    s.unbalanced += f.length();
+                    let (v_new, wd) = damped_update(vel[k], f, alpha, kick * inv_mass[i]);
+                    s.damping += wd * kick;
+                    let v_mid = 0.5 * (vel[k] + v_new);
+                    s.kinetic += 0.5 * mass[i] * v_mid.length_squared();
+                    vel[k] = v_new;
+                    let mut dx = (v_new + l * pos[k]) * dt;
+                    if two_d {
+                        dx.z = 0.0;
+                    }
+                    pos[k] += dx;
+                    disp[k] += v_new * dt;
+                    s.max_disp2 = s.max_disp2.max(disp[k].length_squared());
+                    if rotation {
+                        let (w_new, wr) = damped_update(spin[k], t, alpha, kick * inv_inertia[i]);
+                        s.damping += wr * kick;
+                        let w_mid = 0.5 * (spin[k] + w_new);
+                        s.kinetic += 0.5 * inertia[i] * w_mid.length_squared();
+                        spin[k] = w_new;
+                    }
+                }
+                s
+            })
+            .collect_into_vec(&mut self.sums);
+        self.sums.iter().fold(BodySums::default(), |a, b| BodySums {
+            unbalanced: a.unbalanced + b.unbalanced,
+            damping: a.damping + b.damping,
+            kinetic: a.kinetic + b.kinetic,
+            max_disp2: a.max_disp2.max(b.max_disp2),
+        })
+    }
+}
+
+/// Central-difference velocity update with Cundall's local damping: each component of the force is
+/// reduced by α|F| against the sign of the velocity at t (estimated as v(t−dt/2) + ½ a dt).
+/// Returns the new velocity and the damping power (W, ≥ 0) at mid-step velocity.
+#[inline]
+fn damped_update(v: DVec3, f: DVec3, alpha: f64, dt_over_m: f64) -> (DVec3, f64) {
+    let est = v + f * (0.5 * dt_over_m);
+    let fd = DVec3::new(
+        -alpha * f.x.abs() * est.x.signum() * (est.x != 0.0) as i32 as f64,
+        -alpha * f.y.abs() * est.y.signum() * (est.y != 0.0) as i32 as f64,
+        -alpha * f.z.abs() * est.z.signum() * (est.z != 0.0) as i32 as f64,
+    );
+    let v_new = v + (f + fd) * dt_over_m;
+    let power = -fd.dot(0.5 * (v + v_new));
+    (v_new, power)
+}

@@ -1,0 +1,214 @@
+//! The step pipeline: [`Pipeline::step`] advances a [`World`] by one explicit time step, as the list
+//! of its stages, each in its own module with its own scratch:
+//!
+//! 1. [`rebuild`]: the neighbour list when the skin has been used up (lattice reduction, Morton
+//!    renumbering, the pure search, history carry-over);
+//! 2. [`retune`]: the time step and the servo stiffnesses from the current contacts;
+//! 3. [`accumulate`]: the per-particle views of the pair list (with the list);
+//! 4. [`forces`]: kinematics, the contact law and the forces of every pair, and the stress;
+//! 5. the controller sets the cell's velocity gradient L from the stress ([`crate::control`]);
+//! 6. [`integrate`]: per-particle sums in a fixed order and central-difference integration;
+//! 7. the cell deforms, the strain and the energy account advance, the skin is checked.
+//!
+//! Forces are computed in parallel into a pair-indexed array and summed per particle in a fixed
+//! order, and every reduction uses fixed chunks, so results are bit-identical whatever the number
+//! of threads. Nothing allocates per step: the scratch grows with the pair list only.
+
+mod accumulate;
+mod forces;
+mod integrate;
+mod rebuild;
+mod retune;
+
+use crate::law::{with_law, PairConst};
+use crate::math::{ddot, sym};
+use crate::state::World;
+use accumulate::Csr;
+use forces::{pair_forces, PairOut, PairSums};
+use glam::DMat3;
+use integrate::{BodySums, Integrator};
+use rebuild::Rebuild;
+
+/// Error raised by a step.
+#[derive(Debug, thiserror::Error)]
+pub enum StepError {
+    /// The histories and the pair list differ in length (a corrupted state).
+    #[error(
+        "the state has {histories} contact histories for {pairs} listed pairs (corrupted state)"
+    )]
+    Inconsistent {
+        /// Histories held.
+        histories: usize,
+        /// Pairs listed.
+        pairs: usize,
+    },
+    /// A force became NaN or infinite.
+    #[error(
+        "non-finite contact force between particles {i} and {j} (input labels) at step {step}"
+    )]
+    NonFinite {
+        /// First particle.
+        i: u32,
+        /// Second particle.
+        j: u32,
+        /// Step.
+        step: u64,
+    },
+}
+
+/// Scratch of the force stage: per-pair constants, outputs and contact flags, per-chunk sums.
+#[derive(Default)]
+struct ForceScratch {
+    /// Per listed pair: R*, m*, 1/R* (rebuilt with the list).
+    consts: Vec<PairConst>,
+    /// Per listed pair: the force on j, its torque factor and half the overlap.
+    out: Vec<PairOut>,
+    /// Per listed pair: it touched at the last step (its history and output may be non-zero).
+    /// Pairs apart at two steps in a row are not written again (nor their histories read).
+    touched: Vec<bool>,
+    /// Per chunk of pairs: its sums.
+    sums: Vec<PairSums>,
+}
+
+/// Scratch buffers for stepping a [`World`]; holds no state that affects results.
+#[derive(Default)]
+pub struct Pipeline {
+    rebuild: Rebuild,
+    csr: Csr,
+    forces: ForceScratch,
+    integrator: Integrator,
+    /// The (rebuild count, pair count) the per-pair scratch was built for.
+    built_for: Option<(u64, usize)>,
+    /// Largest radius (m), for the skin criterion.
+    r_max: f64,
+    /// The world's step count and rebuild count after the last step of this pipeline, if any.
+    next_step: Option<(u64, u64)>,
+}
+
+impl Pipeline {
+    /// A pipeline with empty scratch.
+    pub fn new() -> Pipeline {
+        Pipeline::default()
+    }
+
+    /// Rebuilds the neighbour list of `w` now (a step rebuilds it itself when the skin has been
+    /// used up), carrying over the history of every pair that stays listed.
+    pub fn rebuild(&mut self, w: &mut World) {
+        self.rebuild.run(w);
+    }
+
+    /// Advances the world by one step (the stages of the module docs).
+    pub fn step(&mut self, w: &mut World) -> Result<(), StepError> {
+        let rebuilt = w.nb.pending;
+        if rebuilt {
+            self.rebuild.run(w);
+        }
+        if rebuilt || w.step.is_multiple_of(w.dynamics.retune_every.max(1)) {
+            w.retune();
+        }
+        self.prepare(w, rebuilt)?;
+        let sums = self.forces(w)?;
+        // The controller sets L for the motion of this step, from the stress at t.
+        let l =
+            w.control
+                .velocity_gradient(w.dim(), &w.measures.stress, &w.measures.stiffness, w.dt);
+        w.cell.l = l;
+        let body = self.integrator.run(w, &self.csr, &self.forces.out);
+        self.finish(w, &sums, &body, l);
+        Ok(())
+    }
+
+    /// Makes the per-pair and per-particle scratch fit the world's pair list.
+    fn prepare(&mut self, w: &World, rebuilt: bool) -> Result<(), StepError> {
+        let pairs = w.nb.pairs.len();
+        if w.law.len() != pairs {
+            return Err(StepError::Inconsistent {
+                histories: w.law.len(),
+                pairs,
+            });
+        }
+        let key = (w.nb.rebuilds, pairs);
+        if self.built_for != Some(key) {
+            self.csr.build(w);
+            self.built_for = Some(key);
+            self.r_max = w.r_max();
+            let (r, m) = (&w.particles.radius, &w.mass);
+            let consts = &mut self.forces.consts;
+            consts.clear();
+            consts.extend(w.nb.pairs.iter().map(|q| {
+                let (i, j) = (q.i as usize, q.j as usize);
+                PairConst::new(r[i], r[j], m[i], m[j])
+            }));
+            self.integrator.refresh(w);
+        }
+        let f = &mut self.forces;
+        f.out.resize(pairs, PairOut::default());
+        // Unless this is the next step of the same run on the same list, any pair may carry a
+        // history or an output.
+        if self.next_step != Some((w.step, w.nb.rebuilds)) || rebuilt || f.touched.len() != pairs {
+            f.touched.clear();
+            f.touched.resize(pairs, true);
+        }
+        Ok(())
+    }
+
+    /// Contact forces from positions at t, velocities at t − dt/2 and the last L; records the
+    /// stress, the contact counts and the contact dissipation.
+    fn forces(&mut self, w: &mut World) -> Result<PairSums, StepError> {
+        let (pairs, parts, cell) = (&w.nb.pairs, &w.particles, &w.cell);
+        let (dt, rot) = (w.dt, w.dynamics.rotation);
+        let f = &mut self.forces;
+        let (consts, out, tch, chunks) = (&f.consts, &mut f.out, &mut f.touched, &mut f.sums);
+        let sums = with_law!(&mut w.law, |law, hist| pair_forces(
+            chunks, law, hist, out, tch, pairs, consts, parts, cell, dt, rot
+        ));
+        if let Some((i, j)) = sums.bad {
+            let id = &w.particles.id;
+            let (i, j) = (id[i as usize], id[j as usize]);
+            return Err(StepError::NonFinite { i, j, step: w.step });
+        }
+        let vol = w.cell.volume();
+        w.measures.stress = sym(&sums.stress) * (1.0 / vol);
+        w.measures.contacts = sums.contacts;
+        w.measures.sliding = sums.sliding;
+        w.energy.friction += sums.friction;
+        w.energy.viscous += sums.viscous;
+        Ok(sums)
+    }
+
+    /// The measures of the step, the cell's deformation, the strain and the energy account, the
+    /// clock, and the skin criterion for the next rebuild.
+    fn finish(&mut self, w: &mut World, sums: &PairSums, body: &BodySums, l: DMat3) {
+        let vol = w.cell.volume();
+        let np = w.particles.len().max(1) as f64;
+        let mean_contact = if sums.contacts > 0 {
+            sums.fsum / sums.contacts as f64
+        } else {
+            0.0
+        };
+        w.measures.unbalanced = if mean_contact > 0.0 {
+            body.unbalanced / np / mean_contact
+        } else {
+            1.0
+        };
+        w.energy.local_damping += body.damping;
+        w.energy.kinetic = body.kinetic;
+
+        let d_eps = sym(&l) * (-w.dt);
+        w.energy.boundary_work += vol * ddot(&w.measures.stress, &d_eps);
+        w.strain += d_eps;
+        w.cell.advance(w.dt);
+        w.dt_prev = w.dt;
+        w.time += w.dt;
+        w.step += 1;
+        self.next_step = Some((w.step, w.nb.rebuilds));
+
+        // Rebuild criterion: |r − r0| ≤ ‖H H0⁻¹ − I‖ |r0| + 2 max|disp| must stay below the skin.
+        let f = w.cell.h * w.nb.h_ref.inverse() - DMat3::IDENTITY;
+        let e = (ddot(&f, &f)).sqrt();
+        let skin = w.dynamics.skin;
+        if 2.0 * body.max_disp2.sqrt() + e * (2.0 * self.r_max + skin) > 0.9 * skin {
+            w.nb.pending = true;
+        }
+    }
+}

@@ -1,0 +1,83 @@
+//! Re-estimates of the time step and of the servo stiffnesses from the current contacts (at every
+//! neighbour rebuild and every `retune_every` steps): Hertz stiffness grows with overlap, so the
+//! critical step shrinks as a packing densifies.
+
+use crate::contact::Pair;
+use crate::law::{with_law, Law};
+use crate::math::VOIGT;
+use crate::state::{TimeStep, World};
+use crate::CHUNK;
+use glam::DVec3;
+use rayon::prelude::*;
+
+impl World {
+    /// Pair, stiffnesses k_n, k_t (N/m), branch vector (m) and overlap (m) of every contact in
+    /// pair order (computed in parallel).
+    fn stiffnesses<L: Law>(
+        &self,
+        law: &L,
+        hist: &[L::History],
+    ) -> Vec<(Pair, f64, f64, DVec3, f64)> {
+        self.nb
+            .pairs
+            .par_iter()
+            .zip(hist.par_iter())
+            .with_min_len(CHUNK)
+            .filter_map(|(pair, h)| {
+                let (l, _, overlap, c) = self.touching(pair)?;
+                let s = law.stiffness(&c, overlap, h);
+                Some((*pair, s.kn, s.kt, l, overlap))
+            })
+            .collect()
+    }
+
+    /// Re-estimates the time step (per [`TimeStep`]) and the servo stiffnesses from the current
+    /// contacts. Called at defined points of the step so that results stay reproducible.
+    pub fn retune(&mut self) {
+        let n = self.particles.len();
+        let mut k_trans = vec![0.0; n];
+        let mut k_rot = vec![0.0; n];
+        let mut stiff = [0.0; 6];
+        let radius = &self.particles.radius;
+        let views = with_law!(&self.law, |law, hist| self.stiffnesses(law, hist));
+        // In pair order, as the sums must not depend on the number of threads.
+        for (pair, kn, kt, l, overlap) in views {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let kmax = kn.max(kt);
+            k_trans[i] += kmax;
+            k_trans[j] += kmax;
+            let (di, dj) = (radius[i] - 0.5 * overlap, radius[j] - 0.5 * overlap);
+            k_rot[i] += kt * di * di;
+            k_rot[j] += kt * dj * dj;
+            for (c, &(a, b)) in VOIGT.iter().enumerate() {
+                stiff[c] += if a == b {
+                    kn * l[a] * l[a]
+                } else {
+                    0.25 * (kn + kt) * (l[a] * l[a] + l[b] * l[b])
+                };
+            }
+        }
+        let v = self.cell.volume();
+        for s in stiff.iter_mut() {
+            *s /= v;
+        }
+        self.measures.stiffness = stiff;
+        let cap = self.rayleigh_cap();
+        self.dt = match self.dynamics.time_step {
+            TimeStep::Fixed(dt) => dt,
+            TimeStep::Rayleigh(_) => cap,
+            TimeStep::Stiffness(safety) => {
+                let mut t2 = f64::INFINITY;
+                for i in 0..n {
+                    if k_trans[i] > 0.0 {
+                        t2 = t2.min(self.mass[i] / k_trans[i]);
+                    }
+                    if self.dynamics.rotation && k_rot[i] > 0.0 {
+                        t2 = t2.min(self.inertia[i] / k_rot[i]);
+                    }
+                }
+                (safety * t2.sqrt()).min(cap)
+            }
+        };
+    }
+}
