@@ -214,12 +214,12 @@ fn real_main(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Check { scenario } => {
             let (sc, _) = load(Some(&scenario))?;
-            sc.build().map_err(|e| InputError(e.to_string()))?;
+            let run = sc.build().map_err(|e| InputError(e.to_string()))?;
             println!(
                 "{}: ok ({}D, {} stages)",
                 scenario.display(),
                 sc.dim.n(),
-                sc.stages(1e-3).map(|s| s.len()).unwrap_or(0)
+                run.stages.len()
             );
             Ok(())
         }

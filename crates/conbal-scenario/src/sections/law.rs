@@ -1,0 +1,148 @@
+//! `[contact]`: the contact law and its parameters; a parameter the chosen law does not use is an
+//! error.
+
+use super::RawContact;
+use crate::ctx::Ctx;
+use crate::units::Kind;
+use crate::ScenarioError;
+use conbal_core::law::mindlin_deresiewicz::{cells_allowed, MdLaw};
+use conbal_core::law::{hertz_mindlin, LawName, LawSpec, NormalModel, SpringLaw, TangentialModel};
+use conbal_core::material::Material;
+
+/// The contact law of `[contact]` for `material`, with friction `mu_contact`.
+pub(crate) fn parse(
+    cx: &Ctx,
+    rc: &RawContact,
+    material: &Material,
+    mu_contact: f64,
+) -> Result<LawSpec, ScenarioError> {
+    let damping = cx.range(
+        "contact.viscous_damping",
+        rc.viscous_damping.unwrap_or(0.0),
+        0.0,
+        1.0,
+        "a fraction of critical damping in [0, 1]",
+    )?;
+    let law_name = LawName::parse(&rc.law).ok_or_else(|| {
+        cx.bad(
+            "contact.law",
+            format!("{:?}", rc.law),
+            &format!("one of {}", LawName::ALL.join(", ")),
+        )
+    })?;
+    let law = match law_name {
+        LawName::HertzMindlin => LawSpec::Spring(hertz_mindlin(material, mu_contact, damping)),
+        LawName::MindlinDeresiewicz => {
+            let mut l = MdLaw::new(material.e_star(), material.g_star(), mu_contact, damping);
+            if let Some(c) = rc.cells {
+                if !usize::try_from(c).is_ok_and(cells_allowed) {
+                    return Err(cx.bad(
+                        "contact.cells",
+                        c.to_string(),
+                        "an even number of cells in [4, 1024] (default 64)",
+                    ));
+                }
+                l.cells = c as usize;
+            }
+            if let Some(p) = rc.sliding_pairs {
+                l.sliding_pairs = p;
+            }
+            LawSpec::Md(l)
+        }
+        LawName::Linear => {
+            let kn = rc.normal_stiffness.as_ref().ok_or_else(|| {
+                cx.bad(
+                    "contact.normal_stiffness",
+                    "(missing)",
+                    "a stiffness for the linear law, e.g. \"1e6 N/m\"",
+                )
+            })?;
+            let kt = rc.tangential_stiffness.as_ref().ok_or_else(|| {
+                cx.bad(
+                    "contact.tangential_stiffness",
+                    "(missing)",
+                    "a stiffness for the linear law, e.g. \"1e6 N/m\"",
+                )
+            })?;
+            LawSpec::Spring(SpringLaw {
+                normal: NormalModel::Linear {
+                    stiffness: cx.positive("contact.normal_stiffness", kn, Kind::Stiffness)?,
+                },
+                tangential: TangentialModel::Linear {
+                    stiffness: cx.positive("contact.tangential_stiffness", kt, Kind::Stiffness)?,
+                },
+                friction: mu_contact,
+                viscous_damping: damping,
+            })
+        }
+        LawName::LinearPressure => {
+            let kn = rc.normal_stiffness.as_ref().ok_or_else(|| {
+                cx.bad(
+                    "contact.normal_stiffness",
+                    "(missing)",
+                    "the stiffness at the reference force, e.g. \"1e6 N/m\"",
+                )
+            })?;
+            let fr = rc.reference_force.as_ref().ok_or_else(|| {
+                cx.bad(
+                    "contact.reference_force",
+                    "(missing)",
+                    "a reference force, e.g. \"0.1 N\"",
+                )
+            })?;
+            let ratio = rc.stiffness_ratio.unwrap_or(1.0);
+            cx.range(
+                "contact.stiffness_ratio",
+                ratio,
+                1e-6,
+                100.0,
+                "k_t / k_n, a positive ratio",
+            )?;
+            LawSpec::Spring(SpringLaw {
+                normal: NormalModel::LinearPressure {
+                    stiffness: cx.positive("contact.normal_stiffness", kn, Kind::Stiffness)?,
+                    reference_force: cx.positive("contact.reference_force", fr, Kind::Force)?,
+                },
+                tangential: TangentialModel::ScaledNormal { ratio },
+                friction: mu_contact,
+                viscous_damping: damping,
+            })
+        }
+    };
+    for (key, present) in [
+        (
+            "contact.normal_stiffness",
+            rc.normal_stiffness.is_some()
+                && matches!(
+                    law_name,
+                    LawName::HertzMindlin | LawName::MindlinDeresiewicz
+                ),
+        ),
+        (
+            "contact.cells",
+            rc.cells.is_some() && law_name != LawName::MindlinDeresiewicz,
+        ),
+        (
+            "contact.sliding_pairs",
+            rc.sliding_pairs.is_some() && law_name != LawName::MindlinDeresiewicz,
+        ),
+        (
+            "contact.tangential_stiffness",
+            rc.tangential_stiffness.is_some() && law_name != LawName::Linear,
+        ),
+        (
+            "contact.reference_force",
+            rc.reference_force.is_some() && law_name != LawName::LinearPressure,
+        ),
+    ] {
+        if present {
+            return Err(cx.bad(
+                key,
+                "(given)",
+                &format!("not used by law {:?}; remove it", rc.law),
+            ));
+        }
+    }
+
+    Ok(law)
+}

@@ -1,0 +1,169 @@
+//! `[packing]`: a packing imported from CSV, or generated (sizes, number fractions, loose-gas
+//! porosity) and compacted (friction, pressure, target porosity).
+
+use super::RawPacking;
+use crate::ctx::Ctx;
+use crate::units::{show, Kind};
+use crate::{PackingSource, ScenarioError};
+use conbal_core::math::Dim;
+use conbal_core::packing::PackingSpec;
+use std::path::Path;
+
+/// The particles of `[packing]` and the 2D monolayer thickness (m) if given. `base` resolves a
+/// relative `file`; `first_stress` (Pa), the first stage's stress, is the default compaction
+/// pressure.
+pub(crate) fn parse(
+    cx: &Ctx,
+    rp: &RawPacking,
+    dim: Dim,
+    seed: u64,
+    base: &Path,
+    mu_contact: f64,
+    first_stress: Option<f64>,
+) -> Result<(PackingSource, Option<f64>), ScenarioError> {
+    let thickness = match &rp.thickness {
+        Some(q) => {
+            if dim == Dim::Three {
+                return Err(cx.bad("packing.thickness", show(q), "only for 2D monolayers"));
+            }
+            Some(cx.positive("packing.thickness", q, Kind::Length)?)
+        }
+        None => None,
+    };
+    let packing = if let Some(f) = &rp.file {
+        for (k, given) in [
+            ("count", rp.count.is_some()),
+            ("radii", rp.radii.is_some()),
+            ("fractions", rp.fractions.is_some()),
+            ("target_porosity", rp.target_porosity.is_some()),
+        ] {
+            if given {
+                return Err(cx.bad(
+                    &format!("packing.{k}"),
+                    "(given)",
+                    "not with `packing.file` (an imported packing is used as it is)",
+                ));
+            }
+        }
+        let path = base.join(f);
+        if let Err(e) = std::fs::metadata(&path) {
+            return Err(ScenarioError::MissingFile {
+                file: cx.file.into(),
+                key: "packing.file".into(),
+                path: path.display().to_string(),
+                msg: e.to_string(),
+            });
+        }
+        PackingSource::File(path)
+    } else {
+        let count = rp.count.ok_or_else(|| {
+            cx.bad(
+                "packing.count",
+                "(missing)",
+                "a number of spheres ≥ 2, or `packing.file`",
+            )
+        })?;
+        if !(2..=50_000_000).contains(&count) {
+            return Err(cx.bad("packing.count", count, "a number of spheres in [2, 5e7]"));
+        }
+        let radii_q = rp.radii.as_ref().ok_or_else(|| {
+            cx.bad(
+                "packing.radii",
+                "(missing)",
+                "one to three radii, e.g. [\"0.5 mm\", \"0.75 mm\"]",
+            )
+        })?;
+        if radii_q.is_empty() || radii_q.len() > 3 {
+            return Err(cx.bad(
+                "packing.radii",
+                format!("({} values)", radii_q.len()),
+                "one to three radii",
+            ));
+        }
+        let mut radii = Vec::new();
+        for (i, q) in radii_q.iter().enumerate() {
+            radii.push(cx.positive(&format!("packing.radii[{i}]"), q, Kind::Length)?);
+        }
+        let fractions = match &rp.fractions {
+            Some(f) => f.clone(),
+            None if radii.len() == 1 => vec![1.0],
+            None => {
+                return Err(cx.bad(
+                    "packing.fractions",
+                    "(missing)",
+                    "number fractions, one per radius, summing to 1",
+                ))
+            }
+        };
+        if fractions.len() != radii.len() {
+            return Err(cx.bad(
+                "packing.fractions",
+                format!("({} values)", fractions.len()),
+                &format!("one number fraction per radius ({})", radii.len()),
+            ));
+        }
+        for (i, f) in fractions.iter().enumerate() {
+            cx.range(
+                &format!("packing.fractions[{i}]"),
+                *f,
+                0.0,
+                1.0,
+                "a number fraction in [0, 1]",
+            )?;
+        }
+        let sum: f64 = fractions.iter().sum();
+        if (sum - 1.0).abs() > 1e-6 {
+            return Err(cx.bad(
+                "packing.fractions",
+                format!("{fractions:?} (sum {sum})"),
+                "number fractions summing to 1",
+            ));
+        }
+        let (lo_init, hi) = if dim == Dim::Two {
+            (0.45, 0.95)
+        } else {
+            (0.62, 0.97)
+        };
+        let init = cx.range("packing.initial_porosity", rp.initial_porosity.unwrap_or(if dim == Dim::Two { 0.55 } else { 0.7 }), lo_init, hi,
+            &format!("a loose-gas porosity in [{lo_init}, {hi}] (random sequential addition jams below {lo_init})"))?;
+        // Densest packings: 1 − π/(2√3) = 0.0931 for equal discs on a plane, 1 − π/(3√2) = 0.2595
+        // for equal spheres; mixtures can go lower, so their floor is looser.
+        let floor = match (dim, radii.len()) {
+            (Dim::Two, 1) => 0.0931,
+            (Dim::Two, _) => 0.05,
+            (Dim::Three, 1) => 0.2595,
+            (Dim::Three, _) => 0.2,
+        };
+        let target = match rp.target_porosity {
+            Some(t) => Some(cx.range("packing.target_porosity", t, floor, init,
+                &format!("a porosity reachable by compaction: above {floor} (densest packing of these sizes) and below the initial {init}"))?),
+            None => None,
+        };
+        let cf = cx.range(
+            "packing.compaction_friction",
+            rp.compaction_friction.unwrap_or(mu_contact),
+            0.0,
+            10.0,
+            "a friction coefficient ≥ 0",
+        )?;
+        let cp = match &rp.compaction_pressure {
+            Some(q) => cx.positive("packing.compaction_pressure", q, Kind::Pressure)?,
+            None => first_stress.unwrap_or(100e3),
+        };
+        PackingSource::Generate {
+            spec: PackingSpec {
+                dim,
+                count: count as usize,
+                radii,
+                fractions,
+                initial_porosity: init,
+                seed,
+                thickness,
+            },
+            target_porosity: target,
+            compaction_friction: cf,
+            compaction_pressure: cp,
+        }
+    };
+    Ok((packing, thickness))
+}
