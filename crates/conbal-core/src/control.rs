@@ -4,7 +4,7 @@
 //! Each of the six components (Voigt order 11, 22, 33, 12, 13, 23) is driven either by a strain
 //! rate or by a stress target; `HoldMean` components share the stress that keeps the mean stress at
 //! its target (triaxial paths at constant p); a volumetric servo can add an isotropic rate to the
-//! rate-driven normal components to hold p (shear at constant p). Servo law (design.md): strain
+//! rate-driven normal components to hold p (shear at constant p). Servo law (docs/physics.md, "Loading programmes"): strain
 //! increment per step = gain × (target − measured) / K, with K the current affine stiffness of that
 //! component, Σ k_n l_a² / V, and a cap on the rate. All strains and stresses are compression
 //! positive; L is tension positive (ẋ = L x), so the symmetric part of L is −ε̇.

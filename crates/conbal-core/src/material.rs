@@ -1,4 +1,4 @@
-//! Grain material and the effective contact constants R*, E*, G* of physics.md.
+//! Grain material and the effective contact constants R*, E*, G* of docs/physics.md.
 
 use serde::{Deserialize, Serialize};
 
@@ -17,7 +17,7 @@ pub struct Material {
 
 impl Material {
     /// Glass beads as simulated in the report: G = 30 GPa, ν = 0.15 (the beads' 0.21 replaced),
-    /// μ = 0.32, 2500 kg/m³ (report §3.1, physics.md).
+    /// μ = 0.32, 2500 kg/m³ (report §3.1, docs/physics.md).
     pub const GLASS_BEADS: Material = Material {
         shear_modulus: 30e9,
         poisson_ratio: 0.15,

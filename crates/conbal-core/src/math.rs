@@ -1,5 +1,5 @@
 //! Small tensor helpers shared by every stage of a step: symmetric parts, deviators, Voigt
-//! indexing and the octahedral / 2D invariants of `physics.md`.
+//! indexing and the octahedral / 2D invariants of `docs/physics.md`.
 
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
@@ -91,7 +91,7 @@ pub fn ddot(a: &DMat3, b: &DMat3) -> f64 {
     a.x_axis.dot(b.x_axis) + a.y_axis.dot(b.y_axis) + a.z_axis.dot(b.z_axis)
 }
 
-/// Shear-stress invariant: τoct = √(s:s/3) in 3D; τ = √(((σ11−σ22)/2)² + σ12²) in 2D (physics.md).
+/// Shear-stress invariant: τoct = √(s:s/3) in 3D; τ = √(((σ11−σ22)/2)² + σ12²) in 2D (docs/physics.md).
 pub fn tau_invariant(s: &DMat3, dim: Dim) -> f64 {
     match dim {
         Dim::Three => {
@@ -106,7 +106,7 @@ pub fn tau_invariant(s: &DMat3, dim: Dim) -> f64 {
     }
 }
 
-/// Shear-strain invariant: γoct = 2√(e:e/3) in 3D; γ = √((ε11−ε22)² + (2ε12)²) in 2D (physics.md).
+/// Shear-strain invariant: γoct = 2√(e:e/3) in 3D; γ = √((ε11−ε22)² + (2ε12)²) in 2D (docs/physics.md).
 pub fn gamma_invariant(e: &DMat3, dim: Dim) -> f64 {
     match dim {
         Dim::Three => {
@@ -166,7 +166,7 @@ mod tests {
 
     #[test]
     fn triaxial_gamma_oct_matches_closed_form() {
-        // physics.md: for a triaxial path γoct = (2√2/3)(ε1 − ε3).
+        // docs/physics.md: for a triaxial path γoct = (2√2/3)(ε1 − ε3).
         let e = DMat3::from_diagonal(DVec3::new(0.01, -0.002, -0.002));
         let g = gamma_invariant(&e, Dim::Three);
         assert!((g - 2.0 * 2f64.sqrt() / 3.0 * 0.012).abs() < 1e-15);

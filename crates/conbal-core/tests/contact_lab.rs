@@ -1,5 +1,5 @@
 //! The `mindlin-deresiewicz` law through the single-contact laboratory, against closed forms
-//! (physics.md) and closed forms derived here, plus invariants on random paths.
+//! (docs/physics.md) and closed forms derived here, plus invariants on random paths.
 //!
 //! Pair: two glass-bead spheres of radius 1 mm (R* = 0.5 mm), μ = 0.32. A path along one
 //! direction is held exactly by the law (module `md`), so the closed forms of those paths are met
@@ -32,7 +32,7 @@ fn a_ds(n: f64) -> (f64, f64) {
     (a, 3.0 * MU * n / (16.0 * m.g_star() * a))
 }
 
-/// Mindlin's energy per cycle (J) of a constant-N cycle between ±τμN (physics.md), at μN = `mun`
+/// Mindlin's energy per cycle (J) of a constant-N cycle between ±τμN (docs/physics.md), at μN = `mun`
 /// (N) and contact radius `a` (m).
 fn cycle_energy_cf(mun: f64, a: f64, tau: f64) -> f64 {
     let g = Material::GLASS_BEADS.g_star();

@@ -137,7 +137,7 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
         Some(s) => sphere("sphere2", s)?,
         None => s1,
     };
-    // physics.md: 1/E* = Σ (1−ν²)/E, 1/G* = Σ (2−ν)/G, E = 2G(1+ν), 1/R* = Σ 1/R.
+    // docs/physics.md: 1/E* = Σ (1−ν²)/E, 1/G* = Σ (2−ν)/G, E = 2G(1+ν), 1/R* = Σ 1/R.
     let e = |(_, g, nu): (f64, f64, f64)| 2.0 * g * (1.0 + nu);
     let e_star = 1.0 / ((1.0 - s1.2 * s1.2) / e(s1) + (1.0 - s2.2 * s2.2) / e(s2));
     let g_star = 1.0 / ((2.0 - s1.2) / s1.1 + (2.0 - s2.2) / s2.1);

@@ -2,6 +2,7 @@
 //! contact-angle rose (2D; a density histogram in 3D) with the mean force by direction, the
 //! mobilized-angle distribution, the normal-force distribution and the coordination numbers.
 
+use crate::StatsError;
 use crate::{Histogram, Stats};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -10,8 +11,8 @@ use std::path::{Path, PathBuf};
 const BAR: RGBColor = RGBColor(31, 90, 180);
 const FORCE: RGBColor = RGBColor(200, 60, 30);
 
-fn err<E: std::fmt::Display>(x: E) -> String {
-    x.to_string()
+fn err<E: std::fmt::Display>(x: E) -> StatsError {
+    StatsError::Draw(x.to_string())
 }
 
 fn histogram_panel<DB: DrawingBackend>(
@@ -20,7 +21,7 @@ fn histogram_panel<DB: DrawingBackend>(
     title: &str,
     x: &str,
     y: &str,
-) -> Result<(), String> {
+) -> Result<(), StatsError> {
     let lo = h.edges[0];
     let hi = *h.edges.last().unwrap_or(&1.0);
     let top = h.density.iter().fold(0.0f64, |a, b| a.max(*b)).max(1e-12) * 1.1;
@@ -53,7 +54,7 @@ fn histogram_panel<DB: DrawingBackend>(
 fn rose_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     h: &Histogram,
-) -> Result<(), String> {
+) -> Result<(), StatsError> {
     let rmax = h
         .density
         .iter()
@@ -120,7 +121,7 @@ fn rose_panel<DB: DrawingBackend>(
 fn coordination_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     s: &Stats,
-) -> Result<(), String> {
+) -> Result<(), StatsError> {
     let n = s.coordination.len().max(1);
     let total = s.particles.max(1) as f64;
     let top = s
@@ -156,7 +157,7 @@ fn coordination_panel<DB: DrawingBackend>(
     Ok(())
 }
 
-fn paint<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Stats) -> Result<(), String> {
+fn paint<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Stats) -> Result<(), StatsError> {
     root.fill(&WHITE).map_err(err)?;
     let panels = root.split_evenly((2, 2));
     if s.dimension == 2 {
@@ -192,14 +193,20 @@ fn paint<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Stats) -> Result<
 }
 
 /// Writes the figure of `s` as `DIR/stats.png` and `DIR/stats.svg`.
-pub fn write(s: &Stats, dir: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn write(s: &Stats, dir: &Path) -> Result<Vec<PathBuf>, StatsError> {
     crate::plot::register_font();
     let size = (1100, 900);
     let png = dir.join("stats.png");
     let svg = dir.join("stats.svg");
-    paint(BitMapBackend::new(&png, size).into_drawing_area(), s)
-        .map_err(|x| format!("{}: {x}", png.display()))?;
-    paint(SVGBackend::new(&svg, size).into_drawing_area(), s)
-        .map_err(|x| format!("{}: {x}", svg.display()))?;
+    paint(BitMapBackend::new(&png, size).into_drawing_area(), s).map_err(|x| {
+        StatsError::Output {
+            path: png.to_path_buf(),
+            reason: x.to_string(),
+        }
+    })?;
+    paint(SVGBackend::new(&svg, size).into_drawing_area(), s).map_err(|x| StatsError::Output {
+        path: svg.to_path_buf(),
+        reason: x.to_string(),
+    })?;
     Ok(vec![png, svg])
 }

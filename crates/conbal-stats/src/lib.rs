@@ -1,4 +1,4 @@
-//! conbal-stats: micromechanical statistics of a state (physics.md, "Micromechanical
+//! conbal-stats: micromechanical statistics of a state (docs/physics.md, "Micromechanical
 //! statistics"): contact-angle distribution, normalized mobilized angle, coordination numbers,
 //! contact normal-force distribution and mean force by direction, fabric tensor, sliding fraction.
 //!
@@ -8,9 +8,29 @@
 #![warn(missing_docs)]
 
 pub mod figure;
+pub mod history;
 pub mod picture;
 pub mod plot;
 pub mod vtk;
+
+/// An error of the statistics, figures, pictures or VTK files.
+#[derive(Debug, thiserror::Error)]
+pub enum StatsError {
+    /// A drawing backend failed.
+    #[error("{0}")]
+    Draw(String),
+    /// A file could not be written.
+    #[error("{}: {reason}", path.display())]
+    Output {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// A table (CSV) is not what a figure needs: malformed, or a column missing.
+    #[error("{0}")]
+    Table(String),
+}
 
 use conbal_core::glam::DVec3;
 use conbal_core::math::Dim;

@@ -4,6 +4,7 @@
 //! 3D states are drawn as the slice of spheres cut by the mid-plane x3 = ½ (in fractional
 //! coordinates), each as its section circle, with the contacts between them.
 
+use crate::StatsError;
 use conbal_core::glam::{DVec2, DVec3};
 use conbal_core::math::Dim;
 use conbal_core::state::World;
@@ -154,7 +155,7 @@ pub struct Style {
 }
 
 /// Draws `s` into `path` (`.svg` or `.png`), `px` pixels on the longer side.
-pub fn draw(s: &Scene, path: &Path, px: u32, show_sliding: bool) -> Result<(), String> {
+pub fn draw(s: &Scene, path: &Path, px: u32, show_sliding: bool) -> Result<(), StatsError> {
     draw_with(
         s,
         path,
@@ -167,7 +168,7 @@ pub fn draw(s: &Scene, path: &Path, px: u32, show_sliding: bool) -> Result<(), S
 }
 
 /// [`draw`] with a [`Style`].
-pub fn draw_with(s: &Scene, path: &Path, px: u32, style: &Style) -> Result<(), String> {
+pub fn draw_with(s: &Scene, path: &Path, px: u32, style: &Style) -> Result<(), StatsError> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -211,12 +212,14 @@ pub fn draw_with(s: &Scene, path: &Path, px: u32, style: &Style) -> Result<(), S
             &corners,
             style,
         ),
-        other => Err(format!(
-            "{}: picture format {other:?}: use .svg or .png",
-            path.display()
-        )),
+        other => Err(StatsError::Draw(format!(
+            "picture format {other:?}: use .svg or .png"
+        ))),
     }
-    .map_err(|x| format!("{}: {x}", path.display()))
+    .map_err(|x| StatsError::Output {
+        path: path.to_path_buf(),
+        reason: x.to_string(),
+    })
 }
 
 /// From cell coordinates (m) to pixels.
@@ -243,8 +246,8 @@ fn paint<DB: DrawingBackend>(
     m: &Map,
     corners: &[DVec2; 4],
     style: &Style,
-) -> Result<(), String> {
-    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+) -> Result<(), StatsError> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| StatsError::Draw(x.to_string());
     root.fill(&WHITE).map_err(e)?;
     let outline: Vec<(i32, i32)> = corners
         .iter()

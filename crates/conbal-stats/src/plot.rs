@@ -3,6 +3,8 @@
 //! and SVG, with axis labels in kPa and %. The font (DejaVu Sans, assets/) is embedded, so nothing
 //! but cargo is needed.
 
+use crate::history::{Column, STRAIN};
+use crate::StatsError;
 use conbal_core::glam::DMat3;
 use conbal_core::math::{gamma_invariant, set, Dim, VOIGT};
 use plotters::prelude::*;
@@ -93,8 +95,8 @@ fn range(v: impl Iterator<Item = f64>) -> (f64, f64) {
 fn paint<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     f: &Figure,
-) -> Result<(), String> {
-    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+) -> Result<(), StatsError> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| StatsError::Draw(x.to_string());
     root.fill(&WHITE).map_err(e)?;
     let xs = range(f.series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
     let ys = range(f.series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
@@ -138,15 +140,21 @@ fn paint<DB: DrawingBackend>(
 }
 
 /// Writes `f` as `DIR/NAME.png` and `DIR/NAME.svg`; returns both paths.
-pub fn write(f: &Figure, dir: &Path) -> Result<Vec<PathBuf>, String> {
+pub fn write(f: &Figure, dir: &Path) -> Result<Vec<PathBuf>, StatsError> {
     register_font();
     let png = dir.join(format!("{}.png", f.name));
     let svg = dir.join(format!("{}.svg", f.name));
     let size = (900, 640);
-    paint(BitMapBackend::new(&png, size).into_drawing_area(), f)
-        .map_err(|x| format!("{}: {x}", png.display()))?;
-    paint(SVGBackend::new(&svg, size).into_drawing_area(), f)
-        .map_err(|x| format!("{}: {x}", svg.display()))?;
+    paint(BitMapBackend::new(&png, size).into_drawing_area(), f).map_err(|x| {
+        StatsError::Output {
+            path: png.to_path_buf(),
+            reason: x.to_string(),
+        }
+    })?;
+    paint(SVGBackend::new(&svg, size).into_drawing_area(), f).map_err(|x| StatsError::Output {
+        path: svg.to_path_buf(),
+        reason: x.to_string(),
+    })?;
     Ok(vec![png, svg])
 }
 
@@ -158,13 +166,13 @@ pub struct Table {
 
 impl Table {
     /// Parses a CSV with a header line; every other cell must be a number.
-    pub fn parse(text: &str, file: &str) -> Result<Table, String> {
+    pub fn parse(text: &str, file: &str) -> Result<Table, StatsError> {
         let mut lines = text
             .lines()
             .filter(|l| !l.trim().is_empty() && !l.starts_with('#'));
         let header: Vec<String> = lines
             .next()
-            .ok_or_else(|| format!("{file}: empty file"))?
+            .ok_or_else(|| StatsError::Table(format!("{file}: empty file")))?
             .split(',')
             .map(|s| s.trim().to_string())
             .collect();
@@ -173,20 +181,20 @@ impl Table {
         for (n, l) in lines.enumerate() {
             let cells: Vec<&str> = l.split(',').collect();
             if cells.len() != header.len() {
-                return Err(format!(
+                return Err(StatsError::Table(format!(
                     "{file}: line {}: {} cells, the header has {}",
                     n + 2,
                     cells.len(),
                     header.len()
-                ));
+                )));
             }
             for (k, c) in cells.iter().enumerate() {
                 cols[k].push(c.trim().parse::<f64>().map_err(|_| {
-                    format!(
+                    StatsError::Table(format!(
                         "{file}: line {}: `{}` = {c:?} is not a number",
                         n + 2,
                         header[k]
-                    )
+                    ))
                 })?);
             }
             rows += 1;
@@ -197,12 +205,17 @@ impl Table {
         })
     }
 
+    /// A column of `history.csv`, or an error naming it.
+    pub fn history(&self, c: Column) -> Result<&[f64], StatsError> {
+        self.col(c.name())
+    }
+
     /// A column, or an error naming it.
-    pub fn col(&self, name: &str) -> Result<&[f64], String> {
+    pub fn col(&self, name: &str) -> Result<&[f64], StatsError> {
         self.cols
             .get(name)
             .map(|v| v.as_slice())
-            .ok_or_else(|| format!("column `{name}` missing"))
+            .ok_or_else(|| StatsError::Table(format!("column `{name}` missing")))
     }
 
     /// Rows.
@@ -220,11 +233,11 @@ fn xy(x: &[f64], y: &[f64], sx: f64, sy: f64) -> Vec<(f64, f64)> {
 /// named from `stages` (the names in `summary.json`). A leading `compaction` stage is left out and
 /// strains are measured from its end: γ and εv are recomputed from the strain increment since
 /// then. `dim` selects the 2D invariants (τ, γ) or the octahedral ones.
-pub fn run_figures(t: &Table, dim: Dim, stages: &[String]) -> Result<Vec<Figure>, String> {
-    let stage = t.col("stage")?;
-    let e: Vec<&[f64]> = ["e11", "e22", "e33", "e12", "e13", "e23"]
+pub fn run_figures(t: &Table, dim: Dim, stages: &[String]) -> Result<Vec<Figure>, StatsError> {
+    let stage = t.history(Column::Stage)?;
+    let e: Vec<&[f64]> = STRAIN
         .iter()
-        .map(|c| t.col(c))
+        .map(|c| t.history(*c))
         .collect::<Result<_, _>>()?;
     let strain = |r: usize| {
         let mut m = DMat3::ZERO;
@@ -240,12 +253,16 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[String]) -> Result<Vec<Figure>
         .map(strain)
         .unwrap_or(DMat3::ZERO);
     let (tau, p, cn, cnm) = (
-        t.col("tau_oct")?,
-        t.col("p")?,
-        t.col("cn")?,
-        t.col("cn_mech")?,
+        t.history(Column::TauOct)?,
+        t.history(Column::P)?,
+        t.history(Column::Cn)?,
+        t.history(Column::CnMech)?,
     );
-    let (s11, s22, s12) = (t.col("s11")?, t.col("s22")?, t.col("s12")?);
+    let (s11, s22, s12) = (
+        t.history(Column::S11)?,
+        t.history(Column::S22)?,
+        t.history(Column::S12)?,
+    );
     let n_stages = stage.iter().fold(0.0f64, |a, b| a.max(*b)) as usize;
     let name = |k: usize| {
         stages
@@ -360,9 +377,10 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[String]) -> Result<Vec<Figure>
 }
 
 /// Figures of a laboratory run from its `contact.csv`: T–δ loop (µm, mN) and T–N path.
-pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, String> {
-    let (u1, f1, fnn) = (t.col("disp_t1")?, t.col("ft1")?, t.col("fn")?);
-    let (u2, f2) = (t.col("disp_t2")?, t.col("ft2")?);
+pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
+    use crate::history::contact as c;
+    let (u1, f1, fnn) = (t.col(c::DISP_T1)?, t.col(c::FT1)?, t.col(c::FN)?);
+    let (u2, f2) = (t.col(c::DISP_T2)?, t.col(c::FT2)?);
     let mut loop_series = vec![Series {
         label: "t1".into(),
         points: xy(u1, f1, 1e6, 1e3),
@@ -407,11 +425,12 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, String> {
 
 /// The yield loci of a run from its `loci.csv`: each locus as the closed polygon of its yield
 /// points in the plot coordinates of the probing plane (kPa), like the report's Figs 9–11.
-pub fn loci_figure(t: &Table, dim: Dim) -> Result<Figure, String> {
-    let id = t.col("locus")?;
-    let level = t.col("level")?;
-    let (d1, d2) = (t.col("direction_1")?, t.col("direction_2")?);
-    let (y1, y2) = (t.col("stress_1")?, t.col("stress_2")?);
+pub fn loci_figure(t: &Table, dim: Dim) -> Result<Figure, StatsError> {
+    use crate::history::loci as c;
+    let id = t.col(c::LOCUS)?;
+    let level = t.col(c::LEVEL)?;
+    let (d1, d2) = (t.col(c::DIRECTION_1)?, t.col(c::DIRECTION_2)?);
+    let (y1, y2) = (t.col(c::STRESS_1)?, t.col(c::STRESS_2)?);
     let mut series: Vec<Series> = Vec::new();
     let mut current = f64::NAN;
     for k in 0..t.rows() {

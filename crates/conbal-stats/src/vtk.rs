@@ -3,6 +3,7 @@
 //! from each centre along the branch vector, with normal force, normal, tangential force and the
 //! sliding flag), and a `.pvd` collection that opens a series of states as an animation.
 
+use crate::StatsError;
 use conbal_core::state::World;
 use std::path::{Path, PathBuf};
 use vtkio::model::{
@@ -48,7 +49,7 @@ fn poly(
 }
 
 /// Writes `DIR/STEM-particles.vtp` and `DIR/STEM-contacts.vtp` for the state of `w`.
-pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], String> {
+pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], StatsError> {
     let p = &w.particles;
     let n = p.len();
     let h_inv = w.cell.h.inverse();
@@ -110,12 +111,14 @@ pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], St
     );
     let pp = dir.join(format!("{stem}-particles.vtp"));
     let pc = dir.join(format!("{stem}-contacts.vtp"));
-    particles
-        .export(&pp)
-        .map_err(|e| format!("{}: {e}", pp.display()))?;
-    contacts
-        .export(&pc)
-        .map_err(|e| format!("{}: {e}", pc.display()))?;
+    particles.export(&pp).map_err(|e| StatsError::Output {
+        path: pp.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    contacts.export(&pc).map_err(|e| StatsError::Output {
+        path: pc.to_path_buf(),
+        reason: e.to_string(),
+    })?;
     Ok([pp, pc])
 }
 

@@ -76,16 +76,23 @@ fn strains_are_measured_from_the_end_of_compaction() {
 
 #[test]
 fn bad_tables_name_the_problem() {
-    let e = Table::parse("a,b\n1,2\n3\n", "x.csv").err().unwrap();
+    let e = Table::parse("a,b\n1,2\n3\n", "x.csv")
+        .err()
+        .unwrap()
+        .to_string();
     assert!(
         e.contains("x.csv: line 3: 1 cells, the header has 2"),
         "{e}"
     );
-    let e = Table::parse("a,b\n1,z\n", "x.csv").err().unwrap();
+    let e = Table::parse("a,b\n1,z\n", "x.csv")
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("`b` = \"z\" is not a number"), "{e}");
     let t = Table::parse("segment,increment\n1,1\n", "c.csv").unwrap();
     assert!(contact_figures(&t)
         .err()
         .unwrap()
+        .to_string()
         .contains("column `disp_t1` missing"));
 }

@@ -1,18 +1,14 @@
 //! `conbal`: discrete element simulation of granular soil in a periodic cell (TRUBAL + CONTACT).
+//! One module per subcommand in [`cmd`]; everything written or read back in [`io`].
 
-mod bench;
-mod output;
-mod report;
+mod cmd;
+mod io;
+mod progress;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
-use conbal_core::step::Pipeline;
-use output::{read_checkpoint, Writer};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
-
-/// The built-in quick start (the same text as `scenarios/quickstart.toml`).
-const QUICKSTART: &str = include_str!("../../../scenarios/quickstart.toml");
 
 #[derive(Parser)]
 #[command(
@@ -117,12 +113,12 @@ enum Cmd {
         quiet: bool,
     },
     /// Speed benchmark: µs per contact-step on the reference 3D triaxial problem and the 2D quick start.
-    Bench(bench::BenchArgs),
+    Bench(cmd::bench::BenchArgs),
 }
 
 /// Bad user input: exit code 2.
 #[derive(Debug)]
-struct InputError(String);
+pub struct InputError(pub String);
 impl std::fmt::Display for InputError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(&self.0)
@@ -130,319 +126,36 @@ impl std::fmt::Display for InputError {
 }
 impl std::error::Error for InputError {}
 
-fn load(path: Option<&Path>) -> Result<(conbal_scenario::Scenario, String)> {
-    let (text, file, base) = match path {
-        None => (
-            QUICKSTART.to_string(),
-            "quickstart.toml".to_string(),
-            PathBuf::from("."),
-        ),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| {
-                InputError(format!("{}: cannot read the scenario ({e})", p.display()))
-            })?;
-            let base = p.parent().map(Path::to_path_buf).unwrap_or_default();
-            (text, p.display().to_string(), base)
-        }
-    };
-    let sc = conbal_scenario::parse(&text, &file, &base).map_err(|e| InputError(e.to_string()))?;
-    Ok((sc, text))
-}
-
-fn threads(n: Option<usize>) -> Result<usize> {
-    let n = match n {
-        Some(0) => {
-            return Err(InputError("--threads 0: the number of threads must be ≥ 1".into()).into())
-        }
-        Some(n) => n,
-        None => std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1),
-    };
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(n)
-        .build_global()
-        .ok();
-    Ok(n)
-}
-
-fn execute(mut run: conbal_core::program::Run, mut writer: Writer, threads: usize) -> Result<()> {
-    let t0 = std::time::Instant::now();
-    if run.world.step == 0 {
-        writer.row(&run)?;
-        let pk = conbal_core::packing::to_csv(&run.world.cell, &run.world.particles);
-        output::write_atomic(&writer.dir.join("packing-initial.csv"), pk.as_bytes())?;
-    }
-    let mut pipe = Pipeline::new();
-    let res = run.run(&mut pipe, &mut writer);
-    let wall = t0.elapsed().as_secs_f64();
-    if let Err(e) = res {
-        let path = writer.checkpoint(&run, "failed.ckpt").ok();
-        writer.summary(&run, wall, threads).ok();
-        return Err(anyhow::anyhow!("{e}")).with_context(|| {
-            format!(
-                "run stopped at step {}{}",
-                run.world.step,
-                path.map(|p| format!("; state saved in {}", p.display()))
-                    .unwrap_or_default()
-            )
-        });
-    }
-    if run.finished() {
-        let pk = conbal_core::packing::to_csv(&run.world.cell, &run.world.particles);
-        output::write_atomic(&writer.dir.join("packing-final.csv"), pk.as_bytes())?;
-    } else {
-        writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
-    }
-    writer.summary(&run, wall, threads)?;
-    if !writer_quiet() {
-        eprintln!(
-            "conbal: {} steps in {:.1} s; outputs in {}",
-            run.world.step,
-            wall,
-            writer.dir.display()
-        );
-    }
-    Ok(())
-}
-
-fn writer_quiet() -> bool {
-    std::env::var_os("CONBAL_QUIET").is_some()
-}
-
 fn real_main(cli: Cli) -> Result<()> {
     match cli.cmd {
-        Cmd::Check { scenario } => {
-            let (sc, _) = load(Some(&scenario))?;
-            let run = sc.build().map_err(|e| InputError(e.to_string()))?;
-            println!(
-                "{}: ok ({}D, {} stages)",
-                scenario.display(),
-                sc.dim.n(),
-                run.stages.len()
-            );
-            Ok(())
-        }
+        Cmd::Check { scenario } => cmd::run::check(&scenario),
         Cmd::Run {
             scenario,
             out,
-            threads: t,
+            threads,
             quiet,
             stop_at,
-        } => {
-            let (sc, text) = load(scenario.as_deref())?;
-            let n = threads(t)?;
-            let run = sc.build().map_err(|e| InputError(e.to_string()))?;
-            let dir = out.unwrap_or_else(|| PathBuf::from(&sc.name));
-            let mut w = Writer::new(
-                &dir,
-                sc.output.clone(),
-                sc.name.clone(),
-                text.clone(),
-                None,
-                quiet,
-            )?;
-            output::write_atomic(&dir.join("scenario.toml"), text.as_bytes())?;
-            w.stop_at = stop_at;
-            execute(run, w, n)
-        }
+        } => cmd::run::run(scenario.as_deref(), out, threads, quiet, stop_at),
         Cmd::Resume {
             checkpoint,
             out,
-            threads: t,
+            threads,
             quiet,
-        } => {
-            let ck = read_checkpoint(&checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
-            let n = threads(t)?;
-            let dir = out.unwrap_or_else(|| {
-                checkpoint
-                    .parent()
-                    .map(Path::to_path_buf)
-                    .unwrap_or_default()
-            });
-            let w = Writer::new(
-                &dir,
-                ck.output.clone(),
-                ck.name.clone(),
-                ck.scenario.clone(),
-                Some(ck.run.world.step),
-                quiet,
-            )?;
-            execute(ck.run, w, n)
-        }
-        Cmd::Bench(args) => bench::run(args),
-        Cmd::Contact { path, out } => contact(&path, out),
+        } => cmd::run::resume(&checkpoint, out, threads, quiet),
+        Cmd::Bench(args) => cmd::bench::run(args),
+        Cmd::Contact { path, out } => cmd::contact::run(&path, out),
         Cmd::Picture {
             checkpoint,
             out,
             size,
             sliding,
             sizes,
-        } => {
-            let ck = read_checkpoint(&checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
-            if !(100..=20000).contains(&size) {
-                return Err(InputError(format!("--size {size}: pixels in [100, 20000]")).into());
-            }
-            let ext = out.extension().and_then(|e| e.to_str()).unwrap_or("");
-            if !matches!(ext, "svg" | "png") {
-                return Err(InputError(format!(
-                    "--out {}: the picture must end in .svg or .png",
-                    out.display()
-                ))
-                .into());
-            }
-            let scene = conbal_stats::picture::scene(&ck.run.world);
-            let style = conbal_stats::picture::Style { sliding, sizes };
-            conbal_stats::picture::draw_with(&scene, &out, size, &style)
-                .map_err(anyhow::Error::msg)?;
-            println!(
-                "conbal picture: {} spheres, {} bars; {}",
-                scene.discs.len(),
-                scene.bars.len(),
-                out.display()
-            );
-            Ok(())
-        }
-        Cmd::Plot { dir } => {
-            use conbal_stats::plot;
-            let (figs, src) = if dir.join("history.csv").exists() {
-                let f = dir.join("history.csv");
-                let t = report::read_table(&f).map_err(InputError)?;
-                let (dim, names) = report::run_meta(&dir, &t);
-                let mut figs = plot::run_figures(&t, dim, &names)
-                    .map_err(|e| InputError(format!("{}: {e}", f.display())))?;
-                figs.extend(report::loci_figure(&dir, dim).map_err(InputError)?);
-                (figs, f)
-            } else if dir.join("contact.csv").exists() {
-                let f = dir.join("contact.csv");
-                let t = report::read_table(&f).map_err(InputError)?;
-                let figs = plot::contact_figures(&t)
-                    .map_err(|e| InputError(format!("{}: {e}", f.display())))?;
-                (figs, f)
-            } else {
-                return Err(InputError(format!(
-                    "{}: neither history.csv nor contact.csv is there",
-                    dir.display()
-                ))
-                .into());
-            };
-            let out = dir.join("plots");
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let mut n = 0;
-            for f in &figs {
-                n += plot::write(f, &out).map_err(anyhow::Error::msg)?.len();
-            }
-            println!(
-                "conbal plot: {n} files from {}; {}",
-                src.display(),
-                out.display()
-            );
-            Ok(())
-        }
-        Cmd::Report { dir } => {
-            if !dir.join("history.csv").exists() {
-                return Err(InputError(format!(
-                    "{}: not a run folder (no history.csv)",
-                    dir.display()
-                ))
-                .into());
-            }
-            let out = report::write(&dir)?;
-            println!("conbal report: {}", out.display());
-            Ok(())
-        }
-        Cmd::Vtk { checkpoints, out } => {
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let mut entries = Vec::new();
-            for ck in &checkpoints {
-                let c = read_checkpoint(ck).map_err(|e| InputError(format!("{e:#}")))?;
-                let stem = ck
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "state".into());
-                let [pp, pc] = conbal_stats::vtk::write_state(&c.run.world, &out, &stem)
-                    .map_err(anyhow::Error::msg)?;
-                let name = |p: &Path| {
-                    p.file_name()
-                        .unwrap_or_default()
-                        .to_string_lossy()
-                        .into_owned()
-                };
-                entries.push((c.run.world.time, name(&pp), name(&pc)));
-            }
-            output::write_atomic(
-                &out.join("run.pvd"),
-                conbal_stats::vtk::pvd(&entries).as_bytes(),
-            )?;
-            println!(
-                "conbal vtk: {} states; open {} in ParaView",
-                entries.len(),
-                out.join("run.pvd").display()
-            );
-            Ok(())
-        }
-        Cmd::Stats { checkpoint, out } => {
-            let ck = read_checkpoint(&checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
-            let dir = out.unwrap_or_else(|| {
-                checkpoint
-                    .parent()
-                    .map(Path::to_path_buf)
-                    .unwrap_or_default()
-                    .join("stats")
-            });
-            let st = output::write_stats(&ck.run.world, &dir)?;
-            println!(
-                "conbal stats: {} contacts, cn {:.3}, cn_mech {:.3}, sliding {:.3}; {}",
-                st.contacts,
-                st.cn,
-                st.cn_mech,
-                st.sliding_fraction,
-                dir.display()
-            );
-            Ok(())
-        }
+        } => cmd::picture::run(&checkpoint, &out, size, sliding, sizes),
+        Cmd::Plot { dir } => cmd::plot::run(&dir),
+        Cmd::Report { dir } => cmd::report::run(&dir),
+        Cmd::Vtk { checkpoints, out } => cmd::vtk::run(&checkpoints, &out),
+        Cmd::Stats { checkpoint, out } => cmd::stats::run(&checkpoint, out),
     }
-}
-
-/// `conbal contact`: parse, drive, write `contact.csv` atomically.
-fn contact(path: &Path, out: Option<PathBuf>) -> Result<()> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| InputError(format!("{}: cannot read the file ({e})", path.display())))?;
-    let file = path.display().to_string();
-    let lab = conbal_scenario::contact::parse_contact(&text, &file)
-        .map_err(|e| InputError(e.to_string()))?;
-    let rows = conbal_core::lab::run(&lab.law, &lab.pair, &lab.segments)
-        .map_err(|e| InputError(format!("{file}: {e}")))?;
-    let dir = out.unwrap_or_else(|| {
-        PathBuf::from(
-            path.file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "contact".into()),
-        )
-    });
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut csv = String::from("segment,increment,overlap,disp_t1,disp_t2,fn,ft1,ft2,dissipated\n");
-    for r in &rows {
-        csv.push_str(&format!(
-            "{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
-            r.segment,
-            r.increment,
-            r.overlap,
-            r.disp_t[0],
-            r.disp_t[1],
-            r.fn_,
-            r.ft[0],
-            r.ft[1],
-            r.dissipated
-        ));
-    }
-    output::write_atomic(&dir.join("contact.csv"), csv.as_bytes())?;
-    println!(
-        "conbal contact: {} increments; {}",
-        rows.len(),
-        dir.join("contact.csv").display()
-    );
-    Ok(())
 }
 
 fn main() -> ExitCode {

@@ -303,7 +303,7 @@ pub fn rotate_tangent(v: DVec3, n: DVec3, twist: f64) -> DVec3 {
     p * c + n.cross(p) * s
 }
 
-/// The law names users write in scenarios (physics.md, "The laws conbal offers").
+/// The law names users write in scenarios (docs/physics.md, "The contact laws").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LawName {

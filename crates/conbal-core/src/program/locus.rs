@@ -1,4 +1,4 @@
-//! Yield-locus probing by Phillips' method (report §3.2, Fig. 8; physics.md "Loading programs").
+//! Yield-locus probing by Phillips' method (report §3.2, Fig. 8; docs/physics.md "Loading programmes").
 //!
 //! A probe is a strain-controlled leg at constant mean stress along a deviatoric direction of a
 //! *probing plane* spanned by two orthogonal deviatoric directions D1, D2 (2D default: compression
@@ -9,7 +9,7 @@
 //!
 //! Plot coordinates: a stress (or strain increment) M is shown as yi = dev(M):Di / (Di:Di), with
 //! Di normalized to unit shear invariant (γ in 2D, γoct in 3D). In 2D this gives exactly
-//! physics.md's axes (σ11 − σ22, 2σ12) and strain axes (ε11 − ε22, γ12); in 3D the triaxial axis
+//! docs/physics.md's axes (σ11 − σ22, 2σ12) and strain axes (ε11 − ε22, γ12); in 3D the triaxial axis
 //! is 2τoct = (2√2/3) q. For an isotropic elastic medium the locus is then a circle of radius
 //! 2G Δγ about the probes' start.
 //!

@@ -52,7 +52,7 @@ pub fn cells_allowed(m: usize) -> bool {
 pub struct MdLaw {
     /// Effective modulus E* (Pa).
     pub e_star: f64,
-    /// Effective shear modulus G* (Pa), physics.md's convention (no-slip stiffness 8G*a).
+    /// Effective shear modulus G* (Pa), docs/physics.md's convention (no-slip stiffness 8G*a).
     pub g_star: f64,
     /// Friction coefficient μ.
     pub friction: f64,

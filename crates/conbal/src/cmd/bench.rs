@@ -342,7 +342,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let cache = std::env::temp_dir().join(format!(
         "conbal-bench3d-{}-{law}-f{}.bin",
         args.particles,
-        crate::output::FORMAT
+        crate::io::checkpoint::FORMAT
     ));
     let mut run3 = prepare(
         &scenario_3d(
@@ -363,17 +363,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
     report(&format!("3D triaxial, {}", args.law), &mut run3, &args)?;
     if !args.no_2d {
         // The quick start with the chosen law (its own default is `hertz-mindlin`).
-        if !super::QUICKSTART.contains("law = \"hertz-mindlin\"") {
+        if !super::run::QUICKSTART.contains("law = \"hertz-mindlin\"") {
             anyhow::bail!("bench: the quick start's law line is not `law = \"hertz-mindlin\"`");
         }
-        let text = super::QUICKSTART.replace(
+        let text = super::run::QUICKSTART.replace(
             "law = \"hertz-mindlin\"",
             &format!("law = \"{}\"", args.law),
         );
         let cache2 = std::env::temp_dir().join(format!(
             "conbal-bench2d-quickstart-{}-f{}.bin",
             args.law,
-            crate::output::FORMAT
+            crate::io::checkpoint::FORMAT
         ));
         let mut run2 = prepare(&text, &cache2)?;
         // Skip the isotropic hold: time the constant-p shear stage.

@@ -2,9 +2,11 @@
 //! plots of the run, and for the final state of each stage its force-chain picture and statistics
 //! (figures inlined as SVG, so the file needs nothing beside it).
 
-use crate::output::read_checkpoint;
+use crate::io::checkpoint::read_checkpoint;
+use crate::io::loci::loci_figure;
+use crate::io::{read_table, run_meta};
+use crate::InputError;
 use anyhow::{Context, Result};
-use conbal_core::math::Dim;
 use conbal_stats::plot;
 use std::path::{Path, PathBuf};
 
@@ -12,47 +14,6 @@ fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
-}
-
-/// Reads a CSV output (`history.csv`, `contact.csv`) as a table; errors name the file.
-pub fn read_table(path: &Path) -> Result<plot::Table, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    plot::Table::parse(&text, &path.display().to_string())
-}
-
-/// The loci figure of a run folder from its `loci.csv`, if it has one; errors name the file.
-pub fn loci_figure(dir: &Path, dim: Dim) -> Result<Option<plot::Figure>, String> {
-    let f = dir.join("loci.csv");
-    if !f.exists() {
-        return Ok(None);
-    }
-    let t = read_table(&f)?;
-    plot::loci_figure(&t, dim)
-        .map(Some)
-        .map_err(|e| format!("{}: {e}", f.display()))
-}
-
-/// Dimension and stage names of a run folder, from its `summary.json`; without one, a run is
-/// 2D when its history has no out-of-plane stress.
-pub fn run_meta(dir: &Path, t: &plot::Table) -> (Dim, Vec<String>) {
-    let summary: Option<serde_json::Value> = std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok());
-    let two_d = match summary.as_ref().and_then(|s| s["dimension"].as_u64()) {
-        Some(d) => d == 2,
-        None => t
-            .col("s33")
-            .map(|c| c.iter().all(|v| *v == 0.0))
-            .unwrap_or(false),
-    };
-    let names = summary
-        .as_ref()
-        .and_then(|s| s["stages"].as_array().cloned())
-        .unwrap_or_default()
-        .iter()
-        .filter_map(|st| st["name"].as_str().map(String::from))
-        .collect();
-    (if two_d { Dim::Two } else { Dim::Three }, names)
 }
 
 /// The stage checkpoints of a run folder, in stage order.
@@ -77,9 +38,23 @@ fn stage_checkpoints(dir: &Path) -> Vec<(usize, String, PathBuf)> {
     v
 }
 
+/// `conbal report DIR`: writes `DIR/report.html`.
+pub fn run(dir: &Path) -> Result<()> {
+    if !dir.join("history.csv").exists() {
+        return Err(InputError(format!(
+            "{}: not a run folder (no history.csv)",
+            dir.display()
+        ))
+        .into());
+    }
+    let out = write(dir)?;
+    println!("conbal report: {}", out.display());
+    Ok(())
+}
+
 /// Writes `DIR/report.html`; returns its path.
 pub fn write(dir: &Path) -> Result<PathBuf> {
-    let table = read_table(&dir.join("history.csv")).map_err(anyhow::Error::msg)?;
+    let table = read_table(&dir.join("history.csv"))?;
     let (dim, names) = run_meta(dir, &table);
     let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
@@ -132,15 +107,15 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     }
     // Plots.
     html.push_str("<h2>Response</h2><div class=\"grid\">");
-    for f in plot::run_figures(&table, dim, &names).map_err(anyhow::Error::msg)? {
-        let files = plot::write(&f, &work).map_err(anyhow::Error::msg)?;
+    for f in plot::run_figures(&table, dim, &names)? {
+        let files = plot::write(&f, &work)?;
         let svg = std::fs::read_to_string(&files[1])?;
         html.push_str(&format!("<div>{svg}</div>"));
     }
     html.push_str("</div>");
     // Yield loci, with their widths.
-    if let Some(f) = loci_figure(dir, dim).map_err(anyhow::Error::msg)? {
-        let files = plot::write(&f, &work).map_err(anyhow::Error::msg)?;
+    if let Some(f) = loci_figure(dir, dim)? {
+        let files = plot::write(&f, &work)?;
         html.push_str(&format!(
             "<h2>Yield loci</h2><div>{}</div>",
             std::fs::read_to_string(&files[1])?
@@ -172,10 +147,9 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
         let st = conbal_stats::stats(w, &conbal_stats::Options::default());
         let sub = work.join(format!("stage-{k}"));
         std::fs::create_dir_all(&sub)?;
-        conbal_stats::figure::write(&st, &sub).map_err(anyhow::Error::msg)?;
+        conbal_stats::figure::write(&st, &sub)?;
         let pic = sub.join("chains.svg");
-        conbal_stats::picture::draw(&conbal_stats::picture::scene(w), &pic, 700, true)
-            .map_err(anyhow::Error::msg)?;
+        conbal_stats::picture::draw(&conbal_stats::picture::scene(w), &pic, 700, true)?;
         html.push_str(&format!(
             "<h2>End of stage {k}: {}</h2><p>{} contacts, cn {:.3}, mechanical cn {:.3}, {} rattlers, \
              sliding {:.1} %, ⟨fn⟩ = {:.4e} N; fabric deviator F11 − F22 = {:.4}.</p><div class=\"grid\">\
@@ -198,6 +172,6 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     }
     html.push_str("</body></html>\n");
     let out = dir.join("report.html");
-    crate::output::write_atomic(&out, html.as_bytes())?;
+    crate::io::write_atomic(&out, html.as_bytes())?;
     Ok(out)
 }

@@ -1,0 +1,323 @@
+//! The schema of `history.csv`, in one place: the run's writer formats its rows from it and the
+//! plots read their columns by it, so the two cannot drift apart. Values are SI (strains as
+//! numbers, stresses in Pa, energies in J); the definitions are those of `docs/physics.md`.
+
+use crate::coordination;
+use conbal_core::math::{gamma_invariant, get, mean_normal, tau_invariant, Dim, VOIGT};
+use conbal_core::program::Run;
+
+/// One column of `history.csv`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Column {
+    /// Stage number (from 1, the compaction of a generated packing first).
+    Stage,
+    /// Steps done.
+    Step,
+    /// Simulated time (s).
+    Time,
+    /// Accumulated strain ε11 (compression positive).
+    E11,
+    /// ε22.
+    E22,
+    /// ε33.
+    E33,
+    /// ε12 (tensor component; γ12 = 2ε12).
+    E12,
+    /// ε13.
+    E13,
+    /// ε23.
+    E23,
+    /// Love–Weber stress σ11 (Pa, compression positive).
+    S11,
+    /// σ22 (Pa).
+    S22,
+    /// σ33 (Pa).
+    S33,
+    /// σ12 (Pa).
+    S12,
+    /// σ13 (Pa).
+    S13,
+    /// σ23 (Pa).
+    S23,
+    /// Mean stress p (Pa).
+    P,
+    /// τoct in 3D, the in-plane τ in 2D (Pa).
+    TauOct,
+    /// γoct in 3D, the in-plane γ in 2D.
+    GammaOct,
+    /// Volumetric strain εv (contraction positive).
+    Ev,
+    /// Porosity (area porosity in 2D).
+    Porosity,
+    /// Contacts.
+    Contacts,
+    /// Coordination number 2Nc/Np.
+    Cn,
+    /// Mechanical coordination number (rattlers left out).
+    CnMech,
+    /// Share of contacts at the Coulomb limit.
+    SlidingFraction,
+    /// Unbalanced-force ratio.
+    Unbalanced,
+    /// Time step (s).
+    Dt,
+    /// Work done by the cell, ∫ V σ:dε (J).
+    WBoundary,
+    /// Elastic energy stored in the contacts (J).
+    EElastic,
+    /// Kinetic energy of the fluctuations (J).
+    EKinetic,
+    /// Dissipated by contact friction (J).
+    DFriction,
+    /// Dissipated by local damping (J).
+    DDamping,
+    /// Dissipated by viscous contact damping (J).
+    DViscous,
+}
+
+impl Column {
+    /// Every column, in file order.
+    pub const ALL: [Column; 32] = [
+        Column::Stage,
+        Column::Step,
+        Column::Time,
+        Column::E11,
+        Column::E22,
+        Column::E33,
+        Column::E12,
+        Column::E13,
+        Column::E23,
+        Column::S11,
+        Column::S22,
+        Column::S33,
+        Column::S12,
+        Column::S13,
+        Column::S23,
+        Column::P,
+        Column::TauOct,
+        Column::GammaOct,
+        Column::Ev,
+        Column::Porosity,
+        Column::Contacts,
+        Column::Cn,
+        Column::CnMech,
+        Column::SlidingFraction,
+        Column::Unbalanced,
+        Column::Dt,
+        Column::WBoundary,
+        Column::EElastic,
+        Column::EKinetic,
+        Column::DFriction,
+        Column::DDamping,
+        Column::DViscous,
+    ];
+
+    /// The column's name in the header.
+    pub fn name(self) -> &'static str {
+        match self {
+            Column::Stage => "stage",
+            Column::Step => "step",
+            Column::Time => "time",
+            Column::E11 => "e11",
+            Column::E22 => "e22",
+            Column::E33 => "e33",
+            Column::E12 => "e12",
+            Column::E13 => "e13",
+            Column::E23 => "e23",
+            Column::S11 => "s11",
+            Column::S22 => "s22",
+            Column::S33 => "s33",
+            Column::S12 => "s12",
+            Column::S13 => "s13",
+            Column::S23 => "s23",
+            Column::P => "p",
+            Column::TauOct => "tau_oct",
+            Column::GammaOct => "gamma_oct",
+            Column::Ev => "ev",
+            Column::Porosity => "porosity",
+            Column::Contacts => "contacts",
+            Column::Cn => "cn",
+            Column::CnMech => "cn_mech",
+            Column::SlidingFraction => "sliding_fraction",
+            Column::Unbalanced => "unbalanced",
+            Column::Dt => "dt",
+            Column::WBoundary => "w_boundary",
+            Column::EElastic => "e_elastic",
+            Column::EKinetic => "e_kinetic",
+            Column::DFriction => "d_friction",
+            Column::DDamping => "d_damping",
+            Column::DViscous => "d_viscous",
+        }
+    }
+}
+
+/// The strain columns in Voigt order (11, 22, 33, 12, 13, 23).
+pub const STRAIN: [Column; 6] = [
+    Column::E11,
+    Column::E22,
+    Column::E33,
+    Column::E12,
+    Column::E13,
+    Column::E23,
+];
+
+/// The header line of `history.csv`, without its newline.
+pub fn header() -> String {
+    let names: Vec<&str> = Column::ALL.iter().map(|c| c.name()).collect();
+    names.join(",")
+}
+
+/// A cell of a row: counts print as integers, the rest as the shortest decimal that reads back
+/// to the same f64.
+enum Cell {
+    Count(u64),
+    Real(f64),
+}
+
+/// One row of `history.csv` for the current state of `run`, with its newline, labelled with the
+/// current stage.
+pub fn row(run: &Run) -> String {
+    row_of_stage(run, (run.progress.stage + 1).min(run.stages.len()) as u64)
+}
+
+/// One row of `history.csv` for the current state of `run` labelled with stage `stage` (from 1):
+/// the final state of a stage that has just ended carries that stage's number.
+pub fn row_of_stage(run: &Run, stage: u64) -> String {
+    let w = &run.world;
+    let dim = w.dim();
+    let e = &w.strain;
+    let s = &w.measures.stress;
+    let (cn, cn_mech) = coordination(w);
+    let contacts = w.measures.contacts;
+    let en = &w.energy;
+    let cell = |c: Column| -> Cell {
+        let voigt = |k: usize, m: &conbal_core::glam::DMat3| {
+            let (a, b) = VOIGT[k];
+            Cell::Real(get(m, a, b))
+        };
+        match c {
+            Column::Stage => Cell::Count(stage),
+            Column::Step => Cell::Count(w.step),
+            Column::Time => Cell::Real(w.time),
+            Column::E11 => voigt(0, e),
+            Column::E22 => voigt(1, e),
+            Column::E33 => voigt(2, e),
+            Column::E12 => voigt(3, e),
+            Column::E13 => voigt(4, e),
+            Column::E23 => voigt(5, e),
+            Column::S11 => voigt(0, s),
+            Column::S22 => voigt(1, s),
+            Column::S33 => voigt(2, s),
+            Column::S12 => voigt(3, s),
+            Column::S13 => voigt(4, s),
+            Column::S23 => voigt(5, s),
+            Column::P => Cell::Real(mean_normal(s, dim)),
+            Column::TauOct => Cell::Real(tau_invariant(s, dim)),
+            Column::GammaOct => Cell::Real(gamma_invariant(e, dim)),
+            Column::Ev => Cell::Real(match dim {
+                Dim::Three => e.x_axis.x + e.y_axis.y + e.z_axis.z,
+                Dim::Two => e.x_axis.x + e.y_axis.y,
+            }),
+            Column::Porosity => Cell::Real(w.porosity()),
+            Column::Contacts => Cell::Count(contacts as u64),
+            Column::Cn => Cell::Real(cn),
+            Column::CnMech => Cell::Real(cn_mech),
+            Column::SlidingFraction => Cell::Real(if contacts > 0 {
+                w.measures.sliding as f64 / contacts as f64
+            } else {
+                0.0
+            }),
+            Column::Unbalanced => Cell::Real(w.measures.unbalanced),
+            Column::Dt => Cell::Real(w.dt),
+            Column::WBoundary => Cell::Real(en.boundary_work),
+            Column::EElastic => Cell::Real(w.elastic_energy()),
+            Column::EKinetic => Cell::Real(en.kinetic),
+            Column::DFriction => Cell::Real(en.friction),
+            Column::DDamping => Cell::Real(en.local_damping),
+            Column::DViscous => Cell::Real(en.viscous),
+        }
+    };
+    let mut out = String::with_capacity(512);
+    for (k, c) in Column::ALL.iter().enumerate() {
+        if k > 0 {
+            out.push(',');
+        }
+        match cell(*c) {
+            Cell::Count(n) => out.push_str(&n.to_string()),
+            Cell::Real(x) => out.push_str(&x.to_string()),
+        }
+    }
+    out.push('\n');
+    out
+}
+
+/// The schema of `contact.csv` (the single-contact laboratory): one row per increment.
+pub mod contact {
+    /// Segment number, from 1.
+    pub const SEGMENT: &str = "segment";
+    /// Increment within the segment, from 1.
+    pub const INCREMENT: &str = "increment";
+    /// Overlap δ (m).
+    pub const OVERLAP: &str = "overlap";
+    /// Tangential displacement of sphere 2 relative to sphere 1 along t1 (m).
+    pub const DISP_T1: &str = "disp_t1";
+    /// ... along t2 (m).
+    pub const DISP_T2: &str = "disp_t2";
+    /// Normal force (N).
+    pub const FN: &str = "fn";
+    /// Tangential load along t1, with the sign of the displacement that produced it (N).
+    pub const FT1: &str = "ft1";
+    /// ... along t2 (N).
+    pub const FT2: &str = "ft2";
+    /// Cumulative frictional dissipation (J).
+    pub const DISSIPATED: &str = "dissipated";
+    /// Every column, in file order.
+    pub const ALL: [&str; 9] = [
+        SEGMENT, INCREMENT, OVERLAP, DISP_T1, DISP_T2, FN, FT1, FT2, DISSIPATED,
+    ];
+}
+
+/// The schema of `loci.csv` (one row per yield point) and `loci-summary.csv` (one per locus).
+pub mod loci {
+    /// Locus number through the run, from 1.
+    pub const LOCUS: &str = "locus";
+    /// Prestrain level (0 for none).
+    pub const LEVEL: &str = "level";
+    /// Unit prestrain direction in plot coordinates, first axis.
+    pub const DIRECTION_1: &str = "direction_1";
+    /// ... second axis.
+    pub const DIRECTION_2: &str = "direction_2";
+    /// Stress at the yield point in plot coordinates, first axis (Pa).
+    pub const STRESS_1: &str = "stress_1";
+    /// ... second axis (Pa).
+    pub const STRESS_2: &str = "stress_2";
+    /// The columns of `loci.csv`, in file order.
+    pub const POINTS: [&str; 11] = [
+        LOCUS,
+        LEVEL,
+        DIRECTION_1,
+        DIRECTION_2,
+        "probe",
+        "angle_deg",
+        "strain_1",
+        "strain_2",
+        STRESS_1,
+        STRESS_2,
+        "p",
+    ];
+    /// The columns of `loci-summary.csv`, in file order.
+    pub const SUMMARY: [&str; 12] = [
+        LOCUS,
+        LEVEL,
+        DIRECTION_1,
+        DIRECTION_2,
+        "origin_1",
+        "origin_2",
+        "point1_1",
+        "point1_2",
+        "point2_1",
+        "point2_2",
+        "width_along",
+        "width_across",
+    ];
+}

@@ -1,0 +1,10 @@
+//! The subcommands of `conbal`, one module each.
+
+pub mod bench;
+pub mod contact;
+pub mod picture;
+pub mod plot;
+pub mod report;
+pub mod run;
+pub mod stats;
+pub mod vtk;

@@ -1,0 +1,157 @@
+//! `conbal run`, `conbal resume` and `conbal check`: a scenario (or the built-in quick start)
+//! validated, built and run with its outputs; a run continued from a checkpoint.
+
+use crate::io::checkpoint::read_checkpoint;
+use crate::io::write_atomic;
+use crate::io::writer::Writer;
+use crate::InputError;
+use anyhow::{Context, Result};
+use conbal_core::step::Pipeline;
+use std::path::{Path, PathBuf};
+
+/// The built-in quick start (the same text as `scenarios/quickstart.toml`).
+pub const QUICKSTART: &str = include_str!("../../../../scenarios/quickstart.toml");
+
+fn load(path: Option<&Path>) -> Result<(conbal_scenario::Scenario, String)> {
+    let (text, file, base) = match path {
+        None => (
+            QUICKSTART.to_string(),
+            "quickstart.toml".to_string(),
+            PathBuf::from("."),
+        ),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| {
+                InputError(format!("{}: cannot read the scenario ({e})", p.display()))
+            })?;
+            let base = p.parent().map(Path::to_path_buf).unwrap_or_default();
+            (text, p.display().to_string(), base)
+        }
+    };
+    let sc = conbal_scenario::parse(&text, &file, &base).map_err(|e| InputError(e.to_string()))?;
+    Ok((sc, text))
+}
+
+fn threads(n: Option<usize>) -> Result<usize> {
+    let n = match n {
+        Some(0) => {
+            return Err(InputError("--threads 0: the number of threads must be ≥ 1".into()).into())
+        }
+        Some(n) => n,
+        None => std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+    };
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build_global()
+        .ok();
+    Ok(n)
+}
+
+fn execute(mut run: conbal_core::program::Run, mut writer: Writer, threads: usize) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    if run.world.step == 0 {
+        writer.row(&run)?;
+        let pk = conbal_core::packing::to_csv(&run.world.cell, &run.world.particles);
+        write_atomic(&writer.dir.join("packing-initial.csv"), pk.as_bytes())?;
+    }
+    let mut pipe = Pipeline::new();
+    let res = run.run(&mut pipe, &mut writer);
+    let wall = t0.elapsed().as_secs_f64();
+    if let Err(e) = res {
+        let path = writer.checkpoint(&run, "failed.ckpt").ok();
+        writer.summary(&run, wall, threads).ok();
+        return Err(anyhow::anyhow!("{e}")).with_context(|| {
+            format!(
+                "run stopped at step {}{}",
+                run.world.step,
+                path.map(|p| format!("; state saved in {}", p.display()))
+                    .unwrap_or_default()
+            )
+        });
+    }
+    if run.finished() {
+        let pk = conbal_core::packing::to_csv(&run.world.cell, &run.world.particles);
+        write_atomic(&writer.dir.join("packing-final.csv"), pk.as_bytes())?;
+    } else {
+        writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
+    }
+    writer.summary(&run, wall, threads)?;
+    if !writer_quiet() {
+        eprintln!(
+            "conbal: {} steps in {:.1} s; outputs in {}",
+            run.world.step,
+            wall,
+            writer.dir.display()
+        );
+    }
+    Ok(())
+}
+
+fn writer_quiet() -> bool {
+    std::env::var_os("CONBAL_QUIET").is_some()
+}
+
+/// `conbal check`: validates the scenario and builds its packing, as `run` would.
+pub fn check(scenario: &Path) -> Result<()> {
+    let (sc, _) = load(Some(scenario))?;
+    let run = sc.build().map_err(|e| InputError(e.to_string()))?;
+    println!(
+        "{}: ok ({}D, {} stages)",
+        scenario.display(),
+        sc.dim.n(),
+        run.stages.len()
+    );
+    Ok(())
+}
+
+/// `conbal run`: the scenario (default: the quick start) into `out`.
+pub fn run(
+    scenario: Option<&Path>,
+    out: Option<PathBuf>,
+    t: Option<usize>,
+    quiet: bool,
+    stop_at: Option<u64>,
+) -> Result<()> {
+    let (sc, text) = load(scenario)?;
+    let n = threads(t)?;
+    let run = sc.build().map_err(|e| InputError(e.to_string()))?;
+    let dir = out.unwrap_or_else(|| PathBuf::from(&sc.name));
+    let mut w = Writer::new(
+        &dir,
+        sc.output.clone(),
+        sc.name.clone(),
+        text.clone(),
+        None,
+        quiet,
+    )?;
+    write_atomic(&dir.join("scenario.toml"), text.as_bytes())?;
+    w.stop_at = stop_at;
+    execute(run, w, n)
+}
+
+/// `conbal resume`: the run of `checkpoint` continued into `out` (default: its folder).
+pub fn resume(
+    checkpoint: &Path,
+    out: Option<PathBuf>,
+    t: Option<usize>,
+    quiet: bool,
+) -> Result<()> {
+    let ck = read_checkpoint(checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
+    let n = threads(t)?;
+    let dir = out.unwrap_or_else(|| {
+        checkpoint
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default()
+    });
+    let w = Writer::new(
+        &dir,
+        ck.output.clone(),
+        ck.name.clone(),
+        ck.scenario.clone(),
+        Some(ck.run.world.step),
+        quiet,
+    )?;
+    execute(ck.run, w, n)
+}

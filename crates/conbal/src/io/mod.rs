@@ -1,0 +1,62 @@
+//! Everything conbal writes and reads back: atomic writes, checkpoints, the run's outputs
+//! (`history.csv` from the schema in [`conbal_stats::history`], which the plots read by too;
+//! `summary.json`; VTK), the loci tables and the statistics folders.
+
+pub mod checkpoint;
+pub mod loci;
+pub mod stats;
+pub mod writer;
+
+use anyhow::{Context, Result};
+use conbal_core::math::Dim;
+use conbal_stats::history::Column;
+use conbal_stats::plot;
+use std::io::Write;
+use std::path::Path;
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same folder, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    {
+        let mut f = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+/// Reads a CSV output (`history.csv`, `contact.csv`, `loci.csv`) as a table; errors name the file.
+pub fn read_table(path: &Path) -> Result<plot::Table> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(plot::Table::parse(&text, &path.display().to_string())?)
+}
+
+/// Dimension and stage names of a run folder, from its `summary.json`; without one, a run is
+/// 2D when its history has no out-of-plane stress.
+pub fn run_meta(dir: &Path, t: &plot::Table) -> (Dim, Vec<String>) {
+    let summary: Option<serde_json::Value> = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok());
+    let two_d = match summary.as_ref().and_then(|s| s["dimension"].as_u64()) {
+        Some(d) => d == 2,
+        None => t
+            .history(Column::S33)
+            .map(|c| c.iter().all(|v| *v == 0.0))
+            .unwrap_or(false),
+    };
+    let names = summary
+        .as_ref()
+        .and_then(|s| s["stages"].as_array().cloned())
+        .unwrap_or_default()
+        .iter()
+        .filter_map(|st| st["name"].as_str().map(String::from))
+        .collect();
+    (if two_d { Dim::Two } else { Dim::Three }, names)
+}

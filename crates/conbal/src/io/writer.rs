@@ -1,0 +1,253 @@
+//! The outputs of a run as it goes: `history.csv` rows, checkpoints (with their VTK files),
+//! statistics at stage ends, `summary.json`, and the progress bar.
+
+use super::checkpoint::{self, Checkpoint};
+use super::loci::{write_loci, LociSink};
+use super::stats::write_stats;
+use super::write_atomic;
+use crate::progress::Bar;
+use anyhow::{Context, Result};
+use conbal_core::math::{mean_normal, tau_invariant, Dim};
+use conbal_core::program::locus::{Locus, LocusObserver};
+use conbal_core::program::{Flow, Observer, Run};
+use conbal_scenario::OutputConfig;
+use conbal_stats::history;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Writes outputs as the run goes.
+pub struct Writer {
+    /// Output folder.
+    pub dir: PathBuf,
+    /// Output settings.
+    pub cfg: OutputConfig,
+    /// Scenario name.
+    pub name: String,
+    /// Scenario text.
+    pub scenario: String,
+    history: std::io::BufWriter<std::fs::File>,
+    bar: Bar,
+    /// Stop after this step (tests of resume).
+    pub stop_at: Option<u64>,
+    loci: LociSink,
+}
+
+impl Writer {
+    /// Opens the history (appending after `keep_until` rows when resuming).
+    pub fn new(
+        dir: &Path,
+        cfg: OutputConfig,
+        name: String,
+        scenario: String,
+        resume_step: Option<u64>,
+        quiet: bool,
+    ) -> Result<Writer> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create output folder {}", dir.display()))?;
+        let path = dir.join("history.csv");
+        let mut kept = String::new();
+        if let Some(step) = resume_step {
+            if let Ok(old) = std::fs::read_to_string(&path) {
+                for (i, line) in old.lines().enumerate() {
+                    if i == 0 {
+                        continue;
+                    }
+                    let st: Option<u64> = line.split(',').nth(1).and_then(|v| v.parse().ok());
+                    if st.is_some_and(|s| s <= step) {
+                        kept.push_str(line);
+                        kept.push('\n');
+                    }
+                }
+            }
+        }
+        let f = std::fs::File::create(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        let mut history = std::io::BufWriter::new(f);
+        writeln!(history, "{}", history::header())?;
+        history.write_all(kept.as_bytes())?;
+        let loci = LociSink {
+            dir: dir.join("loci"),
+            every: cfg.every.clamp(1, 10),
+            stats: cfg.stats,
+            name: name.clone(),
+            output: cfg.clone(),
+            scenario: scenario.clone(),
+        };
+        Ok(Writer {
+            dir: dir.to_path_buf(),
+            cfg,
+            name,
+            scenario,
+            history,
+            bar: Bar::new(quiet),
+            stop_at: None,
+            loci,
+        })
+    }
+
+    /// Writes a history row now.
+    pub fn row(&mut self, run: &Run) -> Result<()> {
+        self.history.write_all(history::row(run).as_bytes())?;
+        Ok(())
+    }
+
+    /// Writes a checkpoint `file` in the output folder.
+    pub fn checkpoint(&mut self, run: &Run, file: &str) -> Result<PathBuf> {
+        self.history.flush()?;
+        let c = Checkpoint {
+            name: self.name.clone(),
+            output: self.cfg.clone(),
+            scenario: self.scenario.clone(),
+            run: run.clone(),
+        };
+        let path = self.dir.join(file);
+        checkpoint::write(&path, &c)?;
+        if self.cfg.vtk {
+            self.vtk(run, file.trim_end_matches(".ckpt"))?;
+        }
+        Ok(path)
+    }
+
+    /// The VTK pair of the current state in `vtk/`, and `vtk/run.pvd` listing every pair so far
+    /// (entries of an earlier, resumed run are kept up to the current time).
+    fn vtk(&mut self, run: &Run, stem: &str) -> Result<()> {
+        let dir = self.dir.join("vtk");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let [pp, pc] = conbal_stats::vtk::write_state(&run.world, &dir, stem)?;
+        let pvd = dir.join("run.pvd");
+        let t = run.world.time;
+        let mut entries: Vec<(f64, String, String)> = Vec::new();
+        if let Ok(old) = std::fs::read_to_string(&pvd) {
+            let attr = |l: &str, k: &str| -> Option<String> {
+                let i = l.find(&format!("{k}=\""))? + k.len() + 2;
+                Some(l[i..].split('"').next()?.to_string())
+            };
+            let mut parts: Vec<(f64, String)> = Vec::new();
+            for l in old.lines().filter(|l| l.contains("<DataSet")) {
+                if let (Some(ts), Some(f)) = (attr(l, "timestep"), attr(l, "file")) {
+                    if let Ok(ts) = ts.parse::<f64>() {
+                        parts.push((ts, f));
+                    }
+                }
+            }
+            let this = format!("{stem}-particles.vtp");
+            for pair in parts.chunks(2) {
+                if pair.len() == 2 && pair[0].0 <= t && pair[0].1 != this {
+                    entries.push((pair[0].0, pair[0].1.clone(), pair[1].1.clone()));
+                }
+            }
+        }
+        let name = |p: &Path| {
+            p.file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned()
+        };
+        entries.push((t, name(&pp), name(&pc)));
+        write_atomic(&pvd, conbal_stats::vtk::pvd(&entries).as_bytes())
+    }
+
+    /// Writes `summary.json`.
+    pub fn summary(&mut self, run: &Run, wall: f64, threads: usize) -> Result<()> {
+        self.history.flush()?;
+        self.bar.finish();
+        let w = &run.world;
+        let dim = w.dim();
+        let (cn, cn_mech) = conbal_stats::coordination(w);
+        let stages: Vec<_> = run
+            .progress
+            .ended
+            .iter()
+            .map(|(n, r, s)| serde_json::json!({"name": n, "ended_by": format!("{r:?}"), "steps": s}))
+            .collect();
+        let en = &w.energy;
+        let j = serde_json::json!({
+            "name": self.name,
+            "dimension": dim.n(),
+            "particles": w.particles.len(),
+            "contacts": w.measures.contacts,
+            "porosity": w.porosity(),
+            "p": mean_normal(&w.measures.stress, dim),
+            "tau_oct": tau_invariant(&w.measures.stress, dim),
+            "cn": cn,
+            "cn_mech": cn_mech,
+            "steps": w.step,
+            "time": w.time,
+            "time_step": w.dt,
+            "wall_seconds": wall,
+            "threads": threads,
+            "thickness": if dim == Dim::Two { Some(w.cell.thickness) } else { None },
+            "stress_volume": w.cell.volume(),
+            "finished": run.finished(),
+            "stages": stages,
+            "energy": {
+                "boundary_work": en.boundary_work,
+                "elastic": w.elastic_energy(),
+                "kinetic": en.kinetic,
+                "friction": en.friction,
+                "local_damping": en.local_damping,
+                "viscous": en.viscous,
+            },
+        });
+        let text = serde_json::to_string_pretty(&j)? + "\n";
+        write_atomic(&self.dir.join("summary.json"), text.as_bytes())
+    }
+}
+
+impl Observer for Writer {
+    fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        let step = run.world.step;
+        if step.is_multiple_of(self.cfg.every) {
+            self.row(run)?;
+        }
+        if self.cfg.checkpoint_every > 0 && step.is_multiple_of(self.cfg.checkpoint_every) {
+            self.checkpoint(run, &format!("step-{step}.ckpt"))?;
+        }
+        if step.is_multiple_of(100) {
+            self.bar.update(run);
+        }
+        if self.stop_at.is_some_and(|s| step >= s) {
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Continue)
+    }
+
+    fn branches(&self) -> Option<&dyn LocusObserver> {
+        Some(&self.loci)
+    }
+
+    fn loci(
+        &mut self,
+        run: &Run,
+        _index: usize,
+        loci: &[Locus],
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        write_loci(&self.dir, run.world.dim(), loci)?;
+        Ok(())
+    }
+
+    fn stage_end(
+        &mut self,
+        run: &Run,
+        index: usize,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        // The row of a stage's final state is labelled with that stage.
+        let row = history::row_of_stage(run, index as u64 + 1);
+        self.history.write_all(row.as_bytes())?;
+        let name = run.stages[index].name.replace(
+            |c: char| !c.is_ascii_alphanumeric() && c != '-' && c != '_',
+            "_",
+        );
+        self.checkpoint(run, &format!("stage-{}-{}.ckpt", index + 1, name))?;
+        if self.cfg.stats {
+            write_stats(
+                &run.world,
+                &self.dir.join(format!("stats-stage-{}-{}", index + 1, name)),
+            )?;
+        }
+        if self.stop_at.is_some_and(|s| run.world.step >= s) {
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Continue)
+    }
+}

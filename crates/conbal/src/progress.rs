@@ -1,0 +1,91 @@
+//! The progress bar of a run: one bar per stage with its fraction done (strain-target stages) or
+//! the closeness of p to the target (stress-target stages), and the state in brief.
+
+use conbal_core::math::{gamma_invariant, mean_normal};
+use conbal_core::program::{Run, StageKind};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// A progress bar on the terminal, or nothing when quiet.
+pub struct Bar {
+    bar: Option<ProgressBar>,
+    /// The stage the bar shows.
+    stage: usize,
+    /// Step and time at which the current bar started (for the rate in steps/s).
+    start: (u64, std::time::Instant),
+    quiet: bool,
+}
+
+impl Bar {
+    /// A bar that shows nothing until the first update (never, when `quiet`).
+    pub fn new(quiet: bool) -> Bar {
+        Bar {
+            bar: None,
+            stage: usize::MAX,
+            start: (0, std::time::Instant::now()),
+            quiet,
+        }
+    }
+
+    /// Shows the progress of the current stage of `run` (a new bar at each stage).
+    pub fn update(&mut self, run: &Run) {
+        if self.quiet || run.finished() {
+            return;
+        }
+        if self.stage != run.progress.stage {
+            if let Some(b) = self.bar.take() {
+                b.finish_and_clear();
+            }
+            let b = ProgressBar::new(1000);
+            b.set_style(
+                ProgressStyle::with_template(
+                    "{prefix:>18} [{bar:30}] {percent:>3}% {msg} ({elapsed})",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            let st = &run.stages[run.progress.stage];
+            b.set_prefix(format!("{} {}", run.progress.stage + 1, st.name));
+            self.bar = Some(b);
+            self.stage = run.progress.stage;
+            self.start = (run.world.step, std::time::Instant::now());
+        }
+        if let Some(b) = &self.bar {
+            let w = &run.world;
+            let dim = w.dim();
+            let p = mean_normal(&w.measures.stress, dim);
+            let frac = run.stage_fraction().unwrap_or_else(|| {
+                // Stress-target stages: closeness of p to the target.
+                match &run.stages[run.progress.stage].kind {
+                    StageKind::Isotropic { stress }
+                    | StageKind::Compact {
+                        pressure: stress, ..
+                    } => (p / stress).clamp(0.0, 1.0),
+                    _ => 0.0,
+                }
+            });
+            b.set_position((frac * 1000.0) as u64);
+            let secs = self.start.1.elapsed().as_secs_f64();
+            let rate = if secs > 0.0 {
+                (w.step - self.start.0) as f64 / secs
+            } else {
+                0.0
+            };
+            b.set_message(format!(
+                "step {} ({:.0}/s) p {:.1} kPa γ {:.3} % n {:.4} unbal {:.3}",
+                w.step,
+                rate,
+                p / 1e3,
+                100.0 * gamma_invariant(&run.stage_strain(), dim),
+                w.porosity(),
+                w.measures.unbalanced
+            ));
+        }
+    }
+
+    /// Clears the bar from the terminal.
+    pub fn finish(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+    }
+}
