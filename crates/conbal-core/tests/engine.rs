@@ -67,11 +67,11 @@ fn packed(dim: Dim, n: usize, law: LawSpec, p0: f64, extra: Vec<Stage>) -> Run {
     let mut stages = vec![
         Stage {
             name: "compact".into(),
-            kind: StageKind::Compact {
+            kind: StageKind::Compact(Compact {
                 pressure: p0,
                 friction: 0.1,
                 target_porosity: None,
-            },
+            }),
             end: EndRule {
                 stress_tolerance: 0.01,
                 unbalanced: 0.01,
@@ -82,7 +82,7 @@ fn packed(dim: Dim, n: usize, law: LawSpec, p0: f64, extra: Vec<Stage>) -> Run {
         },
         Stage {
             name: "iso".into(),
-            kind: StageKind::Isotropic { stress: p0 },
+            kind: StageKind::Isotropic(Isotropic { stress: p0 }),
             end: end(),
             max_rate: rate(1e-3),
             gain: 0.05,
@@ -107,13 +107,13 @@ fn shear(dim: Dim, p0: f64, strain: f64) -> Stage {
     let rate = 1e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
     Stage {
         name: "shear".into(),
-        kind: StageKind::Shear {
+        kind: StageKind::Shear(Shear {
             direction: normalize_direction(&d, dim).unwrap(),
             mean_stress: p0,
             strain,
             rate,
             simple: false,
-        },
+        }),
         end: end(),
         max_rate: 10.0 * rate,
         gain: 0.05,

@@ -18,7 +18,7 @@ use conbal_core::law::LawSpec;
 use conbal_core::material::Material;
 use conbal_core::math::Dim;
 use conbal_core::packing::{self, PackingSpec};
-use conbal_core::program::{EndRule, Progress, Run, Stage, StageKind};
+use conbal_core::program::{Compact, EndRule, Progress, Run, Stage, StageKind};
 use conbal_core::state::{Dynamics, World};
 use ctx::Ctx;
 use std::path::{Path, PathBuf};
@@ -279,11 +279,11 @@ impl Scenario {
         {
             out.push(Stage {
                 name: "compaction".into(),
-                kind: StageKind::Compact {
+                kind: StageKind::Compact(Compact {
                     pressure: *compaction_pressure,
                     friction: *compaction_friction,
                     target_porosity: *target_porosity,
-                },
+                }),
                 end: EndRule {
                     stress_tolerance: c.tol.max(0.01),
                     unbalanced: c.unbalanced.max(0.01),

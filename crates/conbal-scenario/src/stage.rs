@@ -10,7 +10,9 @@ use crate::ScenarioError;
 use conbal_core::glam::DMat3;
 use conbal_core::math::{set, Dim};
 use conbal_core::program::locus::{self, LocusSpec, Prestrain};
-use conbal_core::program::{normalize_direction, EndRule, Stage, StageKind};
+use conbal_core::program::{
+    normalize_direction, Cyclic, EndRule, Isotropic, Shear, Stage, StageKind, StrainPath, Triaxial,
+};
 
 /// Keys every stage type takes.
 const COMMON: [&str; 4] = ["type", "name", "rate", "inertial_number"];
@@ -153,20 +155,22 @@ impl StageSpec {
             Rate::Inertial(i) => rate_of(i, self.rate_pressure),
         };
         let (kind, max_rate) = match &self.kind {
-            StageType::Isotropic { stress } => (StageKind::Isotropic { stress: *stress }, r),
+            StageType::Isotropic { stress } => {
+                (StageKind::Isotropic(Isotropic { stress: *stress }), r)
+            }
             StageType::Shear {
                 direction,
                 mean_stress,
                 strain,
                 simple,
             } => (
-                StageKind::Shear {
+                StageKind::Shear(Shear {
                     direction: *direction,
                     mean_stress: *mean_stress,
                     strain: *strain,
                     rate: r,
                     simple: *simple,
-                },
+                }),
                 10.0 * r,
             ),
             StageType::Triaxial {
@@ -174,20 +178,20 @@ impl StageSpec {
                 strain,
                 extension,
             } => (
-                StageKind::Triaxial {
+                StageKind::Triaxial(Triaxial {
                     mean_stress: *mean_stress,
                     strain: *strain,
                     rate: r,
                     extension: *extension,
-                },
+                }),
                 10.0 * r,
             ),
             StageType::Strain { increments, stress } => (
-                StageKind::Strain {
+                StageKind::Strain(StrainPath {
                     increments: *increments,
                     stress: *stress,
                     rate: r,
-                },
+                }),
                 10.0 * r,
             ),
             StageType::Cyclic {
@@ -197,14 +201,14 @@ impl StageSpec {
                 cycles,
                 simple,
             } => (
-                StageKind::Cyclic {
+                StageKind::Cyclic(Cyclic {
                     direction: *direction,
                     mean_stress: *mean_stress,
                     amplitude: *amplitude,
                     cycles: *cycles,
                     rate: r,
                     simple: *simple,
-                },
+                }),
                 10.0 * r,
             ),
             StageType::YieldLocus {

@@ -2,7 +2,7 @@
 //! the closeness of p to the target (stress-target stages), and the state in brief.
 
 use conbal_core::math::{gamma_invariant, mean_normal};
-use conbal_core::program::{Run, StageKind};
+use conbal_core::program::{Compact, Isotropic, Run, StageKind};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// A progress bar on the terminal, or nothing when quiet.
@@ -56,10 +56,10 @@ impl Bar {
             let frac = run.stage_fraction().unwrap_or_else(|| {
                 // Stress-target stages: closeness of p to the target.
                 match &run.stages[run.progress.stage].kind {
-                    StageKind::Isotropic { stress }
-                    | StageKind::Compact {
+                    StageKind::Isotropic(Isotropic { stress })
+                    | StageKind::Compact(Compact {
                         pressure: stress, ..
-                    } => (p / stress).clamp(0.0, 1.0),
+                    }) => (p / stress).clamp(0.0, 1.0),
                     _ => 0.0,
                 }
             });

@@ -24,8 +24,8 @@
 
 use crate::math::{ddot, deviator, Dim};
 use crate::program::{
-    normalize_direction, strain_along, EndRule, Flow, Observer, Progress, Run, RunError, Stage,
-    StageKind,
+    normalize_direction, strain_along, EndRule, Flow, Observer, Progress, Run, RunError, Shear,
+    Stage, StageKind,
 };
 use crate::state::World;
 use crate::step::Pipeline;
@@ -241,13 +241,13 @@ fn leg(
         world: world.clone(),
         stages: vec![Stage {
             name: name.to_string(),
-            kind: StageKind::Shear {
+            kind: StageKind::Shear(Shear {
                 direction,
                 mean_stress: spec.mean_stress,
                 strain,
                 rate: spec.rate,
                 simple: false,
-            },
+            }),
             end: EndRule {
                 max_steps: None,
                 ..template.end.clone()

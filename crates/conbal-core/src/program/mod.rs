@@ -2,89 +2,53 @@
 //! whole resumable simulation (world + stages + progress), which is what a checkpoint holds.
 
 pub mod locus;
+pub mod stages;
+
+pub use stages::{Compact, Cyclic, Isotropic, Shear, StrainPath, Triaxial};
+use stages::{Kind, Outcome};
 
 use crate::control::{Component, ControlSpec};
-use crate::math::{ddot, deviator, gamma_invariant, get, Dim, VOIGT};
+use crate::math::{ddot, deviator, gamma_invariant, Dim};
 use crate::state::World;
 use crate::step::{Pipeline, StepError};
 use glam::DMat3;
 use serde::{Deserialize, Serialize};
 
-/// What a stage does.
+/// What a stage does: one of the kinds of [`stages`], each with its control, end rule and
+/// progress in one place.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum StageKind {
-    /// Compaction of a generated packing: isotropic servo to `pressure` with friction `friction`;
-    /// if `target_porosity` is set and not reached at equilibrium, friction is halved and the
-    /// packing re-equilibrated (down to frictionless). The law's friction is restored at the end.
-    Compact {
-        /// Confining stress (Pa).
-        pressure: f64,
-        /// Starting compaction friction.
-        friction: f64,
-        /// Porosity to reach (area porosity in 2D).
-        target_porosity: Option<f64>,
-    },
-    /// Isotropic compression (or unloading) to `stress` and hold: servo on every normal component,
-    /// no shear.
-    Isotropic {
-        /// Target σ0 (Pa).
-        stress: f64,
-    },
-    /// Shear at constant mean stress along a deviatoric strain-rate direction; the volumetric rate is
-    /// servo-controlled to hold p. Ends when the strain along the direction has grown by `strain`.
-    Shear {
-        /// Deviatoric direction (compression positive), normalized so its γ invariant is 1.
-        direction: DMat3,
-        /// Mean stress held (Pa).
-        mean_stress: f64,
-        /// Increment of the shear invariant along the direction (γ in 2D, γoct in 3D).
-        strain: f64,
-        /// Rate of that invariant (1/s).
-        rate: f64,
-        /// Simple shear (with spin) for shear components instead of pure shear.
-        simple: bool,
-    },
-    /// Triaxial compression (or extension) at constant p (3D): ε11 prescribed, σ22 = σ33
-    /// servo-controlled so that p stays fixed. Ends when γoct has grown by `strain`.
-    Triaxial {
-        /// Mean stress held (Pa).
-        mean_stress: f64,
-        /// Increment of γoct.
-        strain: f64,
-        /// Rate of γoct (1/s).
-        rate: f64,
-        /// Extension instead of compression.
-        extension: bool,
-    },
-    /// Strain-controlled: each listed component changes by its increment at a common pace, the
-    /// others are held at zero rate, or servo-controlled where a stress is given.
-    Strain {
-        /// Strain increments per Voigt component (tensor components, compression positive).
-        increments: [f64; 6],
-        /// Stress targets per Voigt component (Pa); those components are servo-controlled.
-        stress: [Option<f64>; 6],
-        /// Rate of the largest increment (1/s).
-        rate: f64,
-    },
-    /// Cyclic shear at constant p along a direction: n cycles between +amplitude and −amplitude
-    /// of the strain along the direction, measured from the stage start, then back to zero.
-    Cyclic {
-        /// Deviatoric direction, normalized as in `Shear`.
-        direction: DMat3,
-        /// Mean stress held (Pa).
-        mean_stress: f64,
-        /// Strain amplitude along the direction.
-        amplitude: f64,
-        /// Number of cycles.
-        cycles: u32,
-        /// Strain rate (1/s).
-        rate: f64,
-        /// Simple shear for shear components.
-        simple: bool,
-    },
+    /// Compaction of a generated packing.
+    Compact(Compact),
+    /// Isotropic compression (or unloading) to a stress, and hold.
+    Isotropic(Isotropic),
+    /// Shear at constant mean stress along a direction.
+    Shear(Shear),
+    /// Triaxial compression or extension at constant p (3D).
+    Triaxial(Triaxial),
+    /// A strain-controlled path with optional stress targets.
+    Strain(StrainPath),
+    /// Cyclic shear at constant p.
+    Cyclic(Cyclic),
     /// Yield-locus probing (Phillips): probes, with optional prestraining, run on copies of the
     /// state at the stage start, which the stage leaves unchanged (see [`locus`]).
     YieldLocus(locus::LocusSpec),
+}
+
+impl StageKind {
+    /// The stage's behaviour; `None` for an experiment on copies of the state, which is not
+    /// stepped (yield-locus probing).
+    fn stepped(&self) -> Option<&dyn Kind> {
+        match self {
+            StageKind::Compact(k) => Some(k),
+            StageKind::Isotropic(k) => Some(k),
+            StageKind::Shear(k) => Some(k),
+            StageKind::Triaxial(k) => Some(k),
+            StageKind::Strain(k) => Some(k),
+            StageKind::Cyclic(k) => Some(k),
+            StageKind::YieldLocus(_) => None,
+        }
+    }
 }
 
 /// When a stage may end.
@@ -228,14 +192,6 @@ pub fn strain_along(delta: &DMat3, dir: &DMat3, dim: Dim) -> f64 {
     ddot(&dv, dir) / ddot(dir, dir)
 }
 
-fn direction_components(dir: &DMat3, rate: f64) -> [Component; 6] {
-    let mut c = [Component::Rate(0.0); 6];
-    for (i, &(a, b)) in VOIGT.iter().enumerate() {
-        c[i] = Component::Rate(rate * get(dir, a, b));
-    }
-    c
-}
-
 impl Run {
     /// Number of the first locus of stage `index`: one more than the loci of the stages before.
     pub fn first_locus_id(&self, index: usize) -> usize {
@@ -261,29 +217,20 @@ impl Run {
     /// Fraction of the current stage done, in [0, 1], when it is known (strain-target stages).
     pub fn stage_fraction(&self) -> Option<f64> {
         let st = self.stages.get(self.progress.stage)?;
-        let dim = self.world.dim();
-        let d = self.stage_strain();
-        let f = match &st.kind {
-            StageKind::Shear {
-                direction, strain, ..
-            } => strain_along(&d, direction, dim) / strain,
-            StageKind::Triaxial { strain, .. } => gamma_invariant(&d, dim) / strain,
-            StageKind::Strain { increments, .. } => lead_fraction(increments, &d),
-            StageKind::Cyclic { cycles, .. } => {
-                self.progress.leg as f64 / (2.0 * *cycles as f64 + 1.0)
-            }
-            _ => return None,
-        };
+        let f = st
+            .kind
+            .stepped()?
+            .fraction(&self.world, &self.progress, &self.stage_strain())?;
         Some(f.clamp(0.0, 1.0))
     }
 
-    /// Sets the world's control for the current stage (at a stage start and after a resume).
+    /// Sets the world's control for the current stage (at a stage start, after a resume, at a new
+    /// leg of a cyclic stage).
     fn control_for_stage(&mut self) {
         let Some(st) = self.stages.get(self.progress.stage) else {
             self.world.control = ControlSpec::fixed();
             return;
         };
-        let dim = self.world.dim();
         let mut c = ControlSpec {
             components: [Component::Rate(0.0); 6],
             mean_stress: None,
@@ -292,168 +239,33 @@ impl Run {
             gain: st.gain,
             simple_shear: false,
         };
-        match &st.kind {
-            StageKind::Compact { pressure: s, .. } | StageKind::Isotropic { stress: s } => {
-                for i in 0..dim.n() {
-                    c.components[i] = Component::Stress(*s);
-                }
-            }
-            StageKind::Shear {
-                direction,
-                mean_stress,
-                rate,
-                simple,
-                ..
-            } => {
-                c.components = direction_components(direction, *rate);
-                c.mean_stress = Some(*mean_stress);
-                c.volumetric_servo = true;
-                c.simple_shear = *simple;
-            }
-            StageKind::Triaxial {
-                mean_stress,
-                rate,
-                extension,
-                ..
-            } => {
-                // With lateral strains ≈ −ε11/2, γoct = √2 ε11: ε̇11 = rate/√2.
-                let r = rate / 2f64.sqrt();
-                c.components[0] = Component::Rate(if *extension { -r } else { r });
-                c.components[1] = Component::HoldMean;
-                c.components[2] = Component::HoldMean;
-                c.mean_stress = Some(*mean_stress);
-            }
-            StageKind::Strain {
-                increments,
-                stress,
-                rate,
-            } => {
-                let lead = increments.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-                for i in 0..6 {
-                    c.components[i] = match stress[i] {
-                        Some(t) => Component::Stress(t),
-                        None if lead > 0.0 => Component::Rate(rate * increments[i] / lead),
-                        None => Component::Rate(0.0),
-                    };
-                }
-            }
-            StageKind::Cyclic {
-                direction,
-                mean_stress,
-                rate,
-                simple,
-                ..
-            } => {
-                let d = self.stage_strain();
-                let xi = strain_along(&d, direction, dim);
-                let target = self.cyclic_target();
-                let sign = if target >= xi { 1.0 } else { -1.0 };
-                c.components = direction_components(direction, sign * rate);
-                c.mean_stress = Some(*mean_stress);
-                c.volumetric_servo = true;
-                c.simple_shear = *simple;
-            }
-            StageKind::YieldLocus(_) => {}
+        if let Some(k) = st.kind.stepped() {
+            let d = self.world.strain - self.progress.start_strain;
+            k.control(self.world.dim(), &d, &self.progress, &mut c);
         }
         self.world.control = c;
     }
 
-    fn cyclic_target(&self) -> f64 {
-        match &self.stages[self.progress.stage].kind {
-            StageKind::Cyclic {
-                amplitude, cycles, ..
-            } => {
-                let leg = self.progress.leg;
-                if leg >= 2 * *cycles as usize {
-                    0.0
-                } else if leg.is_multiple_of(2) {
-                    *amplitude
-                } else {
-                    -*amplitude
-                }
-            }
-            _ => 0.0,
-        }
-    }
-
-    fn stress_met(&self, target: f64, tol: f64) -> bool {
-        let s = &self.world.measures.stress;
-        (0..self.world.dim().n()).all(|a| (get(s, a, a) - target).abs() <= tol * target.abs())
-    }
-
-    /// Checks whether the current stage has ended; handles compaction's friction steps and cyclic
-    /// legs. Returns the reason when it has.
+    /// Checks whether the current stage has ended after a step (its own rule, then the step
+    /// limit); returns the reason when it has.
     fn check_end(&mut self) -> Option<EndReason> {
-        let st = self.stages[self.progress.stage].clone();
-        let dim = self.world.dim();
-        let d = self.stage_strain();
-        let equilibrium = self.world.measures.unbalanced <= st.end.unbalanced;
-        let reason = match &st.kind {
-            StageKind::Compact {
-                pressure,
-                target_porosity,
-                ..
-            } => {
-                if self.progress.stage_steps > 10
-                    && equilibrium
-                    && self.stress_met(*pressure, st.end.stress_tolerance)
-                {
-                    let mu = self.world.law.friction();
-                    match target_porosity {
-                        Some(t) if self.world.porosity() > *t && mu > 0.0 => {
-                            let next = if mu < 0.01 { 0.0 } else { 0.5 * mu };
-                            self.world.law.set_friction(next);
-                            None
-                        }
-                        _ => Some(EndReason::StressTarget),
-                    }
-                } else {
-                    None
-                }
+        let st = &self.stages[self.progress.stage];
+        let d = self.world.strain - self.progress.start_strain;
+        let outcome = match st.kind.stepped() {
+            Some(k) => k.end(&mut self.world, &mut self.progress, &st.end, &d),
+            None => Outcome::Ended(EndReason::Experiment),
+        };
+        let max_steps = st.end.max_steps;
+        let reason = match outcome {
+            Outcome::Ended(r) => Some(r),
+            Outcome::Continue => None,
+            Outcome::Recontrol => {
+                self.control_for_stage();
+                None
             }
-            StageKind::Isotropic { stress } => (self.progress.stage_steps > 10
-                && equilibrium
-                && self.stress_met(*stress, st.end.stress_tolerance))
-            .then_some(EndReason::StressTarget),
-            StageKind::Shear {
-                direction, strain, ..
-            } => (strain_along(&d, direction, dim) >= *strain).then_some(EndReason::StrainTarget),
-            StageKind::Triaxial { strain, .. } => {
-                (gamma_invariant(&d, dim) >= *strain).then_some(EndReason::StrainTarget)
-            }
-            StageKind::Strain { increments, .. } => {
-                (lead_fraction(increments, &d) >= 1.0).then_some(EndReason::StrainTarget)
-            }
-            StageKind::Cyclic {
-                direction, cycles, ..
-            } => {
-                let xi = strain_along(&d, direction, dim);
-                let target = self.cyclic_target();
-                let last = 2 * *cycles as usize;
-                let leg = self.progress.leg;
-                // Even legs go up to +A, odd legs down to −A, the last leg back to 0 from −A.
-                let reached = if leg == last || leg % 2 == 1 {
-                    xi <= target
-                } else {
-                    xi >= target
-                };
-                if reached {
-                    if leg == last {
-                        Some(EndReason::StrainTarget)
-                    } else {
-                        self.progress.leg += 1;
-                        self.control_for_stage();
-                        None
-                    }
-                } else {
-                    None
-                }
-            }
-            StageKind::YieldLocus(_) => Some(EndReason::Experiment),
         };
         reason.or_else(|| {
-            st.end
-                .max_steps
+            max_steps
                 .filter(|&m| self.progress.stage_steps >= m)
                 .map(|_| EndReason::StepLimit)
         })
@@ -465,9 +277,9 @@ impl Run {
         self.progress.leg = 0;
         self.progress.start_strain = self.world.strain;
         if let Some(st) = self.stages.get(self.progress.stage) {
-            if let StageKind::Compact { friction, .. } = st.kind {
+            if let StageKind::Compact(c) = &st.kind {
                 self.progress.saved_friction = Some(self.world.law.friction());
-                self.world.law.set_friction(friction);
+                self.world.law.set_friction(c.friction);
             }
         }
         self.control_for_stage();
@@ -515,22 +327,5 @@ impl Run {
             }
         }
         Ok(())
-    }
-}
-
-fn lead_fraction(increments: &[f64; 6], d: &DMat3) -> f64 {
-    let (mut best, mut idx) = (0.0f64, None);
-    for (i, x) in increments.iter().enumerate() {
-        if x.abs() > best {
-            best = x.abs();
-            idx = Some(i);
-        }
-    }
-    match idx {
-        Some(i) => {
-            let (a, b) = VOIGT[i];
-            get(d, a, b) / increments[i]
-        }
-        None => 1.0,
     }
 }

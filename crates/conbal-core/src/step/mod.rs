@@ -28,6 +28,7 @@ use forces::{pair_forces, PairOut, PairSums};
 use glam::DMat3;
 use integrate::{BodySums, Integrator};
 use rebuild::Rebuild;
+use retune::Retune;
 
 /// Error raised by a step.
 #[derive(Debug, thiserror::Error)]
@@ -74,6 +75,7 @@ struct ForceScratch {
 #[derive(Default)]
 pub struct Pipeline {
     rebuild: Rebuild,
+    retune: Retune,
     csr: Csr,
     forces: ForceScratch,
     integrator: Integrator,
@@ -104,7 +106,7 @@ impl Pipeline {
             self.rebuild.run(w);
         }
         if rebuilt || w.step.is_multiple_of(w.dynamics.retune_every.max(1)) {
-            w.retune();
+            w.retune_with(&mut self.retune);
         }
         self.prepare(w, rebuilt)?;
         let sums = self.forces(w)?;

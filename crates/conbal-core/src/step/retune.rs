@@ -10,38 +10,57 @@ use crate::CHUNK;
 use glam::DVec3;
 use rayon::prelude::*;
 
+/// What a re-estimate needs of one touching pair: the pair, its stiffnesses k_n, k_t (N/m), its
+/// branch vector (m) and its overlap (m).
+type PairStiffness = Option<(Pair, f64, f64, DVec3, f64)>;
+
+/// Reusable buffers of a re-estimate (per pair, per particle).
+#[derive(Default)]
+pub(super) struct Retune {
+    pairs: Vec<PairStiffness>,
+    k_trans: Vec<f64>,
+    k_rot: Vec<f64>,
+}
+
 impl World {
-    /// Pair, stiffnesses k_n, k_t (N/m), branch vector (m) and overlap (m) of every contact in
-    /// pair order (computed in parallel).
-    fn stiffnesses<L: Law>(
-        &self,
-        law: &L,
-        hist: &[L::History],
-    ) -> Vec<(Pair, f64, f64, DVec3, f64)> {
+    /// The [`PairStiffness`] of every listed pair, in pair order (computed in parallel).
+    fn stiffnesses<L: Law>(&self, law: &L, hist: &[L::History], out: &mut Vec<PairStiffness>) {
         self.nb
             .pairs
             .par_iter()
             .zip(hist.par_iter())
             .with_min_len(CHUNK)
-            .filter_map(|(pair, h)| {
+            .map(|(pair, h)| {
                 let (l, _, overlap, c) = self.touching(pair)?;
                 let s = law.stiffness(&c, overlap, h);
                 Some((*pair, s.kn, s.kt, l, overlap))
             })
-            .collect()
+            .collect_into_vec(out);
     }
 
     /// Re-estimates the time step (per [`TimeStep`]) and the servo stiffnesses from the current
     /// contacts. Called at defined points of the step so that results stay reproducible.
     pub fn retune(&mut self) {
+        self.retune_with(&mut Retune::default());
+    }
+
+    /// [`World::retune`] with reusable buffers.
+    pub(super) fn retune_with(&mut self, scratch: &mut Retune) {
         let n = self.particles.len();
-        let mut k_trans = vec![0.0; n];
-        let mut k_rot = vec![0.0; n];
+        let Retune {
+            pairs: views,
+            k_trans,
+            k_rot,
+        } = scratch;
+        k_trans.clear();
+        k_trans.resize(n, 0.0);
+        k_rot.clear();
+        k_rot.resize(n, 0.0);
         let mut stiff = [0.0; 6];
         let radius = &self.particles.radius;
-        let views = with_law!(&self.law, |law, hist| self.stiffnesses(law, hist));
+        with_law!(&self.law, |law, hist| self.stiffnesses(law, hist, views));
         // In pair order, as the sums must not depend on the number of threads.
-        for (pair, kn, kt, l, overlap) in views {
+        for &(pair, kn, kt, l, overlap) in views.iter().flatten() {
             let (i, j) = (pair.i as usize, pair.j as usize);
             let kmax = kn.max(kt);
             k_trans[i] += kmax;
