@@ -1,7 +1,7 @@
 //! Cost of one `mindlin-deresiewicz` call: two 1 mm glass beads at N = 1 N, 200,000 calls per
 //! row, median of five runs. A sine along one axis of amplitude δs/2 (springs slip and stick in
 //! turn) runs on the exact line; a circle of radius δs/2 in the tangent plane runs on the grid,
-//! for each number of cells M. The cost column of the studies in `md.rs`.
+//! for each number of cells M. The cost column of the studies in docs/contact-law.md.
 //!
 //! `cargo run --release -p conbal-core --example md_cost`
 

@@ -320,7 +320,7 @@ fn contact_laboratory_files() {
 
 /// `sliding_pairs` reaches the law: a laboratory path that slides 3 µm along t1 and then turns to
 /// slide 3 µm along t2 gives other forces with the grid of pairs (default) than without, by less
-/// than 5e-4 of μN (the pairs' error measured in `md.rs` is 2.2e-4), and both keep |T| ≤ μN.
+/// than 5e-4 of μN (the pairs' error measured in docs/contact-law.md is 2.2e-4), and both keep |T| ≤ μN.
 #[test]
 fn sliding_pairs_option_reaches_the_law() {
     let tmp = tempfile::tempdir().unwrap();

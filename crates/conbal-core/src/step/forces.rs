@@ -282,7 +282,7 @@ pub(super) fn pair_forces<L: Law>(
         .zip(consts.par_chunks(CHUNK))
         .zip(touched.par_chunks_mut(CHUNK))
         // At most four chunks per task, so that a thread that runs out of work can take over
-        // part of what is left (5 % faster on 2 threads than rayon's default splitting).
+        // part of what is left (docs/performance.md).
         .with_max_len(4)
         // The block scratch is made once per thread: every stage writes the lanes it reads, so
         // nothing passes from one block to the next.

@@ -39,7 +39,7 @@ use serde::{Deserialize, Serialize};
 /// beyond is ignored): round-off in a force-controlled overlap must not trigger a merge.
 const GROW: f64 = 1.0 + 1e-6;
 
-/// Default number of cells M (see the convergence study in the module docs).
+/// Default number of cells M (see the convergence study in docs/contact-law.md).
 pub const DEFAULT_CELLS: usize = 64;
 
 /// Whether `m` is a number of cells the grid accepts: even (cells merge in pairs), in [4, 1024].
@@ -60,7 +60,7 @@ pub struct MdLaw {
     pub cells: usize,
     /// Viscous normal damping as a fraction of critical (as in the spring laws); 0 disables it.
     pub viscous_damping: f64,
-    /// Whether contacts in full sliding are held on the grid of pairs (module docs; default
+    /// Whether contacts in full sliding are held on the grid of pairs (docs/contact-law.md; default
     /// true); false keeps every step on the M cells.
     pub sliding_pairs: bool,
 }
@@ -101,7 +101,7 @@ pub struct MdHistory {
     /// The field while every displacement is along `dir`, innermost piece first.
     pub line: Vec<LinePiece>,
     /// Whether the grid's cells are held in pairs, in the first half of `u`, while every cell
-    /// slips (module docs).
+    /// slips (docs/contact-law.md, "Full sliding").
     pub coarse: bool,
 }
 
@@ -370,8 +370,8 @@ impl Law for MdLaw {
         };
     }
 
-    // Inlined into the engine's loop over a block's contacts: 3-6 % faster in the 3D benchmark
-    // (the call passed its kinematics and result through memory), 1-2 % slower on the 2D line.
+    // Inlined into the engine's loop over a block's contacts, so that the kinematics and the
+    // result stay in registers (docs/performance.md).
     #[inline(always)]
     fn force(&self, c: &PairConst, k: &Kinematics, h: &mut MdHistory) -> LawOut {
         let d = k.overlap;
@@ -410,17 +410,16 @@ impl Law for MdLaw {
 
     #[inline]
     fn prefetch(&self, h: &MdHistory) {
-        // A line's pieces are few and stay in cache in the problems measured: prefetching them
-        // made the 2D benchmark 3 % slower.
+        // A line's pieces are few and stay in cache: prefetching them does not pay
+        // (docs/performance.md).
         if !h.on_grid {
             return;
         }
         // The cells after the lazy prefix are read on every step: their first four cache lines
         // (16 cells; a contact that keeps its prefix updates 7 on average), in a fixed number of
         // instructions. The processor's own prefetcher follows the stream from there (sliding
-        // contacts read about 12 lines). On an Intel Xeon, 4 lines were 2 % faster than 2 and as
-        // fast as 6 or 8; a loop over every line up to the edge, whose exit is hard to predict,
-        // was 5-8 % slower than 2 lines.
+        // contacts read about 12 lines); a loop up to the edge would end at a data-dependent exit,
+        // which the processor mispredicts (docs/performance.md).
         if let Some(first) = h.u.get((h.lazy as usize).min(h.u.len().saturating_sub(1))) {
             prefetch_lines(first.as_ptr() as *const u8, 4);
         }

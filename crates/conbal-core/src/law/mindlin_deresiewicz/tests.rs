@@ -225,7 +225,7 @@ fn varying_n_line_path(cs: &Case, seed: u64, steps: usize) -> Vec<(f64, [f64; 2]
         .collect()
 }
 
-/// The error columns of the module docs' convergence table (print them with
+/// The error columns of the convergence table of docs/contact-law.md (print them with
 /// `cargo test --release -p conbal-core convergence_table -- --nocapture`; the cost column is
 /// `cargo run --release -p conbal-core --example md_cost`): every doubling of M cuts the
 /// curve errors at least threefold (second order), from M = 8 to 128.
@@ -368,7 +368,7 @@ fn circle_path(cs: &Case, radius: f64, n_out: usize, per_turn: usize) -> Vec<(f6
 }
 
 /// The grid on paths that turn in the tangent plane (no closed form): an L-shaped path and a
-/// circle, at constant N, against M = 1024; prints the rows of the study in the module docs.
+/// circle, at constant N, against M = 1024; prints the rows of the study in docs/contact-law.md.
 /// Errors: the largest |T − T_ref| over each path (of μN) and the work of the circle's second
 /// turn (relative).
 #[test]
@@ -417,7 +417,7 @@ fn turning_paths_converge() {
     }
 }
 
-/// The grid of pairs that a contact in full sliding is held on (module docs): on paths that
+/// The grid of pairs that a contact in full sliding is held on (docs/contact-law.md): on paths that
 /// slide and turn, against the fine grid of M = 1024 throughout, the default M = 64 with
 /// pairs is never worse than M = 32 without (the pairs' resolution), within 5e-4 of μN at
 /// constant N, and the work of the circle's second turn within 1e-4; after sliding along one
