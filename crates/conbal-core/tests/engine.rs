@@ -607,3 +607,59 @@ fn reused_pipeline_equals_a_fresh_one() {
     assert_eq!(bits(&b), bits(&c));
     assert_eq!(bits(&a), bits(&c));
 }
+
+/// Structural checks of a state read from outside (`Run::check`): a run in progress passes; each
+/// kind of damage that would make the engine index out of range or compute with non-finite
+/// numbers is refused, naming what is wrong.
+#[test]
+fn damaged_states_are_refused() {
+    /// Stops at the end of the compaction.
+    struct Compacted;
+    impl Observer for Compacted {
+        fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+            Ok(Flow::Continue)
+        }
+        fn stage_end(
+            &mut self,
+            _: &Run,
+            _: usize,
+        ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+            Ok(Flow::Stop)
+        }
+    }
+    let mut run = packed(Dim::Two, 120, hm(), 100e3, vec![]);
+    run.run(&mut Pipeline::new(), &mut Compacted).unwrap();
+    assert!(run.world.nb.pairs.len() > 100);
+    run.check().unwrap();
+    let n = run.world.particles.len() as u32;
+    type Damage = Box<dyn Fn(&mut Run)>;
+    let damaged: Vec<(&str, Damage)> = vec![
+        ("pair 3", Box::new(move |r| r.world.nb.pairs[3].j = n + 7)),
+        ("not sorted", Box::new(|r| r.world.nb.pairs.swap(1, 2))),
+        (
+            "contact histories for",
+            Box::new(|r| {
+                let ContactLaw::Spring { hist, .. } = &mut r.world.law else {
+                    unreachable!()
+                };
+                hist.pop();
+            }),
+        ),
+        (
+            "non-finite position",
+            Box::new(|r| r.world.particles.vel[5].x = f64::NAN),
+        ),
+        ("label", Box::new(|r| r.world.particles.id[4] = 0)),
+        ("radius", Box::new(|r| r.world.particles.radius[2] = -1.0)),
+        ("masses for", Box::new(|r| r.world.mass.truncate(10))),
+        ("time step", Box::new(|r| r.world.dt = f64::INFINITY)),
+        ("cell matrix", Box::new(|r| r.world.cell.h.x_axis.x = 0.0)),
+        ("of a programme", Box::new(|r| r.progress.stage = 9)),
+    ];
+    for (what, damage) in damaged {
+        let mut r = run.clone();
+        damage(&mut r);
+        let e = r.check().expect_err(what).to_string();
+        assert!(e.contains(what), "{what}: {e}");
+    }
+}

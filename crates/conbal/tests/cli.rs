@@ -403,3 +403,65 @@ fn statistics_at_every_stage_end() {
     );
     assert!(a.join("vtk/stage-3-2-shear-contacts.vtp").exists());
 }
+
+/// A damaged checkpoint is refused with exit code 2 and a message, never a panic, never a run:
+/// bytes flipped anywhere (header, length, checksum, contents) and truncations, read by
+/// `resume`, `stats` and `picture`. The undamaged file resumes.
+#[test]
+fn damaged_checkpoints_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    ok(conbal()
+        .args(["run", "--quiet", "--threads", "1", "--out"])
+        .arg(&a)
+        .arg(here("tiny.toml")));
+    let good = std::fs::read(a.join("stage-2-1-isotropic.ckpt")).unwrap();
+    let bad = tmp.path().join("bad.ckpt");
+    let mut seed = 17u64;
+    let mut offsets: Vec<usize> = (0..24).collect();
+    for _ in 0..40 {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        offsets.push((seed >> 33) as usize % good.len());
+    }
+    let mut cases: Vec<Vec<u8>> = offsets
+        .iter()
+        .map(|&o| {
+            let mut d = good.clone();
+            d[o] ^= 0x5a;
+            d
+        })
+        .collect();
+    for cut in [0, 7, 12, 23, good.len() / 2, good.len() - 1] {
+        cases.push(good[..cut].to_vec());
+    }
+    let mut longer = good.clone();
+    longer.push(0);
+    cases.push(longer);
+    for (k, d) in cases.iter().enumerate() {
+        std::fs::write(&bad, d).unwrap();
+        let args: &[&str] = match k % 3 {
+            0 => &["resume", "--quiet"],
+            1 => &["stats"],
+            _ => &["picture"],
+        };
+        let mut cmd = conbal();
+        cmd.args(args).arg(&bad).arg("--out");
+        cmd.arg(tmp.path().join(if k % 3 == 2 { "p.svg" } else { "o" }));
+        let out = cmd.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "case {k}: {err}");
+        assert!(err.contains("not a usable checkpoint"), "case {k}: {err}");
+        assert!(!err.contains("panicked"), "case {k}: {err}");
+        assert!(
+            !tmp.path().join("o").join("history.csv").exists(),
+            "case {k} ran"
+        );
+    }
+    std::fs::write(&bad, &good).unwrap();
+    ok(conbal()
+        .args(["resume", "--quiet", "--out"])
+        .arg(tmp.path().join("r"))
+        .arg(&bad));
+}

@@ -6,9 +6,11 @@
 //! exactly.
 
 pub mod cell;
+pub mod check;
 pub mod particles;
 
 pub use cell::Cell;
+pub use check::InvalidState;
 pub use particles::Particles;
 
 use crate::contact::Neighbours;

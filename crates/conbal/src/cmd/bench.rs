@@ -144,8 +144,11 @@ strain = "5 %"
 /// Runs `run` until its current stage ends (the compaction), with a pool of `threads`.
 fn prepare(text: &str, cache: &std::path::Path) -> Result<Run> {
     if let Ok(bytes) = std::fs::read(cache) {
+        // A cache that does not decode or fails the state's checks is made again.
         if let Ok(run) = postcard::from_bytes::<Run>(&bytes) {
-            return Ok(run);
+            if run.check().is_ok() {
+                return Ok(run);
+            }
         }
     }
     let sc = conbal_scenario::parse(text, "bench.toml", std::path::Path::new("."))

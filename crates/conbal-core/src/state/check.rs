@@ -1,0 +1,231 @@
+//! Structural validation of a state read from outside (a checkpoint): every length agrees, every
+//! index is in range, every number the engine will compute with is finite and in its domain. A
+//! state that passes can be stepped, measured and drawn without an out-of-range index or a
+//! non-finite start; one that fails names the first thing that is wrong.
+
+use super::World;
+use crate::law::{ContactLaw, Law, MdHistory, SpringHistory};
+use crate::program::{Run, StageKind};
+use glam::{DMat3, DVec3};
+
+/// What is wrong with a state.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidState(pub String);
+
+fn fail(msg: String) -> Result<(), InvalidState> {
+    Err(InvalidState(msg))
+}
+
+/// A positive, finite number.
+fn positive(x: f64) -> bool {
+    x > 0.0 && x.is_finite()
+}
+
+fn finite3(v: DVec3) -> bool {
+    v.is_finite()
+}
+
+fn finite_m(m: &DMat3) -> bool {
+    m.is_finite()
+}
+
+impl World {
+    /// Checks the structure of the state (see the module docs).
+    pub fn check(&self) -> Result<(), InvalidState> {
+        let p = &self.particles;
+        let n = p.len();
+        if n == 0 {
+            return fail("no particles".into());
+        }
+        for (what, len) in [
+            ("velocities", p.vel.len()),
+            ("spins", p.spin.len()),
+            ("radii", p.radius.len()),
+            ("labels", p.id.len()),
+            ("masses", self.mass.len()),
+            ("inertias", self.inertia.len()),
+            ("displacements since the last rebuild", self.nb.disp.len()),
+        ] {
+            if len != n {
+                return fail(format!("{len} {what} for {n} particles"));
+            }
+        }
+        let mut seen = vec![false; n];
+        for i in 0..n {
+            if !(finite3(p.pos[i]) && finite3(p.vel[i]) && finite3(p.spin[i])) {
+                return fail(format!("particle {i}: a non-finite position or velocity"));
+            }
+            if !positive(p.radius[i]) {
+                return fail(format!("particle {i}: radius {}", p.radius[i]));
+            }
+            if !(positive(self.mass[i]) && positive(self.inertia[i])) {
+                return fail(format!("particle {i}: a mass or inertia not positive"));
+            }
+            let id = p.id[i] as usize;
+            if id >= n || seen[id] {
+                return fail(format!(
+                    "particle {i}: label {id} (labels must be 0..{n}, each once)"
+                ));
+            }
+            seen[id] = true;
+            if !finite3(self.nb.disp[i]) {
+                return fail(format!("particle {i}: a non-finite displacement"));
+            }
+        }
+        let c = &self.cell;
+        let det = c.h.determinant();
+        if !(finite_m(&c.h) && finite_m(&c.l) && positive(det)) {
+            return fail(format!("cell matrix H with determinant {det}"));
+        }
+        if !(c.thickness.is_finite() && c.thickness >= 0.0) {
+            return fail(format!("monolayer thickness {}", c.thickness));
+        }
+        if !(finite_m(&self.nb.h_ref) && positive(self.nb.h_ref.determinant())) {
+            return fail("cell matrix at the last rebuild not invertible".into());
+        }
+        let pairs = &self.nb.pairs;
+        for (k, q) in pairs.iter().enumerate() {
+            if q.i as usize >= n || q.j as usize >= n || q.i > q.j {
+                return fail(format!("pair {k}: particles {} and {} of {n}", q.i, q.j));
+            }
+            if k > 0 && pairs[k - 1] >= *q {
+                return fail(format!("pair {k}: the pair list is not sorted"));
+            }
+        }
+        if self.law.len() != pairs.len() {
+            return fail(format!(
+                "{} contact histories for {} listed pairs",
+                self.law.len(),
+                pairs.len()
+            ));
+        }
+        match &self.law {
+            ContactLaw::Spring { law, hist } => {
+                if !(law.friction >= 0.0 && law.friction.is_finite()) {
+                    return fail(format!("friction {}", law.friction));
+                }
+                if let Some(k) = hist.iter().position(|h| !spring_ok(h)) {
+                    return fail(format!("contact history {k}: a non-finite force"));
+                }
+            }
+            ContactLaw::Md { law, hist } => {
+                let friction_ok = law.friction >= 0.0 && law.friction.is_finite();
+                if !(friction_ok && crate::law::mindlin_deresiewicz::cells_allowed(law.cells)) {
+                    return fail(format!(
+                        "mindlin-deresiewicz law with friction {} and {} cells",
+                        law.friction(),
+                        law.cells
+                    ));
+                }
+                if let Some(k) = hist.iter().position(|h| !h.is_consistent(law.cells)) {
+                    return fail(format!("contact history {k}: inconsistent"));
+                }
+            }
+        }
+        for (what, v) in [
+            ("time step", self.dt),
+            ("previous time step", self.dt_prev),
+            ("time", self.time),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return fail(format!("{what} {v}"));
+            }
+        }
+        if !positive(self.dt) {
+            return fail(format!("time step {}", self.dt));
+        }
+        if !finite_m(&self.strain) || !finite_m(&self.measures.stress) {
+            return fail("a non-finite strain or stress".into());
+        }
+        let e = &self.energy;
+        if ![
+            e.boundary_work,
+            e.friction,
+            e.local_damping,
+            e.viscous,
+            e.kinetic,
+        ]
+        .iter()
+        .all(|x| x.is_finite())
+        {
+            return fail("a non-finite energy".into());
+        }
+        Ok(())
+    }
+}
+
+fn spring_ok(h: &SpringHistory) -> bool {
+    h.ft.is_finite() && h.fn_el.is_finite()
+}
+
+impl MdHistory {
+    /// Whether the history can be stepped by a law with `cells` cells: its field has one of the
+    /// sizes the law makes, its lazy prefix lies inside it, and its numbers are finite.
+    pub(crate) fn is_consistent(&self, cells: usize) -> bool {
+        let numbers = self.t1.is_finite()
+            && self.extent.is_finite()
+            && self.a.is_finite()
+            && self.d_ref.is_finite()
+            && self
+                .pending
+                .iter()
+                .chain(&self.lazy_sum)
+                .chain(&self.dir)
+                .all(|x| x.is_finite())
+            && self.u.iter().flatten().all(|x| x.is_finite())
+            && self
+                .line
+                .iter()
+                .all(|p| p.x1.is_finite() && p.p.is_finite() && p.q.is_finite());
+        let lazy = self.lazy as usize;
+        let sizes = if self.on_grid {
+            self.u.len() == cells && lazy <= self.u.len() && self.line.is_empty()
+        } else {
+            self.u.is_empty()
+                && !self.coarse
+                && lazy <= self.line.len()
+                && self.line.len() <= crate::law::mindlin_deresiewicz::LINE_PIECES + 1
+        };
+        numbers && sizes
+    }
+}
+
+impl Run {
+    /// Checks the structure of the whole run: the world, and the programme's position in its
+    /// stages.
+    pub fn check(&self) -> Result<(), InvalidState> {
+        self.world.check()?;
+        let pr = &self.progress;
+        if pr.stage > self.stages.len() {
+            return fail(format!(
+                "at stage {} of a programme of {}",
+                pr.stage + 1,
+                self.stages.len()
+            ));
+        }
+        for (k, st) in self.stages.iter().enumerate() {
+            let ok = st.max_rate.is_finite()
+                && st.max_rate >= 0.0
+                && st.gain.is_finite()
+                && match &st.kind {
+                    StageKind::YieldLocus(l) => l.probes >= 1 && l.rate > 0.0,
+                    StageKind::Cyclic(c) => c.cycles >= 1,
+                    _ => true,
+                };
+            if !ok {
+                return fail(format!("stage {}: invalid parameters", k + 1));
+            }
+        }
+        if let Some(StageKind::Cyclic(c)) = self.stages.get(pr.stage).map(|s| &s.kind) {
+            if pr.leg > 2 * c.cycles as usize {
+                return fail(format!(
+                    "cyclic stage at leg {} of {}",
+                    pr.leg,
+                    2 * c.cycles
+                ));
+            }
+        }
+        Ok(())
+    }
+}
