@@ -36,6 +36,9 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Replace an earlier run in the output folder (its files are removed first).
+        #[arg(long)]
+        force: bool,
         /// Stop after this step, leaving a checkpoint (for testing resume).
         #[arg(long, hide = true)]
         stop_at: Option<u64>,
@@ -134,8 +137,9 @@ fn real_main(cli: Cli) -> Result<()> {
             out,
             threads,
             quiet,
+            force,
             stop_at,
-        } => cmd::run::run(scenario.as_deref(), out, threads, quiet, stop_at),
+        } => cmd::run::run(scenario.as_deref(), out, threads, quiet, force, stop_at),
         Cmd::Resume {
             checkpoint,
             out,

@@ -465,3 +465,58 @@ fn damaged_checkpoints_are_refused() {
         .arg(tmp.path().join("r"))
         .arg(&bad));
 }
+
+/// A run never mixes its files with an earlier run's: into a folder that holds one, `conbal run`
+/// stops with exit code 2 naming `--force` and `conbal resume`, and writes nothing; with
+/// `--force` the earlier run's files are removed first (a file of the user's stays).
+#[test]
+fn an_earlier_run_is_not_overwritten() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    ok(conbal()
+        .args([
+            "run",
+            "--quiet",
+            "--threads",
+            "1",
+            "--stop-at",
+            "120",
+            "--out",
+        ])
+        .arg(&a)
+        .arg(here("tiny.toml")));
+    assert!(a.join("step-120.ckpt").exists());
+    let before = std::fs::read(a.join("history.csv")).unwrap();
+    std::fs::write(a.join("notes.txt"), "mine").unwrap();
+    let out = conbal()
+        .args(["run", "--quiet", "--out"])
+        .arg(&a)
+        .arg(here("tiny.toml"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("holds an earlier run"), "{err}");
+    assert!(
+        err.contains("--force") && err.contains("conbal resume"),
+        "{err}"
+    );
+    assert!(
+        err.contains("step-120.ckpt"),
+        "names the checkpoint to resume: {err}"
+    );
+    assert_eq!(std::fs::read(a.join("history.csv")).unwrap(), before);
+    ok(conbal()
+        .args(["run", "--quiet", "--threads", "1", "--force", "--out"])
+        .arg(&a)
+        .arg(here("tiny.toml")));
+    assert!(
+        !a.join("step-120.ckpt").exists(),
+        "the earlier run's checkpoint is gone"
+    );
+    assert!(a.join("summary.json").exists());
+    assert_eq!(
+        std::fs::read_to_string(a.join("notes.txt")).unwrap(),
+        "mine"
+    );
+}

@@ -2,8 +2,8 @@
 //! validated, built and run with its outputs; a run continued from a checkpoint.
 
 use crate::io::checkpoint::read_checkpoint;
-use crate::io::write_atomic;
 use crate::io::writer::Writer;
+use crate::io::{folder, write_atomic};
 use crate::InputError;
 use anyhow::{Context, Result};
 use conbal_core::step::Pipeline;
@@ -105,18 +105,49 @@ pub fn check(scenario: &Path) -> Result<()> {
     Ok(())
 }
 
-/// `conbal run`: the scenario (default: the quick start) into `out`.
+/// Refuses a folder that holds an earlier run unless `force`, which removes that run's files.
+fn take_folder(dir: &Path, force: bool) -> Result<()> {
+    let earlier = folder::earlier_run(dir);
+    if earlier.is_empty() {
+        return Ok(());
+    }
+    if !force {
+        let names: Vec<String> = earlier
+            .iter()
+            .take(4)
+            .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect();
+        let more = if earlier.len() > 4 { ", ..." } else { "" };
+        let resume = match folder::latest_checkpoint(&earlier) {
+            Some(c) => format!("`conbal resume {}` continues it", c.display()),
+            None => "it has no checkpoint to resume from".into(),
+        };
+        return Err(InputError(format!(
+            "{}: holds an earlier run ({}{more}); `--force` removes that run's files first, {resume}, \
+             or choose another folder with `--out`",
+            dir.display(),
+            names.join(", ")
+        ))
+        .into());
+    }
+    folder::remove(&earlier)
+}
+
+/// `conbal run`: the scenario (default: the quick start) into `out`; a folder that holds an
+/// earlier run is refused unless `force`.
 pub fn run(
     scenario: Option<&Path>,
     out: Option<PathBuf>,
     t: Option<usize>,
     quiet: bool,
+    force: bool,
     stop_at: Option<u64>,
 ) -> Result<()> {
     let (sc, text) = load(scenario)?;
     let n = threads(t)?;
-    let run = sc.build().map_err(|e| InputError(e.to_string()))?;
     let dir = out.unwrap_or_else(|| PathBuf::from(&sc.name));
+    take_folder(&dir, force)?;
+    let run = sc.build().map_err(|e| InputError(e.to_string()))?;
     let mut w = Writer::new(
         &dir,
         sc.output.clone(),
