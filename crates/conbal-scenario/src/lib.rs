@@ -103,6 +103,9 @@ pub struct OutputConfig {
     pub stats: bool,
     /// VTK files of every checkpointed state in `vtk/`, with `vtk/run.pvd`.
     pub vtk: bool,
+    /// A checkpoint `autosave-STEP.ckpt` every this many minutes of wall time, the last two kept
+    /// (0: none).
+    pub checkpoint_minutes: f64,
 }
 
 /// A validated scenario.

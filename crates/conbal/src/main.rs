@@ -2,6 +2,7 @@
 //! One module per subcommand in [`cmd`]; everything written or read back in [`io`].
 
 mod cmd;
+mod interrupt;
 mod io;
 mod progress;
 
@@ -174,6 +175,9 @@ fn main() -> ExitCode {
     match real_main(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
+            if let Some(interrupt::Interrupted(sig)) = e.downcast_ref::<interrupt::Interrupted>() {
+                return ExitCode::from((128 + sig.clamp(&0, &127)) as u8);
+            }
             eprintln!("conbal: error: {e:#}");
             if e.downcast_ref::<InputError>().is_some() {
                 ExitCode::from(2)

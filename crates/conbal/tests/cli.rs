@@ -520,3 +520,67 @@ fn an_earlier_run_is_not_overwritten() {
         "mine"
     );
 }
+
+/// Runs `conbal run interrupt.toml` into `dir`, sends `signal` once the shear stage is under way,
+/// and returns the exit code.
+#[cfg(unix)]
+fn interrupted_run(dir: &Path, signal: i32) -> Option<i32> {
+    let mut child = conbal()
+        .args(["run", "--quiet", "--threads", "2", "--out"])
+        .arg(dir)
+        .arg(here("interrupt.toml"))
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    loop {
+        let h = std::fs::read_to_string(dir.join("history.csv")).unwrap_or_default();
+        if h.lines().filter(|l| l.starts_with("3,")).count() > 20 {
+            break;
+        }
+        assert!(
+            t0.elapsed().as_secs() < 120,
+            "the shear stage never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    // SAFETY: sending a signal to our own child process.
+    unsafe { libc::kill(child.id() as i32, signal) };
+    child.wait().unwrap().code()
+}
+
+/// SIGINT and SIGTERM end the current step: `interrupted.ckpt` and `summary.json` (the stage
+/// ended by "Interrupted") are written, the exit code is 130 / 143, and resuming from
+/// `interrupted.ckpt` gives the uninterrupted run's history.csv byte for byte.
+#[cfg(unix)]
+#[test]
+fn interrupts_leave_a_resumable_state() {
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    run_file(&whole, "1", &[], &here("interrupt.toml"));
+    for (signal, code) in [(libc::SIGINT, 130), (libc::SIGTERM, 143)] {
+        let dir = tmp.path().join(format!("sig{signal}"));
+        assert_eq!(interrupted_run(&dir, signal), Some(code));
+        let ck = dir.join("interrupted.ckpt");
+        assert!(ck.exists(), "signal {signal}: no interrupted.ckpt");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(summary["finished"], false);
+        let last = summary["stages"]
+            .as_array()
+            .unwrap()
+            .last()
+            .unwrap()
+            .clone();
+        assert_eq!(last["ended_by"], "Interrupted", "{summary}");
+        ok(conbal()
+            .args(["resume", "--quiet", "--threads", "1"])
+            .arg(&ck));
+        assert_eq!(
+            std::fs::read_to_string(dir.join("history.csv")).unwrap(),
+            std::fs::read_to_string(whole.join("history.csv")).unwrap(),
+            "signal {signal}: the resumed history differs from the uninterrupted one"
+        );
+    }
+}

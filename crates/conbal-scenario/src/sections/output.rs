@@ -18,11 +18,18 @@ pub(crate) fn parse(cx: &Ctx, ro: &RawOutput) -> Result<OutputConfig, ScenarioEr
             "a number of steps ≥ 0 (0: only at stage ends)",
         ));
     }
-
+    let minutes = cx.range(
+        "output.checkpoint_minutes",
+        ro.checkpoint_minutes.unwrap_or(10.0),
+        0.0,
+        1e6,
+        "minutes of wall time between checkpoints, ≥ 0 (0: none)",
+    )?;
     Ok(OutputConfig {
         every: every as u64,
         checkpoint_every: ck as u64,
         stats: ro.stats.unwrap_or(false),
         vtk: ro.vtk.unwrap_or(false),
+        checkpoint_minutes: minutes,
     })
 }

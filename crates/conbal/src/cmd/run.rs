@@ -56,11 +56,24 @@ fn execute(mut run: conbal_core::program::Run, mut writer: Writer, threads: usiz
         write_atomic(&writer.dir.join("packing-initial.csv"), pk.as_bytes())?;
     }
     let mut pipe = Pipeline::new();
+    crate::interrupt::install();
     let res = run.run(&mut pipe, &mut writer);
     let wall = t0.elapsed().as_secs_f64();
+    if let Some(sig) = crate::interrupt::received().filter(|_| !run.finished()) {
+        // After a whole step (or, inside a yield-locus stage, at its start): resumable.
+        let path = writer.checkpoint(&run, "interrupted.ckpt")?;
+        writer.summary(&run, wall, threads, true)?;
+        eprintln!(
+            "conbal: interrupted at step {} (signal {sig}); the state is in {}; continue with `conbal resume {}`",
+            run.world.step,
+            path.display(),
+            path.display()
+        );
+        return Err(crate::interrupt::Interrupted(sig).into());
+    }
     if let Err(e) = res {
         let path = writer.checkpoint(&run, "failed.ckpt").ok();
-        writer.summary(&run, wall, threads).ok();
+        writer.summary(&run, wall, threads, false).ok();
         return Err(anyhow::anyhow!("{e}")).with_context(|| {
             format!(
                 "run stopped at step {}{}",
@@ -76,7 +89,7 @@ fn execute(mut run: conbal_core::program::Run, mut writer: Writer, threads: usiz
     } else {
         writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
     }
-    writer.summary(&run, wall, threads)?;
+    writer.summary(&run, wall, threads, false)?;
     if !writer_quiet() {
         eprintln!(
             "conbal: {} steps in {:.1} s; outputs in {}",

@@ -27,6 +27,10 @@ pub struct Writer {
     pub scenario: String,
     history: std::io::BufWriter<std::fs::File>,
     bar: Bar,
+    /// When the last wall-time checkpoint was written (or the writer made).
+    last_autosave: std::time::Instant,
+    /// The wall-time checkpoints written, oldest first (the last two are kept).
+    autosaves: std::collections::VecDeque<PathBuf>,
     /// Stop after this step (tests of resume).
     pub stop_at: Option<u64>,
     loci: LociSink,
@@ -80,6 +84,8 @@ impl Writer {
             scenario,
             history,
             bar: Bar::new(quiet),
+            last_autosave: std::time::Instant::now(),
+            autosaves: std::collections::VecDeque::new(),
             stop_at: None,
             loci,
         })
@@ -147,19 +153,52 @@ impl Writer {
         write_atomic(&pvd, conbal_stats::vtk::pvd(&entries).as_bytes())
     }
 
-    /// Writes `summary.json`.
-    pub fn summary(&mut self, run: &Run, wall: f64, threads: usize) -> Result<()> {
+    /// A checkpoint `autosave-STEP.ckpt` when `checkpoint_minutes` of wall time have passed since
+    /// the last one; the two most recent are kept.
+    fn autosave(&mut self, run: &Run) -> Result<()> {
+        let every = self.cfg.checkpoint_minutes * 60.0;
+        if every <= 0.0 || self.last_autosave.elapsed().as_secs_f64() < every {
+            return Ok(());
+        }
+        let path = self.checkpoint(run, &format!("autosave-{}.ckpt", run.world.step))?;
+        self.autosaves.push_back(path);
+        while self.autosaves.len() > 2 {
+            if let Some(old) = self.autosaves.pop_front() {
+                std::fs::remove_file(&old).ok();
+            }
+        }
+        self.last_autosave = std::time::Instant::now();
+        Ok(())
+    }
+
+    /// Writes `summary.json`; `interrupted`: the run was stopped by a signal in its current stage.
+    pub fn summary(
+        &mut self,
+        run: &Run,
+        wall: f64,
+        threads: usize,
+        interrupted: bool,
+    ) -> Result<()> {
         self.history.flush()?;
         self.bar.finish();
         let w = &run.world;
         let dim = w.dim();
         let (cn, cn_mech) = conbal_stats::coordination(w);
-        let stages: Vec<_> = run
+        let mut stages: Vec<_> = run
             .progress
             .ended
             .iter()
             .map(|(n, r, s)| serde_json::json!({"name": n, "ended_by": format!("{r:?}"), "steps": s}))
             .collect();
+        if interrupted {
+            if let Some(st) = run.stages.get(run.progress.stage) {
+                stages.push(serde_json::json!({
+                    "name": st.name,
+                    "ended_by": "Interrupted",
+                    "steps": run.progress.stage_steps,
+                }));
+            }
+        }
         let en = &w.energy;
         let j = serde_json::json!({
             "name": self.name,
@@ -206,9 +245,10 @@ impl Observer for Writer {
         if step.is_multiple_of(100) {
             self.bar.update(run);
         }
-        if self.stop_at.is_some_and(|s| step >= s) {
+        if self.stop_at.is_some_and(|s| step >= s) || crate::interrupt::received().is_some() {
             return Ok(Flow::Stop);
         }
+        self.autosave(run)?;
         Ok(Flow::Continue)
     }
 
@@ -245,7 +285,9 @@ impl Observer for Writer {
                 &self.dir.join(format!("stats-stage-{}-{}", index + 1, name)),
             )?;
         }
-        if self.stop_at.is_some_and(|s| run.world.step >= s) {
+        if self.stop_at.is_some_and(|s| run.world.step >= s)
+            || crate::interrupt::received().is_some()
+        {
             return Ok(Flow::Stop);
         }
         Ok(Flow::Continue)
