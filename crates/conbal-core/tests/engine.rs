@@ -608,25 +608,26 @@ fn reused_pipeline_equals_a_fresh_one() {
     assert_eq!(bits(&a), bits(&c));
 }
 
+/// Stops at the end of the first stage (the compaction).
+struct Compacted;
+impl Observer for Compacted {
+    fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(Flow::Continue)
+    }
+    fn stage_end(
+        &mut self,
+        _: &Run,
+        _: usize,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(Flow::Stop)
+    }
+}
+
 /// Structural checks of a state read from outside (`Run::check`): a run in progress passes; each
 /// kind of damage that would make the engine index out of range or compute with non-finite
 /// numbers is refused, naming what is wrong.
 #[test]
 fn damaged_states_are_refused() {
-    /// Stops at the end of the compaction.
-    struct Compacted;
-    impl Observer for Compacted {
-        fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-            Ok(Flow::Continue)
-        }
-        fn stage_end(
-            &mut self,
-            _: &Run,
-            _: usize,
-        ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-            Ok(Flow::Stop)
-        }
-    }
     let mut run = packed(Dim::Two, 120, hm(), 100e3, vec![]);
     run.run(&mut Pipeline::new(), &mut Compacted).unwrap();
     assert!(run.world.nb.pairs.len() > 100);
@@ -661,5 +662,33 @@ fn damaged_states_are_refused() {
         damage(&mut r);
         let e = r.check().expect_err(what).to_string();
         assert!(e.contains(what), "{what}: {e}");
+    }
+}
+
+/// A run that blows up stops with an error naming the step and the particle, while its state is
+/// still finite: a packed state stepped with a fixed time step 300 times its stable one.
+#[test]
+fn runaway_states_stop_the_run() {
+    let mut run = packed(Dim::Two, 120, hm(), 100e3, vec![]);
+    run.run(&mut Pipeline::new(), &mut Compacted).unwrap();
+    let w = &mut run.world;
+    let dt = 300.0 * w.dt;
+    w.dynamics.time_step = TimeStep::Fixed(dt);
+    w.dt = dt;
+    let mut pipe = Pipeline::new();
+    let err = (0..10_000)
+        .find_map(|_| pipe.step(w).err())
+        .expect("the run must blow up");
+    match err {
+        StepError::Runaway {
+            label,
+            moved,
+            limit,
+            step,
+        } => {
+            assert!(moved > limit && (label as usize) < w.particles.len() && step > 0);
+            w.check().expect("the state at the stop is finite");
+        }
+        e => panic!("expected a runaway, got {e}"),
     }
 }

@@ -45,6 +45,23 @@ impl Ctx<'_> {
         }
         Ok(v)
     }
+    /// A stress target (Pa): positive, and at most `max`, 1 % of the grain's shear modulus (beyond,
+    /// Hertz overlaps are no longer small and the targets no longer soil stresses).
+    pub(crate) fn stress(&self, key: &str, q: &Quantity, max: f64) -> Result<f64, ScenarioError> {
+        let v = self.positive(key, q, Kind::Pressure)?;
+        if v > max {
+            return Err(self.bad(
+                key,
+                show(q),
+                &format!(
+                    "a stress up to 1 % of the grain's shear modulus ({max:.4e} Pa): beyond it \
+                     contact overlaps are not small"
+                ),
+            ));
+        }
+        Ok(v)
+    }
+
     /// A finite number in [lo, hi].
     pub(crate) fn range(
         &self,

@@ -185,6 +185,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
         base,
         mu_contact,
         first_stress,
+        0.01 * material.shear_modulus,
     )?;
     if raw.stage.is_empty() {
         return Err(cx.bad("stage", "(none)", "at least one [[stage]]"));
@@ -204,6 +205,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
             control,
             dim,
             p_current,
+            max_stress: 0.01 * material.shear_modulus,
         };
         let n = first + idx;
         let spec = chain.stage(t, idx, n).map_err(|e| {

@@ -304,6 +304,8 @@ pub(crate) struct Chain<'a> {
     pub(crate) dim: Dim,
     /// Mean stress set so far (Pa): the compaction pressure, then each isotropic stage's.
     pub(crate) p_current: Option<f64>,
+    /// The largest stress target allowed (Pa).
+    pub(crate) max_stress: f64,
 }
 
 impl Chain<'_> {
@@ -363,7 +365,7 @@ impl Chain<'_> {
         };
         let mean = |p_cur: Option<f64>| -> Result<f64, ScenarioError> {
             match s.quantity("mean_stress")? {
-                Some(q) => cx.positive(&s.key("mean_stress"), &q, Kind::Pressure),
+                Some(q) => cx.stress(&s.key("mean_stress"), &q, self.max_stress),
                 None => p_cur.ok_or_else(|| {
                     s.bad(
                         "mean_stress",
@@ -436,9 +438,11 @@ impl Chain<'_> {
                             "a target stress, e.g. \"132 kPa\"",
                         ))
                     }
-                    Some(toml::Value::String(t)) => {
-                        cx.positive(&s.key("stress"), &Quantity::Text(t.clone()), Kind::Pressure)?
-                    }
+                    Some(toml::Value::String(t)) => cx.stress(
+                        &s.key("stress"),
+                        &Quantity::Text(t.clone()),
+                        self.max_stress,
+                    )?,
                     Some(v) => return Err(s.bad("stress", v, &Kind::Pressure.allowed())),
                 };
                 self.p_current = Some(st);
@@ -498,7 +502,7 @@ impl Chain<'_> {
                 )
             }
             "strain" => {
-                let (increments, stress) = strain_path(&s, dim)?;
+                let (increments, stress) = strain_path(&s, dim, self.max_stress)?;
                 (
                     StageType::Strain { increments, stress },
                     self.p_current.unwrap_or(100e3),
@@ -539,7 +543,11 @@ fn kind_name(k: &StageType) -> &'static str {
 
 /// The `increments` and `stress` tables of a `strain` stage.
 #[allow(clippy::type_complexity)]
-fn strain_path(s: &Keys, dim: Dim) -> Result<([f64; 6], [Option<f64>; 6]), ScenarioError> {
+fn strain_path(
+    s: &Keys,
+    dim: Dim,
+    max_stress: f64,
+) -> Result<([f64; 6], [Option<f64>; 6]), ScenarioError> {
     let cx = s.cx;
     let incs = match s.value("increments") {
         Some(toml::Value::Table(t)) => t,
@@ -596,7 +604,15 @@ fn strain_path(s: &Keys, dim: Dim) -> Result<([f64; 6], [Option<f64>; 6]), Scena
                     toml::Value::String(t) => Quantity::Text(t.clone()),
                     _ => Quantity::Num(f64::NAN),
                 };
-                stress[i] = Some(cx.q(&s.key(&key), &q, Kind::Pressure)?);
+                let v = cx.q(&s.key(&key), &q, Kind::Pressure)?;
+                if v.abs() > max_stress {
+                    return Err(s.bad(
+                        &key,
+                        v,
+                        &format!("a stress of magnitude up to 1 % of the grain's shear modulus ({max_stress:.4e} Pa)"),
+                    ));
+                }
+                stress[i] = Some(v);
             }
         }
         Some(v) => {

@@ -42,7 +42,8 @@ pub fn search(
     let mut small = false;
     for a in 0..nd {
         let b = (widths[a] / cut).floor();
-        if b < 3.0 {
+        // Fewer than three bins, or a width that is not a number: every image in range.
+        if b.is_nan() || b < 3.0 {
             small = true;
         }
         nbin[a] = b.clamp(1.0, 2048.0) as usize;

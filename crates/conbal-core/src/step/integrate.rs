@@ -20,6 +20,8 @@ pub(super) struct BodySums {
     pub(super) kinetic: f64,
     /// Largest squared displacement since the last rebuild (m²).
     pub(super) max_disp2: f64,
+    /// Largest squared fluctuating displacement in this step (m²) and its particle (NaN wins).
+    pub(super) fastest: (f64, usize),
 }
 
 /// Scratch of the integration: inverse masses and inertias (rebuilt with the pair list, in the
@@ -115,8 +117,13 @@ impl Integrator {
                         dx.z = 0.0;
                     }
                     pos[k] += dx;
-                    disp[k] += v_new * dt;
+                    let step = v_new * dt;
+                    disp[k] += step;
                     s.max_disp2 = s.max_disp2.max(disp[k].length_squared());
+                    let step2 = step.length_squared();
+                    if !s.fastest.0.is_nan() && (step2.is_nan() || step2 > s.fastest.0) {
+                        s.fastest = (step2, i);
+                    }
                     if rotation {
                         let (w_new, wr) = damped_update(spin[k], t, alpha, kick * inv_inertia[i]);
                         s.damping += wr * kick;
@@ -133,6 +140,12 @@ impl Integrator {
             damping: a.damping + b.damping,
             kinetic: a.kinetic + b.kinetic,
             max_disp2: a.max_disp2.max(b.max_disp2),
+            fastest: if !a.fastest.0.is_nan() && (b.fastest.0.is_nan() || b.fastest.0 > a.fastest.0)
+            {
+                b.fastest
+            } else {
+                a.fastest
+            },
         })
     }
 }

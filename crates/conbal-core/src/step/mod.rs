@@ -55,6 +55,35 @@ pub enum StepError {
         /// Step.
         step: u64,
     },
+    /// The cell's velocity gradient or volume stopped being finite and positive: the stress
+    /// control lost hold of the cell.
+    #[error(
+        "the periodic cell {what} at step {step}: the stress control lost hold of the cell \
+         (a stress target the packing cannot reach, or a rate too high for it)"
+    )]
+    Cell {
+        /// What went wrong.
+        what: &'static str,
+        /// The step.
+        step: u64,
+    },
+    /// A particle moved more than half the Verlet skin in one step: the run is blowing up, and
+    /// contacts could be missed.
+    #[error(
+        "particle {label} (input label) moved {moved:.3e} m in one step at step {step}, more than \
+         half the Verlet skin ({limit:.3e} m): the run is unstable (a time step too large for the \
+         contact stiffness, or a load the packing cannot carry)"
+    )]
+    Runaway {
+        /// The particle.
+        label: u32,
+        /// Its displacement in the step (m).
+        moved: f64,
+        /// Half the skin (m).
+        limit: f64,
+        /// The step.
+        step: u64,
+    },
 }
 
 /// Scratch of the force stage: per-pair constants, outputs and contact flags, per-chunk sums.
@@ -114,9 +143,32 @@ impl Pipeline {
         let l =
             w.control
                 .velocity_gradient(w.dim(), &w.measures.stress, &w.measures.stiffness, w.dt);
+        if !l.is_finite() {
+            return Err(StepError::Cell {
+                what: "velocity gradient became non-finite",
+                step: w.step,
+            });
+        }
         w.cell.l = l;
         let body = self.integrator.run(w, &self.csr, &self.forces.out);
         self.finish(w, &sums, &body, l);
+        let v = w.cell.volume();
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(StepError::Cell {
+                what: "volume is no longer positive and finite",
+                step: w.step,
+            });
+        }
+        let (moved2, p) = body.fastest;
+        let limit = 0.5 * w.dynamics.skin;
+        if moved2.is_nan() || moved2.sqrt() > limit {
+            return Err(StepError::Runaway {
+                label: w.particles.id[p],
+                moved: moved2.sqrt(),
+                limit,
+                step: w.step,
+            });
+        }
         Ok(())
     }
 

@@ -11,7 +11,8 @@ use std::path::Path;
 
 /// The particles of `[packing]` and the 2D monolayer thickness (m) if given. `base` resolves a
 /// relative `file`; `first_stress` (Pa), the first stage's stress, is the default compaction
-/// pressure.
+/// pressure; `max_stress` (Pa) bounds the compaction pressure.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn parse(
     cx: &Ctx,
     rp: &RawPacking,
@@ -20,6 +21,7 @@ pub(crate) fn parse(
     base: &Path,
     mu_contact: f64,
     first_stress: Option<f64>,
+    max_stress: f64,
 ) -> Result<(PackingSource, Option<f64>), ScenarioError> {
     let thickness = match &rp.thickness {
         Some(q) => {
@@ -147,7 +149,7 @@ pub(crate) fn parse(
             "a friction coefficient ≥ 0",
         )?;
         let cp = match &rp.compaction_pressure {
-            Some(q) => cx.positive("packing.compaction_pressure", q, Kind::Pressure)?,
+            Some(q) => cx.stress("packing.compaction_pressure", q, max_stress)?,
             None => first_stress.unwrap_or(100e3),
         };
         PackingSource::Generate {
