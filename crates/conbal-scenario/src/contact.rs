@@ -4,7 +4,7 @@
 use crate::units::{show, to_si, Kind, Quantity};
 use crate::ScenarioError;
 use conbal_core::lab::{Normal, Segment, Tangential};
-use conbal_core::law::mindlin_deresiewicz::{cells_allowed, MdLaw};
+use conbal_core::law::mindlin_deresiewicz::MdLaw;
 use conbal_core::law::LawSpec;
 use conbal_core::law::{LawName, NormalModel, PairConst, SpringLaw, TangentialModel};
 use serde::Deserialize;
@@ -167,23 +167,13 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
             friction: mu,
             viscous_damping: 0.0,
         }),
-        LawName::MindlinDeresiewicz => {
-            let mut l = MdLaw::new(e_star, g_star, mu, 0.0);
-            if let Some(c) = raw.cells {
-                if !usize::try_from(c).is_ok_and(cells_allowed) {
-                    return Err(cx.bad(
-                        "cells",
-                        c.to_string(),
-                        "an even number of cells in [4, 1024] (default 64)",
-                    ));
-                }
-                l.cells = c as usize;
-            }
-            if let Some(p) = raw.sliding_pairs {
-                l.sliding_pairs = p;
-            }
-            LawSpec::Md(l)
-        }
+        LawName::MindlinDeresiewicz => LawSpec::Md(crate::sections::law::md_law(
+            &crate::ctx::Ctx { file },
+            "",
+            MdLaw::new(e_star, g_star, mu, 0.0),
+            raw.cells,
+            raw.sliding_pairs,
+        )?),
         LawName::Linear => LawSpec::Spring(SpringLaw {
             normal: NormalModel::Linear {
                 stiffness: need("normal_stiffness", &raw.normal_stiffness, Kind::Stiffness)?,

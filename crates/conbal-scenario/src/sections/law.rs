@@ -32,23 +32,13 @@ pub(crate) fn parse(
     })?;
     let law = match law_name {
         LawName::HertzMindlin => LawSpec::Spring(hertz_mindlin(material, mu_contact, damping)),
-        LawName::MindlinDeresiewicz => {
-            let mut l = MdLaw::new(material.e_star(), material.g_star(), mu_contact, damping);
-            if let Some(c) = rc.cells {
-                if !usize::try_from(c).is_ok_and(cells_allowed) {
-                    return Err(cx.bad(
-                        "contact.cells",
-                        c.to_string(),
-                        "an even number of cells in [4, 1024] (default 64)",
-                    ));
-                }
-                l.cells = c as usize;
-            }
-            if let Some(p) = rc.sliding_pairs {
-                l.sliding_pairs = p;
-            }
-            LawSpec::Md(l)
-        }
+        LawName::MindlinDeresiewicz => LawSpec::Md(md_law(
+            cx,
+            "contact.",
+            MdLaw::new(material.e_star(), material.g_star(), mu_contact, damping),
+            rc.cells,
+            rc.sliding_pairs,
+        )?),
         LawName::Linear => {
             let kn = rc.normal_stiffness.as_ref().ok_or_else(|| {
                 cx.bad(
@@ -145,4 +135,30 @@ pub(crate) fn parse(
     }
 
     Ok(law)
+}
+
+/// The `mindlin-deresiewicz` law `l` with its grid options: `cells` (even, in [4, 1024]) and
+/// `sliding_pairs`; `prefix` is the keys' table in messages (`"contact."`, or `""` in a
+/// laboratory file).
+pub(crate) fn md_law(
+    cx: &Ctx,
+    prefix: &str,
+    mut l: MdLaw,
+    cells: Option<i64>,
+    sliding_pairs: Option<bool>,
+) -> Result<MdLaw, ScenarioError> {
+    if let Some(c) = cells {
+        if !usize::try_from(c).is_ok_and(cells_allowed) {
+            return Err(cx.bad(
+                &format!("{prefix}cells"),
+                c.to_string(),
+                "an even number of cells in [4, 1024] (default 64)",
+            ));
+        }
+        l.cells = c as usize;
+    }
+    if let Some(p) = sliding_pairs {
+        l.sliding_pairs = p;
+    }
+    Ok(l)
 }
