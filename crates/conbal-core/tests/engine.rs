@@ -1,6 +1,7 @@
 //! Engine physics: periodicity, stress control, energy balance.
 
 use conbal_core::contact::*;
+use conbal_core::control::{default_integral_gain, DEFAULT_GAIN};
 use conbal_core::law::{hertz_mindlin, NormalModel, SpringLaw, TangentialModel};
 use conbal_core::law::{ContactLaw, LawSpec};
 use conbal_core::material::Material;
@@ -11,14 +12,16 @@ use conbal_core::state::*;
 use conbal_core::step::*;
 use glam::{DMat3, DVec3};
 
+/// Per step: the stage, p, and the fraction of the stage done.
 struct Record {
-    p: Vec<(usize, f64)>,
+    p: Vec<(usize, f64, f64)>,
 }
 impl Observer for Record {
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         self.p.push((
             run.progress.stage,
             mean_normal(&run.world.measures.stress, run.world.dim()),
+            run.stage_fraction().unwrap_or(0.0),
         ));
         Ok(Flow::Continue)
     }
@@ -78,14 +81,16 @@ fn packed(dim: Dim, n: usize, law: LawSpec, p0: f64, extra: Vec<Stage>) -> Run {
                 ..end()
             },
             max_rate: rate(0.02),
-            gain: 0.05,
+            gain: DEFAULT_GAIN,
+            integral_gain: default_integral_gain(DEFAULT_GAIN),
         },
         Stage {
             name: "iso".into(),
             kind: StageKind::Isotropic(Isotropic { stress: p0 }),
             end: end(),
             max_rate: rate(1e-3),
-            gain: 0.05,
+            gain: DEFAULT_GAIN,
+            integral_gain: default_integral_gain(DEFAULT_GAIN),
         },
     ];
     stages.extend(extra);
@@ -104,7 +109,7 @@ fn shear(dim: Dim, p0: f64, strain: f64) -> Stage {
     let mut d = DMat3::ZERO;
     d.x_axis.x = 1.0;
     d.y_axis.y = -1.0;
-    let rate = 1e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
+    let rate = 2e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
     Stage {
         name: "shear".into(),
         kind: StageKind::Shear(Shear {
@@ -116,12 +121,15 @@ fn shear(dim: Dim, p0: f64, strain: f64) -> Stage {
         }),
         end: end(),
         max_rate: 10.0 * rate,
-        gain: 0.05,
+        gain: DEFAULT_GAIN,
+        integral_gain: default_integral_gain(DEFAULT_GAIN),
     }
 }
 
 /// Control: isotropic compression reaches σ0 within 0.5 % in equilibrium (each normal component),
-/// and shear at constant p holds p within 1 % at every step (2D and 3D).
+/// and shear at constant p holds p on average within 0.2 % and at every step after the first
+/// 0.05 % of strain within 0.5 % (2D and 3D): the proportional–integral servo removes the lag of
+/// a proportional one (0.5 % to 3 % above the target at these rates).
 #[test]
 fn isotropic_target_and_constant_p_shear() {
     for (dim, n) in [(Dim::Two, 200), (Dim::Three, 250)] {
@@ -159,17 +167,116 @@ fn isotropic_target_and_constant_p_shear() {
         assert!(run.world.measures.unbalanced <= 0.005);
         run.run(&mut pipe, &mut rec).unwrap();
         assert!(run.finished());
-        let worst = rec
+        let strain = 0.005;
+        let errors: Vec<f64> = rec
             .p
             .iter()
-            .filter(|(st, _)| *st == 2)
-            .map(|(_, p)| (p / p0 - 1.0).abs())
-            .fold(0.0, f64::max);
-        assert!(
-            worst < 0.01,
-            "{dim:?}: p deviates by {worst} during constant-p shear"
-        );
+            .filter(|(st, _, f)| *st == 2 && f * strain >= 5e-4)
+            .map(|(_, p, _)| p / p0 - 1.0)
+            .collect();
+        assert!(errors.len() > 100, "{dim:?}: {} steps", errors.len());
+        let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+        let worst = errors.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+        assert!(mean.abs() < 0.002, "{dim:?}: mean p error {mean}");
+        assert!(worst < 0.005, "{dim:?}: p deviates by {worst} in a step");
     }
+}
+
+/// Per step of the last stage: the normal stresses and the largest strain component since the
+/// stage start.
+struct Targets {
+    rows: Vec<([f64; 3], f64)>,
+    stage: usize,
+}
+impl Observer for Targets {
+    fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        if run.progress.stage == self.stage {
+            let s = &run.world.measures.stress;
+            let d = run.stage_strain();
+            let big = (0..3)
+                .flat_map(|a| (0..3).map(move |b| (a, b)))
+                .map(|(a, b)| get(&d, a, b).abs())
+                .fold(0.0, f64::max);
+            self.rows
+                .push(([get(s, 0, 0), get(s, 1, 1), get(s, 2, 2)], big));
+        }
+        Ok(Flow::Continue)
+    }
+}
+
+/// Mean and largest relative error of `value(row)` against `target` after 0.05 % of strain.
+fn target_errors(
+    rows: &[([f64; 3], f64)],
+    value: impl Fn(&[f64; 3]) -> f64,
+    target: f64,
+) -> (f64, f64) {
+    let e: Vec<f64> = rows
+        .iter()
+        .filter(|(_, big)| *big >= 5e-4)
+        .map(|(s, _)| value(s) / target - 1.0)
+        .collect();
+    assert!(e.len() > 100, "{} steps after 0.05 % of strain", e.len());
+    let mean = e.iter().sum::<f64>() / e.len() as f64;
+    (mean, e.iter().fold(0.0f64, |m, x| m.max(x.abs())))
+}
+
+/// Servo accuracy at the inertial number 2e-3: the stress targets of a 3D `strain` stage (ε11
+/// imposed, σ22 = σ33 = σ0) and p of a 2D cyclic stage (two reversals) are held on average within
+/// 0.2 % and at every step after the first 0.05 % of strain within 0.5 %. A proportional servo
+/// at the former gain 0.05 misses both: σ22 10 % high on average, p 1.6 % off after a reversal.
+#[test]
+fn strain_and_cyclic_stages_hold_their_stress_targets() {
+    let p0 = 100e3;
+    let rate = 2e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
+    let stage = |kind: StageKind| Stage {
+        name: "servo".into(),
+        kind,
+        end: end(),
+        max_rate: 10.0 * rate,
+        gain: DEFAULT_GAIN,
+        integral_gain: default_integral_gain(DEFAULT_GAIN),
+    };
+    let mut stress = [None; 6];
+    stress[1] = Some(p0);
+    stress[2] = Some(p0);
+    let strain = stage(StageKind::Strain(StrainPath {
+        increments: [0.003, 0.0, 0.0, 0.0, 0.0, 0.0],
+        stress,
+        rate,
+    }));
+    let mut run = packed(Dim::Three, 250, hm(), p0, vec![strain]);
+    let mut t = Targets {
+        rows: Vec::new(),
+        stage: 2,
+    };
+    run.run(&mut Pipeline::new(), &mut t).unwrap();
+    for c in [1, 2] {
+        let (mean, worst) = target_errors(&t.rows, |s| s[c], p0);
+        let k = c + 1;
+        assert!(mean.abs() < 0.002, "σ{k}{k}: mean error {mean}");
+        assert!(worst < 0.005, "σ{k}{k}: error {worst} in a step");
+    }
+
+    let mut d = DMat3::ZERO;
+    d.x_axis.x = 1.0;
+    d.y_axis.y = -1.0;
+    let cyclic = stage(StageKind::Cyclic(Cyclic {
+        direction: normalize_direction(&d, Dim::Two).unwrap(),
+        mean_stress: p0,
+        amplitude: 0.002,
+        cycles: 1,
+        rate,
+        simple: false,
+    }));
+    let mut run = packed(Dim::Two, 200, hm(), p0, vec![cyclic]);
+    let mut t = Targets {
+        rows: Vec::new(),
+        stage: 2,
+    };
+    run.run(&mut Pipeline::new(), &mut t).unwrap();
+    let (mean, worst) = target_errors(&t.rows, |s| 0.5 * (s[0] + s[1]), p0);
+    assert!(mean.abs() < 0.002, "cyclic p: mean error {mean}");
+    assert!(worst < 0.005, "cyclic p: error {worst} in a step");
 }
 
 /// Periodicity: shifting every particle by a cell vector or relabelling them changes the stress only
@@ -690,5 +797,19 @@ fn runaway_states_stop_the_run() {
             w.check().expect("the state at the stop is finite");
         }
         e => panic!("expected a runaway, got {e}"),
+    }
+    // A strain rate that would turn the cell inside out in one step stops before anything moves.
+    let mut run = packed(Dim::Three, 120, hm(), 100e3, vec![]);
+    run.run(&mut Pipeline::new(), &mut Compacted).unwrap();
+    let w = &mut run.world;
+    w.control.components[0] = conbal_core::control::Component::Rate(2.0 / w.dt);
+    let (h, step) = (w.cell.h, w.step);
+    match Pipeline::new().step(w) {
+        Err(StepError::Cell { step: s, .. }) => {
+            assert_eq!(s, step);
+            assert_eq!(w.cell.h, h, "the cell is as it was");
+            w.check().expect("the state at the stop is valid");
+        }
+        r => panic!("expected a cell failure, got {r:?}"),
     }
 }

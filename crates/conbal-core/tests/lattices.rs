@@ -23,7 +23,7 @@
 //! times larger, so round-off is amplified 1e4-fold); moduli 2e-4 (what remains is the change of the
 //! tangent stiffnesses over the ±1e-8 strain of the central difference and terms of order (δ/a)²).
 
-use conbal_core::control::{Component, ControlSpec};
+use conbal_core::control::{default_integral_gain, Component, ControlSpec, DEFAULT_GAIN};
 use conbal_core::law::hertz_mindlin;
 use conbal_core::law::LawSpec;
 use conbal_core::material::Material;
@@ -353,7 +353,8 @@ fn square_monolayer_locus_is_the_elastic_ellipse() {
                 max_steps: None,
             },
             max_rate: 10.0 * rate,
-            gain: 0.05,
+            gain: DEFAULT_GAIN,
+            integral_gain: default_integral_gain(DEFAULT_GAIN),
         }],
         progress: Progress::default(),
     };

@@ -14,6 +14,12 @@ pub mod units;
 pub use sections::control::Control;
 pub use stage::{Rate, StageSpec, StageType};
 
+/// Servo gain of the compaction of a generated packing, proportional only: the sample
+/// preparation of every conbal version so far (the packing a seed gives), whatever `[control]`
+/// sets for the stages. Compaction needs no accuracy beyond its stress tolerance, and a faster
+/// servo changes the structure a seed gives (equal discs crystallize more).
+pub const COMPACTION_GAIN: f64 = 0.05;
+
 use conbal_core::law::LawSpec;
 use conbal_core::material::Material;
 use conbal_core::math::Dim;
@@ -295,10 +301,11 @@ impl Scenario {
                     max_steps: Some(20_000_000),
                 },
                 max_rate: rate_of(c.compaction_inertial, *compaction_pressure),
-                gain: c.gain,
+                gain: COMPACTION_GAIN,
+                integral_gain: 0.0,
             });
         }
-        out.extend(self.stages.iter().map(|s| s.to_stage(rate_of, c.gain)));
+        out.extend(self.stages.iter().map(|s| s.to_stage(rate_of, &c)));
         out
     }
 
@@ -316,13 +323,30 @@ impl Scenario {
                         path: path.display().to_string(),
                         msg: e.to_string(),
                     })?;
-                packing::from_csv(&text, self.dim).map_err(|e| {
+                let (cell, parts) = packing::from_csv(&text, self.dim).map_err(|e| {
                     cx.bad(
                         "packing.file",
                         format!("{:?}", path.display().to_string()),
                         &format!("a packing CSV ({e})"),
                     )
-                })?
+                })?;
+                let (lo, hi) = parts
+                    .radius
+                    .iter()
+                    .fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
+                let max = sections::packing::MAX_RADIUS_RATIO;
+                if hi > max * lo {
+                    return Err(cx.bad(
+                        "packing.file",
+                        format!(
+                            "{:?} (largest / smallest radius = {})",
+                            path.display().to_string(),
+                            (hi / lo * 1e3).round() / 1e3
+                        ),
+                        &format!("a packing whose radii are within a ratio of {max}"),
+                    ));
+                }
+                (cell, parts)
             }
         };
         let mean_d = 2.0 * particles.radius.iter().sum::<f64>() / particles.len() as f64;

@@ -148,8 +148,8 @@ pub struct StageSpec {
 
 impl StageSpec {
     /// The engine's stage, with rates from `rate_of(inertial number, p)` (1/s) and the servo
-    /// `gain`.
-    pub fn to_stage(&self, rate_of: impl Fn(f64, f64) -> f64, gain: f64) -> Stage {
+    /// gains of `control`.
+    pub fn to_stage(&self, rate_of: impl Fn(f64, f64) -> f64, control: &Control) -> Stage {
         let r = match self.rate {
             Rate::Given(r) => r,
             Rate::Inertial(i) => rate_of(i, self.rate_pressure),
@@ -238,7 +238,8 @@ impl StageSpec {
                 max_steps: self.max_steps,
             },
             max_rate,
-            gain,
+            gain: control.gain,
+            integral_gain: control.integral_gain,
         }
     }
 }

@@ -7,58 +7,9 @@ use conbal_scenario::{contact::parse_contact, parse};
 use proptest::prelude::*;
 use std::path::Path;
 
-/// The shipped scenarios and laboratory file, the seeds of the mutations.
-const SCENARIOS: [&str; 5] = [
-    include_str!("../../../scenarios/quickstart.toml"),
-    include_str!("../../../scenarios/triaxial3d.toml"),
-    include_str!("../../../scenarios/report/fig9.toml"),
-    include_str!("../../../scenarios/report/fig11.toml"),
-    include_str!("../../../scenarios/report/fig7.toml"),
-];
-const LAB: &str = include_str!("../../../scenarios/contact-cycle.toml");
-
-/// Values put in place of a value of the file.
-const EXTREMES: [&str; 16] = [
-    "nan",
-    "\"NaN\"",
-    "1e308",
-    "-1e308",
-    "\"1e308 Pa\"",
-    "\"1e-308 mm\"",
-    "-1",
-    "0",
-    "99999999999999",
-    "\"x\"",
-    "[]",
-    "{}",
-    "true",
-    "[\"1 mm\", \"1 km\"]",
-    "\"-0.5 %\"",
-    "inf",
-];
-
-/// `text` with the value of its `line`-th `key = value` line replaced by `value`.
-fn replace_value(text: &str, line: usize, value: &str) -> String {
-    let assignments: Vec<usize> = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| l.contains('=') && !l.trim_start().starts_with('#'))
-        .map(|(i, _)| i)
-        .collect();
-    let target = assignments[line % assignments.len()];
-    text.lines()
-        .enumerate()
-        .map(|(i, l)| {
-            if i == target {
-                let key = l.split('=').next().unwrap_or("");
-                format!("{key}= {value}")
-            } else {
-                l.to_string()
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
+#[path = "common/mutate.rs"]
+mod mutate;
+use mutate::{replace_value, EXTREMES, LAB, SCENARIOS};
 
 /// Validation of mutated text returns (never panics); both file kinds.
 fn validate(text: &str) {

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 mod common;
-use common::{conbal, here, ok, run_file};
+use common::{conbal, here, ok, read, run_file};
 
 /// The message a bad file must produce: its first line, `# expect: ...`.
 fn expected_message(text: &str) -> &str {
@@ -519,6 +519,45 @@ fn an_earlier_run_is_not_overwritten() {
         std::fs::read_to_string(a.join("notes.txt")).unwrap(),
         "mine"
     );
+}
+
+/// `conbal resume CKPT --out B` into a folder that holds another run stops with exit 2 and leaves
+/// that run as it was; into an empty folder it resumes and writes the checkpoint's scenario.
+#[test]
+fn resume_does_not_mix_two_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+    );
+    let stop = ["--stop-at", "120"];
+    run_file(&a, "1", &stop, &here("tiny.toml"));
+    let other = read(here("tiny.toml")).replace("seed = 9", "seed = 10");
+    let other_file = tmp.path().join("other.toml");
+    std::fs::write(&other_file, other).unwrap();
+    run_file(&b, "1", &stop, &other_file);
+    let before = std::fs::read(b.join("history.csv")).unwrap();
+    let out = conbal()
+        .args(["resume", "--quiet", "--out"])
+        .arg(&b)
+        .arg(a.join("step-120.ckpt"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("holds another run"), "{err}");
+    assert_eq!(std::fs::read(b.join("history.csv")).unwrap(), before);
+    ok(conbal()
+        .args(["resume", "--quiet", "--threads", "1", "--out"])
+        .arg(&c)
+        .arg(a.join("step-120.ckpt")));
+    assert_eq!(read(c.join("scenario.toml")), read(here("tiny.toml")));
+    assert!(c.join("summary.json").exists());
+    // Its own folder, and a folder of the same run, are accepted.
+    ok(conbal()
+        .args(["resume", "--quiet", "--threads", "1"])
+        .arg(a.join("step-120.ckpt")));
 }
 
 /// Runs `conbal run interrupt.toml` into `dir`, sends `signal` once the shear stage is under way,

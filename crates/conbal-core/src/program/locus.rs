@@ -254,6 +254,7 @@ fn leg(
             },
             max_rate: template.max_rate,
             gain: template.gain,
+            integral_gain: template.integral_gain,
         }],
         progress: Progress::default(),
     }

@@ -7,7 +7,7 @@ pub mod stages;
 pub use stages::{Compact, Cyclic, Isotropic, Shear, StrainPath, Triaxial};
 use stages::{Kind, Outcome};
 
-use crate::control::{Component, ControlSpec};
+use crate::control::{Component, ControlSpec, ServoMemory};
 use crate::math::{ddot, deviator, gamma_invariant, Dim};
 use crate::state::World;
 use crate::step::{Pipeline, StepError};
@@ -75,6 +75,8 @@ pub struct Stage {
     pub max_rate: f64,
     /// Servo gain (see [`ControlSpec::gain`]).
     pub gain: f64,
+    /// Servo integral gain (see [`ControlSpec::integral_gain`]).
+    pub integral_gain: f64,
 }
 
 /// Why a stage ended.
@@ -146,12 +148,15 @@ pub enum Flow {
 pub trait Observer {
     /// Called after every step.
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>>;
-    /// Called when stage `index` has ended (the run's progress already points past it).
+    /// Called when stage `index` has ended (the run's progress already points past it); the
+    /// default goes on.
     fn stage_end(
         &mut self,
-        run: &Run,
-        index: usize,
-    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>>;
+        _run: &Run,
+        _index: usize,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(Flow::Continue)
+    }
     /// Where the branches of a yield-locus stage report (None: they are not recorded).
     fn branches(&self) -> Option<&dyn locus::LocusObserver> {
         None
@@ -237,6 +242,7 @@ impl Run {
             volumetric_servo: false,
             max_rate: st.max_rate,
             gain: st.gain,
+            integral_gain: st.integral_gain,
             simple_shear: false,
         };
         if let Some(k) = st.kind.stepped() {
@@ -276,6 +282,7 @@ impl Run {
         self.progress.stage_steps = 0;
         self.progress.leg = 0;
         self.progress.start_strain = self.world.strain;
+        self.world.servo = ServoMemory::default();
         if let Some(st) = self.stages.get(self.progress.stage) {
             if let StageKind::Compact(c) = &st.kind {
                 self.progress.saved_friction = Some(self.world.law.friction());

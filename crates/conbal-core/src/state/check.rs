@@ -138,6 +138,9 @@ impl World {
         if !finite_m(&self.strain) || !finite_m(&self.measures.stress) {
             return fail("a non-finite strain or stress".into());
         }
+        if !self.servo.is_finite() {
+            return fail("a non-finite servo error sum".into());
+        }
         let e = &self.energy;
         if ![
             e.boundary_work,
@@ -208,6 +211,7 @@ impl Run {
             let ok = st.max_rate.is_finite()
                 && st.max_rate >= 0.0
                 && st.gain.is_finite()
+                && st.integral_gain.is_finite()
                 && match &st.kind {
                     StageKind::YieldLocus(l) => l.probes >= 1 && l.rate > 0.0,
                     StageKind::Cyclic(c) => c.cycles >= 1,

@@ -14,7 +14,7 @@ pub use check::InvalidState;
 pub use particles::Particles;
 
 use crate::contact::Neighbours;
-use crate::control::ControlSpec;
+use crate::control::{ControlSpec, ServoMemory};
 use crate::law::{ContactLaw, LawSpec};
 use crate::material::Material;
 use crate::math::Dim;
@@ -89,6 +89,8 @@ pub struct World {
     pub nb: Neighbours,
     /// Control of the cell.
     pub control: ControlSpec,
+    /// The servo's accumulated errors in the current stage (reset when a stage begins).
+    pub servo: ServoMemory,
     /// Steps done.
     pub step: u64,
     /// Simulated time (s).
@@ -150,6 +152,7 @@ impl World {
             law: ContactLaw::new(law),
             dynamics,
             control: ControlSpec::fixed(),
+            servo: ServoMemory::default(),
             step: 0,
             time: 0.0,
             dt: 0.0,

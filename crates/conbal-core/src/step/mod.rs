@@ -140,25 +140,34 @@ impl Pipeline {
         self.prepare(w, rebuilt)?;
         let sums = self.forces(w)?;
         // The controller sets L for the motion of this step, from the stress at t.
-        let l =
-            w.control
-                .velocity_gradient(w.dim(), &w.measures.stress, &w.measures.stiffness, w.dt);
+        let l = w.control.velocity_gradient(
+            w.dim(),
+            &w.measures.stress,
+            &w.measures.stiffness,
+            w.dt,
+            &mut w.servo,
+        );
         if !l.is_finite() {
             return Err(StepError::Cell {
                 what: "velocity gradient became non-finite",
                 step: w.step,
             });
         }
-        w.cell.l = l;
-        let body = self.integrator.run(w, &self.csr, &self.forces.out);
-        self.finish(w, &sums, &body, l);
-        let v = w.cell.volume();
+        // The cell after this step must keep a positive, finite volume; checked before anything
+        // moves, so that the state at the stop is still a valid one.
+        let mut next = w.cell.clone();
+        next.l = l;
+        next.advance(w.dt);
+        let v = next.volume();
         if !(v > 0.0 && v.is_finite()) {
             return Err(StepError::Cell {
-                what: "volume is no longer positive and finite",
+                what: "volume would no longer be positive and finite",
                 step: w.step,
             });
         }
+        w.cell.l = l;
+        let body = self.integrator.run(w, &self.csr, &self.forces.out);
+        self.finish(w, &sums, &body, l);
         let (moved2, p) = body.fastest;
         let limit = 0.5 * w.dynamics.skin;
         if moved2.is_nan() || moved2.sqrt() > limit {

@@ -4,6 +4,7 @@
 use super::RawControl;
 use crate::ctx::Ctx;
 use crate::ScenarioError;
+use conbal_core::control::{default_integral_gain, DEFAULT_GAIN};
 
 /// The defaults of `[control]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -14,6 +15,8 @@ pub struct Control {
     pub compaction_inertial: f64,
     /// Servo gain.
     pub gain: f64,
+    /// Servo integral gain.
+    pub integral_gain: f64,
     /// Relative tolerance on stress targets.
     pub tol: f64,
     /// Unbalanced-force ratio of equilibrium.
@@ -22,6 +25,23 @@ pub struct Control {
 
 /// The control defaults of `[control]`.
 pub(crate) fn parse(cx: &Ctx, rcn: &RawControl) -> Result<Control, ScenarioError> {
+    let gain = cx.range(
+        "control.gain",
+        rcn.gain.unwrap_or(DEFAULT_GAIN),
+        1e-6,
+        1.0,
+        "a servo gain in (0, 1]",
+    )?;
+    let integral_gain = match rcn.integral_gain {
+        Some(h) => cx.range(
+            "control.integral_gain",
+            h,
+            0.0,
+            gain,
+            &format!("an integral gain in [0, gain = {gain}]"),
+        )?,
+        None => default_integral_gain(gain),
+    };
     Ok(Control {
         inertial: cx.range(
             "control.inertial_number",
@@ -37,13 +57,8 @@ pub(crate) fn parse(cx: &Ctx, rcn: &RawControl) -> Result<Control, ScenarioError
             0.5,
             "an inertial number in [1e-7, 0.5]",
         )?,
-        gain: cx.range(
-            "control.gain",
-            rcn.gain.unwrap_or(0.05),
-            1e-6,
-            1.0,
-            "a servo gain in (0, 1]",
-        )?,
+        gain,
+        integral_gain,
         tol: cx.range(
             "control.stress_tolerance",
             rcn.stress_tolerance.unwrap_or(0.002),

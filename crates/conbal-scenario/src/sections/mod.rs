@@ -94,6 +94,7 @@ pub(crate) struct RawControl {
     pub(crate) inertial_number: Option<f64>,
     pub(crate) compaction_inertial_number: Option<f64>,
     pub(crate) gain: Option<f64>,
+    pub(crate) integral_gain: Option<f64>,
     pub(crate) stress_tolerance: Option<f64>,
     pub(crate) unbalanced: Option<f64>,
 }

@@ -9,6 +9,9 @@ use conbal_core::math::Dim;
 use conbal_core::packing::PackingSpec;
 use std::path::Path;
 
+/// Largest ratio of the largest to the smallest radius of a packing.
+pub const MAX_RADIUS_RATIO: f64 = 20.0;
+
 /// The particles of `[packing]` and the 2D monolayer thickness (m) if given. `base` resolves a
 /// relative `file`; `first_stress` (Pa), the first stage's stress, is the default compaction
 /// pressure; `max_stress` (Pa) bounds the compaction pressure.
@@ -85,6 +88,19 @@ pub(crate) fn parse(
         let mut radii = Vec::new();
         for (i, q) in radii_q.iter().enumerate() {
             radii.push(cx.positive(&format!("packing.radii[{i}]"), q, Kind::Length)?);
+        }
+        let (lo, hi) = radii
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
+        if hi > MAX_RADIUS_RATIO * lo {
+            return Err(cx.bad(
+                "packing.radii",
+                format!("(largest / smallest = {})", (hi / lo * 1e3).round() / 1e3),
+                &format!(
+                    "radii within a ratio of {MAX_RADIUS_RATIO}: the time step follows the \
+                     smallest sphere and the neighbour search the largest"
+                ),
+            ));
         }
         let fractions = match &rp.fractions {
             Some(f) => f.clone(),

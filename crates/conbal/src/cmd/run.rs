@@ -183,12 +183,34 @@ pub fn resume(
 ) -> Result<()> {
     let ck = read_checkpoint(checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
     let n = threads(t)?;
-    let dir = out.unwrap_or_else(|| {
-        checkpoint
-            .parent()
-            .map(Path::to_path_buf)
-            .unwrap_or_default()
-    });
+    let home = checkpoint
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let dir = out.unwrap_or_else(|| home.clone());
+    // Another run's folder is refused: its history would be cut and continued with this run.
+    let own = std::fs::read_to_string(dir.join("scenario.toml")).ok();
+    let canon = |p: &Path| {
+        std::fs::canonicalize(if p.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            p
+        })
+        .ok()
+    };
+    let at_home = canon(&dir).is_some() && canon(&dir) == canon(&home);
+    if !at_home
+        && !folder::earlier_run(&dir).is_empty()
+        && own.as_deref() != Some(ck.scenario.as_str())
+    {
+        return Err(InputError(format!(
+            "{}: holds another run (its scenario.toml is not the one of {}); resume into the \
+             checkpoint's own folder, or choose an empty folder with `--out`",
+            dir.display(),
+            checkpoint.display()
+        ))
+        .into());
+    }
     let w = Writer::new(
         &dir,
         ck.output.clone(),
@@ -197,5 +219,8 @@ pub fn resume(
         Some(ck.run.world.step),
         quiet,
     )?;
+    if own.is_none() {
+        write_atomic(&dir.join("scenario.toml"), ck.scenario.as_bytes())?;
+    }
     execute(ck.run, w, n)
 }

@@ -64,11 +64,15 @@ impl Writer {
                 }
             }
         }
-        let f = std::fs::File::create(&path)
+        // The kept rows replace the file atomically: a crash here leaves the old history.
+        let mut start = format!("{}\n", history::header());
+        start.push_str(&kept);
+        write_atomic(&path, start.as_bytes())?;
+        let f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
             .with_context(|| format!("cannot write {}", path.display()))?;
-        let mut history = std::io::BufWriter::new(f);
-        writeln!(history, "{}", history::header())?;
-        history.write_all(kept.as_bytes())?;
+        let history = std::io::BufWriter::new(f);
         let loci = LociSink {
             dir: dir.join("loci"),
             every: cfg.every.clamp(1, 10),
