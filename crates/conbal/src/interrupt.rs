@@ -2,7 +2,9 @@
 //! it after the current step, stops the run cleanly, and the caller writes `interrupted.ckpt` and
 //! `summary.json` and exits with 128 + the signal (130, 143).
 
-use std::sync::atomic::{AtomicI32, Ordering};
+use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 /// The signal received, 0 for none.
 static SIGNAL: AtomicI32 = AtomicI32::new(0);
@@ -37,10 +39,40 @@ pub fn install() {
     }
 }
 
-/// The signal received since [`install`], if any.
+/// A host's own check for an interrupt (the Python module: a pending KeyboardInterrupt), asked
+/// at most every [`POLL_EVERY`] by [`received`]; `true` counts as SIGINT.
+static POLL: OnceLock<fn() -> bool> = OnceLock::new();
+/// When [`POLL`] was last asked (µs since [`START`]).
+static LAST_POLL: AtomicU64 = AtomicU64::new(0);
+static START: OnceLock<Instant> = OnceLock::new();
+/// The longest time between two polls of the host (20 ms: Ctrl-C answered promptly, at a cost
+/// of one clock read per step otherwise).
+pub const POLL_EVERY: Duration = Duration::from_millis(20);
+
+/// Sets the host's interrupt check (once per process).
+pub fn set_poll(f: fn() -> bool) {
+    let _ = POLL.set(f);
+}
+
+/// Forgets a signal received earlier (a host that goes on after an interrupted call).
+pub fn clear() {
+    SIGNAL.store(0, Ordering::SeqCst);
+}
+
+/// The signal received since [`install`] (or reported by the host's poll), if any.
 pub fn received() -> Option<i32> {
-    match SIGNAL.load(Ordering::SeqCst) {
-        0 => None,
-        s => Some(s),
+    if let s @ 1.. = SIGNAL.load(Ordering::SeqCst) {
+        return Some(s);
     }
+    let poll = POLL.get()?;
+    let now = START.get_or_init(Instant::now).elapsed().as_micros() as u64;
+    if now.saturating_sub(LAST_POLL.load(Ordering::Relaxed)) < POLL_EVERY.as_micros() as u64 {
+        return None;
+    }
+    LAST_POLL.store(now, Ordering::Relaxed);
+    if poll() {
+        SIGNAL.store(2, Ordering::SeqCst);
+        return Some(2);
+    }
+    None
 }

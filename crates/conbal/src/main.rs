@@ -1,13 +1,9 @@
 //! `conbal`: discrete element simulation of granular soil in a periodic cell (TRUBAL + CONTACT).
-//! One module per subcommand in [`cmd`]; everything written or read back in [`io`].
-
-mod cmd;
-mod interrupt;
-mod io;
-mod progress;
+//! The command line over the library's subcommands ([`conbal::cmd`]).
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
+use conbal::{cmd, interrupt, InputError};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -119,16 +115,6 @@ enum Cmd {
     /// Speed benchmark: µs per contact-step on the reference 3D triaxial problem and the 2D quick start.
     Bench(cmd::bench::BenchArgs),
 }
-
-/// Bad user input: exit code 2.
-#[derive(Debug)]
-pub struct InputError(pub String);
-impl std::fmt::Display for InputError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-impl std::error::Error for InputError {}
 
 fn real_main(cli: Cli) -> Result<()> {
     match cli.cmd {

@@ -90,6 +90,8 @@ pub enum EndReason {
     StepLimit,
     /// An experiment on copies of the state (yield-locus probing) is complete.
     Experiment,
+    /// The caller ended it ([`Run::end_stage`]: a script's loading decision).
+    Requested,
 }
 
 /// Progress through the program.
@@ -277,6 +279,34 @@ impl Run {
         })
     }
 
+    /// Ends the current stage for `reason` and begins the next.
+    fn close_stage(&mut self, reason: EndReason) {
+        let idx = self.progress.stage;
+        if let Some(mu) = self.progress.saved_friction.take() {
+            self.world.law.set_friction(mu);
+        }
+        self.progress.ended.push((
+            self.stages[idx].name.clone(),
+            reason,
+            self.progress.stage_steps,
+        ));
+        self.progress.stage += 1;
+        self.begin_stage();
+    }
+
+    /// Ends the current stage now, as if its end rule had been met (reason
+    /// [`EndReason::Requested`]), and begins the next; false when the programme has ended.
+    pub fn end_stage(&mut self) -> bool {
+        if self.finished() {
+            return false;
+        }
+        if !self.progress.started {
+            self.begin_stage();
+        }
+        self.close_stage(EndReason::Requested);
+        true
+    }
+
     fn begin_stage(&mut self) {
         self.progress.started = true;
         self.progress.stage_steps = 0;
@@ -315,17 +345,7 @@ impl Run {
                 self.check_end()
             };
             if let Some(reason) = ended {
-                let idx = self.progress.stage;
-                if let Some(mu) = self.progress.saved_friction.take() {
-                    self.world.law.set_friction(mu);
-                }
-                self.progress.ended.push((
-                    self.stages[idx].name.clone(),
-                    reason,
-                    self.progress.stage_steps,
-                ));
-                self.progress.stage += 1;
-                self.begin_stage();
+                self.close_stage(reason);
                 if let Flow::Stop = obs.stage_end(self, idx).map_err(RunError::Observer)? {
                     return Ok(());
                 }

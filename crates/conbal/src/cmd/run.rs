@@ -12,6 +12,12 @@ use std::path::{Path, PathBuf};
 /// The built-in quick start (the same text as `scenarios/quickstart.toml`).
 pub const QUICKSTART: &str = include_str!("../../../../scenarios/quickstart.toml");
 
+/// Parses scenario `text` (`file` names it in messages, `base` resolves its relative paths); an
+/// invalid scenario is an [`InputError`] with the message the command line prints.
+pub fn parse_scenario(text: &str, file: &str, base: &Path) -> Result<conbal_scenario::Scenario> {
+    Ok(conbal_scenario::parse(text, file, base).map_err(|e| InputError(e.to_string()))?)
+}
+
 fn load(path: Option<&Path>) -> Result<(conbal_scenario::Scenario, String)> {
     let (text, file, base) = match path {
         None => (
@@ -27,12 +33,13 @@ fn load(path: Option<&Path>) -> Result<(conbal_scenario::Scenario, String)> {
             (text, p.display().to_string(), base)
         }
     };
-    let sc = conbal_scenario::parse(&text, &file, &base).map_err(|e| InputError(e.to_string()))?;
+    let sc = parse_scenario(&text, &file, &base)?;
     Ok((sc, text))
 }
 
-fn threads(n: Option<usize>) -> Result<usize> {
-    let n = match n {
+/// The number of worker threads: `n`, or every core; 0 is refused.
+pub fn thread_count(n: Option<usize>) -> Result<usize> {
+    Ok(match n {
         Some(0) => {
             return Err(InputError("--threads 0: the number of threads must be ≥ 1".into()).into())
         }
@@ -40,7 +47,11 @@ fn threads(n: Option<usize>) -> Result<usize> {
         None => std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1),
-    };
+    })
+}
+
+fn threads(n: Option<usize>) -> Result<usize> {
+    let n = thread_count(n)?;
     rayon::ThreadPoolBuilder::new()
         .num_threads(n)
         .build_global()
@@ -48,7 +59,14 @@ fn threads(n: Option<usize>) -> Result<usize> {
     Ok(n)
 }
 
-fn execute(mut run: conbal_core::program::Run, mut writer: Writer, threads: usize) -> Result<()> {
+/// Runs `run` with its outputs through `writer`: the run-folder files, the interrupt and failure
+/// checkpoints; `announce` prints the closing line.
+fn execute(
+    mut run: conbal_core::program::Run,
+    mut writer: Writer,
+    threads: usize,
+    announce: bool,
+) -> Result<()> {
     let t0 = std::time::Instant::now();
     if run.world.step == 0 {
         writer.row(&run)?;
@@ -90,7 +108,7 @@ fn execute(mut run: conbal_core::program::Run, mut writer: Writer, threads: usiz
         writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
     }
     writer.summary(&run, wall, threads, false)?;
-    if !writer_quiet() {
+    if announce && !writer_quiet() {
         eprintln!(
             "conbal: {} steps in {:.1} s; outputs in {}",
             run.world.step,
@@ -158,6 +176,22 @@ pub fn run(
 ) -> Result<()> {
     let (sc, text) = load(scenario)?;
     let n = threads(t)?;
+    run_scenario(&sc, &text, out, n, quiet, force, stop_at, true).map(|_| ())
+}
+
+/// Runs the parsed scenario `sc` (of text `text`) into `out` (default: its name) on `threads`
+/// threads of the current pool, as `conbal run` does; returns the output folder.
+#[allow(clippy::too_many_arguments)]
+pub fn run_scenario(
+    sc: &conbal_scenario::Scenario,
+    text: &str,
+    out: Option<PathBuf>,
+    threads: usize,
+    quiet: bool,
+    force: bool,
+    stop_at: Option<u64>,
+    announce: bool,
+) -> Result<PathBuf> {
     let dir = out.unwrap_or_else(|| PathBuf::from(&sc.name));
     take_folder(&dir, force)?;
     let run = sc.build().map_err(|e| InputError(e.to_string()))?;
@@ -165,13 +199,14 @@ pub fn run(
         &dir,
         sc.output.clone(),
         sc.name.clone(),
-        text.clone(),
+        text.to_string(),
         None,
         quiet,
     )?;
     write_atomic(&dir.join("scenario.toml"), text.as_bytes())?;
     w.stop_at = stop_at;
-    execute(run, w, n)
+    execute(run, w, threads, announce)?;
+    Ok(dir)
 }
 
 /// `conbal resume`: the run of `checkpoint` continued into `out` (default: its folder).
@@ -222,5 +257,5 @@ pub fn resume(
     if own.is_none() {
         write_atomic(&dir.join("scenario.toml"), ck.scenario.as_bytes())?;
     }
-    execute(ck.run, w, n)
+    execute(ck.run, w, n, true)
 }

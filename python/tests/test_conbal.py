@@ -1,0 +1,186 @@
+"""The Python module against the command line and against itself."""
+
+import os
+import signal
+import sys
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import conbal
+
+
+def test_run_gives_the_cli_history_bit_for_bit(tmp_path, cli, tiny):
+    subprocess.run([str(cli), "run", "--quiet", "--out", str(tmp_path / "cli"), str(tiny)], check=True)
+    r = conbal.run(str(tiny), out=tmp_path / "py")
+    assert (tmp_path / "py" / "history.csv").read_bytes() == (tmp_path / "cli" / "history.csv").read_bytes()
+    expected = pd.read_csv(tmp_path / "cli" / "history.csv")
+    assert list(r.history.columns) == list(expected.columns)
+    assert r.summary["finished"] is True
+    assert r.out == tmp_path / "py"
+    again = conbal.read_run(tmp_path / "py")
+    pd.testing.assert_frame_equal(again.history, expected)
+
+
+def test_an_earlier_run_is_kept_unless_forced(tmp_path, tiny):
+    conbal.run(tiny, out=tmp_path / "a")
+    with pytest.raises(conbal.ScenarioError, match="holds an earlier run"):
+        conbal.run(tiny, out=tmp_path / "a")
+    conbal.run(tiny, out=tmp_path / "a", force=True)
+
+
+def test_stepping_in_chunks_equals_one_run(tiny):
+    one = conbal.Simulation(str(tiny))
+    one.run()
+    chunks = conbal.Simulation(conbal.Scenario.from_file(tiny))
+    while not chunks.finished:
+        chunks.step(777)
+    assert chunks.steps == one.steps
+    for name in ["positions", "velocities", "spins", "stress", "strain", "cell"]:
+        assert np.array_equal(getattr(chunks, name), getattr(one, name)), name
+    stages = conbal.Simulation(str(tiny))
+    while not stages.finished:
+        stages.run_stage()
+    assert np.array_equal(stages.positions, one.positions)
+
+
+def test_the_final_state_is_the_cli_one(tmp_path, cli, tiny):
+    subprocess.run([str(cli), "run", "--quiet", "--out", str(tmp_path / "cli"), str(tiny)], check=True)
+    sim = conbal.Simulation(str(tiny))
+    sim.run()
+    last = pd.read_csv(tmp_path / "cli" / "history.csv").iloc[-1]
+    s = sim.stress
+    assert last["step"] == sim.steps
+    assert last["s11"] == s[0, 0] and last["s22"] == s[1, 1] and last["s12"] == s[0, 1]
+    assert last["e11"] == sim.strain[0, 0]
+
+
+def test_arrays_and_contacts(tiny):
+    sim = conbal.Simulation(str(tiny))
+    sim.run_stage()
+    n = 120
+    assert sim.positions.shape == (n, 3) and sim.velocities.shape == (n, 3)
+    assert sim.spins.shape == (n, 3) and sim.radii.shape == (n,)
+    assert list(sim.labels) == list(range(n))
+    assert set(np.round(sim.radii * 1e3, 6)) <= {0.5, 0.75}
+    assert np.all(sim.positions[:, 2] == 0.0)  # a monolayer
+    c = sim.contacts()
+    m = len(c["fn"])
+    assert m > n  # a packed monolayer
+    assert c["normal"].shape == (m, 3) and c["ft"].shape == (m, 3) and c["branch"].shape == (m, 3)
+    assert c["sliding"].dtype == bool and c["i"].shape == (m,)
+    assert np.allclose(np.linalg.norm(c["normal"], axis=1), 1.0)
+    # Love-Weber: σ = Σ f ⊗ l / V with f = fn n + ft on j (compression positive).
+    f = c["fn"][:, None] * c["normal"] - c["ft"]
+    vol = np.linalg.det(sim.cell[:2, :2]) * sim.cell[2, 2]
+    sigma = np.einsum("ka,kb->ab", f, c["branch"]) / vol
+    sigma = 0.5 * (sigma + sigma.T)
+    assert np.allclose(sigma[:2, :2], sim.stress[:2, :2], rtol=0.05, atol=0.02 * abs(sim.stress[0, 0]))
+    st = sim.stats()
+    assert st["contacts"] == m and st["particles"] == n
+
+
+def test_checkpoints_round_trip_and_resume_with_the_cli(tmp_path, cli, tiny):
+    sim = conbal.Simulation(str(tiny))
+    sim.step(5000)
+    sim.save_checkpoint(str(tmp_path / "s.ckpt"))
+    back = conbal.Simulation.from_checkpoint(str(tmp_path / "s.ckpt"))
+    assert back.steps == sim.steps and np.array_equal(back.positions, sim.positions)
+    sim.run()
+    back.run()
+    assert np.array_equal(back.positions, sim.positions)
+    subprocess.run([str(cli), "resume", "--quiet", "--out", str(tmp_path / "r"), str(tmp_path / "s.ckpt")], check=True)
+    last = pd.read_csv(tmp_path / "r" / "history.csv").iloc[-1]
+    assert last["step"] == sim.steps and last["s11"] == sim.stress[0, 0]
+    bad = tmp_path / "bad.ckpt"
+    data = bytearray((tmp_path / "s.ckpt").read_bytes())
+    data[len(data) // 2] ^= 0x5A
+    bad.write_bytes(bytes(data))
+    with pytest.raises(conbal.ScenarioError, match="not a usable checkpoint"):
+        conbal.Simulation.from_checkpoint(str(bad))
+
+
+def test_scenario_edits(tmp_path, tiny):
+    sc = conbal.Scenario.from_file(tiny)
+    assert sc.get("packing.count") == 120 and sc.get("stage.2.strain") == "0.3 %"
+    sc.set("material.friction", 0.4)
+    sc.set("stage.2.strain", "0.2 %")
+    sc.set("dynamics.time_step", {"safety": 0.4})
+    sc.set("output.every", 25)
+    sc.check()
+    text = sc.to_toml()
+    again = conbal.Scenario.from_toml(text)
+    assert again.get("material.friction") == 0.4 and again.get("stage.2.strain") == "0.2 %"
+    assert again.get("dynamics.time_step.safety") == 0.4
+    assert sc.name == "tiny"
+    with pytest.raises(KeyError):
+        sc.set("stage.7.strain", "1 %")
+    with pytest.raises(KeyError):
+        sc.get("packing.nothing")
+    with pytest.raises(TypeError):
+        sc.set("packing.count", object())
+
+
+def test_bad_scenarios_raise_the_cli_message(tmp_path, cli, repo):
+    for path in sorted((repo / "crates" / "conbal" / "tests" / "bad").glob("*.toml")):
+        out = subprocess.run([str(cli), "check", str(path)], capture_output=True, text=True)
+        assert out.returncode == 2
+        message = out.stderr.strip().removeprefix("conbal: error: ")
+        with pytest.raises(conbal.ScenarioError) as e:
+            conbal.Scenario.from_file(str(path)).check()
+        assert issubclass(conbal.ScenarioError, ValueError)
+        assert str(e.value) == message, path.name
+        with pytest.raises(conbal.ScenarioError):
+            conbal.run(str(path), out=tmp_path / path.stem)
+    with pytest.raises(conbal.ScenarioError, match="cannot read"):
+        conbal.Scenario.from_file(str(tmp_path / "missing.toml"))
+    with pytest.raises(conbal.ScenarioError):
+        conbal.Scenario.from_toml("version = [")
+
+
+def test_contact_lab_matches_the_cli(tmp_path, cli, repo):
+    lab = repo / "scenarios" / "contact-cycle.toml"
+    subprocess.run([str(cli), "contact", "--out", str(tmp_path / "lab"), str(lab)], check=True, capture_output=True)
+    expected = pd.read_csv(tmp_path / "lab" / "contact.csv")
+    pd.testing.assert_frame_equal(conbal.contact_lab(str(lab)), expected)
+    pd.testing.assert_frame_equal(conbal.contact_lab(lab.read_text()), expected)
+    with pytest.raises(conbal.ScenarioError):
+        conbal.contact_lab("version = 1\n[law]\n")
+
+
+def test_ctrl_c_interrupts_promptly_and_the_simulation_goes_on():
+    sim = conbal.Simulation(conbal.Scenario.quickstart())  # some 5 s of work: the signal lands in it
+    timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    t0 = time.monotonic()
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        sim.step(10**12)
+    assert time.monotonic() - t0 < 5.0
+    before = sim.steps
+    assert before > 0
+    sim.step(10)
+    assert sim.steps == before + 10
+
+
+def test_examples_run_reduced(tmp_path, repo):
+    env = dict(os.environ, CONBAL_EXAMPLE_SMALL="1", MPLBACKEND="Agg")
+    for ex in sorted((repo / "examples" / "python").glob("*.py")):
+        subprocess.run([sys.executable, str(ex)], cwd=tmp_path, env=env, check=True, timeout=600)
+
+
+def test_ctrl_c_in_a_run_leaves_a_resumable_folder(tmp_path, cli):
+    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        conbal.run(conbal.Scenario.quickstart(), out=tmp_path / "q")
+    assert (tmp_path / "q" / "interrupted.ckpt").exists()
+    summary = conbal.read_run(tmp_path / "q").summary
+    assert summary["finished"] is False
+    out = subprocess.run([str(cli), "resume", "--quiet", str(tmp_path / "q" / "interrupted.ckpt")], capture_output=True)
+    assert out.returncode == 0, out.stderr
+    assert conbal.read_run(tmp_path / "q").summary["finished"] is True
