@@ -21,26 +21,31 @@ import conbal
 REPO = Path(__file__).resolve().parents[2]
 
 
-def cli_run(cli: Path) -> float:
+def cli_run(cli: Path, threads: int) -> float:
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        subprocess.run([str(cli), "run", "--quiet", "--out", f"{d}/q"], check=True, capture_output=True)
+        subprocess.run(
+            [str(cli), "run", "--quiet", "--threads", str(threads), "--out", f"{d}/q"],
+            check=True,
+            capture_output=True,
+        )
         return time.perf_counter() - t0
 
 
-def chunked() -> float:
+def chunked(threads: int) -> float:
     t0 = time.perf_counter()
-    sim = conbal.Simulation(conbal.Scenario.quickstart())
+    sim = conbal.Simulation(conbal.Scenario.quickstart(), threads=threads)
     while not sim.finished:
         sim.step(1000)
     return time.perf_counter() - t0
 
 
-def step_overhead(n: int = 20000) -> float:
-    sim = conbal.Simulation(conbal.Scenario.quickstart())
-    sim.run_stage()  # the compaction: a packed state
-    a = conbal.Simulation.from_checkpoint(_save(sim))
-    b = conbal.Simulation.from_checkpoint(_save(sim))
+def step_overhead(threads: int, n: int = 20000) -> float:
+    """(n calls of step(1) − one call of step(n)) / n on 30 spheres, whose step takes a few µs:
+    the cost of a call, not drowned in the noise of a larger step."""
+    sc = conbal.Scenario.quickstart()
+    sc.set("packing.count", 30)
+    a, b = conbal.Simulation(sc, threads=threads), conbal.Simulation(sc, threads=threads)
     t0 = time.perf_counter()
     a.step(n)
     engine = time.perf_counter() - t0
@@ -48,13 +53,8 @@ def step_overhead(n: int = 20000) -> float:
     for _ in range(n):
         b.step(1)
     ones = time.perf_counter() - t0
+    assert (a.positions == b.positions).all()
     return (ones - engine) / n
-
-
-def _save(sim) -> str:
-    path = tempfile.mktemp(suffix=".ckpt")
-    sim.save_checkpoint(path)
-    return path
 
 
 def getters(count: int = 1_000_000) -> dict:
@@ -77,17 +77,18 @@ if __name__ == "__main__":
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--cli", type=Path, default=REPO / "target" / "release" / "conbal")
     ap.add_argument("--particles", type=int, default=1_000_000)
+    ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     ratios, c_times, p_times = [], [], []
     for _ in range(args.rounds):
-        c = cli_run(args.cli)
-        p = chunked()
+        c = cli_run(args.cli, args.threads)
+        p = chunked(args.threads)
         c_times.append(c)
         p_times.append(p)
         ratios.append(p / c)
-    print(f"quick start: conbal run {statistics.median(c_times):.2f} s, Python in chunks of 1000 "
+    print(f"quick start, {args.threads} thread(s): conbal run {statistics.median(c_times):.2f} s, Python in chunks of 1000 "
           f"{statistics.median(p_times):.2f} s; median paired ratio {statistics.median(ratios):.4f} [≤ 1.02]")
-    over = [step_overhead() for _ in range(args.rounds)]
+    over = [step_overhead(args.threads) for _ in range(max(args.rounds, 5))]
     print(f"sim.step(1) overhead: {1e6 * statistics.median(over):.2f} µs per call [≤ 5 µs]")
     g = getters(args.particles)
     print(f"getters on {args.particles} particles: " + ", ".join(f"{k} {1e3 * v:.1f} ms" for k, v in g.items()))

@@ -83,13 +83,32 @@ fn engine<T: Send>(
     let out = if rayon::current_num_threads() == n {
         py.allow_threads(f)
     } else {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .map_err(|e| RunError::new_err(e.to_string()))?;
+        let pool = pool_of(n)?;
         py.allow_threads(|| pool.install(f))
     };
     Ok(out)
+}
+
+/// A pool of `n` workers other than the global one, built once per size (building one spawns
+/// its threads: some 100 µs).
+fn pool_of(n: usize) -> PyResult<std::sync::Arc<rayon::ThreadPool>> {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex, OnceLock};
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let mut pools = POOLS
+        .get_or_init(|| Mutex::new(HashMap::new()))
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = pools.get(&n) {
+        return Ok(p.clone());
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build()
+        .map_err(|e| RunError::new_err(e.to_string()))?;
+    let pool = Arc::new(pool);
+    pools.insert(n, pool.clone());
+    Ok(pool)
 }
 
 /// A scenario: the text of a scenario file, where it came from, and edits by dotted keys.

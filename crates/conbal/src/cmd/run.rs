@@ -44,9 +44,15 @@ pub fn thread_count(n: Option<usize>) -> Result<usize> {
             return Err(InputError("--threads 0: the number of threads must be ≥ 1".into()).into())
         }
         Some(n) => n,
-        None => std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1),
+        // Read once: on Linux it reads the cgroup's CPU quota, some 20 µs per call.
+        None => {
+            static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+            *CORES.get_or_init(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            })
+        }
     })
 }
 
