@@ -221,7 +221,8 @@ fn target_errors(
 }
 
 /// Servo accuracy at the inertial number 2e-3: the stress targets of a 3D `strain` stage (ε11
-/// imposed, σ22 = σ33 = σ0) and p of a 2D cyclic stage (two reversals) are held on average within
+/// imposed, σ22 = σ33 = σ0) and p of a 2D cyclic stage (400 spheres, two reversals and back to
+/// zero) are held on average within
 /// 0.2 % and at every step after the first 0.05 % of strain within 0.5 %. A proportional servo
 /// at the former gain 0.05 misses both: σ22 10 % high on average, p 1.6 % off after a reversal.
 #[test]
@@ -263,12 +264,13 @@ fn strain_and_cyclic_stages_hold_their_stress_targets() {
     let cyclic = stage(StageKind::Cyclic(Cyclic {
         direction: normalize_direction(&d, Dim::Two).unwrap(),
         mean_stress: p0,
+        undrained: false,
         amplitude: 0.002,
         cycles: 1,
         rate,
         simple: false,
     }));
-    let mut run = packed(Dim::Two, 200, hm(), p0, vec![cyclic]);
+    let mut run = packed(Dim::Two, 400, hm(), p0, vec![cyclic]);
     let mut t = Targets {
         rows: Vec::new(),
         stage: 2,
@@ -277,6 +279,83 @@ fn strain_and_cyclic_stages_hold_their_stress_targets() {
     let (mean, worst) = target_errors(&t.rows, |s| 0.5 * (s[0] + s[1]), p0);
     assert!(mean.abs() < 0.002, "cyclic p: mean error {mean}");
     assert!(worst < 0.005, "cyclic p: error {worst} in a step");
+}
+
+/// Undrained (constant-volume) cyclic shear: the volume stays at its stage-start value to
+/// round-off (the imposed rate is deviatoric and nothing else moves), the shear goes through its
+/// cycles and back, and p is free: it falls as the loose packing tries to contract (positive pore
+/// pressure ratio ru = 1 − p/p0), the mechanism of liquefaction.
+#[test]
+fn undrained_cyclic_shear_holds_the_volume_and_frees_p() {
+    let p0 = 100e3;
+    let rate = 1e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
+    let mut d = DMat3::ZERO;
+    d.x_axis.y = 1.0;
+    d.y_axis.x = 1.0;
+    let cyclic = Stage {
+        name: "undrained".into(),
+        kind: StageKind::Cyclic(Cyclic {
+            direction: normalize_direction(&d, Dim::Two).unwrap(),
+            mean_stress: p0,
+            undrained: true,
+            amplitude: 0.003,
+            cycles: 3,
+            rate,
+            simple: false,
+        }),
+        end: end(),
+        max_rate: 10.0 * rate,
+        gain: DEFAULT_GAIN,
+        integral_gain: default_integral_gain(DEFAULT_GAIN),
+    };
+    let mut run = packed(Dim::Two, 200, hm(), p0, vec![cyclic]);
+    let mut t = Targets {
+        rows: Vec::new(),
+        stage: 2,
+    };
+    struct StopBefore;
+    impl Observer for StopBefore {
+        fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+            Ok(Flow::Continue)
+        }
+        fn stage_end(
+            &mut self,
+            _: &Run,
+            i: usize,
+        ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+            Ok(if i == 1 { Flow::Stop } else { Flow::Continue })
+        }
+    }
+    let mut pipe = Pipeline::new();
+    run.run(&mut pipe, &mut StopBefore).unwrap();
+    let (v0, s0, e0) = (
+        run.world.cell.volume(),
+        run.world.measures.stress,
+        run.world.strain,
+    );
+    let p_start = 0.5 * (get(&s0, 0, 0) + get(&s0, 1, 1));
+    run.run(&mut pipe, &mut t).unwrap();
+    assert!(run.finished());
+    // The strain measure's trace stays zero to round-off; the cell's volume drifts at second
+    // order, (γ̇ Δt)² per step of the explicit update H ← (I + L Δt) H (some 1e-8 here).
+    let strain = run.world.strain - e0;
+    let ev = get(&strain, 0, 0) + get(&strain, 1, 1);
+    assert!(ev.abs() < 1e-14, "volumetric strain {ev}");
+    let v1 = run.world.cell.volume();
+    assert!(
+        (v1 / v0 - 1.0).abs() < 1e-7,
+        "volume changed by {}",
+        v1 / v0 - 1.0
+    );
+    assert!(
+        get(&strain, 0, 1).abs() < 1e-4,
+        "back to zero shear: {}",
+        get(&strain, 0, 1)
+    );
+    let p_end = 0.5 * (t.rows.last().unwrap().0[0] + t.rows.last().unwrap().0[1]);
+    let ru = 1.0 - p_end / p_start;
+    assert!(ru > 0.01, "p must fall under undrained cycles: ru = {ru}");
+    assert!(ru < 1.0, "p stays positive: ru = {ru}");
 }
 
 /// Periodicity: shifting every particle by a cell vector or relabelling them changes the stress only

@@ -45,6 +45,7 @@ const TYPES: [(&str, &[&str]); 6] = [
             "amplitude",
             "cycles",
             "mean_stress",
+            "drainage",
             "kinematics",
             "max_steps",
         ],
@@ -103,8 +104,10 @@ pub enum StageType {
     Cyclic {
         /// Direction of unit shear invariant.
         direction: DMat3,
-        /// Mean stress held (Pa).
+        /// Mean stress held (Pa), when drained.
         mean_stress: f64,
+        /// Constant volume instead of constant p.
+        undrained: bool,
         /// Strain amplitude.
         amplitude: f64,
         /// Number of cycles.
@@ -197,6 +200,7 @@ impl StageSpec {
             StageType::Cyclic {
                 direction,
                 mean_stress,
+                undrained,
                 amplitude,
                 cycles,
                 simple,
@@ -204,6 +208,7 @@ impl StageSpec {
                 StageKind::Cyclic(Cyclic {
                     direction: *direction,
                     mean_stress: *mean_stress,
+                    undrained: *undrained,
                     amplitude: *amplitude,
                     cycles: *cycles,
                     rate: r,
@@ -491,10 +496,29 @@ impl Chain<'_> {
                 if !(1..=1_000_000).contains(&cycles) {
                     return Err(s.bad("cycles", cycles, "a number of cycles in [1, 1e6]"));
                 }
+                let undrained = match s.string("drainage", "\"drained\" or \"undrained\"")? {
+                    None | Some("drained") => false,
+                    Some("undrained") => true,
+                    Some(d) => {
+                        return Err(s.bad(
+                            "drainage",
+                            format!("{d:?}"),
+                            "\"drained\" (constant p) or \"undrained\" (constant volume)",
+                        ))
+                    }
+                };
+                if undrained && s.value("mean_stress").is_some() {
+                    return Err(s.bad(
+                        "mean_stress",
+                        "(given)",
+                        "no mean stress on an undrained stage: its volume is held and p is free",
+                    ));
+                }
                 (
                     StageType::Cyclic {
                         direction: dir("compression")?,
                         mean_stress: p,
+                        undrained,
                         amplitude: strain("amplitude")?,
                         cycles: cycles as u32,
                         simple,

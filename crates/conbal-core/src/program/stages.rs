@@ -240,15 +240,19 @@ impl Kind for StrainPath {
     }
 }
 
-/// Cyclic shear at constant p along a direction: n cycles between +amplitude and −amplitude of
-/// the strain along the direction, measured from the stage start, then back to zero. Leg k of the
-/// progress goes to +A (k even), to −A (k odd), and the last leg, 2n, back to 0.
+/// Cyclic shear along a direction: n cycles between +amplitude and −amplitude of the strain along
+/// the direction, measured from the stage start, then back to zero. Leg k of the progress goes to
+/// +A (k even), to −A (k odd), and the last leg, 2n, back to 0. Drained: at constant p (the
+/// volumetric rate servo-controlled); undrained: at constant volume (the deviatoric direction
+/// only, every other strain component held, p free: an undrained test on saturated sand).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Cyclic {
     /// Deviatoric direction, normalized as in [`Shear`].
     pub direction: DMat3,
-    /// Mean stress held (Pa).
+    /// Mean stress held (Pa), when drained.
     pub mean_stress: f64,
+    /// Constant volume instead of constant p.
+    pub undrained: bool,
     /// Strain amplitude along the direction.
     pub amplitude: f64,
     /// Number of cycles.
@@ -277,8 +281,8 @@ impl Kind for Cyclic {
         let xi = strain_along(d, &self.direction, dim);
         let sign = if self.target(p.leg) >= xi { 1.0 } else { -1.0 };
         c.components = direction_components(&self.direction, sign * self.rate);
-        c.mean_stress = Some(self.mean_stress);
-        c.volumetric_servo = true;
+        c.mean_stress = (!self.undrained).then_some(self.mean_stress);
+        c.volumetric_servo = !self.undrained;
         c.simple_shear = self.simple;
     }
     fn end(&self, w: &mut World, p: &mut Progress, _: &EndRule, d: &DMat3) -> Outcome {
@@ -286,8 +290,8 @@ impl Kind for Cyclic {
         let target = self.target(p.leg);
         let last = 2 * self.cycles as usize;
         let leg = p.leg;
-        // Even legs go up to +A, odd legs down to −A, the last leg back to 0 from −A.
-        let reached = if leg == last || leg % 2 == 1 {
+        // Even legs go up (to +A, and the last one from −A back to 0), odd legs down to −A.
+        let reached = if leg % 2 == 1 {
             xi <= target
         } else {
             xi >= target
