@@ -73,11 +73,30 @@ pub enum Column {
     DDamping,
     /// Dissipated by viscous contact damping (J).
     DViscous,
+    /// Strain ε11 since the start of the row's stage.
+    StageE11,
+    /// ε22 since the stage start.
+    StageE22,
+    /// ε33 since the stage start.
+    StageE33,
+    /// ε12 since the stage start.
+    StageE12,
+    /// ε13 since the stage start.
+    StageE13,
+    /// ε23 since the stage start.
+    StageE23,
+    /// Volumetric strain since the stage start.
+    StageEv,
+    /// Deviator stress q: σ11 − (σ22 + σ33)/2 in 3D, σ11 − σ22 in 2D (Pa).
+    Q,
+    /// Pore pressure ratio ru = 1 − p / p0, p0 the mean stress at the stage start (the excess
+    /// pore pressure of an undrained stage over p0; about 0 on a drained one).
+    Ru,
 }
 
 impl Column {
     /// Every column, in file order.
-    pub const ALL: [Column; 32] = [
+    pub const ALL: [Column; 41] = [
         Column::Stage,
         Column::Step,
         Column::Time,
@@ -110,6 +129,15 @@ impl Column {
         Column::DFriction,
         Column::DDamping,
         Column::DViscous,
+        Column::StageE11,
+        Column::StageE22,
+        Column::StageE33,
+        Column::StageE12,
+        Column::StageE13,
+        Column::StageE23,
+        Column::StageEv,
+        Column::Q,
+        Column::Ru,
     ];
 
     /// The column's name in the header.
@@ -147,6 +175,15 @@ impl Column {
             Column::DFriction => "d_friction",
             Column::DDamping => "d_damping",
             Column::DViscous => "d_viscous",
+            Column::StageE11 => "stage_e11",
+            Column::StageE22 => "stage_e22",
+            Column::StageE33 => "stage_e33",
+            Column::StageE12 => "stage_e12",
+            Column::StageE13 => "stage_e13",
+            Column::StageE23 => "stage_e23",
+            Column::StageEv => "stage_ev",
+            Column::Q => "q",
+            Column::Ru => "ru",
         }
     }
 }
@@ -190,6 +227,13 @@ pub fn row_of_stage(run: &Run, stage: u64) -> String {
     let (cn, cn_mech) = coordination(w);
     let contacts = w.measures.contacts;
     let en = &w.energy;
+    let (e0, p0) = run.stage_start(stage as usize);
+    let de = *e - e0;
+    let p = mean_normal(s, dim);
+    let trace = |m: &conbal_core::glam::DMat3| match dim {
+        Dim::Three => m.x_axis.x + m.y_axis.y + m.z_axis.z,
+        Dim::Two => m.x_axis.x + m.y_axis.y,
+    };
     let cell = |c: Column| -> Cell {
         let voigt = |k: usize, m: &conbal_core::glam::DMat3| {
             let (a, b) = VOIGT[k];
@@ -211,13 +255,10 @@ pub fn row_of_stage(run: &Run, stage: u64) -> String {
             Column::S12 => voigt(3, s),
             Column::S13 => voigt(4, s),
             Column::S23 => voigt(5, s),
-            Column::P => Cell::Real(mean_normal(s, dim)),
+            Column::P => Cell::Real(p),
             Column::TauOct => Cell::Real(tau_invariant(s, dim)),
             Column::GammaOct => Cell::Real(gamma_invariant(e, dim)),
-            Column::Ev => Cell::Real(match dim {
-                Dim::Three => e.x_axis.x + e.y_axis.y + e.z_axis.z,
-                Dim::Two => e.x_axis.x + e.y_axis.y,
-            }),
+            Column::Ev => Cell::Real(trace(e)),
             Column::Porosity => Cell::Real(w.porosity()),
             Column::Contacts => Cell::Count(contacts as u64),
             Column::Cn => Cell::Real(cn),
@@ -235,6 +276,18 @@ pub fn row_of_stage(run: &Run, stage: u64) -> String {
             Column::DFriction => Cell::Real(en.friction),
             Column::DDamping => Cell::Real(en.local_damping),
             Column::DViscous => Cell::Real(en.viscous),
+            Column::StageE11 => voigt(0, &de),
+            Column::StageE22 => voigt(1, &de),
+            Column::StageE33 => voigt(2, &de),
+            Column::StageE12 => voigt(3, &de),
+            Column::StageE13 => voigt(4, &de),
+            Column::StageE23 => voigt(5, &de),
+            Column::StageEv => Cell::Real(trace(&de)),
+            Column::Q => Cell::Real(match dim {
+                Dim::Three => get(s, 0, 0) - 0.5 * (get(s, 1, 1) + get(s, 2, 2)),
+                Dim::Two => get(s, 0, 0) - get(s, 1, 1),
+            }),
+            Column::Ru => Cell::Real(if p0 > 0.0 { 1.0 - p / p0 } else { 0.0 }),
         }
     };
     let mut out = String::with_capacity(512);

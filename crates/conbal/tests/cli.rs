@@ -521,6 +521,61 @@ fn an_earlier_run_is_not_overwritten() {
     );
 }
 
+/// The stage columns of `history.csv` against the other columns: strains since the start of the
+/// row's stage (the row that closes a stage measured from that stage's start), q = σ11 − σ22
+/// (2D), and ru = 1 − p / p0 near zero on a drained shear at constant p.
+#[test]
+fn history_stage_columns() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    run_file(&a, "1", &[], &here("tiny.toml"));
+    let text = read(a.join("history.csv"));
+    let mut lines = text.lines();
+    let names: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| names.iter().position(|c| *c == n).unwrap();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let (st, e11, e22, s11, s22, p) = (
+        col("stage"),
+        col("e11"),
+        col("e22"),
+        col("s11"),
+        col("s22"),
+        col("p"),
+    );
+    for stage in [2.0, 3.0] {
+        let first = rows.iter().position(|r| r[st] == stage).unwrap();
+        let start = &rows[first - 1]; // the row that closed the stage before: this stage's start
+        for r in rows.iter().filter(|r| r[st] == stage) {
+            for (c, s) in [(e11, "stage_e11"), (e22, "stage_e22")] {
+                let want = r[c] - start[c];
+                assert!(
+                    (r[col(s)] - want).abs() <= 1e-15 + 1e-12 * want.abs(),
+                    "{s}: {} vs {want}",
+                    r[col(s)]
+                );
+            }
+            let ev = r[col("stage_e11")] + r[col("stage_e22")];
+            assert!((r[col("stage_ev")] - ev).abs() <= 1e-15);
+            assert!((r[col("q")] - (r[s11] - r[s22])).abs() <= 1e-9 * r[s11].abs());
+            let ru = 1.0 - r[p] / start[p];
+            assert!(
+                (r[col("ru")] - ru).abs() <= 1e-9,
+                "ru {} vs {ru}",
+                r[col("ru")]
+            );
+            if stage == 3.0 {
+                assert!(
+                    r[col("ru")].abs() < 0.01,
+                    "a drained shear holds p: ru = {}",
+                    r[col("ru")]
+                );
+            }
+        }
+    }
+}
+
 /// `conbal resume CKPT --out B` into a folder that holds another run stops with exit 2 and leaves
 /// that run as it was; into an empty folder it resumes and writes the checkpoint's scenario.
 #[test]

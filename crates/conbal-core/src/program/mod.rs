@@ -103,6 +103,12 @@ pub struct Progress {
     pub stage_steps: u64,
     /// Strain at the start of the current stage.
     pub start_strain: DMat3,
+    /// Mean stress p at the start of the current stage (Pa): the reference of the pore pressure
+    /// ratio ru = 1 − p / p0 of undrained stages.
+    pub start_p: f64,
+    /// The start strain and p of the stage that ended last (the rows that close it are measured
+    /// from them).
+    pub ended_start: Option<(DMat3, f64)>,
     /// Current leg of a cyclic stage.
     pub leg: usize,
     /// The law's own friction, saved while a compaction stage changes it.
@@ -119,6 +125,8 @@ impl Default for Progress {
             stage: 0,
             stage_steps: 0,
             start_strain: DMat3::ZERO,
+            start_p: 0.0,
+            ended_start: None,
             leg: 0,
             saved_friction: None,
             ended: Vec::new(),
@@ -290,8 +298,22 @@ impl Run {
             reason,
             self.progress.stage_steps,
         ));
+        self.progress.ended_start = Some((self.progress.start_strain, self.progress.start_p));
         self.progress.stage += 1;
         self.begin_stage();
+    }
+
+    /// The start strain and start p of stage `stage` (from 1) when it is the current stage or the
+    /// one that ended last (zero strain and p otherwise).
+    pub fn stage_start(&self, stage: usize) -> (DMat3, f64) {
+        let current = self.progress.stage + 1;
+        if stage == current {
+            (self.progress.start_strain, self.progress.start_p)
+        } else if stage + 1 == current {
+            self.progress.ended_start.unwrap_or((DMat3::ZERO, 0.0))
+        } else {
+            (DMat3::ZERO, 0.0)
+        }
     }
 
     /// Ends the current stage now, as if its end rule had been met (reason
@@ -312,6 +334,8 @@ impl Run {
         self.progress.stage_steps = 0;
         self.progress.leg = 0;
         self.progress.start_strain = self.world.strain;
+        self.progress.start_p =
+            crate::math::mean_normal(&self.world.measures.stress, self.world.dim());
         self.world.servo = ServoMemory::default();
         if let Some(st) = self.stages.get(self.progress.stage) {
             if let StageKind::Compact(c) = &st.kind {
