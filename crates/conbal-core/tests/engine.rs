@@ -265,6 +265,7 @@ fn strain_and_cyclic_stages_hold_their_stress_targets() {
         direction: normalize_direction(&d, Dim::Two).unwrap(),
         mean_stress: p0,
         undrained: false,
+        until_ru: None,
         amplitude: 0.002,
         cycles: 1,
         rate,
@@ -298,6 +299,7 @@ fn undrained_cyclic_shear_holds_the_volume_and_frees_p() {
             direction: normalize_direction(&d, Dim::Two).unwrap(),
             mean_stress: p0,
             undrained: true,
+            until_ru: None,
             amplitude: 0.003,
             cycles: 3,
             rate,
@@ -356,6 +358,41 @@ fn undrained_cyclic_shear_holds_the_volume_and_frees_p() {
     let ru = 1.0 - p_end / p_start;
     assert!(ru > 0.01, "p must fall under undrained cycles: ru = {ru}");
     assert!(ru < 1.0, "p stays positive: ru = {ru}");
+    // `until`: the same cycles end at the step where ru first reaches half of that.
+    let limit = 0.5 * ru;
+    let mut run = packed(Dim::Two, 200, hm(), p0, vec![until_stage(rate, limit)]);
+    run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+        .unwrap();
+    assert!(run.finished());
+    let (_, reason, _) = run.progress.ended.last().unwrap().clone();
+    assert_eq!(reason, EndReason::PorePressureRatio);
+    let s = &run.world.measures.stress;
+    let ru_end = 1.0 - 0.5 * (get(s, 0, 0) + get(s, 1, 1)) / p_start;
+    assert!(ru_end >= limit, "ended at ru = {ru_end} < {limit}");
+}
+
+/// Three undrained cycles of ±0.3 % γ12 that end at the pore pressure ratio `limit`.
+fn until_stage(rate: f64, limit: f64) -> Stage {
+    let mut d = DMat3::ZERO;
+    d.x_axis.y = 1.0;
+    d.y_axis.x = 1.0;
+    Stage {
+        name: "undrained".into(),
+        kind: StageKind::Cyclic(Cyclic {
+            direction: normalize_direction(&d, Dim::Two).unwrap(),
+            mean_stress: 0.0,
+            undrained: true,
+            until_ru: Some(limit),
+            amplitude: 0.003,
+            cycles: 3,
+            rate,
+            simple: false,
+        }),
+        end: end(),
+        max_rate: 10.0 * rate,
+        gain: DEFAULT_GAIN,
+        integral_gain: default_integral_gain(DEFAULT_GAIN),
+    }
 }
 
 /// Periodicity: shifting every particle by a cell vector or relabelling them changes the stress only

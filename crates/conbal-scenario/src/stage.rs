@@ -46,6 +46,7 @@ const TYPES: [(&str, &[&str]); 6] = [
             "cycles",
             "mean_stress",
             "drainage",
+            "until",
             "kinematics",
             "max_steps",
         ],
@@ -108,6 +109,8 @@ pub enum StageType {
         mean_stress: f64,
         /// Constant volume instead of constant p.
         undrained: bool,
+        /// End at this pore pressure ratio.
+        until_ru: Option<f64>,
         /// Strain amplitude.
         amplitude: f64,
         /// Number of cycles.
@@ -201,6 +204,7 @@ impl StageSpec {
                 direction,
                 mean_stress,
                 undrained,
+                until_ru,
                 amplitude,
                 cycles,
                 simple,
@@ -209,6 +213,7 @@ impl StageSpec {
                     direction: *direction,
                     mean_stress: *mean_stress,
                     undrained: *undrained,
+                    until_ru: *until_ru,
                     amplitude: *amplitude,
                     cycles: *cycles,
                     rate: r,
@@ -514,11 +519,47 @@ impl Chain<'_> {
                         "no mean stress on an undrained stage: its volume is held and p is free",
                     ));
                 }
+                let until_ru = match s.value("until") {
+                    None => None,
+                    Some(toml::Value::Table(t)) => {
+                        let allowed = "a table { pore_pressure_ratio = R }, R in (0, 1]";
+                        let mut ru = None;
+                        for (k, v) in t {
+                            match (k.as_str(), v) {
+                                ("pore_pressure_ratio", toml::Value::Float(r))
+                                    if *r > 0.0 && *r <= 1.0 =>
+                                {
+                                    ru = Some(*r)
+                                }
+                                ("pore_pressure_ratio", toml::Value::Integer(1)) => ru = Some(1.0),
+                                ("pore_pressure_ratio", v) => {
+                                    return Err(s.bad(
+                                        "until.pore_pressure_ratio",
+                                        v,
+                                        "a pore pressure ratio in (0, 1]",
+                                    ))
+                                }
+                                (k, _) => {
+                                    return Err(s.bad("until", format!("{{ {k} = ... }}"), allowed))
+                                }
+                            }
+                        }
+                        ru
+                    }
+                    Some(v) => {
+                        return Err(s.bad(
+                            "until",
+                            v,
+                            "a table { pore_pressure_ratio = R }, R in (0, 1]",
+                        ))
+                    }
+                };
                 (
                     StageType::Cyclic {
                         direction: dir("compression")?,
                         mean_stress: p,
                         undrained,
+                        until_ru,
                         amplitude: strain("amplitude")?,
                         cycles: cycles as u32,
                         simple,

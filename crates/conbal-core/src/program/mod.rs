@@ -92,6 +92,8 @@ pub enum EndReason {
     Experiment,
     /// The caller ended it ([`Run::end_stage`]: a script's loading decision).
     Requested,
+    /// Its pore pressure ratio ru = 1 − p / p0 reached the `until` value (undrained cycles).
+    PorePressureRatio,
 }
 
 /// Progress through the program.

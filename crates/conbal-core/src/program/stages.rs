@@ -253,6 +253,9 @@ pub struct Cyclic {
     pub mean_stress: f64,
     /// Constant volume instead of constant p.
     pub undrained: bool,
+    /// End as soon as the pore pressure ratio ru = 1 − p / p0 reaches this (p0: p at the stage
+    /// start), whatever cycle it is in.
+    pub until_ru: Option<f64>,
     /// Strain amplitude along the direction.
     pub amplitude: f64,
     /// Number of cycles.
@@ -286,6 +289,12 @@ impl Kind for Cyclic {
         c.simple_shear = self.simple;
     }
     fn end(&self, w: &mut World, p: &mut Progress, _: &EndRule, d: &DMat3) -> Outcome {
+        if let Some(limit) = self.until_ru {
+            let pm = crate::math::mean_normal(&w.measures.stress, w.dim());
+            if p.start_p > 0.0 && 1.0 - pm / p.start_p >= limit {
+                return Outcome::Ended(EndReason::PorePressureRatio);
+            }
+        }
         let xi = strain_along(d, &self.direction, w.dim());
         let target = self.target(p.leg);
         let last = 2 * self.cycles as usize;
