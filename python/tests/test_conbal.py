@@ -75,12 +75,14 @@ def test_arrays_and_contacts(tiny):
     assert c["normal"].shape == (m, 3) and c["ft"].shape == (m, 3) and c["branch"].shape == (m, 3)
     assert c["sliding"].dtype == bool and c["i"].shape == (m,)
     assert np.allclose(np.linalg.norm(c["normal"], axis=1), 1.0)
-    # Love-Weber: σ = Σ f ⊗ l / V with f = fn n + ft on j (compression positive).
-    f = c["fn"][:, None] * c["normal"] - c["ft"]
+    # Love-Weber: σ = Σ f ⊗ l / V with f = fn n + ft (compression positive). sim.stress is of the
+    # last step's forces and contacts() of the positions after it: they differ by one step's
+    # motion (6e-5 of σ11 here); a wrong sign of ft would be off by 4e-3.
+    f = c["fn"][:, None] * c["normal"] + c["ft"]
     vol = np.linalg.det(sim.cell[:2, :2]) * sim.cell[2, 2]
     sigma = np.einsum("ka,kb->ab", f, c["branch"]) / vol
     sigma = 0.5 * (sigma + sigma.T)
-    assert np.allclose(sigma[:2, :2], sim.stress[:2, :2], rtol=0.05, atol=0.02 * abs(sim.stress[0, 0]))
+    assert np.abs(sigma[:2, :2] - sim.stress[:2, :2]).max() < 1e-3 * abs(sim.stress[0, 0])
     st = sim.stats()
     assert st["contacts"] == m and st["particles"] == n
 

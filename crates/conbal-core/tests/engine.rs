@@ -105,25 +105,58 @@ fn hm() -> LawSpec {
     LawSpec::Spring(hertz_mindlin(&Material::GLASS_BEADS, 0.32, 0.0))
 }
 
-fn shear(dim: Dim, p0: f64, strain: f64) -> Stage {
-    let mut d = DMat3::ZERO;
-    d.x_axis.x = 1.0;
-    d.y_axis.y = -1.0;
-    let rate = 2e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
+/// A stage of `kind` at strain rate `rate` (1/s) with the default servo and end rule.
+fn servo_stage(name: &str, kind: StageKind, rate: f64) -> Stage {
     Stage {
-        name: "shear".into(),
-        kind: StageKind::Shear(Shear {
-            direction: normalize_direction(&d, dim).unwrap(),
-            mean_stress: p0,
-            strain,
-            rate,
-            simple: false,
-        }),
+        name: name.into(),
+        kind,
         end: end(),
         max_rate: 10.0 * rate,
         gain: DEFAULT_GAIN,
         integral_gain: default_integral_gain(DEFAULT_GAIN),
     }
+}
+
+/// The unit direction of simple shear γ12 in 2D.
+fn gamma12() -> DMat3 {
+    let mut d = DMat3::ZERO;
+    d.x_axis.y = 1.0;
+    d.y_axis.x = 1.0;
+    normalize_direction(&d, Dim::Two).unwrap()
+}
+
+/// Stops a run at the end of stage `.0` (from 1).
+struct StopAfter(usize);
+impl Observer for StopAfter {
+    fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(Flow::Continue)
+    }
+    fn stage_end(
+        &mut self,
+        _: &Run,
+        i: usize,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(if i + 1 == self.0 {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        })
+    }
+}
+
+fn shear(dim: Dim, p0: f64, strain: f64) -> Stage {
+    let mut d = DMat3::ZERO;
+    d.x_axis.x = 1.0;
+    d.y_axis.y = -1.0;
+    let rate = 2e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
+    let kind = StageKind::Shear(Shear {
+        direction: normalize_direction(&d, dim).unwrap(),
+        mean_stress: p0,
+        strain,
+        rate,
+        simple: false,
+    });
+    servo_stage("shear", kind, rate)
 }
 
 /// Control: isotropic compression reaches σ0 within 0.5 % in equilibrium (each normal component),
@@ -137,23 +170,6 @@ fn isotropic_target_and_constant_p_shear() {
         let mut run = packed(dim, n, hm(), p0, vec![shear(dim, p0, 0.005)]);
         let mut rec = Record { p: Vec::new() };
         // Run the compaction and isotropic stages, then inspect the isotropic end state.
-        struct StopAfter(usize);
-        impl Observer for StopAfter {
-            fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-                Ok(Flow::Continue)
-            }
-            fn stage_end(
-                &mut self,
-                _: &Run,
-                i: usize,
-            ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-                Ok(if i + 1 == self.0 {
-                    Flow::Stop
-                } else {
-                    Flow::Continue
-                })
-            }
-        }
         let mut pipe = Pipeline::new();
         run.run(&mut pipe, &mut StopAfter(2)).unwrap();
         assert_eq!(run.progress.ended[1].1, EndReason::StressTarget);
@@ -229,14 +245,7 @@ fn target_errors(
 fn strain_and_cyclic_stages_hold_their_stress_targets() {
     let p0 = 100e3;
     let rate = 2e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
-    let stage = |kind: StageKind| Stage {
-        name: "servo".into(),
-        kind,
-        end: end(),
-        max_rate: 10.0 * rate,
-        gain: DEFAULT_GAIN,
-        integral_gain: default_integral_gain(DEFAULT_GAIN),
-    };
+    let stage = |kind: StageKind| servo_stage("servo", kind, rate);
     let mut stress = [None; 6];
     stress[1] = Some(p0);
     stress[2] = Some(p0);
@@ -290,46 +299,14 @@ fn strain_and_cyclic_stages_hold_their_stress_targets() {
 fn undrained_cyclic_shear_holds_the_volume_and_frees_p() {
     let p0 = 100e3;
     let rate = 1e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
-    let mut d = DMat3::ZERO;
-    d.x_axis.y = 1.0;
-    d.y_axis.x = 1.0;
-    let cyclic = Stage {
-        name: "undrained".into(),
-        kind: StageKind::Cyclic(Cyclic {
-            direction: normalize_direction(&d, Dim::Two).unwrap(),
-            mean_stress: p0,
-            undrained: true,
-            until_ru: None,
-            amplitude: 0.003,
-            cycles: 3,
-            rate,
-            simple: false,
-        }),
-        end: end(),
-        max_rate: 10.0 * rate,
-        gain: DEFAULT_GAIN,
-        integral_gain: default_integral_gain(DEFAULT_GAIN),
-    };
+    let cyclic = undrained_stage(rate, None);
     let mut run = packed(Dim::Two, 200, hm(), p0, vec![cyclic]);
     let mut t = Targets {
         rows: Vec::new(),
         stage: 2,
     };
-    struct StopBefore;
-    impl Observer for StopBefore {
-        fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-            Ok(Flow::Continue)
-        }
-        fn stage_end(
-            &mut self,
-            _: &Run,
-            i: usize,
-        ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-            Ok(if i == 1 { Flow::Stop } else { Flow::Continue })
-        }
-    }
     let mut pipe = Pipeline::new();
-    run.run(&mut pipe, &mut StopBefore).unwrap();
+    run.run(&mut pipe, &mut StopAfter(2)).unwrap();
     let (v0, s0, e0) = (
         run.world.cell.volume(),
         run.world.measures.stress,
@@ -360,7 +337,13 @@ fn undrained_cyclic_shear_holds_the_volume_and_frees_p() {
     assert!(ru < 1.0, "p stays positive: ru = {ru}");
     // `until`: the same cycles end at the step where ru first reaches half of that.
     let limit = 0.5 * ru;
-    let mut run = packed(Dim::Two, 200, hm(), p0, vec![until_stage(rate, limit)]);
+    let mut run = packed(
+        Dim::Two,
+        200,
+        hm(),
+        p0,
+        vec![undrained_stage(rate, Some(limit))],
+    );
     run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
         .unwrap();
     assert!(run.finished());
@@ -371,28 +354,19 @@ fn undrained_cyclic_shear_holds_the_volume_and_frees_p() {
     assert!(ru_end >= limit, "ended at ru = {ru_end} < {limit}");
 }
 
-/// Three undrained cycles of ±0.3 % γ12 that end at the pore pressure ratio `limit`.
-fn until_stage(rate: f64, limit: f64) -> Stage {
-    let mut d = DMat3::ZERO;
-    d.x_axis.y = 1.0;
-    d.y_axis.x = 1.0;
-    Stage {
-        name: "undrained".into(),
-        kind: StageKind::Cyclic(Cyclic {
-            direction: normalize_direction(&d, Dim::Two).unwrap(),
-            mean_stress: 0.0,
-            undrained: true,
-            until_ru: Some(limit),
-            amplitude: 0.003,
-            cycles: 3,
-            rate,
-            simple: false,
-        }),
-        end: end(),
-        max_rate: 10.0 * rate,
-        gain: DEFAULT_GAIN,
-        integral_gain: default_integral_gain(DEFAULT_GAIN),
-    }
+/// Three undrained cycles of ±0.3 % γ12, ending at the pore pressure ratio `until` if given.
+fn undrained_stage(rate: f64, until: Option<f64>) -> Stage {
+    let kind = StageKind::Cyclic(Cyclic {
+        direction: gamma12(),
+        mean_stress: 0.0,
+        undrained: true,
+        until_ru: until,
+        amplitude: 0.003,
+        cycles: 3,
+        rate,
+        simple: false,
+    });
+    servo_stage("undrained", kind, rate)
 }
 
 /// Periodicity: shifting every particle by a cell vector or relabelling them changes the stress only
@@ -831,28 +805,13 @@ fn reused_pipeline_equals_a_fresh_one() {
     assert_eq!(bits(&a), bits(&c));
 }
 
-/// Stops at the end of the first stage (the compaction).
-struct Compacted;
-impl Observer for Compacted {
-    fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        Ok(Flow::Continue)
-    }
-    fn stage_end(
-        &mut self,
-        _: &Run,
-        _: usize,
-    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        Ok(Flow::Stop)
-    }
-}
-
 /// Structural checks of a state read from outside (`Run::check`): a run in progress passes; each
 /// kind of damage that would make the engine index out of range or compute with non-finite
 /// numbers is refused, naming what is wrong.
 #[test]
 fn damaged_states_are_refused() {
     let mut run = packed(Dim::Two, 120, hm(), 100e3, vec![]);
-    run.run(&mut Pipeline::new(), &mut Compacted).unwrap();
+    run.run(&mut Pipeline::new(), &mut StopAfter(1)).unwrap();
     assert!(run.world.nb.pairs.len() > 100);
     run.check().unwrap();
     let n = run.world.particles.len() as u32;
@@ -893,7 +852,7 @@ fn damaged_states_are_refused() {
 #[test]
 fn runaway_states_stop_the_run() {
     let mut run = packed(Dim::Two, 120, hm(), 100e3, vec![]);
-    run.run(&mut Pipeline::new(), &mut Compacted).unwrap();
+    run.run(&mut Pipeline::new(), &mut StopAfter(1)).unwrap();
     let w = &mut run.world;
     let dt = 300.0 * w.dt;
     w.dynamics.time_step = TimeStep::Fixed(dt);
@@ -916,7 +875,7 @@ fn runaway_states_stop_the_run() {
     }
     // A strain rate that would turn the cell inside out in one step stops before anything moves.
     let mut run = packed(Dim::Three, 120, hm(), 100e3, vec![]);
-    run.run(&mut Pipeline::new(), &mut Compacted).unwrap();
+    run.run(&mut Pipeline::new(), &mut StopAfter(1)).unwrap();
     let w = &mut run.world;
     w.control.components[0] = conbal_core::control::Component::Rate(2.0 / w.dt);
     let (h, step) = (w.cell.h, w.step);
