@@ -275,7 +275,8 @@ fn strain_and_cyclic_stages_hold_their_stress_targets() {
         mean_stress: p0,
         undrained: false,
         until_ru: None,
-        amplitude: 0.002,
+        until_double_amplitude: None,
+        amplitude: CyclicAmplitude::Strain(0.002),
         cycles: 1,
         rate,
         simple: false,
@@ -354,6 +355,106 @@ fn undrained_cyclic_shear_holds_the_volume_and_frees_p() {
     assert!(ru_end >= limit, "ended at ru = {ru_end} < {limit}");
 }
 
+/// Records, per leg of a cyclic stage (stage index `.0`, from 0), the extreme shear stress along
+/// the direction (Pa) and the strain along it.
+struct Legs(usize, DMat3, Vec<(usize, f64, f64)>);
+impl Observer for Legs {
+    fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        if run.progress.stage == self.0 {
+            let w = &run.world;
+            let tau = shear_stress_along(&w.measures.stress, &self.1, w.dim());
+            let xi = strain_along(&run.stage_strain(), &self.1, w.dim());
+            self.2.push((run.progress.leg, tau, xi));
+        }
+        Ok(Flow::Continue)
+    }
+}
+
+/// Stress-controlled undrained cycles: every leg reverses once τ12 has reached the amplitude
+/// τa = CSR p0, overshooting by no more than the stress change of a few steps (2 % of τa: at
+/// the inertial number 1e-3 a step changes τ by ~0.1 % of τa), the last leg ends at τ = 0, and
+/// `until.double_amplitude_strain` ends the stage at the first step whose strain from the last
+/// reversal reaches the limit.
+#[test]
+fn stress_controlled_cycles_reverse_at_the_stress_amplitude() {
+    let p0 = 100e3;
+    let rate = 1e-3 * (p0 / 2500.0f64).sqrt() / 1.25e-3;
+    let csr = 0.1;
+    let cyc = |until: Option<f64>| {
+        let kind = StageKind::Cyclic(Cyclic {
+            direction: gamma12(),
+            mean_stress: 0.0,
+            undrained: true,
+            until_ru: None,
+            until_double_amplitude: until,
+            amplitude: CyclicAmplitude::StressRatio(csr),
+            cycles: 3,
+            rate,
+            simple: true,
+        });
+        servo_stage("stress-cycles", kind, rate)
+    };
+    let mut run = packed(Dim::Two, 200, hm(), p0, vec![cyc(None)]);
+    let mut pipe = Pipeline::new();
+    run.run(&mut pipe, &mut StopAfter(2)).unwrap();
+    let s = &run.world.measures.stress;
+    let tau_a = csr * 0.5 * (get(s, 0, 0) + get(s, 1, 1));
+    let mut legs = Legs(2, gamma12(), Vec::new());
+    run.run(&mut pipe, &mut legs).unwrap();
+    assert_eq!(
+        run.progress.ended.last().unwrap().1,
+        EndReason::StressTarget
+    );
+    let mut double = 0.0f64;
+    for leg in 0..6 {
+        // The step that reaches the amplitude is the first recorded under the next leg.
+        let first_next = legs.2.iter().position(|r| r.0 == leg + 1).unwrap();
+        let t: Vec<(f64, f64)> = legs.2[..=first_next]
+            .iter()
+            .filter(|r| r.0 >= leg)
+            .map(|r| (r.1, r.2))
+            .collect();
+        let peak = if leg % 2 == 0 {
+            t.iter().map(|r| r.0).fold(f64::MIN, f64::max)
+        } else {
+            -t.iter().map(|r| r.0).fold(f64::MAX, f64::min)
+        };
+        assert!(
+            peak >= tau_a && peak <= 1.02 * tau_a,
+            "leg {leg}: peak τ {peak} against τa {tau_a}"
+        );
+        let (lo, hi) = t
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(l, h), r| (l.min(r.1), h.max(r.1)));
+        double = double.max(hi - lo);
+    }
+    let w = &run.world;
+    let end = shear_stress_along(&w.measures.stress, &gamma12(), w.dim());
+    assert!(
+        end >= 0.0 && end < 0.02 * tau_a,
+        "last leg ends at τ = {end}"
+    );
+    // The same cycles with a double-amplitude limit at half the largest leg's strain range.
+    let limit = 0.5 * double;
+    let mut run = packed(Dim::Two, 200, hm(), p0, vec![cyc(Some(limit))]);
+    run.run(&mut pipe, &mut StopAfter(2)).unwrap();
+    let mut legs = Legs(2, gamma12(), Vec::new());
+    run.run(&mut pipe, &mut legs).unwrap();
+    assert_eq!(
+        run.progress.ended.last().unwrap().1,
+        EndReason::DoubleAmplitudeStrain
+    );
+    let (start, _) = run.stage_start(3);
+    let xi_end = strain_along(&(run.world.strain - start), &gamma12(), Dim::Two);
+    // The reversal step is the first recorded under its new leg.
+    let leg = legs.2.last().unwrap().0;
+    let reversal = legs.2.iter().find(|r| r.0 == leg).map_or(0.0, |r| r.2);
+    let before = legs.2.last().unwrap().2;
+    let reversal = if leg == 0 { 0.0 } else { reversal };
+    assert!((xi_end - reversal).abs() >= limit, "ended before the limit");
+    assert!((before - reversal).abs() < limit, "went on past the limit");
+}
+
 /// Three undrained cycles of ±0.3 % γ12, ending at the pore pressure ratio `until` if given.
 fn undrained_stage(rate: f64, until: Option<f64>) -> Stage {
     let kind = StageKind::Cyclic(Cyclic {
@@ -361,7 +462,8 @@ fn undrained_stage(rate: f64, until: Option<f64>) -> Stage {
         mean_stress: 0.0,
         undrained: true,
         until_ru: until,
-        amplitude: 0.003,
+        until_double_amplitude: None,
+        amplitude: CyclicAmplitude::Strain(0.003),
         cycles: 3,
         rate,
         simple: false,

@@ -11,7 +11,8 @@ use conbal_core::glam::DMat3;
 use conbal_core::math::{set, Dim};
 use conbal_core::program::locus::{self, LocusSpec, Prestrain};
 use conbal_core::program::{
-    normalize_direction, Cyclic, EndRule, Isotropic, Shear, Stage, StageKind, StrainPath, Triaxial,
+    normalize_direction, Cyclic, CyclicAmplitude, EndRule, Isotropic, Shear, Stage, StageKind,
+    StrainPath, Triaxial,
 };
 
 /// Keys every stage type takes.
@@ -35,7 +36,14 @@ const TYPES: [(&str, &[&str]); 6] = [
     ),
     (
         "triaxial",
-        &["direction", "strain", "mean_stress", "max_steps"],
+        &[
+            "direction",
+            "strain",
+            "axial_strain",
+            "lateral",
+            "mean_stress",
+            "max_steps",
+        ],
     ),
     ("strain", &["increments", "stress", "max_steps"]),
     (
@@ -43,6 +51,8 @@ const TYPES: [(&str, &[&str]); 6] = [
         &[
             "direction",
             "amplitude",
+            "stress_amplitude",
+            "cyclic_stress_ratio",
             "cycles",
             "mean_stress",
             "drainage",
@@ -85,14 +95,18 @@ pub enum StageType {
         /// Simple shear (with spin) instead of pure shear.
         simple: bool,
     },
-    /// `triaxial` (3D): ε11 prescribed, σ22 = σ33 servo-controlled at constant p.
+    /// `triaxial` (3D): ε11 prescribed, σ22 = σ33 servo-controlled at constant p or held.
     Triaxial {
         /// Mean stress held (Pa).
         mean_stress: f64,
-        /// Increment of γoct.
+        /// Increment of γoct, or of |ε11| with `axial`.
         strain: f64,
+        /// `strain` is the axial strain.
+        axial: bool,
         /// Extension instead of compression.
         extension: bool,
+        /// σ22, σ33 held at their stage-start values instead of p.
+        lateral_constant: bool,
     },
     /// `strain`: listed components by their increments, the others held or servo-controlled.
     Strain {
@@ -111,8 +125,10 @@ pub enum StageType {
         undrained: bool,
         /// End at this pore pressure ratio.
         until_ru: Option<f64>,
-        /// Strain amplitude.
-        amplitude: f64,
+        /// End at this double-amplitude strain.
+        until_double_amplitude: Option<f64>,
+        /// Where the legs reverse.
+        amplitude: CyclicAmplitude,
         /// Number of cycles.
         cycles: u32,
         /// Simple shear for shear components.
@@ -182,13 +198,17 @@ impl StageSpec {
             StageType::Triaxial {
                 mean_stress,
                 strain,
+                axial,
                 extension,
+                lateral_constant,
             } => (
                 StageKind::Triaxial(Triaxial {
                     mean_stress: *mean_stress,
                     strain: *strain,
+                    axial: *axial,
                     rate: r,
                     extension: *extension,
+                    lateral_constant: *lateral_constant,
                 }),
                 10.0 * r,
             ),
@@ -205,6 +225,7 @@ impl StageSpec {
                 mean_stress,
                 undrained,
                 until_ru,
+                until_double_amplitude,
                 amplitude,
                 cycles,
                 simple,
@@ -214,6 +235,7 @@ impl StageSpec {
                     mean_stress: *mean_stress,
                     undrained: *undrained,
                     until_ru: *until_ru,
+                    until_double_amplitude: *until_double_amplitude,
                     amplitude: *amplitude,
                     cycles: *cycles,
                     rate: r,
@@ -475,6 +497,19 @@ impl Chain<'_> {
                 if dim == Dim::Two {
                     return Err(s.bad("type", "\"triaxial\"", "a 3D stage; in 2D use \"shear\""));
                 }
+                let lateral_constant = match s.string("lateral", LATERAL)? {
+                    None | Some("mean-stress") => false,
+                    Some("constant") => true,
+                    Some(l) => return Err(s.bad("lateral", format!("{l:?}"), LATERAL)),
+                };
+                if lateral_constant && s.value("mean_stress").is_some() {
+                    return Err(s.bad(
+                        "mean_stress",
+                        "(given)",
+                        "no mean stress with lateral = \"constant\": σ22 and σ33 are held at \
+                         their stage-start values and p rises with q",
+                    ));
+                }
                 let p = mean(self.p_current)?;
                 let extension = match s.value("direction") {
                     None => false,
@@ -484,11 +519,24 @@ impl Chain<'_> {
                         return Err(s.bad("direction", v, "\"compression\" or \"extension\""))
                     }
                 };
+                let (strain, axial) = match (s.value("strain"), s.value("axial_strain")) {
+                    (Some(_), Some(_)) => {
+                        return Err(s.bad(
+                            "axial_strain",
+                            "(given with strain)",
+                            "one of strain (γoct) and axial_strain (|ε11|)",
+                        ))
+                    }
+                    (None, Some(_)) => (strain("axial_strain")?, true),
+                    _ => (strain("strain")?, false),
+                };
                 (
                     StageType::Triaxial {
                         mean_stress: p,
-                        strain: strain("strain")?,
+                        strain,
+                        axial,
                         extension,
+                        lateral_constant,
                     },
                     p,
                 )
@@ -519,48 +567,20 @@ impl Chain<'_> {
                         "no mean stress on an undrained stage: its volume is held and p is free",
                     ));
                 }
-                let until_ru = match s.value("until") {
-                    None => None,
-                    Some(toml::Value::Table(t)) => {
-                        let allowed = "a table { pore_pressure_ratio = R }, R in (0, 1]";
-                        let mut ru = None;
-                        for (k, v) in t {
-                            match (k.as_str(), v) {
-                                ("pore_pressure_ratio", toml::Value::Float(r))
-                                    if *r > 0.0 && *r <= 1.0 =>
-                                {
-                                    ru = Some(*r)
-                                }
-                                ("pore_pressure_ratio", toml::Value::Integer(1)) => ru = Some(1.0),
-                                ("pore_pressure_ratio", v) => {
-                                    return Err(s.bad(
-                                        "until.pore_pressure_ratio",
-                                        v,
-                                        "a pore pressure ratio in (0, 1]",
-                                    ))
-                                }
-                                (k, _) => {
-                                    return Err(s.bad("until", format!("{{ {k} = ... }}"), allowed))
-                                }
-                            }
-                        }
-                        ru
-                    }
-                    Some(v) => {
-                        return Err(s.bad(
-                            "until",
-                            v,
-                            "a table { pore_pressure_ratio = R }, R in (0, 1]",
-                        ))
-                    }
-                };
+                let (until_ru, mut until_double_amplitude) = cyclic_until(&s)?;
+                let amplitude = cyclic_amplitude(&s, self.max_stress)?;
+                if !matches!(amplitude, CyclicAmplitude::Strain(_)) {
+                    // A stress that can no longer be reached (liquefaction) must not cycle forever.
+                    until_double_amplitude.get_or_insert(DEFAULT_DOUBLE_AMPLITUDE);
+                }
                 (
                     StageType::Cyclic {
                         direction: dir("compression")?,
                         mean_stress: p,
                         undrained,
                         until_ru,
-                        amplitude: strain("amplitude")?,
+                        until_double_amplitude,
+                        amplitude,
                         cycles: cycles as u32,
                         simple,
                     },
@@ -592,6 +612,96 @@ impl Chain<'_> {
             stress_tolerance,
             unbalanced,
         })
+    }
+}
+
+/// What `lateral` of a triaxial stage allows.
+const LATERAL: &str = "\"mean-stress\" (σ22 = σ33 servo-controlled so that p is constant) or \
+                       \"constant\" (σ22, σ33 held at their stage-start values)";
+
+/// The double-amplitude strain that ends a stress-controlled cyclic stage when its `until` does
+/// not say: 20 %, far beyond the 5 % that defines liquefaction in laboratory practice.
+pub const DEFAULT_DOUBLE_AMPLITUDE: f64 = 0.2;
+
+/// What ends a cyclic stage besides its cycles: `until = { pore_pressure_ratio = R,
+/// double_amplitude_strain = "5 %" }`, either or both.
+fn cyclic_until(s: &Keys) -> Result<(Option<f64>, Option<f64>), ScenarioError> {
+    let allowed = "a table with pore_pressure_ratio = R (R in (0, 1]) and/or \
+                   double_amplitude_strain = a strain, e.g. \"5 %\"";
+    let t = match s.value("until") {
+        None => return Ok((None, None)),
+        Some(toml::Value::Table(t)) => t,
+        Some(v) => return Err(s.bad("until", v, allowed)),
+    };
+    let (mut ru, mut da) = (None, None);
+    for (k, v) in t {
+        match (k.as_str(), v) {
+            ("pore_pressure_ratio", toml::Value::Float(r)) if *r > 0.0 && *r <= 1.0 => {
+                ru = Some(*r)
+            }
+            ("pore_pressure_ratio", toml::Value::Integer(1)) => ru = Some(1.0),
+            ("pore_pressure_ratio", v) => {
+                return Err(s.bad(
+                    "until.pore_pressure_ratio",
+                    v,
+                    "a pore pressure ratio in (0, 1]",
+                ))
+            }
+            ("double_amplitude_strain", v) => {
+                let key = s.key("until.double_amplitude_strain");
+                let q = quantity(s.cx, &key, v)?;
+                let x = s.cx.q(&key, &q, Kind::Ratio)?;
+                if !(x > 0.0 && x <= 1.0) {
+                    return Err(s.bad(
+                        "until.double_amplitude_strain",
+                        show(&q),
+                        "a strain in (0, 1], e.g. \"5 %\"",
+                    ));
+                }
+                da = Some(x);
+            }
+            (k, _) => return Err(s.bad("until", format!("{{ {k} = ... }}"), allowed)),
+        }
+    }
+    Ok((ru, da))
+}
+
+/// A cyclic stage's reversal: exactly one of `amplitude` (a strain), `stress_amplitude` (a
+/// stress) and `cyclic_stress_ratio` (τa / p0).
+fn cyclic_amplitude(s: &Keys, max_stress: f64) -> Result<CyclicAmplitude, ScenarioError> {
+    let keys = ["amplitude", "stress_amplitude", "cyclic_stress_ratio"];
+    let given: Vec<&str> = keys
+        .iter()
+        .copied()
+        .filter(|k| s.value(k).is_some())
+        .collect();
+    let allowed = "exactly one of amplitude (a strain), stress_amplitude (a stress) and \
+                   cyclic_stress_ratio (τa / p at the stage start)";
+    match given.as_slice() {
+        [] => Err(s.bad("amplitude", "(missing)", allowed)),
+        ["amplitude"] => {
+            let q = s.quantity("amplitude")?.expect("present");
+            let v = s.cx.q(&s.key("amplitude"), &q, Kind::Ratio)?;
+            if !(v > 0.0 && v < 1.0) {
+                return Err(s.bad("amplitude", show(&q), "a strain in (0, 1)"));
+            }
+            Ok(CyclicAmplitude::Strain(v))
+        }
+        ["stress_amplitude"] => {
+            let q = s.quantity("stress_amplitude")?.expect("present");
+            let v = s.cx.stress(&s.key("stress_amplitude"), &q, max_stress)?;
+            Ok(CyclicAmplitude::Stress(v))
+        }
+        ["cyclic_stress_ratio"] => {
+            let r = s
+                .float("cyclic_stress_ratio", "a number in (0, 2]")?
+                .expect("present");
+            if !(r > 0.0 && r <= 2.0) {
+                return Err(s.bad("cyclic_stress_ratio", r, "a number in (0, 2]"));
+            }
+            Ok(CyclicAmplitude::StressRatio(r))
+        }
+        more => Err(s.bad(more[1], "(given with ".to_string() + more[0] + ")", allowed)),
     }
 }
 

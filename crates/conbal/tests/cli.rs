@@ -529,13 +529,8 @@ fn history_stage_columns() {
     let tmp = tempfile::tempdir().unwrap();
     let a = tmp.path().join("a");
     run_file(&a, "1", &[], &here("tiny.toml"));
-    let text = read(a.join("history.csv"));
-    let mut lines = text.lines();
-    let names: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| names.iter().position(|c| *c == n).unwrap();
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
-        .collect();
+    let (names, rows) = history(&a);
+    let col = |n: &str| names.iter().position(|c| c == n).unwrap();
     let (st, e11, e22, s11, s22, p) = (
         col("stage"),
         col("e11"),
@@ -677,4 +672,50 @@ fn interrupts_leave_a_resumable_state() {
             "signal {signal}: the resumed history differs from the uninterrupted one"
         );
     }
+}
+
+/// The columns of a history.csv by name, and its rows.
+fn history(dir: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = read(dir.join("history.csv"));
+    let mut lines = text.lines();
+    let names = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    (names, rows)
+}
+
+/// `lateral = "constant"`, `axial_strain`: the cell pressure σ22 = σ33 stays at its stage-start
+/// value (within 0.5 %, the servo's band on 200 spheres), so the stress path rises with slope
+/// dp/dq = 1/3 (the closed form of a conventional test: p = σ3 + q/3), and the stage ends when
+/// ε11 since its start reaches 0.5 % (within one step's increment).
+#[test]
+fn conventional_triaxial_holds_the_cell_pressure() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    run_file(&a, "1", &[], &here("triaxial-conventional.toml"));
+    let (names, rows) = history(&a);
+    let col = |n: &str| names.iter().position(|c| c == n).unwrap();
+    let first = rows.iter().position(|r| r[col("stage")] == 3.0).unwrap();
+    let start = rows[first - 1].clone();
+    let stage: Vec<&Vec<f64>> = rows.iter().filter(|r| r[col("stage")] == 3.0).collect();
+    for r in &stage {
+        for s in ["s22", "s33"] {
+            let rel = r[col(s)] / start[col(s)] - 1.0;
+            assert!(
+                rel.abs() < 5e-3,
+                "{s} moved by {rel} at step {}",
+                r[col("step")]
+            );
+        }
+        let q = r[col("q")];
+        if q > 0.2 * start[col("p")] {
+            let slope = (r[col("p")] - start[col("p")]) / q;
+            assert!((slope - 1.0 / 3.0).abs() < 0.01, "dp/dq = {slope}");
+        }
+    }
+    let end = stage.last().unwrap()[col("stage_e11")];
+    assert!((0.005..0.00502).contains(&end), "ended at ε11 = {end}");
+    let summary = read(a.join("summary.json"));
+    assert!(summary.contains("\"StrainTarget\""));
 }

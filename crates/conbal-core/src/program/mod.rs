@@ -4,7 +4,7 @@
 pub mod locus;
 pub mod stages;
 
-pub use stages::{Compact, Cyclic, Isotropic, Shear, StrainPath, Triaxial};
+pub use stages::{Compact, Cyclic, CyclicAmplitude, Isotropic, Shear, StrainPath, Triaxial};
 use stages::{Kind, Outcome};
 
 use crate::control::{Component, ControlSpec, ServoMemory};
@@ -94,6 +94,8 @@ pub enum EndReason {
     Requested,
     /// Its pore pressure ratio ru = 1 − p / p0 reached the `until` value (undrained cycles).
     PorePressureRatio,
+    /// Its double-amplitude strain reached the `until` value (cyclic stages).
+    DoubleAmplitudeStrain,
 }
 
 /// Progress through the program.
@@ -108,11 +110,17 @@ pub struct Progress {
     /// Mean stress p at the start of the current stage (Pa): the reference of the pore pressure
     /// ratio ru = 1 − p / p0 of undrained stages.
     pub start_p: f64,
+    /// Stress at the start of the current stage (Pa): what a conventional triaxial stage holds
+    /// its lateral stresses at.
+    pub start_stress: DMat3,
     /// The start strain and p of the stage that ended last (the rows that close it are measured
     /// from them).
     pub ended_start: Option<(DMat3, f64)>,
     /// Current leg of a cyclic stage.
     pub leg: usize,
+    /// Strain along a cyclic stage's direction at its last reversal (0 before the first): the
+    /// double-amplitude strain is measured from it.
+    pub reversal_strain: f64,
     /// The law's own friction, saved while a compaction stage changes it.
     pub saved_friction: Option<f64>,
     /// How each finished stage ended, with its step count.
@@ -128,8 +136,10 @@ impl Default for Progress {
             stage_steps: 0,
             start_strain: DMat3::ZERO,
             start_p: 0.0,
+            start_stress: DMat3::ZERO,
             ended_start: None,
             leg: 0,
+            reversal_strain: 0.0,
             saved_friction: None,
             ended: Vec::new(),
             started: false,
@@ -207,6 +217,14 @@ pub fn normalize_direction(d: &DMat3, dim: Dim) -> Option<DMat3> {
 pub fn strain_along(delta: &DMat3, dir: &DMat3, dim: Dim) -> f64 {
     let dv = deviator(delta, dim);
     ddot(&dv, dir) / ddot(dir, dir)
+}
+
+/// Shear stress along a normalized direction (Pa): τ = dev(σ):D / (2 D:D), half the probing-plane
+/// coordinate, so that τ / (strain along D) is the shear modulus G of an isotropic elastic
+/// medium for any direction: σ12 for simple shear γ12, (σ11 − σ22)/2 for 2D compression, τoct for
+/// 3D triaxial compression.
+pub fn shear_stress_along(stress: &DMat3, dir: &DMat3, dim: Dim) -> f64 {
+    0.5 * ddot(&deviator(stress, dim), dir) / ddot(dir, dir)
 }
 
 impl Run {
@@ -335,9 +353,11 @@ impl Run {
         self.progress.started = true;
         self.progress.stage_steps = 0;
         self.progress.leg = 0;
+        self.progress.reversal_strain = 0.0;
         self.progress.start_strain = self.world.strain;
         self.progress.start_p =
             crate::math::mean_normal(&self.world.measures.stress, self.world.dim());
+        self.progress.start_stress = self.world.measures.stress;
         self.world.servo = ServoMemory::default();
         if let Some(st) = self.stages.get(self.progress.stage) {
             if let StageKind::Compact(c) = &st.kind {

@@ -153,36 +153,57 @@ impl Kind for Shear {
     }
 }
 
-/// Triaxial compression (or extension) at constant p (3D): ε11 prescribed, σ22 = σ33
-/// servo-controlled so that p stays fixed. Ends when γoct has grown by `strain`.
+/// Triaxial compression (or extension) (3D): ε11 prescribed; σ22 = σ33 servo-controlled so that
+/// p stays fixed (`lateral_constant` false), or each held at its value at the stage start (the
+/// conventional test: σ3 constant, p rising by q/3). Ends when γoct (or, with `axial`, |ε11|) has
+/// grown by `strain`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Triaxial {
-    /// Mean stress held (Pa).
+    /// Mean stress held (Pa), at constant p.
     pub mean_stress: f64,
-    /// Increment of γoct.
+    /// Increment of γoct, or of |ε11| with `axial`.
     pub strain: f64,
+    /// `strain` is the axial strain ε11 instead of γoct.
+    pub axial: bool,
     /// Rate of γoct (1/s).
     pub rate: f64,
     /// Extension instead of compression.
     pub extension: bool,
+    /// The lateral stresses held at their stage-start values instead of p held.
+    pub lateral_constant: bool,
+}
+
+impl Triaxial {
+    fn done(&self, w: &World, d: &DMat3) -> f64 {
+        if self.axial {
+            get(d, 0, 0).abs()
+        } else {
+            gamma_invariant(d, w.dim())
+        }
+    }
 }
 
 impl Kind for Triaxial {
-    fn control(&self, _: Dim, _: &DMat3, _: &Progress, c: &mut ControlSpec) {
+    fn control(&self, _: Dim, _: &DMat3, p: &Progress, c: &mut ControlSpec) {
         // With lateral strains ≈ −ε11/2, γoct = √2 ε11: ε̇11 = rate/√2.
         let r = self.rate / 2f64.sqrt();
         c.components[0] = Component::Rate(if self.extension { -r } else { r });
-        c.components[1] = Component::HoldMean;
-        c.components[2] = Component::HoldMean;
-        c.mean_stress = Some(self.mean_stress);
+        if self.lateral_constant {
+            c.components[1] = Component::Stress(get(&p.start_stress, 1, 1));
+            c.components[2] = Component::Stress(get(&p.start_stress, 2, 2));
+        } else {
+            c.components[1] = Component::HoldMean;
+            c.components[2] = Component::HoldMean;
+            c.mean_stress = Some(self.mean_stress);
+        }
     }
     fn end(&self, w: &mut World, _: &mut Progress, _: &EndRule, d: &DMat3) -> Outcome {
-        (gamma_invariant(d, w.dim()) >= self.strain)
+        (self.done(w, d) >= self.strain)
             .then_some(EndReason::StrainTarget)
             .into()
     }
     fn fraction(&self, w: &World, _: &Progress, d: &DMat3) -> Option<f64> {
-        Some(gamma_invariant(d, w.dim()) / self.strain)
+        Some(self.done(w, d) / self.strain)
     }
 }
 
@@ -240,11 +261,25 @@ impl Kind for StrainPath {
     }
 }
 
-/// Cyclic shear along a direction: n cycles between +amplitude and −amplitude of the strain along
-/// the direction, measured from the stage start, then back to zero. Leg k of the progress goes to
-/// +A (k even), to −A (k odd), and the last leg, 2n, back to 0. Drained: at constant p (the
-/// volumetric rate servo-controlled); undrained: at constant volume (the deviatoric direction
-/// only, every other strain component held, p free: an undrained test on saturated sand).
+/// How a cyclic stage sets its reversals: at a strain along the direction, or at a shear stress
+/// along it (τ of [`shear_stress_along`](super::shear_stress_along)).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum CyclicAmplitude {
+    /// Strain amplitude along the direction (γ in 2D, γoct in 3D, measured from the stage start).
+    Strain(f64),
+    /// Shear stress amplitude τa (Pa).
+    Stress(f64),
+    /// Cyclic stress ratio τa / p0, p0 the mean stress at the stage start.
+    StressRatio(f64),
+}
+
+/// Cyclic shear along a direction: n cycles between +A and −A, then back to zero. Leg k of the
+/// progress goes to +A (k even), to −A (k odd), and the last leg, 2n, back to 0. A is a strain
+/// along the direction, measured from the stage start, or a shear stress along it (the strain is
+/// then driven at the stage's rate and reverses when τ reaches ±τa: a rate-controlled cyclic
+/// test with load reversals). Drained: at constant p (the volumetric rate servo-controlled);
+/// undrained: at constant volume (the deviatoric direction only, every other strain component
+/// held, p free: an undrained test on saturated sand).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Cyclic {
     /// Deviatoric direction, normalized as in [`Shear`].
@@ -256,8 +291,11 @@ pub struct Cyclic {
     /// End as soon as the pore pressure ratio ru = 1 − p / p0 reaches this (p0: p at the stage
     /// start), whatever cycle it is in.
     pub until_ru: Option<f64>,
-    /// Strain amplitude along the direction.
-    pub amplitude: f64,
+    /// End as soon as the double-amplitude strain (between the last reversal and now, along the
+    /// direction) reaches this.
+    pub until_double_amplitude: Option<f64>,
+    /// Where the legs reverse.
+    pub amplitude: CyclicAmplitude,
     /// Number of cycles.
     pub cycles: u32,
     /// Strain rate (1/s).
@@ -267,22 +305,40 @@ pub struct Cyclic {
 }
 
 impl Cyclic {
-    /// The strain along the direction that leg `leg` drives to.
-    fn target(&self, leg: usize) -> f64 {
+    /// The sign of the target of leg `leg`: +1 (even legs before the last), −1 (odd), 0 (the
+    /// last, back to zero).
+    fn side(&self, leg: usize) -> f64 {
         if leg >= 2 * self.cycles as usize {
             0.0
         } else if leg.is_multiple_of(2) {
-            self.amplitude
+            1.0
         } else {
-            -self.amplitude
+            -1.0
+        }
+    }
+
+    /// The controlled quantity now (strain along the direction, or τ) and the amplitude it
+    /// reverses at.
+    fn measure(&self, w: &World, p: &Progress, d: &DMat3) -> (f64, f64) {
+        let dim = w.dim();
+        match self.amplitude {
+            CyclicAmplitude::Strain(a) => (strain_along(d, &self.direction, dim), a),
+            CyclicAmplitude::Stress(t) => (
+                super::shear_stress_along(&w.measures.stress, &self.direction, dim),
+                t,
+            ),
+            CyclicAmplitude::StressRatio(r) => (
+                super::shear_stress_along(&w.measures.stress, &self.direction, dim),
+                r * p.start_p,
+            ),
         }
     }
 }
 
 impl Kind for Cyclic {
-    fn control(&self, dim: Dim, d: &DMat3, p: &Progress, c: &mut ControlSpec) {
-        let xi = strain_along(d, &self.direction, dim);
-        let sign = if self.target(p.leg) >= xi { 1.0 } else { -1.0 };
+    fn control(&self, _: Dim, _: &DMat3, p: &Progress, c: &mut ControlSpec) {
+        // Even legs go up (to +A, and the last one from −A back to 0), odd legs down to −A.
+        let sign = if p.leg % 2 == 1 { -1.0 } else { 1.0 };
         c.components = direction_components(&self.direction, sign * self.rate);
         c.mean_stress = (!self.undrained).then_some(self.mean_stress);
         c.volumetric_servo = !self.undrained;
@@ -296,21 +352,31 @@ impl Kind for Cyclic {
             }
         }
         let xi = strain_along(d, &self.direction, w.dim());
-        let target = self.target(p.leg);
+        if let Some(limit) = self.until_double_amplitude {
+            if (xi - p.reversal_strain).abs() >= limit {
+                return Outcome::Ended(EndReason::DoubleAmplitudeStrain);
+            }
+        }
+        let (x, a) = self.measure(w, p, d);
+        let target = self.side(p.leg) * a;
         let last = 2 * self.cycles as usize;
         let leg = p.leg;
-        // Even legs go up (to +A, and the last one from −A back to 0), odd legs down to −A.
         let reached = if leg % 2 == 1 {
-            xi <= target
+            x <= target
         } else {
-            xi >= target
+            x >= target
         };
         if !reached {
             Outcome::Continue
         } else if leg == last {
-            Outcome::Ended(EndReason::StrainTarget)
+            Outcome::Ended(if matches!(self.amplitude, CyclicAmplitude::Strain(_)) {
+                EndReason::StrainTarget
+            } else {
+                EndReason::StressTarget
+            })
         } else {
             p.leg += 1;
+            p.reversal_strain = xi;
             Outcome::Recontrol
         }
     }

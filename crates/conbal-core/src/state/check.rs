@@ -222,7 +222,7 @@ impl Run {
             }
         }
         if let Some(StageKind::Cyclic(c)) = self.stages.get(pr.stage).map(|s| &s.kind) {
-            if pr.leg > 2 * c.cycles as usize {
+            if pr.leg > 2 * c.cycles as usize || !pr.reversal_strain.is_finite() {
                 return fail(format!(
                     "cyclic stage at leg {} of {}",
                     pr.leg,
