@@ -387,3 +387,165 @@ fn square_monolayer_locus_is_the_elastic_ellipse() {
     assert!((along / (2.0 * increment * big_a) - 1.0).abs() < 0.01);
     assert!((across / (2.0 * increment * big_b) - 1.0).abs() < 0.01);
 }
+
+/// The hexagonal monolayer of `hexagonal_monolayer` at overlap `delta`, with contact law `law`.
+fn hexagonal(delta: f64, law: LawSpec) -> (World, f64) {
+    let al = 2.0 * R - delta;
+    let t = 2.0 * R;
+    let h = DMat3::from_diagonal(DVec3::new(al, 3f64.sqrt() * al, t));
+    let pos = vec![
+        DVec3::new(0.1 * al, 0.1 * al, 0.0),
+        DVec3::new(0.6 * al, (0.1 + 3f64.sqrt() / 2.0) * al, 0.0),
+    ];
+    let mut w = world(Dim::Two, h, pos, t);
+    w.law = conbal_core::law::ContactLaw::new(law);
+    Pipeline::new().step(&mut w).unwrap();
+    assert_eq!(w.measures.contacts, 6);
+    (w, al)
+}
+
+/// The closed-form moduli (C11, C12, C66) of the hexagonal monolayer at overlap `delta`.
+fn hexagonal_moduli(delta: f64) -> (f64, f64, f64) {
+    let al = 2.0 * R - delta;
+    let t = 2.0 * R;
+    let (n, kn, kt) = hertz(delta);
+    let sn = 0.75f64.sqrt();
+    let normals = [
+        DVec3::X,
+        DVec3::new(0.5, sn, 0.0),
+        DVec3::new(-0.5, sn, 0.0),
+    ];
+    analytic(&normals, al, sn * al * al * t, n, kn, kt, Dim::Two)
+}
+
+/// The `stiffness` stage on the hexagonal monolayer against the lattice sums: C11 = C22, C12,
+/// C66 within 0.3 % (the ±1e-6 probes change the Hertz stiffness by 1e-6 · 2R/δ = 5e-3 of
+/// itself, which the central difference cancels to first order), C16 = C26 = 0, and since the
+/// lattice is isotropic in its plane, K = (C11 + C12)/2 and G = C66 exactly.
+#[test]
+fn stiffness_stage_on_the_hexagonal_monolayer() {
+    use conbal_core::program::stiffness::{measure, StiffnessSpec};
+    let delta = 4e-7;
+    let (w, _) = hexagonal(
+        delta,
+        LawSpec::Spring(hertz_mindlin(&Material::GLASS_BEADS, 0.32, 0.0)),
+    );
+    let spec = StiffnessSpec {
+        increment: 1e-6,
+        steps: 100,
+        unbalanced: 1e-4,
+        max_relax: 5000,
+    };
+    let s = measure(&w, &spec).unwrap();
+    let (a11, a12, a66) = hexagonal_moduli(delta);
+    let m = &s.matrix;
+    close(m[0][0], a11, 3e-3, "C11");
+    close(m[1][1], a11, 3e-3, "C22");
+    close(m[0][1], a12, 3e-3, "C12");
+    close(m[2][2], a66, 3e-3, "C66");
+    assert!(m[0][2].abs() < 1e-3 * a11 && m[1][2].abs() < 1e-3 * a11);
+    close(s.bulk, 0.5 * (a11 + a12), 3e-3, "K");
+    close(s.shear, a66, 3e-3, "G");
+}
+
+/// Mindlin's damping ratio of a contact at constant normal force under tangential cycles of
+/// amplitude r = T*/(μN): the virgin curve u(T) = (3μN / (2 k0)) (1 − (1 − T/μN)^(2/3)), Masing
+/// branches u = ±u* ∓ 2 u((T* ∓ T)/2), loop area by Simpson's rule, D = area / (4π · ½ T* u*).
+fn mindlin_damping(r: f64) -> f64 {
+    let virgin = |t: f64| 1.5 * (1.0 - (1.0 - t).powf(2.0 / 3.0)); // in units μN / k0, t = T/μN
+    let us = virgin(r);
+    let width = |t: f64| (us - 2.0 * virgin((r - t) / 2.0)) - (-us + 2.0 * virgin((r + t) / 2.0));
+    let n = 2000;
+    let h = 2.0 * r / n as f64;
+    let mut area = width(-r) + width(r);
+    for k in 1..n {
+        area += width(-r + k as f64 * h) * if k % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    area *= h / 3.0;
+    area / (4.0 * std::f64::consts::PI * 0.5 * r * us)
+}
+
+/// The `dynamic-properties` stage on a square monolayer (one sphere touching its images along x1
+/// and x2), undrained pure shear γ12: every contact then keeps its normal force and carries a
+/// tangential force T = τ a t, so the assembly's loop is the contact's, at r = T*/μN = τa/(μ σ0).
+/// With no-slip Hertz–Mindlin contacts the secant modulus is C66 of the lattice sums (within
+/// 0.5 %: the cycle changes nothing but the tangential springs) and D is the explicit scheme's
+/// one-step lag alone (π / steps per cycle, 1.6e-4 here; below 3e-4); with the
+/// Mindlin–Deresiewicz law D is Mindlin's closed form at the measured r, within 5 % (the lag
+/// floor is 1 to 3 % of these D) at two amplitudes (r ≈ 0.1 and 0.3).
+#[test]
+fn dynamic_properties_of_a_square_monolayer_against_mindlin() {
+    use conbal_core::law::mindlin_deresiewicz::MdLaw;
+    use conbal_core::program::dynamic::{run_stage, DynamicSpec};
+    use conbal_core::program::{EndRule, Progress, Run, Stage, StageKind};
+    let delta = 2e-5;
+    let a = 2.0 * R - delta;
+    let t = 2.0 * R;
+    let m = Material::GLASS_BEADS;
+    let mu = 0.32;
+    let mut dir = DMat3::ZERO;
+    dir.x_axis.y = 1.0;
+    dir.y_axis.x = 1.0;
+    let dir = conbal_core::program::normalize_direction(&dir, Dim::Two).unwrap();
+    let run_with = |law: LawSpec, amplitudes: Vec<f64>| {
+        let mut w = world(
+            Dim::Two,
+            DMat3::from_diagonal(DVec3::new(a, a, t)),
+            vec![DVec3::new(0.3 * a, 0.4 * a, 0.0)],
+            t,
+        );
+        w.law = conbal_core::law::ContactLaw::new(law);
+        Pipeline::new().step(&mut w).unwrap();
+        assert_eq!(w.measures.contacts, 2);
+        let sigma0 = get(&w.measures.stress, 0, 0);
+        // A ±1 % cycle in 20,000 steps.
+        let rate = 4.0 * 0.01 / (20_000.0 * w.dt);
+        let stage = Stage {
+            name: "dyn".into(),
+            kind: StageKind::DynamicProperties(DynamicSpec {
+                amplitudes,
+                cycles: 2,
+                undrained: true,
+                direction: dir,
+                simple: false,
+                mean_stress: 0.0,
+                rate,
+                local_damping: None,
+            }),
+            end: EndRule {
+                stress_tolerance: 0.01,
+                unbalanced: 0.01,
+                max_steps: None,
+            },
+            max_rate: 10.0 * rate,
+            gain: DEFAULT_GAIN,
+            integral_gain: default_integral_gain(DEFAULT_GAIN),
+        };
+        let run = Run {
+            world: w,
+            stages: vec![stage],
+            progress: Progress::default(),
+        };
+        (run_stage(&run, 0).unwrap(), sigma0)
+    };
+    let (n, kn, kt) = hertz(delta);
+    let (_, _, c66) = analytic(&[DVec3::X, DVec3::Y], a, a * a * t, n, kn, kt, Dim::Two);
+    let (hm, _) = run_with(
+        LawSpec::Spring(hertz_mindlin(&m, mu, 0.0)),
+        vec![1e-5, 1e-4],
+    );
+    for p in &hm.points {
+        close(p.secant_modulus, c66, 5e-3, "square G, Hertz–Mindlin");
+        assert!(p.damping_ratio < 3e-4, "no-slip D = {}", p.damping_ratio);
+    }
+    let (md, sigma0) = run_with(
+        LawSpec::Md(MdLaw::new(m.e_star(), m.g_star(), mu, 0.0)),
+        vec![4.6e-4, 1.4e-3],
+    );
+    for p in &md.points {
+        let r = p.tau_a / (mu * sigma0);
+        assert!(r > 0.05 && r < 0.5, "r = {r}");
+        close(p.damping_ratio, mindlin_damping(r), 0.05, "Mindlin D");
+        assert!(p.damping_ratio_friction > 0.95 * p.damping_ratio);
+    }
+}

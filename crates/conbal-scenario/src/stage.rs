@@ -9,7 +9,9 @@ use crate::units::{show, Kind, Quantity};
 use crate::ScenarioError;
 use conbal_core::glam::DMat3;
 use conbal_core::math::{set, Dim};
+use conbal_core::program::dynamic::DynamicSpec;
 use conbal_core::program::locus::{self, LocusSpec, Prestrain};
+use conbal_core::program::stiffness::StiffnessSpec;
 use conbal_core::program::{
     normalize_direction, Cyclic, CyclicAmplitude, EndRule, Isotropic, Shear, Stage, StageKind,
     StrainPath, Triaxial,
@@ -19,7 +21,7 @@ use conbal_core::program::{
 const COMMON: [&str; 4] = ["type", "name", "rate", "inertial_number"];
 
 /// The stage types users write, with their own keys (beyond [`COMMON`]).
-const TYPES: [(&str, &[&str]); 6] = [
+const TYPES: [(&str, &[&str]); 8] = [
     (
         "isotropic",
         &["stress", "max_steps", "stress_tolerance", "unbalanced"],
@@ -65,7 +67,26 @@ const TYPES: [(&str, &[&str]); 6] = [
         "yield-locus",
         &["probes", "increment", "plane", "prestrain", "mean_stress"],
     ),
+    (
+        "dynamic-properties",
+        &[
+            "amplitudes",
+            "cycles",
+            "drainage",
+            "direction",
+            "kinematics",
+            "mean_stress",
+            "local_damping",
+        ],
+    ),
+    ("stiffness", &["increment", "unbalanced", "max_steps"]),
 ];
+
+/// Default amplitudes of a dynamic-properties stage: 13 values log-spaced from 1e-6 to 1e-2
+/// (1e-4 % to 1 %), three per decade and a third.
+pub fn default_amplitudes() -> Vec<f64> {
+    (0..13).map(|k| 10f64.powf(-6.0 + k as f64 / 3.0)).collect()
+}
 
 /// How a stage's strain rate is set.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -134,6 +155,10 @@ pub enum StageType {
         /// Simple shear for shear components.
         simple: bool,
     },
+    /// `dynamic-properties`: modulus reduction and damping.
+    DynamicProperties(DynamicSpec),
+    /// `stiffness`: the tangent stiffness by strain probes.
+    Stiffness(StiffnessSpec),
     /// `yield-locus`: Phillips' probes, with optional prestraining.
     YieldLocus {
         /// Number of probes K.
@@ -243,6 +268,14 @@ impl StageSpec {
                 }),
                 10.0 * r,
             ),
+            StageType::DynamicProperties(d) => (
+                StageKind::DynamicProperties(DynamicSpec {
+                    rate: r,
+                    ..d.clone()
+                }),
+                10.0 * r,
+            ),
+            StageType::Stiffness(k) => (StageKind::Stiffness(*k), r),
             StageType::YieldLocus {
                 probes,
                 increment,
@@ -549,17 +582,7 @@ impl Chain<'_> {
                 if !(1..=1_000_000).contains(&cycles) {
                     return Err(s.bad("cycles", cycles, "a number of cycles in [1, 1e6]"));
                 }
-                let undrained = match s.string("drainage", "\"drained\" or \"undrained\"")? {
-                    None | Some("drained") => false,
-                    Some("undrained") => true,
-                    Some(d) => {
-                        return Err(s.bad(
-                            "drainage",
-                            format!("{d:?}"),
-                            "\"drained\" (constant p) or \"undrained\" (constant volume)",
-                        ))
-                    }
-                };
+                let undrained = drainage(&s)?;
                 if undrained && s.value("mean_stress").is_some() {
                     return Err(s.bad(
                         "mean_stress",
@@ -598,6 +621,65 @@ impl Chain<'_> {
                 let p = mean(self.p_current)?;
                 yield_locus(&s, dim, p)?
             }
+            "dynamic-properties" => {
+                let undrained = drainage(&s)?;
+                if undrained && s.value("mean_stress").is_some() {
+                    return Err(s.bad(
+                        "mean_stress",
+                        "(given)",
+                        "no mean stress on an undrained stage: its volume is held and p is free",
+                    ));
+                }
+                let p = mean(self.p_current)?;
+                let cycles = match s.int("cycles", "a number of cycles in [2, 1000]")? {
+                    None => 3,
+                    Some(c) if (2..=1000).contains(&c) => c as u32,
+                    Some(c) => return Err(s.bad("cycles", c, "a number of cycles in [2, 1000]")),
+                };
+                (
+                    StageType::DynamicProperties(DynamicSpec {
+                        amplitudes: amplitudes(&s)?,
+                        cycles,
+                        undrained,
+                        direction: dir("shear")?,
+                        simple: simple || s.value("kinematics").is_none(),
+                        mean_stress: p,
+                        rate: 0.0,
+                        local_damping: match s.float("local_damping", "a number in [0, 1)")? {
+                            None => None,
+                            Some(a) if (0.0..1.0).contains(&a) => Some(a),
+                            Some(a) => return Err(s.bad("local_damping", a, "a number in [0, 1)")),
+                        },
+                    }),
+                    p,
+                )
+            }
+            "stiffness" => {
+                let increment = match s.quantity("increment")? {
+                    None => 1e-6,
+                    Some(q) => {
+                        let x = cx.q(&s.key("increment"), &q, Kind::Ratio)?;
+                        if !(1e-9..=1e-3).contains(&x) {
+                            return Err(s.bad("increment", show(&q), "a strain in [1e-9, 1e-3]"));
+                        }
+                        x
+                    }
+                };
+                (
+                    StageType::Stiffness(StiffnessSpec {
+                        increment,
+                        steps: 100,
+                        // Probes need a closer equilibrium than stage ends: 1e-4 unless given.
+                        unbalanced: if s.value("unbalanced").is_some() {
+                            unbalanced
+                        } else {
+                            1e-4
+                        },
+                        max_relax: max_steps.unwrap_or(50_000),
+                    }),
+                    self.p_current.unwrap_or(100e3),
+                )
+            }
             _ => unreachable!("the type was checked against TYPES"),
         };
         Ok(StageSpec {
@@ -613,6 +695,45 @@ impl Chain<'_> {
             unbalanced,
         })
     }
+}
+
+/// `drainage`: false for "drained" (the default), true for "undrained".
+fn drainage(s: &Keys) -> Result<bool, ScenarioError> {
+    match s.string("drainage", "\"drained\" or \"undrained\"")? {
+        None | Some("drained") => Ok(false),
+        Some("undrained") => Ok(true),
+        Some(d) => Err(s.bad(
+            "drainage",
+            format!("{d:?}"),
+            "\"drained\" (constant p) or \"undrained\" (constant volume)",
+        )),
+    }
+}
+
+/// The `amplitudes` of a dynamic-properties stage: a list of strains (numbers or quantities),
+/// increasing, in (0, 0.1].
+fn amplitudes(s: &Keys) -> Result<Vec<f64>, ScenarioError> {
+    let allowed = "a list of 2 to 100 increasing strain amplitudes in (0, 0.1], e.g. \
+                   [1e-6, 1e-5, \"0.01 %\"]";
+    let list = match s.value("amplitudes") {
+        None => return Ok(default_amplitudes()),
+        Some(toml::Value::Array(a)) => a,
+        Some(v) => return Err(s.bad("amplitudes", v, allowed)),
+    };
+    if !(2..=100).contains(&list.len()) {
+        return Err(s.bad("amplitudes", format!("{} values", list.len()), allowed));
+    }
+    let mut out: Vec<f64> = Vec::new();
+    for (i, v) in list.iter().enumerate() {
+        let key = s.key(&format!("amplitudes[{i}]"));
+        let q = quantity(s.cx, &key, v)?;
+        let x = s.cx.q(&key, &q, Kind::Ratio)?;
+        if !(x > 0.0 && x <= 0.1) || out.last().is_some_and(|&l| x <= l) {
+            return Err(s.cx.bad(&key, show(&q), allowed));
+        }
+        out.push(x);
+    }
+    Ok(out)
 }
 
 /// What `lateral` of a triaxial stage allows.
@@ -714,6 +835,8 @@ fn kind_name(k: &StageType) -> &'static str {
         StageType::Strain { .. } => "strain",
         StageType::Cyclic { .. } => "cyclic",
         StageType::YieldLocus { .. } => "yield-locus",
+        StageType::DynamicProperties(_) => "dynamic-properties",
+        StageType::Stiffness(_) => "stiffness",
     }
 }
 

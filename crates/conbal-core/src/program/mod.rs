@@ -1,8 +1,10 @@
 //! Loading programs: stages that drive the controller and decide when they end, and [`Run`], the
 //! whole resumable simulation (world + stages + progress), which is what a checkpoint holds.
 
+pub mod dynamic;
 pub mod locus;
 pub mod stages;
+pub mod stiffness;
 
 pub use stages::{Compact, Cyclic, CyclicAmplitude, Isotropic, Shear, StrainPath, Triaxial};
 use stages::{Kind, Outcome};
@@ -33,6 +35,11 @@ pub enum StageKind {
     /// Yield-locus probing (Phillips): probes, with optional prestraining, run on copies of the
     /// state at the stage start, which the stage leaves unchanged (see [`locus`]).
     YieldLocus(locus::LocusSpec),
+    /// Modulus reduction and damping: strain-controlled cycles at a list of amplitudes, each on a
+    /// copy of the state at the stage start, which the stage leaves unchanged (see [`dynamic`]).
+    DynamicProperties(dynamic::DynamicSpec),
+    /// Small-strain stiffness by ± strain probes on copies of the state (see [`stiffness`]).
+    Stiffness(stiffness::StiffnessSpec),
 }
 
 impl StageKind {
@@ -46,7 +53,9 @@ impl StageKind {
             StageKind::Triaxial(k) => Some(k),
             StageKind::Strain(k) => Some(k),
             StageKind::Cyclic(k) => Some(k),
-            StageKind::YieldLocus(_) => None,
+            StageKind::YieldLocus(_)
+            | StageKind::DynamicProperties(_)
+            | StageKind::Stiffness(_) => None,
         }
     }
 }
@@ -183,6 +192,16 @@ pub trait Observer {
     fn branches(&self) -> Option<&dyn locus::LocusObserver> {
         None
     }
+    /// Called with the result of an experiment stage `index` (dynamic properties, stiffness),
+    /// before its `stage_end`.
+    fn experiment(
+        &mut self,
+        _run: &Run,
+        _index: usize,
+        _result: &Experiment,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        Ok(())
+    }
     /// Called with the loci of yield-locus stage `index`, before its `stage_end`.
     fn loci(
         &mut self,
@@ -192,6 +211,15 @@ pub trait Observer {
     ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         Ok(())
     }
+}
+
+/// The result of an experiment stage on copies of the state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Experiment {
+    /// Modulus reduction and damping.
+    Dynamic(dynamic::DynamicResult),
+    /// Small-strain stiffness.
+    Stiffness(stiffness::Stiffness),
 }
 
 /// Error of a run.
@@ -377,7 +405,20 @@ impl Run {
         }
         while !self.finished() {
             let idx = self.progress.stage;
-            let ended = if matches!(self.stages[idx].kind, StageKind::YieldLocus(_)) {
+            let experiment = match &self.stages[idx].kind {
+                StageKind::DynamicProperties(_) => {
+                    Some(Experiment::Dynamic(dynamic::run_stage(self, idx)?))
+                }
+                StageKind::Stiffness(spec) => Some(Experiment::Stiffness(stiffness::measure(
+                    &self.world,
+                    spec,
+                )?)),
+                _ => None,
+            };
+            let ended = if let Some(e) = experiment {
+                obs.experiment(self, idx, &e).map_err(RunError::Observer)?;
+                Some(EndReason::Experiment)
+            } else if matches!(self.stages[idx].kind, StageKind::YieldLocus(_)) {
                 let first = self.first_locus_id(idx);
                 let loci = match obs.branches() {
                     Some(sink) => locus::run_stage(self, idx, first, sink)?,

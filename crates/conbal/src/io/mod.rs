@@ -3,6 +3,7 @@
 //! `summary.json`; VTK), the loci tables and the statistics folders.
 
 pub mod checkpoint;
+pub mod experiment;
 pub mod folder;
 pub mod loci;
 pub mod stats;

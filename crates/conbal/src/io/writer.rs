@@ -270,6 +270,16 @@ impl Observer for Writer {
         Ok(())
     }
 
+    fn experiment(
+        &mut self,
+        run: &Run,
+        index: usize,
+        result: &conbal_core::program::Experiment,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        super::experiment::write(&self.dir, run, index, result)?;
+        Ok(())
+    }
+
     fn stage_end(
         &mut self,
         run: &Run,
