@@ -719,3 +719,63 @@ fn conventional_triaxial_holds_the_cell_pressure() {
     let summary = read(a.join("summary.json"));
     assert!(summary.contains("\"StrainTarget\""));
 }
+
+/// A stiffness and a dynamic-properties stage write their files with the documented columns; the
+/// smallest amplitude's secant modulus (Gmax) and the probes' C66 are two measures of the same
+/// elastic shear stiffness and agree within 5 % (a 120-sphere packing: the cycles run at constant
+/// p, the probes in a fixed cell); G/Gmax falls and D rises with the amplitude; the main run is
+/// not changed by either stage (the strain after them is the isotropic stage's).
+#[test]
+fn dynamic_properties_and_stiffness_outputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    run_file(&a, "2", &[], &here("dynamic-small.toml"));
+    let (names, rows) = {
+        let text = read(a.join("dynamic_properties.csv"));
+        let mut lines = text.lines();
+        let names: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+            .collect();
+        (names, rows)
+    };
+    assert_eq!(
+        names.join(","),
+        "amplitude,secant_modulus,g_over_gmax,damping_ratio,damping_ratio_friction,\
+         damping_ratio_numerical,volumetric_strain,pore_pressure_ratio,cycles"
+    );
+    assert_eq!(rows.len(), 3);
+    assert_eq!(rows[2][0], 1e-3);
+    for w in rows.windows(2) {
+        assert!(w[1][2] < w[0][2], "G/Gmax must fall: {w:?}");
+        assert!(w[1][3] > w[0][3], "D must rise: {w:?}");
+    }
+    for r in &rows {
+        assert!(
+            (r[3] - r[4] - r[5]).abs() <= 1e-12 + 1e-9 * r[3],
+            "split of D"
+        );
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&read(a.join("dynamic_properties.json"))).unwrap();
+    assert_eq!(json["gmax"].as_f64().unwrap(), rows[0][1]);
+    assert!(a.join("dynamic_loops.csv").exists());
+    assert!(a.join("plots/dynamic_properties.png").exists());
+    let stiff = read(a.join("stiffness.csv"));
+    assert_eq!(stiff.lines().next().unwrap(), "component,e11,e22,e12");
+    let sj: serde_json::Value = serde_json::from_str(&read(a.join("stiffness.json"))).unwrap();
+    let c66 = sj["matrix"][2][2].as_f64().unwrap();
+    let rel = rows[0][1] / c66 - 1.0;
+    assert!(rel.abs() < 0.05, "Gmax {} against C66 {c66}", rows[0][1]);
+    let (hn, hr) = history(&a);
+    let col = |n: &str| hn.iter().position(|c| c == n).unwrap();
+    let iso = hr.iter().rfind(|r| r[col("stage")] == 2.0).unwrap();
+    let last = hr.last().unwrap();
+    for c in ["e11", "e22", "e12"] {
+        assert_eq!(
+            iso[col(c)],
+            last[col(c)],
+            "{c} changed by an experiment stage"
+        );
+    }
+}
