@@ -6,7 +6,7 @@
 use crate::history::{Column, STRAIN};
 use crate::StatsError;
 use conbal_core::glam::DMat3;
-use conbal_core::math::{gamma_invariant, set, Dim, VOIGT};
+use conbal_core::math::{ddot, deviator, gamma_invariant, set, Dim, VOIGT};
 use plotters::prelude::*;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -92,6 +92,88 @@ fn range(v: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Tick labels with as many decimals as the axis needs (a tenth of the range), never "-0".
+pub(crate) fn tick(x: f64, range: (f64, f64)) -> String {
+    let step = ((range.1 - range.0) / 10.0).abs().max(1e-300);
+    let decimals = (-step.log10().floor()).clamp(0.0, 12.0) as usize;
+    let t = format!("{x:.decimals$}");
+    if t.trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
+        t.trim_start_matches('-').to_string()
+    } else {
+        t
+    }
+}
+
+/// The corner of the plot with the fewest points near it, for the legend.
+fn legend_corner(f: &Figure, xs: (f64, f64), ys: (f64, f64)) -> SeriesLabelPosition {
+    let count = |right: bool, top: bool| {
+        f.series
+            .iter()
+            .flat_map(|s| s.points.iter())
+            .filter(|p| {
+                let u = (p.0 - xs.0) / (xs.1 - xs.0);
+                let v = (p.1 - ys.0) / (ys.1 - ys.0);
+                let inx = if right { u > 0.6 } else { u < 0.4 };
+                let iny = if top { v > 0.65 } else { v < 0.35 };
+                inx && iny
+            })
+            .count()
+    };
+    let corners = [
+        (count(true, true), SeriesLabelPosition::UpperRight),
+        (count(false, true), SeriesLabelPosition::UpperLeft),
+        (count(true, false), SeriesLabelPosition::LowerRight),
+        (count(false, false), SeriesLabelPosition::LowerLeft),
+    ];
+    corners
+        .into_iter()
+        .min_by_key(|c| c.0)
+        .map(|c| c.1)
+        .unwrap_or(SeriesLabelPosition::UpperRight)
+}
+
+/// A curve as polylines to draw: points closer than a pixel to the last one kept are left out
+/// (they add nothing), and the line is cut where it turns back by more than 120°, since a wide
+/// polyline's mitre at a reversal is drawn as a long spike out of the frame.
+fn pieces(points: &[(f64, f64)], px: impl Fn(&(f64, f64)) -> (i32, i32)) -> Vec<Vec<(f64, f64)>> {
+    let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut cur: Vec<(f64, f64)> = Vec::new();
+    let mut cur_px: Vec<(i32, i32)> = Vec::new();
+    for p in points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()) {
+        let q = px(p);
+        if let Some(&l) = cur_px.last() {
+            if (l.0 - q.0).abs() < 1 && (l.1 - q.1).abs() < 1 {
+                continue;
+            }
+        }
+        if cur_px.len() >= 2 {
+            let (a, b) = (cur_px[cur_px.len() - 2], cur_px[cur_px.len() - 1]);
+            let (u, v) = (
+                ((b.0 - a.0) as f64, (b.1 - a.1) as f64),
+                ((q.0 - b.0) as f64, (q.1 - b.1) as f64),
+            );
+            let dot = u.0 * v.0 + u.1 * v.1;
+            let norm = (u.0.hypot(u.1)) * (v.0.hypot(v.1));
+            if norm > 0.0 && dot < -0.5 * norm {
+                let last = *cur.last().expect("two points");
+                out.push(std::mem::take(&mut cur));
+                cur_px.clear();
+                cur.push(last);
+                cur_px.push(b);
+            }
+        }
+        cur.push(*p);
+        cur_px.push(q);
+    }
+    if !cur.is_empty() {
+        out.push(cur);
+    }
+    out
+}
+
 fn paint<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     f: &Figure,
@@ -112,14 +194,18 @@ fn paint<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(&f.x)
         .y_desc(&f.y)
+        .x_label_formatter(&|x| tick(*x, xs))
+        .y_label_formatter(&|y| tick(*y, ys))
         .label_style(("sans-serif", 15))
         .axis_desc_style(("sans-serif", 17))
         .draw()
         .map_err(e)?;
     for (k, s) in f.series.iter().enumerate() {
         let c = COLOURS[k % COLOURS.len()];
+        let pieces = pieces(&s.points, |p| chart.as_coord_spec().translate(p));
+        let style = c.stroke_width(2);
         let drawn = chart
-            .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+            .draw_series(pieces.into_iter().map(|p| PathElement::new(p, style)))
             .map_err(e)?;
         if !s.label.is_empty() {
             drawn.label(s.label.clone()).legend(move |(x, y)| {
@@ -130,7 +216,8 @@ fn paint<DB: DrawingBackend>(
     if f.series.iter().any(|s| !s.label.is_empty()) {
         chart
             .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
+            .position(legend_corner(f, xs, ys))
+            .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 15))
             .draw()
@@ -233,21 +320,104 @@ fn xy(x: &[f64], y: &[f64], sx: f64, sy: f64) -> Vec<(f64, f64)> {
 /// named from `stages` (the names in `summary.json`). A leading `compaction` stage is left out and
 /// strains are measured from its end: γ and εv are recomputed from the strain increment since
 /// then. `dim` selects the 2D invariants (τ, γ) or the octahedral ones.
-pub fn run_figures(t: &Table, dim: Dim, stages: &[String]) -> Result<Vec<Figure>, StatsError> {
+/// What the plots know of a stage, from `summary.json`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageInfo {
+    /// Its name.
+    pub name: String,
+    /// Its `type` ("" when unknown).
+    pub kind: String,
+    /// A cyclic stage's unit direction (Voigt components).
+    pub direction: Option<[f64; 6]>,
+    /// What a cyclic stage's legs reverse at.
+    pub reversal: Option<Reversal>,
+}
+
+/// A cyclic stage's amplitude.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Reversal {
+    /// A strain along the direction.
+    Strain(f64),
+    /// A shear stress along it (Pa).
+    Stress(f64),
+    /// τa / p0.
+    StressRatio(f64),
+}
+
+impl StageInfo {
+    /// A stage known by its name only.
+    pub fn named(name: &str) -> StageInfo {
+        StageInfo {
+            name: name.to_string(),
+            kind: String::new(),
+            direction: None,
+            reversal: None,
+        }
+    }
+}
+
+/// A point of a stage's curve from its rows and one row.
+type RowPoint<'a> = dyn Fn(&[usize], usize) -> (f64, f64) + 'a;
+/// The same, for a stage whose information the point needs.
+type StagePoint<'a> = dyn Fn(&StageInfo, &[usize], usize) -> (f64, f64) + 'a;
+
+/// A figure with one curve per stage, leaving out curves of fewer than two points.
+fn figure(name: &str, title: &str, x: &str, y: &str, series: Vec<Series>) -> Figure {
+    Figure {
+        equal: false,
+        name: name.into(),
+        title: title.into(),
+        x: x.into(),
+        y: y.into(),
+        series: series
+            .into_iter()
+            .filter(|s| {
+                s.points
+                    .iter()
+                    .any(|p| s.points.first().is_some_and(|f| f != p))
+            })
+            .collect(),
+    }
+}
+
+/// The figures of a run from its history: every run's τ–γ, εv–γ, stress path, p and
+/// coordination against strain (strains from the end of compaction), and for the stages that
+/// have them the triaxial plots (q–εa, εv–εa, q–p) and the cyclic plots (τ–γ loops, the τ–p
+/// path, ru against cycles). Each stage's curve starts at the row that closed the stage before,
+/// so consecutive stages join; stages of fewer than two points are left out.
+pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figure>, StatsError> {
     let stage = t.history(Column::Stage)?;
     let e: Vec<&[f64]> = STRAIN
         .iter()
         .map(|c| t.history(*c))
         .collect::<Result<_, _>>()?;
-    let strain = |r: usize| {
+    let sig: Vec<&[f64]> = [
+        Column::S11,
+        Column::S22,
+        Column::S33,
+        Column::S12,
+        Column::S13,
+        Column::S23,
+    ]
+    .iter()
+    .map(|c| t.history(*c))
+    .collect::<Result<_, _>>()?;
+    let tensor = |cols: &[&[f64]], r: usize| {
         let mut m = DMat3::ZERO;
         for (c, &(a, b)) in VOIGT.iter().enumerate() {
-            set(&mut m, a, b, e[c][r]);
-            set(&mut m, b, a, e[c][r]);
+            set(&mut m, a, b, cols[c][r]);
+            set(&mut m, b, a, cols[c][r]);
         }
         m
     };
-    let skip = usize::from(stages.first().map(|s| s == "compaction").unwrap_or(false));
+    let strain = |r: usize| tensor(&e, r);
+    let stress = |r: usize| tensor(&sig, r);
+    let skip = usize::from(
+        stages
+            .first()
+            .map(|s| s.name == "compaction")
+            .unwrap_or(false),
+    );
     let reference = (0..t.rows())
         .rfind(|&r| (stage[r] as usize) <= skip)
         .map(strain)
@@ -258,122 +428,205 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[String]) -> Result<Vec<Figure>
         t.history(Column::Cn)?,
         t.history(Column::CnMech)?,
     );
-    let (s11, s22, s12) = (
-        t.history(Column::S11)?,
-        t.history(Column::S22)?,
-        t.history(Column::S12)?,
-    );
     let n_stages = stage.iter().fold(0.0f64, |a, b| a.max(*b)) as usize;
-    let name = |k: usize| {
+    let info = |k: usize| {
         stages
             .get(k - 1)
             .cloned()
-            .unwrap_or_else(|| format!("stage {k}"))
+            .unwrap_or_else(|| StageInfo::named(&format!("stage {k}")))
     };
-    let mut per: Vec<(String, Vec<usize>)> = Vec::new();
+    // Rows of each stage after compaction, each led by the row before it (the stage's start).
+    let mut per: Vec<(StageInfo, Vec<usize>)> = Vec::new();
     for k in (skip + 1)..=n_stages {
         let rows: Vec<usize> = (0..t.rows()).filter(|&r| stage[r] as usize == k).collect();
-        if !rows.is_empty() {
-            per.push((name(k), rows));
+        if let Some(&first) = rows.first() {
+            let lead = (first > 0).then(|| first - 1);
+            per.push((info(k), lead.into_iter().chain(rows).collect()));
         }
     }
     let gamma = |r: usize| gamma_invariant(&(strain(r) - reference), dim);
-    let ev = |r: usize| {
-        let d = strain(r) - reference;
-        d.x_axis.x + d.y_axis.y + d.z_axis.z
-    };
-    let series = |f: &dyn Fn(usize) -> (f64, f64)| -> Vec<Series> {
+    let trace = |m: &DMat3| m.x_axis.x + m.y_axis.y + m.z_axis.z;
+    let ev = |r: usize| trace(&(strain(r) - reference));
+    let series_of = |sel: &dyn Fn(&StageInfo) -> bool, f: &RowPoint<'_>| {
         per.iter()
-            .map(|(label, rows)| Series {
-                label: label.clone(),
-                points: rows.iter().map(|&r| f(r)).collect(),
+            .filter(|(i, _)| sel(i))
+            .map(|(i, rows)| Series {
+                label: i.name.clone(),
+                points: rows.iter().map(|&r| f(rows, r)).collect(),
             })
-            .collect()
+            .collect::<Vec<_>>()
     };
+    let all = |_: &StageInfo| true;
     let (tn, gn) = match dim {
         Dim::Two => ("τ (kPa)", "γ (%)"),
         Dim::Three => ("τoct (kPa)", "γoct (%)"),
     };
-    let fig = |name: &str, title: &str, x: &str, y: &str, series: Vec<Series>| Figure {
-        equal: false,
-        name: name.into(),
-        title: title.into(),
-        x: x.into(),
-        y: y.into(),
-        series,
-    };
-    let mut cn_series = series(&|r| (100.0 * gamma(r), cn[r]));
+    let mut cn_series = series_of(&all, &|_, r| (100.0 * gamma(r), cn[r]));
     for s in cn_series.iter_mut() {
         s.label = format!("{} (cn)", s.label);
     }
-    for (label, rows) in &per {
+    for (i, rows) in &per {
         cn_series.push(Series {
-            label: format!("{label} (cn_mech)"),
+            label: format!("{} (cn_mech)", i.name),
             points: rows.iter().map(|&r| (100.0 * gamma(r), cnm[r])).collect(),
         });
     }
-    Ok(vec![
-        fig(
+    let (s11, s22, s12) = (sig[0], sig[1], sig[3]);
+    let mut figs = vec![
+        figure(
             "tau_gamma",
             "Shear stress against shear strain",
             gn,
             tn,
-            series(&|r| (100.0 * gamma(r), 1e-3 * tau[r])),
+            series_of(&all, &|_, r| (100.0 * gamma(r), 1e-3 * tau[r])),
         ),
-        fig(
+        figure(
             "ev_gamma",
             "Volumetric strain (contraction positive)",
             gn,
             "εv (%)",
-            series(&|r| (100.0 * gamma(r), 100.0 * ev(r))),
+            series_of(&all, &|_, r| (100.0 * gamma(r), 100.0 * ev(r))),
         ),
-        fig(
+        figure(
             "stress_path",
             "Stress path in the deviatoric plane",
             "σ11 − σ22 (kPa)",
             "2σ12 (kPa)",
-            series(&|r| (1e-3 * (s11[r] - s22[r]), 2e-3 * s12[r])),
+            series_of(&all, &|_, r| (1e-3 * (s11[r] - s22[r]), 2e-3 * s12[r])),
         ),
-        fig(
+        figure(
             "p_gamma",
             "Mean stress",
             gn,
             "p (kPa)",
-            series(&|r| (100.0 * gamma(r), 1e-3 * p[r])),
+            series_of(&all, &|_, r| (100.0 * gamma(r), 1e-3 * p[r])),
         ),
-        fig(
+        figure(
             "cn_gamma",
             "Coordination number",
             gn,
             "contacts per particle",
             cn_series,
         ),
-        // Signed components, where cyclic loops show: simple shear σ12 against γ12 = 2Δε12.
-        fig(
-            "loops_simple_shear",
-            "Simple-shear component (cyclic loops)",
-            "γ12 = 2Δε12 (%)",
-            "σ12 (kPa)",
-            series(&|r| {
-                let d = strain(r) - reference;
-                (200.0 * d.y_axis.x, 1e-3 * s12[r])
+    ];
+    // Triaxial stages: q = σ11 − (σ22 + σ33)/2 against the axial strain since the stage start.
+    let triaxial = |i: &StageInfo| i.kind == "triaxial";
+    if per.iter().any(|(i, _)| triaxial(i)) {
+        let q = |r: usize| 1e-3 * (sig[0][r] - 0.5 * (sig[1][r] + sig[2][r]));
+        let ea = |rows: &[usize], r: usize| 100.0 * (e[0][r] - e[0][rows[0]]);
+        figs.push(figure(
+            "triaxial_q_ea",
+            "Triaxial: deviator stress against axial strain",
+            "εa (%)",
+            "q (kPa)",
+            series_of(&triaxial, &|rows, r| (ea(rows, r), q(r))),
+        ));
+        figs.push(figure(
+            "triaxial_ev_ea",
+            "Triaxial: volumetric strain (contraction positive)",
+            "εa (%)",
+            "εv (%)",
+            series_of(&triaxial, &|rows, r| {
+                (ea(rows, r), 100.0 * trace(&(strain(r) - strain(rows[0]))))
             }),
-        ),
-        // ... and pure shear (σ11 − σ22)/2 against Δε11 − Δε22.
-        fig(
-            "loops_pure_shear",
-            "Pure-shear component (cyclic loops)",
-            "Δε11 − Δε22 (%)",
-            "(σ11 − σ22)/2 (kPa)",
-            series(&|r| {
-                let d = strain(r) - reference;
-                (
-                    100.0 * (d.x_axis.x - d.y_axis.y),
-                    0.5e-3 * (s11[r] - s22[r]),
-                )
+        ));
+        figs.push(figure(
+            "triaxial_q_p",
+            "Triaxial: stress path",
+            "p (kPa)",
+            "q (kPa)",
+            series_of(&triaxial, &|_, r| (1e-3 * p[r], q(r))),
+        ));
+    }
+    // Cyclic stages: τ along the stage's direction against the strain along it.
+    let cyclic = |i: &StageInfo| i.kind == "cyclic" && i.direction.is_some();
+    if per.iter().any(|(i, _)| cyclic(i)) {
+        let dir = |i: &StageInfo| {
+            let d = i.direction.unwrap_or([0.0; 6]);
+            let mut m = DMat3::ZERO;
+            for (c, &(a, b)) in VOIGT.iter().enumerate() {
+                set(&mut m, a, b, d[c]);
+                set(&mut m, b, a, d[c]);
+            }
+            m
+        };
+        let along = |i: &StageInfo, rows: &[usize], r: usize| {
+            let d = dir(i);
+            let de = deviator(&(strain(r) - strain(rows[0])), dim);
+            let ts = deviator(&stress(r), dim);
+            (
+                ddot(&de, &d) / ddot(&d, &d),
+                0.5 * ddot(&ts, &d) / ddot(&d, &d),
+            )
+        };
+        let sel: Vec<&(StageInfo, Vec<usize>)> = per.iter().filter(|(i, _)| cyclic(i)).collect();
+        let pick = |f: &StagePoint<'_>| -> Vec<Series> {
+            sel.iter()
+                .map(|(i, rows)| Series {
+                    label: i.name.clone(),
+                    points: rows.iter().map(|&r| f(i, rows, r)).collect(),
+                })
+                .collect()
+        };
+        figs.push(figure(
+            "cyclic_loops",
+            "Cyclic stages: stress–strain loops along the stage's direction",
+            "γ along the direction, from the stage start (%)",
+            "τ along the direction (kPa)",
+            pick(&|i, rows, r| {
+                let (x, t) = along(i, rows, r);
+                (100.0 * x, 1e-3 * t)
             }),
-        ),
-    ])
+        ));
+        figs.push(figure(
+            "cyclic_path",
+            "Cyclic stages: stress path (the undrained \"butterfly\")",
+            "p (kPa)",
+            "τ along the direction (kPa)",
+            pick(&|i, rows, r| (1e-3 * p[r], 1e-3 * along(i, rows, r).1)),
+        ));
+        // Cycles: the controlled quantity travels 4 amplitudes a cycle.
+        figs.push(figure(
+            "cyclic_ru",
+            "Cyclic stages: pore pressure ratio against cycles",
+            "cycles N",
+            "ru = 1 − p / p0",
+            sel.iter()
+                .map(|(i, rows)| {
+                    let p0 = p[rows[0]];
+                    let (stress_ctl, amp) = match i.reversal {
+                        Some(Reversal::Strain(a)) => (false, a),
+                        Some(Reversal::Stress(t)) => (true, t),
+                        Some(Reversal::StressRatio(c)) => (true, c * p0),
+                        None => (false, 0.0),
+                    };
+                    let mut n = 0.0;
+                    let mut last = along(i, rows, rows[0]);
+                    let points = rows
+                        .iter()
+                        .map(|&r| {
+                            let now = along(i, rows, r);
+                            let d = if stress_ctl {
+                                (now.1 - last.1).abs()
+                            } else {
+                                (now.0 - last.0).abs()
+                            };
+                            if amp > 0.0 {
+                                n += d / (4.0 * amp);
+                            }
+                            last = now;
+                            (n, if p0 > 0.0 { 1.0 - p[r] / p0 } else { 0.0 })
+                        })
+                        .collect();
+                    Series {
+                        label: i.name.clone(),
+                        points,
+                    }
+                })
+                .collect(),
+        ));
+    }
+    Ok(figs)
 }
 
 /// Figures of a laboratory run from its `contact.csv`: T–δ loop (µm, mN) and T–N path.

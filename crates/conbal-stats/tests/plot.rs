@@ -2,7 +2,7 @@
 //! written in both formats.
 
 use conbal_core::math::Dim;
-use conbal_stats::plot::{contact_figures, run_figures, write, Table};
+use conbal_stats::plot::{contact_figures, run_figures, write, StageInfo, Table};
 
 fn history() -> String {
     let cols = "stage,step,e11,e22,e33,e12,e13,e23,s11,s22,s33,s12,s13,s23,p,tau_oct,gamma_oct,ev,cn,cn_mech";
@@ -24,12 +24,19 @@ fn history() -> String {
 #[test]
 fn strains_are_measured_from_the_end_of_compaction() {
     let t = Table::parse(&history(), "h.csv").unwrap();
-    let figs = run_figures(&t, Dim::Two, &["compaction".into(), "shear".into()]).unwrap();
+    let figs = run_figures(
+        &t,
+        Dim::Two,
+        &[StageInfo::named("compaction"), StageInfo::named("shear")],
+    )
+    .unwrap();
     let tg = figs.iter().find(|f| f.name == "tau_gamma").unwrap();
     assert_eq!(tg.series.len(), 1, "compaction left out");
     assert_eq!(tg.series[0].label, "shear");
+    // The stage's curve starts where compaction ended (γ = 0, τ = 0 there).
+    assert_eq!(tg.series[0].points[0], (0.0, 0.0));
     // 2D γ = √((Δe11 − Δe22)² + (2Δe12)²) = 2x, in %.
-    for (k, p) in tg.series[0].points.iter().enumerate() {
+    for (k, p) in tg.series[0].points[1..].iter().enumerate() {
         let x = 1e-4 * (k + 1) as f64;
         assert!((p.0 - 200.0 * x).abs() < 1e-9, "γ {} vs {}", p.0, 200.0 * x);
         assert!((p.1 - 20.0).abs() < 1e-12, "τ in kPa");
@@ -39,17 +46,19 @@ fn strains_are_measured_from_the_end_of_compaction() {
         ev.series[0].points.iter().all(|p| p.1.abs() < 1e-12),
         "no volume change"
     );
-    let loops = figs.iter().find(|f| f.name == "loops_pure_shear").unwrap();
     assert!(
-        (loops.series[0].points[0].0 - 0.02).abs() < 1e-9,
-        "Δε11 − Δε22 = 2e-4 = 0.02 %"
-    );
-    assert!(
-        (loops.series[0].points[0].1 - 20.0).abs() < 1e-9,
-        "(σ11 − σ22)/2 = 20 kPa"
+        !figs
+            .iter()
+            .any(|f| f.name.starts_with("cyclic") || f.name.starts_with("triaxial")),
+        "no cyclic or triaxial plots for a run without such stages"
     );
     // 3D: γoct = (2√2/3)·... of the same increment; only checked to be produced and finite.
-    let f3 = run_figures(&t, Dim::Three, &["compaction".into(), "shear".into()]).unwrap();
+    let f3 = run_figures(
+        &t,
+        Dim::Three,
+        &[StageInfo::named("compaction"), StageInfo::named("shear")],
+    )
+    .unwrap();
     assert!(f3.iter().all(|f| f
         .series
         .iter()
@@ -57,7 +66,7 @@ fn strains_are_measured_from_the_end_of_compaction() {
     assert_eq!(f3[0].x, "γoct (%)");
     let path = figs.iter().find(|f| f.name == "stress_path").unwrap();
     assert!(
-        (path.series[0].points[0].0 - 40.0).abs() < 1e-9,
+        (path.series[0].points[1].0 - 40.0).abs() < 1e-9,
         "σ11 − σ22 = 40 kPa"
     );
     let dir = std::env::temp_dir().join(format!("conbal-plot-{}", std::process::id()));
@@ -95,4 +104,60 @@ fn bad_tables_name_the_problem() {
         .unwrap()
         .to_string()
         .contains("column `disp_t1` missing"));
+}
+
+/// A cyclic stage's plots from a hand-made history: two cycles of ±1e-3 γ12 (e12 = ±5e-4) with
+/// σ12 = G γ12, G = 10 MPa, and p falling linearly: the loops' points are (γ in %, τ in kPa) =
+/// (100 γ, 1e-3 G γ), the path's x is p in kPa, and the cycle count reaches 2 at the end (the
+/// strain travels 4 amplitudes a cycle).
+#[test]
+fn cyclic_plots_follow_the_stage_direction() {
+    use conbal_stats::plot::Reversal;
+    let cols = "stage,step,e11,e22,e33,e12,e13,e23,s11,s22,s33,s12,s13,s23,p,tau_oct,gamma_oct,ev,cn,cn_mech";
+    let mut s = format!("{cols}\n");
+    s.push_str("1,0,0,0,0,0,0,0,1e5,1e5,0,0,0,0,1e5,0,0,0,4,4\n");
+    // Legs: 0 → +A → −A → +A → −A → 0, A = 1e-3 in γ12, 10 rows a quarter cycle.
+    let targets = [1.0, -1.0, 1.0, -1.0, 0.0];
+    let mut g = 0.0f64;
+    let mut k = 0;
+    for t in targets {
+        let steps = if (t - g).abs() > 1.5 { 20 } else { 10 };
+        let dg = (t - g) / steps as f64;
+        for _ in 0..steps {
+            g += dg;
+            k += 1;
+            let gamma = 1e-3 * g;
+            let p = 1e5 - 100.0 * k as f64;
+            s.push_str(&format!(
+                "2,{k},0,0,0,{},0,0,{p},{p},0,{},0,0,{p},0,0,0,4,4\n",
+                0.5 * gamma,
+                1e7 * gamma
+            ));
+        }
+    }
+    let t = Table::parse(&s, "h.csv").unwrap();
+    let mut cyc = StageInfo::named("cycles");
+    cyc.kind = "cyclic".into();
+    cyc.direction = Some([0.0, 0.0, 0.0, 0.5, 0.0, 0.0]);
+    cyc.reversal = Some(Reversal::Strain(1e-3));
+    let figs = run_figures(&t, Dim::Two, &[StageInfo::named("iso"), cyc]).unwrap();
+    let loops = figs.iter().find(|f| f.name == "cyclic_loops").unwrap();
+    for p in &loops.series[0].points {
+        assert!(
+            (p.1 - 1e-3 * 1e7 * p.0 / 100.0).abs() < 1e-9,
+            "τ = G γ: {p:?}"
+        );
+    }
+    let peak = loops.series[0]
+        .points
+        .iter()
+        .fold(0.0f64, |m, p| m.max(p.0));
+    assert!((peak - 0.1).abs() < 1e-12, "γa = 0.1 %: {peak}");
+    let path = figs.iter().find(|f| f.name == "cyclic_path").unwrap();
+    assert!((path.series[0].points.last().unwrap().0 - (100.0 - 0.1 * k as f64)).abs() < 1e-9);
+    let ru = figs.iter().find(|f| f.name == "cyclic_ru").unwrap();
+    let (n_end, ru_end) = *ru.series[0].points.last().unwrap();
+    assert!((n_end - 2.0).abs() < 1e-9, "two cycles: {n_end}");
+    assert!((ru_end - 100.0 * k as f64 / 1e5).abs() < 1e-12);
+    assert!(!figs.iter().any(|f| f.name.starts_with("triaxial")));
 }

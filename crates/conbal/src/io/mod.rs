@@ -42,7 +42,7 @@ pub fn read_table(path: &Path) -> Result<plot::Table> {
 
 /// Dimension and stage names of a run folder, from its `summary.json`; without one, a run is
 /// 2D when its history has no out-of-plane stress.
-pub fn run_meta(dir: &Path, t: &plot::Table) -> (Dim, Vec<String>) {
+pub fn run_meta(dir: &Path, t: &plot::Table) -> (Dim, Vec<plot::StageInfo>) {
     let summary: Option<serde_json::Value> = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str(&s).ok());
@@ -53,12 +53,32 @@ pub fn run_meta(dir: &Path, t: &plot::Table) -> (Dim, Vec<String>) {
             .map(|c| c.iter().all(|v| *v == 0.0))
             .unwrap_or(false),
     };
-    let names = summary
+    let stages = summary
         .as_ref()
         .and_then(|s| s["stages"].as_array().cloned())
         .unwrap_or_default()
         .iter()
-        .filter_map(|st| st["name"].as_str().map(String::from))
+        .filter_map(|st| {
+            let name = st["name"].as_str()?.to_string();
+            let mut info = plot::StageInfo::named(&name);
+            info.kind = st["type"].as_str().unwrap_or("").to_string();
+            if let Some(d) = st["direction"].as_array() {
+                let v: Vec<f64> = d.iter().filter_map(|x| x.as_f64()).collect();
+                if let Ok(a) = <[f64; 6]>::try_from(v) {
+                    info.direction = Some(a);
+                }
+            }
+            info.reversal = if let Some(a) = st["amplitude"].as_f64() {
+                Some(plot::Reversal::Strain(a))
+            } else if let Some(t) = st["stress_amplitude"].as_f64() {
+                Some(plot::Reversal::Stress(t))
+            } else {
+                st["cyclic_stress_ratio"]
+                    .as_f64()
+                    .map(plot::Reversal::StressRatio)
+            };
+            Some(info)
+        })
         .collect();
-    (if two_d { Dim::Two } else { Dim::Three }, names)
+    (if two_d { Dim::Two } else { Dim::Three }, stages)
 }

@@ -192,15 +192,22 @@ impl Writer {
             .progress
             .ended
             .iter()
-            .map(|(n, r, s)| serde_json::json!({"name": n, "ended_by": format!("{r:?}"), "steps": s}))
+            .enumerate()
+            .map(|(i, (n, r, s))| {
+                let mut j = stage_info(&run.stages[i]);
+                j["name"] = serde_json::json!(n);
+                j["ended_by"] = serde_json::json!(format!("{r:?}"));
+                j["steps"] = serde_json::json!(s);
+                j
+            })
             .collect();
         if interrupted {
             if let Some(st) = run.stages.get(run.progress.stage) {
-                stages.push(serde_json::json!({
-                    "name": st.name,
-                    "ended_by": "Interrupted",
-                    "steps": run.progress.stage_steps,
-                }));
+                let mut j = stage_info(st);
+                j["name"] = serde_json::json!(st.name);
+                j["ended_by"] = serde_json::json!("Interrupted");
+                j["steps"] = serde_json::json!(run.progress.stage_steps);
+                stages.push(j);
             }
         }
         let en = &w.energy;
@@ -235,6 +242,41 @@ impl Writer {
         let text = serde_json::to_string_pretty(&j)? + "\n";
         write_atomic(&self.dir.join("summary.json"), text.as_bytes())
     }
+}
+
+/// What summary.json says of a stage beside its end: its `type`, and for a cyclic stage its
+/// direction (Voigt components of the unit direction) and what its legs reverse at, which the
+/// plots read.
+fn stage_info(st: &conbal_core::program::Stage) -> serde_json::Value {
+    use conbal_core::program::{CyclicAmplitude, StageKind};
+    let kind = match &st.kind {
+        StageKind::Compact(_) => "compaction",
+        StageKind::Isotropic(_) => "isotropic",
+        StageKind::Shear(_) => "shear",
+        StageKind::Triaxial(_) => "triaxial",
+        StageKind::Strain(_) => "strain",
+        StageKind::Cyclic(_) => "cyclic",
+        StageKind::YieldLocus(_) => "yield-locus",
+        StageKind::DynamicProperties(_) => "dynamic-properties",
+        StageKind::Stiffness(_) => "stiffness",
+    };
+    let mut j = serde_json::json!({ "type": kind });
+    if let StageKind::Cyclic(c) = &st.kind {
+        let d: Vec<f64> = conbal_core::math::VOIGT
+            .iter()
+            .map(|&(a, b)| conbal_core::math::get(&c.direction, a, b))
+            .collect();
+        j["direction"] = serde_json::json!(d);
+        j["drainage"] = serde_json::json!(if c.undrained { "undrained" } else { "drained" });
+        let (control, key, v) = match c.amplitude {
+            CyclicAmplitude::Strain(a) => ("strain", "amplitude", a),
+            CyclicAmplitude::Stress(t) => ("stress", "stress_amplitude", t),
+            CyclicAmplitude::StressRatio(r) => ("stress", "cyclic_stress_ratio", r),
+        };
+        j["control"] = serde_json::json!(control);
+        j[key] = serde_json::json!(v);
+    }
+    j
 }
 
 impl Observer for Writer {
