@@ -1,6 +1,7 @@
 //! Force-chain pictures (report Figs 4, 5, 16, 17): each sphere a circle, each contact a bar along
 //! its branch vector whose width is one of four classes of the largest normal force (0–¼, ¼–½,
-//! ½–¾, ¾–1), bars across the periodic boundary drawn at both ends, the cell outline shown.
+//! ½–¾, ¾–1), bars across the periodic boundary drawn at both ends, the cell outline shown, a
+//! legend of the bar widths under it and, when asked, a caption of the state above.
 //! 3D states are drawn as the slice of spheres cut by the mid-plane x3 = ½ (in fractional
 //! coordinates), each as its section circle, with the contacts between them.
 
@@ -146,13 +147,19 @@ pub fn scene(w: &World) -> Scene {
 }
 
 /// Options of [`draw_with`].
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Style {
     /// Sliding contacts in red.
     pub sliding: bool,
     /// Spheres filled by size, from light grey (smallest) to light blue (largest).
     pub sizes: bool,
+    /// A line above the picture saying what state it is (stage, strain, p); none when empty.
+    pub caption: String,
 }
+
+/// Height of the legend strip under the cell (px), and of the caption line above it.
+const LEGEND: u32 = 54;
+const CAPTION: u32 = 30;
 
 /// Draws `s` into `path` (`.svg` or `.png`), `px` pixels on the longer side.
 pub fn draw(s: &Scene, path: &Path, px: u32, show_sliding: bool) -> Result<(), StatsError> {
@@ -163,6 +170,7 @@ pub fn draw(s: &Scene, path: &Path, px: u32, show_sliding: bool) -> Result<(), S
         &Style {
             sliding: show_sliding,
             sizes: false,
+            caption: String::new(),
         },
     )
 }
@@ -179,34 +187,39 @@ pub fn draw_with(s: &Scene, path: &Path, px: u32, style: &Style) -> Result<(), S
     let lo = corners
         .iter()
         .fold(DVec2::splat(f64::INFINITY), |a, c| a.min(*c))
-        - r_max;
+        - 2.0 * r_max;
     let hi = corners
         .iter()
         .fold(DVec2::splat(f64::NEG_INFINITY), |a, c| a.max(*c))
-        + r_max;
+        + 2.0 * r_max;
     let span = hi - lo;
     let scale = (px as f64 - 20.0) / span.x.max(span.y);
+    let top = if style.caption.is_empty() { 0 } else { CAPTION };
+    // At least 560 px wide, for the legend; the cell centred.
+    let natural = (span.x * scale + 20.0).ceil() as u32;
     let (wpx, hpx) = (
-        (span.x * scale + 20.0).ceil() as u32,
-        (span.y * scale + 20.0).ceil() as u32,
+        natural.max(560),
+        (span.y * scale + 20.0).ceil() as u32 + top,
     );
+    let x0 = 10.0 + 0.5 * (wpx - natural) as f64;
     let r_min = s.discs.iter().map(|d| d.r).fold(f64::INFINITY, f64::min);
     let m = Map {
         lo,
+        x0,
         scale,
         hpx,
         base: (0.125 * r_min * scale).max(0.5),
     };
     match ext.as_str() {
         "svg" => paint(
-            SVGBackend::new(path, (wpx, hpx)).into_drawing_area(),
+            SVGBackend::new(path, (wpx, hpx + LEGEND)).into_drawing_area(),
             s,
             &m,
             &corners,
             style,
         ),
         "png" => paint(
-            BitMapBackend::new(path, (wpx, hpx)).into_drawing_area(),
+            BitMapBackend::new(path, (wpx, hpx + LEGEND)).into_drawing_area(),
             s,
             &m,
             &corners,
@@ -222,9 +235,25 @@ pub fn draw_with(s: &Scene, path: &Path, px: u32, style: &Style) -> Result<(), S
     })
 }
 
+/// `x` with `digits` significant digits, in plain notation from 1e-3 to 1e5, else scientific.
+pub fn significant(x: f64, digits: usize) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let mag = x.abs().log10().floor() as i32;
+    if (-3..5).contains(&mag) {
+        let decimals = (digits as i32 - 1 - mag).max(0) as usize;
+        format!("{x:.decimals$}")
+    } else {
+        format!("{:.*e}", digits - 1, x)
+    }
+}
+
 /// From cell coordinates (m) to pixels.
 struct Map {
     lo: DVec2,
+    /// Pixel column of `lo.x`.
+    x0: f64,
     scale: f64,
     hpx: u32,
     /// Bar width of class 1 (px).
@@ -234,7 +263,7 @@ struct Map {
 impl Map {
     fn to(&self, p: DVec2) -> (i32, i32) {
         (
-            (10.0 + (p.x - self.lo.x) * self.scale).round() as i32,
+            (self.x0 + (p.x - self.lo.x) * self.scale).round() as i32,
             (self.hpx as f64 - 10.0 - (p.y - self.lo.y) * self.scale).round() as i32,
         )
     }
@@ -292,6 +321,36 @@ fn paint<DB: DrawingBackend>(
         root.draw(&PathElement::new(
             vec![m.to(b.a), m.to(b.b)],
             colour.stroke_width(width),
+        ))
+        .map_err(e)?;
+    }
+    // The legend under the cell: the four bar widths and the forces they stand for.
+    crate::plot::register_font();
+    let y = m.hpx as i32 + LEGEND as i32 / 2 - 6;
+    let font = ("sans-serif", 14).into_font().color(&BLACK);
+    let mut x = 10;
+    for (k, label) in ["0–¼", "¼–½", "½–¾", "¾–1"].iter().enumerate() {
+        let width = (m.base * (k + 1) as f64).round().max(1.0) as u32;
+        root.draw(&PathElement::new(
+            vec![(x, y), (x + 28, y)],
+            BLACK.stroke_width(width),
+        ))
+        .map_err(e)?;
+        root.draw(&Text::new(label.to_string(), (x + 34, y - 8), font.clone()))
+            .map_err(e)?;
+        x += 80;
+    }
+    let mut note = format!("of fmax = {} N", significant(s.f_max, 4));
+    if style.sliding {
+        note.push_str("; red: sliding");
+    }
+    root.draw(&Text::new(note, (x, y - 8), font.clone()))
+        .map_err(e)?;
+    if !style.caption.is_empty() {
+        root.draw(&Text::new(
+            style.caption.clone(),
+            (10, 6),
+            ("sans-serif", 17).into_font().color(&BLACK),
         ))
         .map_err(e)?;
     }

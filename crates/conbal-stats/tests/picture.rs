@@ -72,8 +72,11 @@ fn svg_snapshot() {
     }
     let want = std::fs::read_to_string(&path).expect("snapshot (run with UPDATE_SNAPSHOTS=1)");
     assert_eq!(got, want);
-    // Four bars drawn, three circles, the cell outline.
-    assert_eq!(got.matches("<polyline").count(), 5);
+    // Four bars drawn, three circles, the cell outline, and the legend's four bar widths with
+    // their labels and the largest force.
+    assert_eq!(got.matches("<polyline").count(), 9);
+    assert_eq!(got.matches("<text").count(), 5);
+    assert!(got.contains("fmax = 94.12 N"));
     assert_eq!(got.matches("<circle").count(), 3);
 }
 

@@ -38,6 +38,27 @@ fn stage_checkpoints(dir: &Path) -> Vec<(usize, String, PathBuf)> {
     v
 }
 
+/// The files `BASE.EXT` and `BASE-stage-K.EXT` of a run folder (in `plots/` for figures).
+fn experiment_files(dir: &Path, base: &str, ext: &str) -> Vec<String> {
+    let folder = if ext == "svg" {
+        dir.join("plots")
+    } else {
+        dir.to_path_buf()
+    };
+    let mut v: Vec<String> = std::fs::read_dir(folder)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| {
+            n.strip_suffix(&format!(".{ext}"))
+                .is_some_and(|s| s == base || s.starts_with(&format!("{base}-stage-")))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
 /// `conbal report DIR`: writes `DIR/report.html`.
 pub fn run(dir: &Path) -> Result<()> {
     if !dir.join("history.csv").exists() {
@@ -60,7 +81,8 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
         .ok()
         .and_then(|s| serde_json::from_str(&s).ok())
         .unwrap_or(serde_json::Value::Null);
-    let work = dir.join("report-files");
+    // Figures are drawn here, inlined, and the folder removed: report.html is one file.
+    let work = dir.join(".report-work");
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     let mut html = String::new();
     let title = summary["name"].as_str().unwrap_or("conbal run").to_string();
@@ -70,37 +92,49 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
          svg{{max-width:100%;height:auto}} table{{border-collapse:collapse}}\
          td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}}\
          pre{{background:#f4f4f4;padding:8px;overflow:auto}} .grid{{display:flex;flex-wrap:wrap;gap:8px}}\
-         .grid>div{{flex:1 1 480px}}</style></head><body><h1>{t}</h1>",
+         .grid>div{{flex:1 1 100%}}</style></head><body><h1>{t}</h1>",
         t = escape(&title)
     ));
-    // Summary.
+    // Summary, with units.
     html.push_str("<h2>Summary</h2><table>");
-    for k in [
-        "particles",
-        "contacts",
-        "porosity",
-        "p",
-        "cn",
-        "cn_mech",
-        "steps",
-        "time_step",
-        "wall_seconds",
-    ] {
-        if let Some(v) = summary.get(k) {
+    let num = |k: &str| summary.get(k).and_then(|v| v.as_f64());
+    let rows: [(&str, Option<String>); 9] = [
+        ("particles", num("particles").map(|v| format!("{v:.0}"))),
+        ("contacts", num("contacts").map(|v| format!("{v:.0}"))),
+        ("porosity", num("porosity").map(|v| format!("{v:.4}"))),
+        (
+            "mean stress p",
+            num("p").map(|v| format!("{:.2} kPa", 1e-3 * v)),
+        ),
+        ("coordination number", num("cn").map(|v| format!("{v:.3}"))),
+        (
+            "mechanical coordination number",
+            num("cn_mech").map(|v| format!("{v:.3}")),
+        ),
+        ("steps", num("steps").map(|v| format!("{v:.0}"))),
+        ("time step", num("time_step").map(|v| format!("{v:.3e} s"))),
+        (
+            "wall time",
+            num("wall_seconds").map(|v| format!("{v:.1} s")),
+        ),
+    ];
+    for (k, v) in rows {
+        if let Some(v) = v {
             html.push_str(&format!("<tr><th>{k}</th><td>{v}</td></tr>"));
         }
     }
     html.push_str("</table>");
     if let Some(st) = summary["stages"].as_array() {
         html.push_str(
-            "<h3>Stages</h3><table><tr><th>stage</th><th>steps</th><th>ended by</th></tr>",
+            "<h3>Stages</h3><table><tr><th>stage</th><th>type</th><th>steps</th><th>ended by</th></tr>",
         );
         for s in st {
             html.push_str(&format!(
-                "<tr><td>{}</td><td>{}</td><td>{}</td></tr>",
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 escape(s["name"].as_str().unwrap_or("")),
+                escape(s["type"].as_str().unwrap_or("")),
                 s["steps"],
-                escape(&s["ended_by"].to_string())
+                escape(s["ended_by"].as_str().unwrap_or(""))
             ));
         }
         html.push_str("</table>");
@@ -140,6 +174,49 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
             html.push_str("</table>");
         }
     }
+    // Modulus reduction and damping, and stiffness.
+    for f in experiment_files(dir, "dynamic_properties", "svg") {
+        let svg = std::fs::read_to_string(dir.join("plots").join(&f))?;
+        html.push_str(&format!(
+            "<h2>Modulus reduction and damping ({})</h2><div>{svg}</div>",
+            escape(&f)
+        ));
+    }
+    for f in experiment_files(dir, "stiffness", "json") {
+        let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(&f))?)?;
+        html.push_str(&format!(
+            "<h2>Stiffness ({})</h2><table><tr><th></th>",
+            escape(&f)
+        ));
+        let comps: Vec<String> = j["components"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|c| c.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default();
+        for c in &comps {
+            html.push_str(&format!("<th>ε{c}</th>"));
+        }
+        html.push_str("</tr>");
+        for (i, c) in comps.iter().enumerate() {
+            html.push_str(&format!("<tr><th>σ{c}</th>"));
+            for x in j["matrix"][i].as_array().into_iter().flatten() {
+                html.push_str(&format!(
+                    "<td>{:.1} MPa</td>",
+                    1e-6 * x.as_f64().unwrap_or(0.0)
+                ));
+            }
+            html.push_str("</tr>");
+        }
+        html.push_str(&format!(
+            "</table><p>Isotropic part: K = {:.1} MPa, G = {:.1} MPa, ν = {:.3}.</p>",
+            1e-6 * j["bulk_modulus"].as_f64().unwrap_or(0.0),
+            1e-6 * j["shear_modulus"].as_f64().unwrap_or(0.0),
+            j["poisson_ratio"].as_f64().unwrap_or(0.0)
+        ));
+    }
     // Final state of each stage.
     for (k, label, ck) in stage_checkpoints(dir) {
         let c = read_checkpoint(&ck)?;
@@ -149,7 +226,12 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
         std::fs::create_dir_all(&sub)?;
         conbal_stats::figure::write(&st, &sub)?;
         let pic = sub.join("chains.svg");
-        conbal_stats::picture::draw(&conbal_stats::picture::scene(w), &pic, 700, true)?;
+        let style = conbal_stats::picture::Style {
+            sliding: true,
+            sizes: false,
+            caption: super::picture::caption(&c.run),
+        };
+        conbal_stats::picture::draw_with(&conbal_stats::picture::scene(w), &pic, 700, &style)?;
         html.push_str(&format!(
             "<h2>End of stage {k}: {}</h2><p>{} contacts, cn {:.3}, mechanical cn {:.3}, {} rattlers, \
              sliding {:.1} %, ⟨fn⟩ = {:.4e} N; fabric deviator F11 − F22 = {:.4}.</p><div class=\"grid\">\
@@ -173,5 +255,6 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     html.push_str("</body></html>\n");
     let out = dir.join("report.html");
     crate::io::write_atomic(&out, html.as_bytes())?;
+    std::fs::remove_dir_all(&work).ok();
     Ok(out)
 }

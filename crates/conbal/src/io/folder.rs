@@ -19,11 +19,23 @@ fn is_run_output(name: &str, is_dir: bool) -> bool {
         "report.html",
         "interrupted.ckpt",
     ];
-    const DIRS: [&str; 5] = ["plots", "loci", "vtk", "report-files", "stats"];
+    const DIRS: [&str; 6] = [
+        "plots",
+        "loci",
+        "vtk",
+        "report-files",
+        ".report-work",
+        "stats",
+    ];
     if is_dir {
         DIRS.contains(&name) || name.starts_with("stats-stage-")
     } else {
-        FILES.contains(&name) || name.ends_with(".ckpt") || name.ends_with(".ckpt.tmp")
+        FILES.contains(&name)
+            || name.ends_with(".ckpt")
+            || name.ends_with(".ckpt.tmp")
+            || ["dynamic_properties", "dynamic_loops", "stiffness"]
+                .iter()
+                .any(|b| name.starts_with(b) && (name.ends_with(".csv") || name.ends_with(".json")))
     }
 }
 
