@@ -402,9 +402,20 @@ struct Until {
     left: u64,
     stage: Option<usize>,
     interrupted: bool,
+    /// Results of experiment stages met on the way: (stage index, JSON).
+    experiments: Vec<(usize, String)>,
 }
 
 impl Observer for Until {
+    fn experiment(
+        &mut self,
+        _: &Run,
+        index: usize,
+        result: &conbal_core::program::Experiment,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        self.experiments.push((index, serde_json::to_string(result)?));
+        Ok(())
+    }
     fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         self.left = self.left.saturating_sub(1);
         if conbal::interrupt::received().is_some() {
@@ -439,6 +450,8 @@ struct Simulation {
     name: String,
     output: conbal_scenario::OutputConfig,
     scenario: String,
+    /// Results of the experiment stages run so far: (stage index, JSON).
+    experiments: Vec<(usize, String)>,
 }
 
 impl Simulation {
@@ -453,6 +466,7 @@ impl Simulation {
         })?;
         conbal::interrupt::clear();
         let (r, interrupted) = res;
+        self.experiments.append(&mut until.experiments);
         r.map_err(|e| RunError::new_err(e.to_string()))?;
         if interrupted {
             return Err(PyKeyboardInterrupt::new_err(
@@ -521,6 +535,7 @@ impl Simulation {
             name: parsed.name.clone(),
             output: parsed.output.clone(),
             scenario: sc.doc.to_string(),
+            experiments: Vec::new(),
         })
     }
 
@@ -538,6 +553,7 @@ impl Simulation {
             name: ck.name,
             output: ck.output,
             scenario: ck.scenario,
+            experiments: Vec::new(),
         })
     }
 
@@ -554,6 +570,7 @@ impl Simulation {
                 left: n,
                 stage: None,
                 interrupted: false,
+                experiments: Vec::new(),
             },
         )
     }
@@ -567,6 +584,7 @@ impl Simulation {
                 left: u64::MAX,
                 stage,
                 interrupted: false,
+                experiments: Vec::new(),
             },
         )
     }
@@ -579,8 +597,20 @@ impl Simulation {
                 left: u64::MAX,
                 stage: None,
                 interrupted: false,
+                experiments: Vec::new(),
             },
         )
+    }
+
+    /// The results of the experiment stages (dynamic-properties, stiffness) run so far in this
+    /// object, as (stage number from 1, dict) pairs: {"Dynamic": {...}} with the points of every
+    /// amplitude, or {"Stiffness": {...}} with the matrix and the isotropic moduli (SI units).
+    fn experiments(&self, py: Python<'_>) -> PyResult<Vec<(usize, PyObject)>> {
+        let json = PyModule::import(py, "json")?;
+        self.experiments
+            .iter()
+            .map(|(k, text)| Ok((k + 1, json.call_method1("loads", (text,))?.unbind())))
+            .collect()
     }
 
     /// Ends the current stage now, as if its end rule had been met (ended by "Requested"), and

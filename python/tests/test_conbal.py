@@ -186,3 +186,25 @@ def test_ctrl_c_in_a_run_leaves_a_resumable_folder(tmp_path, cli):
     out = subprocess.run([str(cli), "resume", "--quiet", str(tmp_path / "q" / "interrupted.ckpt")], capture_output=True)
     assert out.returncode == 0, out.stderr
     assert conbal.read_run(tmp_path / "q").summary["finished"] is True
+
+
+def test_experiment_stages_report_to_python(tmp_path, cli, repo):
+    """A stiffness and a dynamic-properties stage stepped from Python give their results as dicts,
+    equal to the CLI's dynamic_properties.csv and stiffness.json for the same scenario."""
+    path = repo / "crates" / "conbal" / "tests" / "dynamic-small.toml"
+    sim = conbal.Simulation(path, threads=1)
+    sim.run()
+    got = dict(sim.experiments())
+    assert set(got) == {3, 4}
+    stiff = got[3]["Stiffness"]
+    dyn = got[4]["Dynamic"]
+    assert len(dyn["points"]) == 3
+    subprocess.run([str(cli), "run", str(path), "--out", str(tmp_path / "a"), "--quiet",
+                    "--threads", "1"], check=True)
+    csv = pd.read_csv(tmp_path / "a" / "dynamic_properties.csv")
+    for p, (_, row) in zip(dyn["points"], csv.iterrows()):
+        assert p["secant_modulus"] == pytest.approx(row["secant_modulus"], rel=1e-12)
+        assert p["damping_ratio"] == pytest.approx(row["damping_ratio"], rel=1e-12)
+    import json
+    cli_stiff = json.loads((tmp_path / "a" / "stiffness.json").read_text())
+    assert stiff["shear"] == pytest.approx(cli_stiff["shear_modulus"], rel=1e-12)

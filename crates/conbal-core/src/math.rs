@@ -121,6 +121,43 @@ pub fn gamma_invariant(e: &DMat3, dim: Dim) -> f64 {
     }
 }
 
+/// Eigenvalues of a symmetric matrix, ascending (the closed form of the cubic's three real
+/// roots: Smith, Comm. ACM 4 (1961) 168).
+pub fn sym_eigenvalues(m: &DMat3) -> [f64; 3] {
+    let (a11, a22, a33) = (get(m, 0, 0), get(m, 1, 1), get(m, 2, 2));
+    let (a12, a13, a23) = (get(m, 0, 1), get(m, 0, 2), get(m, 1, 2));
+    let p1 = a12 * a12 + a13 * a13 + a23 * a23;
+    let q = (a11 + a22 + a33) / 3.0;
+    let p2 = (a11 - q).powi(2) + (a22 - q).powi(2) + (a33 - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if p == 0.0 {
+        return [q; 3];
+    }
+    let b = (*m - DMat3::from_diagonal(glam::DVec3::splat(q))) * (1.0 / p);
+    let r = (0.5 * b.determinant()).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    let hi = q + 2.0 * p * phi.cos();
+    let lo = q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos();
+    [lo, 3.0 * q - hi - lo, hi]
+}
+
+/// Scales a direction's deviatoric part so that its largest shear strain, the diameter of its
+/// Mohr circle ε_max − ε_min (in the plane in 2D), is 1: the strain along it is then the
+/// engineering shear strain of soil dynamics (γ12 for simple shear, ε1 − ε3 for triaxial
+/// compression) and the conjugate τ the largest shear stress (σ12, q/2). `None` when it has no
+/// deviatoric part.
+pub fn normalize_max_shear(d: &DMat3, dim: Dim) -> Option<DMat3> {
+    let dv = deviator(d, dim);
+    let diameter = match dim {
+        Dim::Two => gamma_invariant(&dv, dim),
+        Dim::Three => {
+            let e = sym_eigenvalues(&dv);
+            e[2] - e[0]
+        }
+    };
+    (diameter > 0.0 && diameter.is_finite()).then(|| dv * (1.0 / diameter))
+}
+
 /// sin and cos of an angle (rad); below 1e-3 rad by their Taylor series to θ⁵ and θ⁶, which are
 /// exact to round-off there (the first omitted terms are below 1e-21 relative), and avoid the
 /// library call that would otherwise dominate per-contact rotations of the order of 1e-6 rad.
@@ -150,6 +187,29 @@ pub(crate) fn lcg(seed: &mut u64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Eigenvalues of a rotated diagonal matrix are the diagonal's; the max-shear normalization
+    /// gives γ12 = 1 for simple shear and ε1 − ε3 = 1 for triaxial compression.
+    #[test]
+    fn eigenvalues_and_max_shear() {
+        let d = DMat3::from_diagonal(glam::DVec3::new(3.0, -1.0, 0.5));
+        let r = DMat3::from_rotation_y(0.3) * DMat3::from_rotation_z(1.1);
+        let e = sym_eigenvalues(&(r * d * r.transpose()));
+        for (x, y) in e.iter().zip([-1.0, 0.5, 3.0]) {
+            assert!((x - y).abs() < 1e-12, "{e:?}");
+        }
+        let mut g = DMat3::ZERO;
+        set(&mut g, 0, 1, 7.0);
+        set(&mut g, 1, 0, 7.0);
+        let n = normalize_max_shear(&g, Dim::Three).unwrap();
+        assert!((2.0 * get(&n, 0, 1) - 1.0).abs() < 1e-12);
+        let t = normalize_max_shear(
+            &DMat3::from_diagonal(glam::DVec3::new(1.0, -0.5, -0.5)),
+            Dim::Three,
+        )
+        .unwrap();
+        assert!((get(&t, 0, 0) - get(&t, 2, 2) - 1.0).abs() < 1e-12);
+    }
 
     #[test]
     fn small_angle_sin_cos_matches_library() {

@@ -598,7 +598,7 @@ impl Chain<'_> {
                 }
                 (
                     StageType::Cyclic {
-                        direction: dir("compression")?,
+                        direction: max_shear(dir("compression")?, dim),
                         mean_stress: p,
                         undrained,
                         until_ru,
@@ -641,7 +641,7 @@ impl Chain<'_> {
                         amplitudes: amplitudes(&s)?,
                         cycles,
                         undrained,
-                        direction: dir("shear")?,
+                        direction: max_shear(dir("shear")?, dim),
                         simple: simple || s.value("kinematics").is_none(),
                         mean_stress: p,
                         rate: 0.0,
@@ -734,6 +734,12 @@ fn amplitudes(s: &Keys) -> Result<Vec<f64>, ScenarioError> {
         out.push(x);
     }
     Ok(out)
+}
+
+/// A direction of unit γ invariant rescaled to unit largest shear strain (the measure of cyclic
+/// and dynamic-properties stages; the same in 2D).
+fn max_shear(d: DMat3, dim: Dim) -> DMat3 {
+    conbal_core::math::normalize_max_shear(&d, dim).unwrap_or(d)
 }
 
 /// What `lateral` of a triaxial stage allows.

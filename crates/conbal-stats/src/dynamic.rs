@@ -63,13 +63,35 @@ pub const VUCETIC_DOBRY_PI0: [(f64, f64, f64); 9] = [
 
 /// The measured curves to draw: (amplitude, G/Gmax, D, D of friction).
 pub struct Measured {
+    /// Legend of the curves ("conbal" for one run, the law or the run's name to compare).
+    pub label: String,
     /// One row per amplitude.
     pub rows: Vec<(f64, f64, f64, f64)>,
+}
+
+impl Measured {
+    /// The curves of a `dynamic_properties.csv` table.
+    pub fn from_table(t: &crate::plot::Table, label: &str) -> Result<Measured, StatsError> {
+        let cols = [
+            "amplitude",
+            "g_over_gmax",
+            "damping_ratio",
+            "damping_ratio_friction",
+        ]
+        .map(|c| t.col(c));
+        let [a, g, d, f] = cols;
+        let (a, g, d, f) = (a?, g?, d?, f?);
+        Ok(Measured {
+            label: label.to_string(),
+            rows: (0..t.rows()).map(|k| (a[k], g[k], d[k], f[k])).collect(),
+        })
+    }
 }
 
 impl From<&DynamicResult> for Measured {
     fn from(d: &DynamicResult) -> Measured {
         Measured {
+            label: "conbal".to_string(),
             rows: d
                 .points
                 .iter()
@@ -88,7 +110,7 @@ impl From<&DynamicResult> for Measured {
 
 fn paint<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
-    m: &Measured,
+    runs: &[Measured],
     p0: f64,
 ) -> Result<(), StatsError> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| StatsError::Draw(x.to_string());
@@ -100,16 +122,21 @@ fn paint<DB: DrawingBackend>(
         )
         .map_err(e)?;
     let panels = root.split_evenly((1, 2));
-    let lo = m.rows.iter().map(|r| r.0).fold(1e-6, f64::min) * 100.0 * 0.7;
-    let hi = m.rows.iter().map(|r| r.0).fold(1e-2, f64::max) * 100.0 * 1.4;
+    let all = || runs.iter().flat_map(|m| m.rows.iter());
+    let lo = all().map(|r| r.0).fold(1e-6, f64::min) * 100.0 * 0.7;
+    let hi = all().map(|r| r.0).fold(1e-2, f64::max) * 100.0 * 1.4;
     let grid: Vec<f64> = (0..=60)
         .map(|k| (lo.ln() + (hi / lo).ln() * k as f64 / 60.0).exp())
         .collect();
-    let blue = RGBColor(31, 90, 180);
-    let red = RGBColor(200, 60, 30);
+    let colours = [
+        RGBColor(31, 90, 180),
+        RGBColor(200, 60, 30),
+        RGBColor(120, 60, 160),
+        RGBColor(230, 150, 20),
+    ];
     let grey = RGBColor(110, 110, 110);
     let green = RGBColor(40, 150, 60);
-    let dmax = m.rows.iter().map(|r| r.2).fold(0.25f64, f64::max).min(1.0) * 100.0 * 1.1;
+    let dmax = all().map(|r| r.2).fold(0.25f64, f64::max).min(1.0) * 100.0 * 1.1;
     for (k, panel) in panels.iter().enumerate() {
         let (ytop, ylabel) = if k == 0 {
             (1.1, "G / Gmax")
@@ -170,26 +197,35 @@ fn paint<DB: DrawingBackend>(
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2))
             });
-        let pts: Vec<(f64, f64)> = m.rows.iter().map(|r| (100.0 * r.0, col(r))).collect();
-        chart
-            .draw_series(LineSeries::new(pts.clone(), blue.stroke_width(2)))
-            .map_err(e)?
-            .label(if k == 0 { "conbal" } else { "conbal, D" })
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2))
-            });
-        chart
-            .draw_series(pts.iter().map(|&p| Circle::new(p, 4, blue.filled())))
-            .map_err(e)?;
-        if k == 1 {
-            let fr: Vec<(f64, f64)> = m.rows.iter().map(|r| (100.0 * r.0, 100.0 * r.3)).collect();
+        for (j, m) in runs.iter().enumerate() {
+            let c = colours[j % colours.len()];
+            let pts: Vec<(f64, f64)> = m.rows.iter().map(|r| (100.0 * r.0, col(r))).collect();
+            let label = if k == 0 {
+                m.label.clone()
+            } else {
+                format!("{}, D", m.label)
+            };
             chart
-                .draw_series(DashedLineSeries::new(fr, 4, 3, red.stroke_width(2)))
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
                 .map_err(e)?
-                .label("conbal, contact friction's share")
+                .label(label)
                 .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2))
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                .map_err(e)?;
+            if k == 1 {
+                let fr: Vec<(f64, f64)> =
+                    m.rows.iter().map(|r| (100.0 * r.0, 100.0 * r.3)).collect();
+                chart
+                    .draw_series(DashedLineSeries::new(fr, 4, 3, c.stroke_width(2)))
+                    .map_err(e)?
+                    .label(format!("{}, contact friction's share (dashed)", m.label))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 8, y)], c.stroke_width(2))
+                    });
+            }
         }
         chart
             .configure_series_labels()
@@ -207,9 +243,9 @@ fn paint<DB: DrawingBackend>(
     root.present().map_err(e)
 }
 
-/// Writes the figure as `DIR/NAME.png` and `DIR/NAME.svg`.
+/// Writes the figure of one or more runs' curves as `DIR/NAME.png` and `DIR/NAME.svg`.
 pub fn write_figure(
-    m: &Measured,
+    m: &[Measured],
     p0: f64,
     dir: &Path,
     name: &str,
@@ -225,6 +261,139 @@ pub fn write_figure(
     paint(BitMapBackend::new(&png, size).into_drawing_area(), m, p0).map_err(|x| out(&png, x))?;
     paint(SVGBackend::new(&svg, size).into_drawing_area(), m, p0).map_err(|x| out(&svg, x))?;
     Ok(vec![png, svg])
+}
+
+/// The damping ratios of one or more runs on logarithmic axes, where small-strain damping shows:
+/// D, its contact-friction share and its numerical share per run, with the reference curves.
+/// Written as `DIR/NAME.png` and `DIR/NAME.svg`.
+pub fn write_damping_log(
+    runs: &[Measured],
+    numerical: &[Vec<f64>],
+    p0: f64,
+    dir: &Path,
+    name: &str,
+) -> Result<Vec<PathBuf>, StatsError> {
+    register_font();
+    let png = dir.join(format!("{name}.png"));
+    let svg = dir.join(format!("{name}.svg"));
+    let size = (1000, 700);
+    let out = |p: &Path, x: StatsError| StatsError::Output {
+        path: p.to_path_buf(),
+        reason: x.to_string(),
+    };
+    paint_log(
+        BitMapBackend::new(&png, size).into_drawing_area(),
+        runs,
+        numerical,
+        p0,
+    )
+    .map_err(|x| out(&png, x))?;
+    paint_log(
+        SVGBackend::new(&svg, size).into_drawing_area(),
+        runs,
+        numerical,
+        p0,
+    )
+    .map_err(|x| out(&svg, x))?;
+    Ok(vec![png, svg])
+}
+
+fn paint_log<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    runs: &[Measured],
+    numerical: &[Vec<f64>],
+    p0: f64,
+) -> Result<(), StatsError> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| StatsError::Draw(x.to_string());
+    root.fill(&WHITE).map_err(e)?;
+    let (lo, hi) = (0.7e-4, 1.4);
+    let (dlo, dhi) = (1e-4, 100.0);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("Damping ratio on log scales, p = {:.0} kPa", 1e-3 * p0),
+            ("sans-serif", 22),
+        )
+        .margin(14)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d((lo..hi).log_scale(), (dlo..dhi).log_scale())
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc("shear strain amplitude γa (%)")
+        .y_desc("damping ratio D (%)")
+        .x_label_formatter(&|x| format!("{x:.0e}"))
+        .y_label_formatter(&|y| format!("{y:.0e}"))
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .draw()
+        .map_err(e)?;
+    let clamp = |d: f64| (100.0 * d).max(dlo);
+    let grey = RGBColor(110, 110, 110);
+    let green = RGBColor(40, 150, 60);
+    let vd: Vec<(f64, f64)> = VUCETIC_DOBRY_PI0
+        .iter()
+        .map(|&(g, _, d)| (100.0 * g, 100.0 * d))
+        .collect();
+    chart
+        .draw_series(LineSeries::new(vd, grey.stroke_width(2)))
+        .map_err(e)?
+        .label("Vucetic & Dobry 1991, PI = 0")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2)));
+    let dr: Vec<(f64, f64)> = (0..=60)
+        .map(|k| {
+            let g = (lo.ln() + (hi / lo).ln() * k as f64 / 60.0).exp();
+            (g, 100.0 * darendeli(0.01 * g, p0).1)
+        })
+        .collect();
+    chart
+        .draw_series(DashedLineSeries::new(dr, 6, 4, green.stroke_width(2)))
+        .map_err(e)?
+        .label("Darendeli 2001, PI = 0, at p")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2)));
+    let colours = [RGBColor(31, 90, 180), RGBColor(200, 60, 30)];
+    for (j, m) in runs.iter().enumerate() {
+        let c = colours[j % colours.len()];
+        let d: Vec<(f64, f64)> = m.rows.iter().map(|r| (100.0 * r.0, clamp(r.2))).collect();
+        chart
+            .draw_series(LineSeries::new(d.clone(), c.stroke_width(3)))
+            .map_err(e)?
+            .label(format!("{}: D", m.label))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        chart
+            .draw_series(d.iter().map(|&p| Circle::new(p, 4, c.filled())))
+            .map_err(e)?;
+        let f: Vec<(f64, f64)> = m.rows.iter().map(|r| (100.0 * r.0, clamp(r.3))).collect();
+        chart
+            .draw_series(DashedLineSeries::new(f, 6, 3, c.stroke_width(2)))
+            .map_err(e)?
+            .label(format!("{}: contact friction's share", m.label))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], c.stroke_width(2)));
+        if let Some(num) = numerical.get(j) {
+            let n: Vec<(f64, f64)> = m
+                .rows
+                .iter()
+                .zip(num)
+                .map(|(r, d)| (100.0 * r.0, clamp(*d)))
+                .collect();
+            chart
+                .draw_series(DashedLineSeries::new(n, 2, 4, c.mix(0.6).stroke_width(2)))
+                .map_err(e)?
+                .label(format!("{}: numerical share", m.label))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 4, y)], c.mix(0.6).stroke_width(2))
+                });
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(e)?;
+    root.present().map_err(e)
 }
 
 #[cfg(test)]

@@ -247,10 +247,11 @@ pub fn strain_along(delta: &DMat3, dir: &DMat3, dim: Dim) -> f64 {
     ddot(&dv, dir) / ddot(dir, dir)
 }
 
-/// Shear stress along a normalized direction (Pa): τ = dev(σ):D / (2 D:D), half the probing-plane
-/// coordinate, so that τ / (strain along D) is the shear modulus G of an isotropic elastic
-/// medium for any direction: σ12 for simple shear γ12, (σ11 − σ22)/2 for 2D compression, τoct for
-/// 3D triaxial compression.
+/// Shear stress along a direction (Pa): τ = dev(σ):D / (2 D:D), the conjugate of
+/// [`strain_along`] such that τ / (strain along D) is the shear modulus G of an isotropic elastic
+/// medium for any direction and any scale of D. With D of unit largest shear strain
+/// ([`crate::math::normalize_max_shear`], as cyclic stages use) it is the largest shear stress:
+/// σ12 for simple shear, (σ11 − σ22)/2 for 2D compression, q/2 for 3D triaxial compression.
 pub fn shear_stress_along(stress: &DMat3, dir: &DMat3, dim: Dim) -> f64 {
     0.5 * ddot(&deviator(stress, dim), dir) / ddot(dir, dir)
 }

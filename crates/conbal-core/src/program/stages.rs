@@ -265,7 +265,8 @@ impl Kind for StrainPath {
 /// along it (τ of [`shear_stress_along`](super::shear_stress_along)).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum CyclicAmplitude {
-    /// Strain amplitude along the direction (γ in 2D, γoct in 3D, measured from the stage start).
+    /// Strain amplitude along the direction (measured from the stage start; with a direction of
+    /// unit largest shear strain, the engineering shear strain).
     Strain(f64),
     /// Shear stress amplitude τa (Pa).
     Stress(f64),
@@ -282,7 +283,8 @@ pub enum CyclicAmplitude {
 /// held, p free: an undrained test on saturated sand).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Cyclic {
-    /// Deviatoric direction, normalized as in [`Shear`].
+    /// Deviatoric direction (scenarios give it unit largest shear strain,
+    /// [`crate::math::normalize_max_shear`]).
     pub direction: DMat3,
     /// Mean stress held (Pa), when drained.
     pub mean_stress: f64,

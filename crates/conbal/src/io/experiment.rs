@@ -88,7 +88,7 @@ fn dynamic(dir: &Path, run: &Run, index: usize, d: &DynamicResult) -> Result<()>
     write_atomic(&dir.join(format!("{name}.json")), text.as_bytes())?;
     let plots = dir.join("plots");
     std::fs::create_dir_all(&plots)?;
-    curves::write_figure(&curves::Measured::from(d), d.p0, &plots, &name)?;
+    curves::write_figure(&[curves::Measured::from(d)], d.p0, &plots, &name)?;
     Ok(())
 }
 
