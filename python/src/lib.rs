@@ -413,7 +413,8 @@ impl Observer for Until {
         index: usize,
         result: &conbal_core::program::Experiment,
     ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        self.experiments.push((index, serde_json::to_string(result)?));
+        self.experiments
+            .push((index, serde_json::to_string(result)?));
         Ok(())
     }
     fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
