@@ -82,6 +82,12 @@ const TYPES: [(&str, &[&str]); 8] = [
     ("stiffness", &["increment", "unbalanced", "max_steps"]),
 ];
 
+/// Default cycles per amplitude of a dynamic-properties stage: 10, the N of Darendeli's
+/// reference curves; by the tenth cycle the loop has settled (measured on 300 2D spheres with
+/// `mindlin-deresiewicz` at γa = 1e-5: numerical damping 86 % of the loop in the 2nd cycle, 36 %
+/// in the 6th, 6 % in the 10th).
+pub const DEFAULT_DYNAMIC_CYCLES: u32 = 10;
+
 /// Default amplitudes of a dynamic-properties stage: 13 values log-spaced from 1e-6 to 1e-2
 /// (1e-4 % to 1 %), three per decade and a third.
 pub fn default_amplitudes() -> Vec<f64> {
@@ -632,7 +638,7 @@ impl Chain<'_> {
                 }
                 let p = mean(self.p_current)?;
                 let cycles = match s.int("cycles", "a number of cycles in [2, 1000]")? {
-                    None => 3,
+                    None => DEFAULT_DYNAMIC_CYCLES,
                     Some(c) if (2..=1000).contains(&c) => c as u32,
                     Some(c) => return Err(s.bad("cycles", c, "a number of cycles in [2, 1000]")),
                 };
