@@ -35,8 +35,8 @@ fn histogram_panel<DB: DrawingBackend>(
     c.configure_mesh()
         .x_desc(x)
         .y_desc(y)
-        .label_style(("sans-serif", 13))
-        .axis_desc_style(("sans-serif", 14))
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 16))
         .draw()
         .map_err(err)?;
     c.draw_series(h.density.iter().enumerate().map(|(k, d)| {
@@ -140,11 +140,15 @@ fn coordination_panel<DB: DrawingBackend>(
         .y_label_area_size(55)
         .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)
         .map_err(err)?;
+    // Whole numbers of contacts: one tick each, no decimals.
     c.configure_mesh()
         .x_desc("contacts per particle")
         .y_desc("share of particles")
-        .label_style(("sans-serif", 13))
-        .axis_desc_style(("sans-serif", 14))
+        .x_labels(n)
+        .x_label_formatter(&|x| format!("{}", x.round() as i64))
+        .y_label_formatter(&|y| crate::plot::tick(*y, (0.0, top)))
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 16))
         .draw()
         .map_err(err)?;
     c.draw_series(s.coordination.iter().enumerate().map(|(z, k)| {
