@@ -262,12 +262,13 @@ fn one_amplitude(
     };
     copy.run(&mut Pipeline::new(), &mut rec)?;
     let last = 2 * n as usize;
+    // Up to and with the first sample of the last leg (all of them if it never came).
     let end = rec
         .samples
         .iter()
         .position(|s| s.leg == last)
-        .unwrap_or(rec.samples.len().saturating_sub(1));
-    let lp = &rec.samples[..=end.min(rec.samples.len().saturating_sub(1))];
+        .map_or(rec.samples.len(), |k| k + 1);
+    let lp = &rec.samples[..end];
     let (mut xlo, mut xhi, mut tlo, mut thi) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     let mut area = 0.0;
     for (i, s) in lp.iter().enumerate() {
