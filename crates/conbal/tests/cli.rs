@@ -761,6 +761,10 @@ fn dynamic_properties_and_stiffness_outputs() {
     assert_eq!(json["gmax"].as_f64().unwrap(), rows[0][1]);
     assert!(a.join("dynamic_loops.csv").exists());
     assert!(a.join("plots/dynamic_properties.png").exists());
+    // `conbal plot` redraws it from the CSV.
+    std::fs::remove_file(a.join("plots/dynamic_properties.png")).unwrap();
+    ok(conbal().arg("plot").arg(&a));
+    assert!(a.join("plots/dynamic_properties.png").exists());
     let stiff = read(a.join("stiffness.csv"));
     assert_eq!(stiff.lines().next().unwrap(), "component,e11,e22,e12");
     let sj: serde_json::Value = serde_json::from_str(&read(a.join("stiffness.json"))).unwrap();
