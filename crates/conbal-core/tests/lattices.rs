@@ -245,12 +245,7 @@ fn hexagonal_monolayer() {
     let delta = 2e-7;
     let al = 2.0 * R - delta;
     let t = 2.0 * R;
-    let h = DMat3::from_diagonal(DVec3::new(al, 3f64.sqrt() * al, t));
-    let pos = vec![
-        DVec3::new(0.1 * al, 0.1 * al, 0.0),
-        DVec3::new(0.6 * al, (0.1 + 3f64.sqrt() / 2.0) * al, 0.0),
-    ];
-    let w = world(Dim::Two, h, pos, t);
+    let w = hexagonal(delta);
     let mut w1 = w.clone();
     Pipeline::new().step(&mut w1).unwrap();
     assert_eq!(w1.measures.contacts, 6);
@@ -277,18 +272,7 @@ fn hexagonal_monolayer() {
         1e-3,
         "hex C66 leading order",
     );
-    let c = 0.5;
-    let sn = 0.75f64.sqrt();
-    let normals = [DVec3::X, DVec3::new(c, sn, 0.0), DVec3::new(-c, sn, 0.0)];
-    let (a11, a12, a66) = analytic(
-        &normals,
-        al,
-        3f64.sqrt() / 2.0 * al * al * t,
-        n,
-        kn,
-        kt,
-        Dim::Two,
-    );
+    let (a11, a12, a66) = hexagonal_moduli(delta);
     close(c11, a11, 2e-4, "hex C11");
     close(c12, a12, 2e-4, "hex C12");
     close(c66, a66, 2e-4, "hex C66");
@@ -388,8 +372,8 @@ fn square_monolayer_locus_is_the_elastic_ellipse() {
     assert!((across / (2.0 * increment * big_b) - 1.0).abs() < 0.01);
 }
 
-/// The hexagonal monolayer of `hexagonal_monolayer` at overlap `delta`, with contact law `law`.
-fn hexagonal(delta: f64, law: LawSpec) -> (World, f64) {
+/// A hexagonal monolayer, two spheres per cell, at overlap `delta` (m), with the `world` law.
+fn hexagonal(delta: f64) -> World {
     let al = 2.0 * R - delta;
     let t = 2.0 * R;
     let h = DMat3::from_diagonal(DVec3::new(al, 3f64.sqrt() * al, t));
@@ -397,11 +381,7 @@ fn hexagonal(delta: f64, law: LawSpec) -> (World, f64) {
         DVec3::new(0.1 * al, 0.1 * al, 0.0),
         DVec3::new(0.6 * al, (0.1 + 3f64.sqrt() / 2.0) * al, 0.0),
     ];
-    let mut w = world(Dim::Two, h, pos, t);
-    w.law = conbal_core::law::ContactLaw::new(law);
-    Pipeline::new().step(&mut w).unwrap();
-    assert_eq!(w.measures.contacts, 6);
-    (w, al)
+    world(Dim::Two, h, pos, t)
 }
 
 /// The closed-form moduli (C11, C12, C66) of the hexagonal monolayer at overlap `delta`.
@@ -426,10 +406,7 @@ fn hexagonal_moduli(delta: f64) -> (f64, f64, f64) {
 fn stiffness_stage_on_the_hexagonal_monolayer() {
     use conbal_core::program::stiffness::{measure, StiffnessSpec};
     let delta = 4e-7;
-    let (w, _) = hexagonal(
-        delta,
-        LawSpec::Spring(hertz_mindlin(&Material::GLASS_BEADS, 0.32, 0.0)),
-    );
+    let w = hexagonal(delta);
     let spec = StiffnessSpec {
         increment: 1e-6,
         steps: 100,

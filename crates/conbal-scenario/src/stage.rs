@@ -589,13 +589,6 @@ impl Chain<'_> {
                     return Err(s.bad("cycles", cycles, "a number of cycles in [1, 1e6]"));
                 }
                 let undrained = drainage(&s)?;
-                if undrained && s.value("mean_stress").is_some() {
-                    return Err(s.bad(
-                        "mean_stress",
-                        "(given)",
-                        "no mean stress on an undrained stage: its volume is held and p is free",
-                    ));
-                }
                 let (until_ru, mut until_double_amplitude) = cyclic_until(&s)?;
                 let amplitude = cyclic_amplitude(&s, self.max_stress)?;
                 if !matches!(amplitude, CyclicAmplitude::Strain(_)) {
@@ -629,13 +622,6 @@ impl Chain<'_> {
             }
             "dynamic-properties" => {
                 let undrained = drainage(&s)?;
-                if undrained && s.value("mean_stress").is_some() {
-                    return Err(s.bad(
-                        "mean_stress",
-                        "(given)",
-                        "no mean stress on an undrained stage: its volume is held and p is free",
-                    ));
-                }
                 let p = mean(self.p_current)?;
                 let cycles = match s.int("cycles", "a number of cycles in [2, 1000]")? {
                     None => DEFAULT_DYNAMIC_CYCLES,
@@ -703,17 +689,28 @@ impl Chain<'_> {
     }
 }
 
-/// `drainage`: false for "drained" (the default), true for "undrained".
+/// `drainage`: false for "drained" (the default), true for "undrained", which takes no
+/// `mean_stress` (its volume is held and p is free).
 fn drainage(s: &Keys) -> Result<bool, ScenarioError> {
-    match s.string("drainage", "\"drained\" or \"undrained\"")? {
-        None | Some("drained") => Ok(false),
-        Some("undrained") => Ok(true),
-        Some(d) => Err(s.bad(
-            "drainage",
-            format!("{d:?}"),
-            "\"drained\" (constant p) or \"undrained\" (constant volume)",
-        )),
+    let undrained = match s.string("drainage", "\"drained\" or \"undrained\"")? {
+        None | Some("drained") => false,
+        Some("undrained") => true,
+        Some(d) => {
+            return Err(s.bad(
+                "drainage",
+                format!("{d:?}"),
+                "\"drained\" (constant p) or \"undrained\" (constant volume)",
+            ))
+        }
+    };
+    if undrained && s.value("mean_stress").is_some() {
+        return Err(s.bad(
+            "mean_stress",
+            "(given)",
+            "no mean stress on an undrained stage: its volume is held and p is free",
+        ));
     }
+    Ok(undrained)
 }
 
 /// The `amplitudes` of a dynamic-properties stage: a list of strains (numbers or quantities),

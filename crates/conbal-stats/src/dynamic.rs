@@ -11,7 +11,6 @@
 //! - Vucetic & Dobry (1991), the curves for PI = 0 (their Fig. 5), as the points read from the
 //!   figure at γ = 1e-4 % … 1 % (half-decades).
 
-use crate::plot::register_font;
 use crate::StatsError;
 use conbal_core::program::dynamic::DynamicResult;
 use plotters::prelude::*;
@@ -61,12 +60,12 @@ pub const VUCETIC_DOBRY_PI0: [(f64, f64, f64); 9] = [
     (1e-2, 0.03, 0.24),
 ];
 
-/// The measured curves to draw: (amplitude, G/Gmax, D, D of friction).
+/// The measured curves to draw: (amplitude, G/Gmax, D, D of friction, D of numerical damping).
 pub struct Measured {
     /// Legend of the curves ("conbal" for one run, the law or the run's name to compare).
     pub label: String,
     /// One row per amplitude.
-    pub rows: Vec<(f64, f64, f64, f64)>,
+    pub rows: Vec<(f64, f64, f64, f64, f64)>,
 }
 
 impl Measured {
@@ -77,13 +76,16 @@ impl Measured {
             "g_over_gmax",
             "damping_ratio",
             "damping_ratio_friction",
+            "damping_ratio_numerical",
         ]
         .map(|c| t.col(c));
-        let [a, g, d, f] = cols;
-        let (a, g, d, f) = (a?, g?, d?, f?);
+        let [a, g, d, f, n] = cols;
+        let (a, g, d, f, n) = (a?, g?, d?, f?, n?);
         Ok(Measured {
             label: label.to_string(),
-            rows: (0..t.rows()).map(|k| (a[k], g[k], d[k], f[k])).collect(),
+            rows: (0..t.rows())
+                .map(|k| (a[k], g[k], d[k], f[k], n[k]))
+                .collect(),
         })
     }
 }
@@ -101,6 +103,7 @@ impl From<&DynamicResult> for Measured {
                         p.g_over_gmax,
                         p.damping_ratio,
                         p.damping_ratio_friction,
+                        p.damping_ratio_numerical,
                     )
                 })
                 .collect(),
@@ -171,7 +174,7 @@ fn paint<DB: DrawingBackend>(
             .axis_desc_style(("sans-serif", 18))
             .draw()
             .map_err(e)?;
-        let col = |r: &(f64, f64, f64, f64)| if k == 0 { r.1 } else { 100.0 * r.2 };
+        let col = |r: &(f64, f64, f64, f64, f64)| if k == 0 { r.1 } else { 100.0 * r.2 };
         let vd: Vec<(f64, f64)> = VUCETIC_DOBRY_PI0
             .iter()
             .map(|&(g, r, d)| (100.0 * g, if k == 0 { r } else { 100.0 * d }))
@@ -250,17 +253,7 @@ pub fn write_figure(
     dir: &Path,
     name: &str,
 ) -> Result<Vec<PathBuf>, StatsError> {
-    register_font();
-    let png = dir.join(format!("{name}.png"));
-    let svg = dir.join(format!("{name}.svg"));
-    let size = (1400, 620);
-    let out = |p: &Path, x: StatsError| StatsError::Output {
-        path: p.to_path_buf(),
-        reason: x.to_string(),
-    };
-    paint(BitMapBackend::new(&png, size).into_drawing_area(), m, p0).map_err(|x| out(&png, x))?;
-    paint(SVGBackend::new(&svg, size).into_drawing_area(), m, p0).map_err(|x| out(&svg, x))?;
-    Ok(vec![png, svg])
+    crate::plot::png_and_svg!(dir, name, (1400, 620), |root| paint(root, m, p0))
 }
 
 /// The damping ratios of one or more runs on logarithmic axes, where small-strain damping shows:
@@ -268,40 +261,16 @@ pub fn write_figure(
 /// Written as `DIR/NAME.png` and `DIR/NAME.svg`.
 pub fn write_damping_log(
     runs: &[Measured],
-    numerical: &[Vec<f64>],
     p0: f64,
     dir: &Path,
     name: &str,
 ) -> Result<Vec<PathBuf>, StatsError> {
-    register_font();
-    let png = dir.join(format!("{name}.png"));
-    let svg = dir.join(format!("{name}.svg"));
-    let size = (1000, 700);
-    let out = |p: &Path, x: StatsError| StatsError::Output {
-        path: p.to_path_buf(),
-        reason: x.to_string(),
-    };
-    paint_log(
-        BitMapBackend::new(&png, size).into_drawing_area(),
-        runs,
-        numerical,
-        p0,
-    )
-    .map_err(|x| out(&png, x))?;
-    paint_log(
-        SVGBackend::new(&svg, size).into_drawing_area(),
-        runs,
-        numerical,
-        p0,
-    )
-    .map_err(|x| out(&svg, x))?;
-    Ok(vec![png, svg])
+    crate::plot::png_and_svg!(dir, name, (1000, 700), |root| paint_log(root, runs, p0))
 }
 
 fn paint_log<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     runs: &[Measured],
-    numerical: &[Vec<f64>],
     p0: f64,
 ) -> Result<(), StatsError> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| StatsError::Draw(x.to_string());
@@ -369,21 +338,14 @@ fn paint_log<DB: DrawingBackend>(
             .map_err(e)?
             .label(format!("{}: contact friction's share", m.label))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], c.stroke_width(2)));
-        if let Some(num) = numerical.get(j) {
-            let n: Vec<(f64, f64)> = m
-                .rows
-                .iter()
-                .zip(num)
-                .map(|(r, d)| (100.0 * r.0, clamp(*d)))
-                .collect();
-            chart
-                .draw_series(DashedLineSeries::new(n, 2, 4, c.mix(0.6).stroke_width(2)))
-                .map_err(e)?
-                .label(format!("{}: numerical share", m.label))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 4, y)], c.mix(0.6).stroke_width(2))
-                });
-        }
+        let n: Vec<(f64, f64)> = m.rows.iter().map(|r| (100.0 * r.0, clamp(r.4))).collect();
+        chart
+            .draw_series(DashedLineSeries::new(n, 2, 4, c.mix(0.6).stroke_width(2)))
+            .map_err(e)?
+            .label(format!("{}: numerical share", m.label))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 4, y)], c.mix(0.6).stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()

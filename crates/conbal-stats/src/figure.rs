@@ -198,19 +198,5 @@ fn paint<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, s: &Stats) -> Result<
 
 /// Writes the figure of `s` as `DIR/stats.png` and `DIR/stats.svg`.
 pub fn write(s: &Stats, dir: &Path) -> Result<Vec<PathBuf>, StatsError> {
-    crate::plot::register_font();
-    let size = (1100, 900);
-    let png = dir.join("stats.png");
-    let svg = dir.join("stats.svg");
-    paint(BitMapBackend::new(&png, size).into_drawing_area(), s).map_err(|x| {
-        StatsError::Output {
-            path: png.to_path_buf(),
-            reason: x.to_string(),
-        }
-    })?;
-    paint(SVGBackend::new(&svg, size).into_drawing_area(), s).map_err(|x| StatsError::Output {
-        path: svg.to_path_buf(),
-        reason: x.to_string(),
-    })?;
-    Ok(vec![png, svg])
+    crate::plot::png_and_svg!(dir, "stats", (1100, 900), |root| paint(root, s))
 }

@@ -198,6 +198,16 @@ pub const STRAIN: [Column; 6] = [
     Column::E23,
 ];
 
+/// The stress columns in Voigt order.
+pub const STRESS: [Column; 6] = [
+    Column::S11,
+    Column::S22,
+    Column::S33,
+    Column::S12,
+    Column::S13,
+    Column::S23,
+];
+
 /// The header line of `history.csv`, without its newline.
 pub fn header() -> String {
     let names: Vec<&str> = Column::ALL.iter().map(|c| c.name()).collect();

@@ -3,7 +3,7 @@
 //! and SVG, with axis labels in kPa and %. The font (DejaVu Sans, assets/) is embedded, so nothing
 //! but cargo is needed.
 
-use crate::history::{Column, STRAIN};
+use crate::history::{Column, STRAIN, STRESS};
 use crate::StatsError;
 use conbal_core::glam::DMat3;
 use conbal_core::math::{ddot, deviator, gamma_invariant, set, Dim, VOIGT};
@@ -12,6 +12,33 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Draws a figure twice, as `DIR/NAME.png` and `DIR/NAME.svg` of `size` pixels, by evaluating
+/// `paint` with `root` bound to each backend's drawing area; returns both paths (the enclosing
+/// function returns `Result<Vec<PathBuf>, StatsError>`).
+macro_rules! png_and_svg {
+    ($dir:expr, $name:expr, $size:expr, |$root:ident| $paint:expr) => {{
+        $crate::plot::register_font();
+        let png = $dir.join(format!("{}.png", $name));
+        let svg = $dir.join(format!("{}.svg", $name));
+        let out = |p: &std::path::Path, x: $crate::StatsError| $crate::StatsError::Output {
+            path: p.to_path_buf(),
+            reason: x.to_string(),
+        };
+        {
+            let $root = plotters::prelude::BitMapBackend::new(&png, $size).into_drawing_area();
+            $paint
+        }
+        .map_err(|x| out(&png, x))?;
+        {
+            let $root = plotters::prelude::SVGBackend::new(&svg, $size).into_drawing_area();
+            $paint
+        }
+        .map_err(|x| out(&svg, x))?;
+        Ok(vec![png, svg])
+    }};
+}
+pub(crate) use png_and_svg;
 
 pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -228,21 +255,7 @@ fn paint<DB: DrawingBackend>(
 
 /// Writes `f` as `DIR/NAME.png` and `DIR/NAME.svg`; returns both paths.
 pub fn write(f: &Figure, dir: &Path) -> Result<Vec<PathBuf>, StatsError> {
-    register_font();
-    let png = dir.join(format!("{}.png", f.name));
-    let svg = dir.join(format!("{}.svg", f.name));
-    let size = (900, 640);
-    paint(BitMapBackend::new(&png, size).into_drawing_area(), f).map_err(|x| {
-        StatsError::Output {
-            path: png.to_path_buf(),
-            reason: x.to_string(),
-        }
-    })?;
-    paint(SVGBackend::new(&svg, size).into_drawing_area(), f).map_err(|x| StatsError::Output {
-        path: svg.to_path_buf(),
-        reason: x.to_string(),
-    })?;
-    Ok(vec![png, svg])
+    png_and_svg!(dir, f.name, (900, 640), |root| paint(root, f))
 }
 
 /// A CSV file as columns by header name.
@@ -391,17 +404,10 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
         .iter()
         .map(|c| t.history(*c))
         .collect::<Result<_, _>>()?;
-    let sig: Vec<&[f64]> = [
-        Column::S11,
-        Column::S22,
-        Column::S33,
-        Column::S12,
-        Column::S13,
-        Column::S23,
-    ]
-    .iter()
-    .map(|c| t.history(*c))
-    .collect::<Result<_, _>>()?;
+    let sig: Vec<&[f64]> = STRESS
+        .iter()
+        .map(|c| t.history(*c))
+        .collect::<Result<_, _>>()?;
     let tensor = |cols: &[&[f64]], r: usize| {
         let mut m = DMat3::ZERO;
         for (c, &(a, b)) in VOIGT.iter().enumerate() {

@@ -16,14 +16,12 @@ fn main() -> Result<()> {
     }
     let out = PathBuf::from(&args[0]);
     let mut runs = Vec::new();
-    let mut numerical = Vec::new();
     let mut p0 = 0.0;
     for a in &args[2..] {
         let (label, dir) = a.split_once('=').context("each run as LABEL=RUN_DIR")?;
         let dir = PathBuf::from(dir);
         let t = conbal::io::read_table(&dir.join("dynamic_properties.csv"))?;
         runs.push(Measured::from_table(&t, label)?);
-        numerical.push(t.col("damping_ratio_numerical")?.to_vec());
         let json = std::fs::read_to_string(dir.join("dynamic_properties.json"))
             .with_context(|| format!("reading {}", dir.display()))?;
         let j: serde_json::Value = serde_json::from_str(&json)?;
@@ -32,7 +30,7 @@ fn main() -> Result<()> {
     std::fs::create_dir_all(&out)?;
     let log_name = format!("{}-log", args[1]);
     let mut files = write_figure(&runs, p0, &out, &args[1])?;
-    files.extend(write_damping_log(&runs, &numerical, p0, &out, &log_name)?);
+    files.extend(write_damping_log(&runs, p0, &out, &log_name)?);
     for f in files {
         println!("{}", f.display());
     }
