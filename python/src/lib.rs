@@ -753,13 +753,13 @@ impl Simulation {
 
     /// Writes the state as a checkpoint (readable by `conbal resume` and `from_checkpoint`).
     fn save_checkpoint(&self, path: PathBuf) -> PyResult<()> {
-        let ck = Checkpoint {
-            name: self.name.clone(),
-            output: self.output.clone(),
-            scenario: self.scenario.clone(),
-            run: self.run.clone(),
+        let ck = checkpoint::CheckpointRef {
+            name: &self.name,
+            output: &self.output,
+            scenario: &self.scenario,
+            run: &self.run,
         };
-        checkpoint::write(&path, &ck).map_err(|e| RunError::new_err(format!("{e:#}")))
+        checkpoint::write_ref(&path, &ck).map_err(|e| RunError::new_err(format!("{e:#}")))
     }
 
     /// The micromechanical statistics of the state: the dict of `stats.json`.

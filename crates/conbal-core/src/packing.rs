@@ -161,29 +161,52 @@ pub fn generate(spec: &PackingSpec) -> Result<(Cell, Particles), PackingError> {
 /// Writes a packing as CSV: a comment line, three rows of H, then `x,y,z,radius` per particle (SI),
 /// in the order of the input labels.
 pub fn to_csv(cell: &Cell, p: &Particles) -> String {
-    let mut s =
-        String::from("# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n");
+    let mut out = Vec::new();
+    write_csv(cell, p, &mut out).expect("writing to memory");
+    String::from_utf8(out).expect("the CSV is ASCII")
+}
+
+/// Streams the CSV of [`to_csv`] into `w` (give it a buffered writer), without holding the text.
+pub fn write_csv(cell: &Cell, p: &Particles, w: &mut impl std::io::Write) -> std::io::Result<()> {
+    w.write_all(b"# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n")?;
     let h = cell.h;
     for a in 0..3 {
         let r = h.row(a);
-        s.push_str(&format!("{},{},{}\n", r.x, r.y, r.z));
+        writeln!(w, "{},{},{}", r.x, r.y, r.z)?;
     }
     for i in p.order() {
         let (x, r) = (p.pos[i], p.radius[i]);
-        s.push_str(&format!("{},{},{},{}\n", x.x, x.y, x.z, r));
+        writeln!(w, "{},{},{},{}", x.x, x.y, x.z, r)?;
     }
-    s
+    Ok(())
 }
 
 /// Parses the CSV of [`to_csv`]; `#` lines and an optional `x,y,z,radius` header are skipped.
 /// For 2D the third row of H gives the thickness (H33) and x3 must be zero.
 pub fn from_csv(text: &str, dim: Dim) -> Result<(Cell, Particles), PackingError> {
+    read_csv(text.as_bytes(), dim)
+}
+
+/// Parses the CSV of [`to_csv`] line by line from `r` (give it a buffered reader), without holding
+/// the text.
+pub fn read_csv(mut r: impl std::io::BufRead, dim: Dim) -> Result<(Cell, Particles), PackingError> {
     let mut rows: Vec<[f64; 3]> = Vec::new();
     let mut pos = Vec::new();
     let mut radius = Vec::new();
-    for (ln, line) in text.lines().enumerate() {
-        let line = line.trim();
-        let lnum = ln + 1;
+    let mut buf = String::new();
+    let mut ln = 0;
+    loop {
+        buf.clear();
+        let n = r.read_line(&mut buf).map_err(|e| PackingError::Csv {
+            line: ln + 1,
+            msg: format!("cannot read ({e})"),
+        })?;
+        if n == 0 {
+            break;
+        }
+        ln += 1;
+        let line = buf.as_str().trim();
+        let lnum = ln;
         if line.is_empty()
             || line.starts_with('#')
             || line.starts_with('x')

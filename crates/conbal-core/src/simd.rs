@@ -216,3 +216,41 @@ impl CellPass {
         (s.we, s.wo) = (w[0], w[1]);
     }
 }
+
+/// Writes `src` over `dst`, one 64-byte cache line, around the caches on x86-64 (non-temporal
+/// stores: no read of the old line first, and the caches kept for what is read again soon).
+/// For arrays far larger than the last-level cache, written once and read once per step; pair
+/// with [`store_fence`] before another thread reads them. Elsewhere a plain store.
+#[inline(always)]
+pub fn stream_line<T: Copy>(dst: &mut T, src: T) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm_stream_si128};
+        const { assert!(std::mem::size_of::<T>() == 64 && std::mem::align_of::<T>() == 64) };
+        let s = &src as *const T as *const __m128i;
+        let d = dst as *mut T as *mut __m128i;
+        // SAFETY: SSE2 is part of the x86-64 baseline; `dst` is a 64-byte, 64-aligned `T`
+        // (checked at compile time), written whole as four aligned 16-byte parts, and `src` a
+        // `T` of the same size read unaligned; `T: Copy` has no drop to skip.
+        unsafe {
+            for k in 0..4 {
+                _mm_stream_si128(d.add(k), _mm_loadu_si128(s.add(k)));
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        *dst = src;
+    }
+}
+
+/// Orders the [`stream_line`] stores of this thread before its later stores (an `sfence`), so that
+/// a thread that synchronises with it afterwards reads them.
+#[inline(always)]
+pub fn store_fence() {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is part of the x86-64 baseline.
+    unsafe {
+        std::arch::x86_64::_mm_sfence()
+    };
+}

@@ -1,7 +1,7 @@
 //! Engine physics: periodicity, stress control, energy balance.
 
 use conbal_core::contact::*;
-use conbal_core::control::{default_integral_gain, DEFAULT_GAIN};
+use conbal_core::control::{default_integral_gain, ControlSpec, DEFAULT_GAIN};
 use conbal_core::law::{hertz_mindlin, NormalModel, SpringLaw, TangentialModel};
 use conbal_core::law::{ContactLaw, LawSpec};
 use conbal_core::material::Material;
@@ -989,4 +989,113 @@ fn runaway_states_stop_the_run() {
         }
         r => panic!("expected a cell failure, got {r:?}"),
     }
+}
+
+/// A tiled state is the same mechanical state: a sheared packing (tangential histories built up,
+/// some sliding) tiled 2 × 2 × 2 in 3D and 3 × 2 in 2D, then stepped with its copy's control,
+/// gives K times the contacts and energies and the same stress as the state it was tiled from,
+/// and every copy of a particle follows the original shifted by its cell vector. The copies differ
+/// only at round-off (their coordinates are offset), so the tolerance is 1e-9 relative after 30
+/// steps, far below any physical difference and far above round-off growth in so few steps.
+#[test]
+fn a_tiled_state_is_the_same_mechanical_state() {
+    let m = Material::GLASS_BEADS;
+    let md = || {
+        LawSpec::Md(conbal_core::law::mindlin_deresiewicz::MdLaw::new(
+            m.e_star(),
+            m.g_star(),
+            0.32,
+            0.0,
+        ))
+    };
+    for (dim, law, k) in [(Dim::Three, hm(), [2, 2, 2]), (Dim::Two, md(), [3, 2, 1])] {
+        let mut run = packed(dim, 60, law, 100e3, vec![]);
+        run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+            .unwrap();
+        let mut base = run.world.clone();
+        let mut c = ControlSpec::fixed();
+        c.components[3] = conbal_core::control::Component::Rate(2.0);
+        base.control = c;
+        let mut pipe = Pipeline::new();
+        for _ in 0..300 {
+            pipe.step(&mut base).unwrap();
+        }
+        assert!(base.measures.sliding > 0, "{dim:?}: some contacts slide");
+        let mut tiled = base.tiled(k).unwrap();
+        let copies = k.iter().product::<usize>();
+        assert_eq!(tiled.particles.len(), copies * base.particles.len());
+        // The tiled state rebuilds its list (and re-estimates its time step) at its first step:
+        // so does the original.
+        base.nb.pending = true;
+        let mut tp = Pipeline::new();
+        for _ in 0..30 {
+            pipe.step(&mut base).unwrap();
+            tp.step(&mut tiled).unwrap();
+        }
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-300);
+        assert_eq!(
+            tiled.measures.contacts,
+            copies * base.measures.contacts,
+            "{dim:?}"
+        );
+        assert_eq!(
+            tiled.nb.pairs.len(),
+            copies * base.nb.pairs.len(),
+            "{dim:?}"
+        );
+        let s = base.measures.stress;
+        let scale = ddot_norm(&s);
+        let ds = ddot_norm(&(tiled.measures.stress - s));
+        assert!(
+            ds < 1e-9 * scale,
+            "{dim:?}: stress differs by {ds} of {scale}"
+        );
+        for (a, b) in [
+            (tiled.energy.friction, base.energy.friction),
+            (tiled.energy.kinetic, base.energy.kinetic),
+            (tiled.energy.boundary_work, base.energy.boundary_work),
+        ] {
+            assert!(
+                rel(a, copies as f64 * b) < 1e-9,
+                "{dim:?}: {a} against {copies} × {b}"
+            );
+        }
+        // Copy (a, b, c) of the particle labelled l has label l + N (a + K1 (b + K2 c)); its
+        // position, modulo the large cell, is the original's plus H (a, b, c).
+        let n = base.particles.len();
+        let by_label = |w: &World| {
+            let mut v = vec![0usize; w.particles.len()];
+            for (i, &l) in w.particles.id.iter().enumerate() {
+                v[l as usize] = i;
+            }
+            v
+        };
+        let (bl, tl) = (by_label(&base), by_label(&tiled));
+        let h_inv = tiled.cell.h.inverse();
+        let size = base.cell.h.x_axis.length();
+        for copy in 0..copies {
+            let v = DVec3::new(
+                (copy % k[0]) as f64,
+                ((copy / k[0]) % k[1]) as f64,
+                (copy / (k[0] * k[1])) as f64,
+            );
+            for l in 0..n {
+                let want = base.particles.pos[bl[l]] + base.cell.h * v;
+                let got = tiled.particles.pos[tl[copy * n + l]];
+                let mut f = h_inv * (got - want);
+                for a in 0..dim.n() {
+                    f[a] -= f[a].round();
+                }
+                let d = (tiled.cell.h * f).length();
+                assert!(d < 1e-9 * size, "{dim:?}: copy {copy} of {l} is {d} m off");
+            }
+        }
+    }
+}
+
+fn ddot_norm(a: &DMat3) -> f64 {
+    (0..3)
+        .map(|c| a.col(c).length_squared())
+        .sum::<f64>()
+        .sqrt()
 }

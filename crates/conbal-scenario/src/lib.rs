@@ -129,6 +129,8 @@ pub struct Scenario {
     pub dynamics: Dynamics,
     /// Particles.
     pub packing: PackingSource,
+    /// Copies of an imported packing per cell vector (`packing.tile`; [1, 1, 1]: as it is).
+    pub tile: [usize; 3],
     /// Output.
     pub output: OutputConfig,
     /// Control defaults.
@@ -193,6 +195,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
         first_stress,
         0.01 * material.shear_modulus,
     )?;
+    let tile = sections::packing::tile(&cx, &raw.packing, dim)?;
     if raw.stage.is_empty() {
         return Err(cx.bad("stage", "(none)", "at least one [[stage]]"));
     }
@@ -234,6 +237,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
         law,
         dynamics,
         packing,
+        tile,
         output,
         control,
         stages,
@@ -316,14 +320,14 @@ impl Scenario {
             PackingSource::Generate { spec, .. } => packing::generate(spec)
                 .map_err(|e| cx.bad("packing", "(generation)", &e.to_string()))?,
             PackingSource::File(path) => {
-                let text =
-                    std::fs::read_to_string(path).map_err(|e| ScenarioError::MissingFile {
-                        file: self.file.clone(),
-                        key: "packing.file".into(),
-                        path: path.display().to_string(),
-                        msg: e.to_string(),
-                    })?;
-                let (cell, parts) = packing::from_csv(&text, self.dim).map_err(|e| {
+                let file = std::fs::File::open(path).map_err(|e| ScenarioError::MissingFile {
+                    file: self.file.clone(),
+                    key: "packing.file".into(),
+                    path: path.display().to_string(),
+                    msg: e.to_string(),
+                })?;
+                let text = std::io::BufReader::with_capacity(1 << 20, file);
+                let (cell, parts) = packing::read_csv(text, self.dim).map_err(|e| {
                     cx.bad(
                         "packing.file",
                         format!("{:?}", path.display().to_string()),
@@ -346,7 +350,21 @@ impl Scenario {
                         &format!("a packing whose radii are within a ratio of {max}"),
                     ));
                 }
-                (cell, parts)
+                if self.tile == [1, 1, 1] {
+                    (cell, parts)
+                } else {
+                    let t = self.tile;
+                    let total = parts.len().saturating_mul(t.iter().product());
+                    if total > 50_000_000 {
+                        return Err(cx.bad(
+                            "packing.tile",
+                            format!("{t:?} ({} particles × {} = {total})", parts.len(), t.iter().product::<usize>()),
+                            "at most 5e7 particles in the tiled packing",
+                        ));
+                    }
+                    conbal_core::state::tile_packing(&cell, &parts, t)
+                        .map_err(|e| cx.bad("packing.tile", format!("{t:?}"), &e.to_string()))?
+                }
             }
         };
         let mean_d = 2.0 * particles.radius.iter().sum::<f64>() / particles.len() as f64;

@@ -94,6 +94,8 @@ fn bench_options_are_checked() {
         ),
         (&["--cells", "32"], "--cells 32"),
         (&["--no-sliding-pairs"], "--no-sliding-pairs"),
+        (&["--tile", "0"], "--tile 0"),
+        (&["--particles", "1000003"], "--particles 1000003"),
     ] {
         let out = conbal().arg("bench").args(args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
@@ -781,5 +783,37 @@ fn dynamic_properties_and_stiffness_outputs() {
             last[col(c)],
             "{c} changed by an experiment stage"
         );
+    }
+}
+
+/// `packing.tile` repeats an imported packing: `packing-initial.csv` holds copy (a, b) of the disc
+/// labelled l as label l + N (a + 3 b), at its position plus a H1 + b H2 of the original cell,
+/// in a cell whose vectors are 3 and 2 times the original's (values read from packing-4.csv).
+#[test]
+fn tiled_packing_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("a");
+    run_file(&a, "1", &[], &here("tile-small.toml"));
+    let nums = |text: &str| -> Vec<Vec<f64>> {
+        text.lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| l.split(',').map(|v| v.trim().parse().unwrap()).collect())
+            .collect()
+    };
+    let base = nums(&read(here("packing-4.csv")));
+    let tiled = nums(&read(a.join("packing-initial.csv")));
+    assert_eq!(tiled.len(), 3 + 6 * 4);
+    assert_eq!(tiled[0], vec![6.0e-3, 0.0, 0.0]);
+    assert_eq!(tiled[1], vec![0.0, 4.0e-3, 0.0]);
+    for b in 0..2 {
+        for a in 0..3 {
+            for l in 0..4 {
+                let (o, t) = (&base[3 + l], &tiled[3 + l + 4 * (a + 3 * b)]);
+                let want = [o[0] + 2.0e-3 * a as f64, o[1] + 2.0e-3 * b as f64, 0.0, o[3]];
+                for c in 0..4 {
+                    assert!((t[c] - want[c]).abs() < 1e-15, "copy ({a}, {b}) of {l}: {t:?}");
+                }
+            }
+        }
     }
 }

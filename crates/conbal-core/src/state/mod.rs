@@ -8,10 +8,12 @@
 pub mod cell;
 pub mod check;
 pub mod particles;
+pub mod tile;
 
 pub use cell::Cell;
 pub use check::InvalidState;
 pub use particles::Particles;
+pub use tile::{tile_packing, TileError};
 
 use crate::contact::Neighbours;
 use crate::control::{ControlSpec, ServoMemory};

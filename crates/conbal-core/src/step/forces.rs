@@ -14,10 +14,14 @@ use crate::CHUNK;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
+/// Size of the pair outputs (bytes) above which they are written with non-temporal stores: about
+/// the last-level cache of a laptop or a server core's share (docs/performance.md).
+const STREAM_BYTES: usize = 32 << 20;
+
 /// Per-pair output of the force loop: force on j, the torque factor F × n, half the overlap;
 /// one cache line each (the sums read them in an order of their own).
 #[derive(Clone, Copy, Debug, Default)]
-#[repr(align(64))]
+#[repr(C, align(64))]
 pub(super) struct PairOut {
     /// Force on j (N).
     pub(super) f: DVec3,
@@ -275,6 +279,9 @@ pub(super) fn pair_forces<L: Law>(
 ) -> PairSums {
     let h = cell.h;
     let lg = cell.l;
+    // Outputs far larger than the last-level cache are written around it (read once, by the
+    // integration, after every other pair's).
+    let stream = std::mem::size_of_val(out) > STREAM_BYTES;
     pairs
         .par_chunks(CHUNK)
         .zip(hist.par_chunks_mut(CHUNK))
@@ -350,11 +357,16 @@ pub(super) fn pair_forces<L: Law>(
                         if !fm.finite[c] {
                             s.bad = s.bad.or(Some((pairs[q].i, pairs[q].j)));
                         }
-                        out[q] = PairOut {
+                        let o = PairOut {
                             f,
                             m: DVec3::new(fm.m[0][c], fm.m[1][c], fm.m[2][c]),
                             half_overlap: 0.5 * lanes.overlap[c],
                         };
+                        if stream {
+                            crate::simd::stream_line(&mut out[q], o);
+                        } else {
+                            out[q] = o;
+                        }
                         let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
                         s.stress += outer(f, l);
                         s.fsum += fm.len[c];
@@ -363,6 +375,9 @@ pub(super) fn pair_forces<L: Law>(
                         s.friction += res.friction_work[c];
                         s.viscous += res.viscous_work[c];
                     }
+                }
+                if stream {
+                    crate::simd::store_fence();
                 }
                 s
             })

@@ -100,9 +100,38 @@ struct ForceScratch {
     sums: Vec<PairSums>,
 }
 
+/// Wall time spent in each stage of the pipeline (s), summed over the steps since it was made
+/// or reset: where the cost of a step goes (`conbal bench` prints it).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Profile {
+    /// Neighbour-list rebuilds (renumbering, search, history carry-over).
+    pub rebuild: f64,
+    /// Time-step and servo-stiffness re-estimates.
+    pub retune: f64,
+    /// Per-pair and per-particle scratch after a rebuild.
+    pub prepare: f64,
+    /// Kinematics, contact law and forces of every pair, and the stress.
+    pub forces: f64,
+    /// Per-particle sums and the integration.
+    pub integrate: f64,
+    /// The controller, the cell's motion and the step's bookkeeping.
+    pub finish: f64,
+    /// Steps timed.
+    pub steps: u64,
+}
+
+impl Profile {
+    /// The total (s).
+    pub fn total(&self) -> f64 {
+        self.rebuild + self.retune + self.prepare + self.forces + self.integrate + self.finish
+    }
+}
+
 /// Scratch buffers for stepping a [`World`]; holds no state that affects results.
 #[derive(Default)]
 pub struct Pipeline {
+    /// Where the time of the steps went.
+    pub profile: Profile,
     rebuild: Rebuild,
     retune: Retune,
     csr: Csr,
@@ -130,15 +159,25 @@ impl Pipeline {
 
     /// Advances the world by one step (the stages of the module docs).
     pub fn step(&mut self, w: &mut World) -> Result<(), StepError> {
+        let mut clock = std::time::Instant::now();
+        let mut lap = |slot: &mut f64| {
+            let now = std::time::Instant::now();
+            *slot += (now - clock).as_secs_f64();
+            clock = now;
+        };
         let rebuilt = w.nb.pending;
         if rebuilt {
             self.rebuild.run(w);
         }
+        lap(&mut self.profile.rebuild);
         if rebuilt || w.step.is_multiple_of(w.dynamics.retune_every.max(1)) {
             w.retune_with(&mut self.retune);
         }
+        lap(&mut self.profile.retune);
         self.prepare(w, rebuilt)?;
+        lap(&mut self.profile.prepare);
         let sums = self.forces(w)?;
+        lap(&mut self.profile.forces);
         // The controller sets L for the motion of this step, from the stress at t.
         let l = w.control.velocity_gradient(
             w.dim(),
@@ -166,8 +205,12 @@ impl Pipeline {
             });
         }
         w.cell.l = l;
+        lap(&mut self.profile.finish);
         let body = self.integrator.run(w, &self.csr, &self.forces.out);
+        lap(&mut self.profile.integrate);
         self.finish(w, &sums, &body, l);
+        lap(&mut self.profile.finish);
+        self.profile.steps += 1;
         let (moved2, p) = body.fastest;
         let limit = 0.5 * w.dynamics.skin;
         if moved2.is_nan() || moved2.sqrt() > limit {

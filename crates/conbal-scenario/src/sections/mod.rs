@@ -86,6 +86,7 @@ pub(crate) struct RawPacking {
     pub(crate) compaction_friction: Option<f64>,
     pub(crate) compaction_pressure: Option<Quantity>,
     pub(crate) thickness: Option<Quantity>,
+    pub(crate) tile: Option<toml::Value>,
 }
 
 #[derive(Deserialize, Default)]

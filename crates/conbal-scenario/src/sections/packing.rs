@@ -12,6 +12,45 @@ use std::path::Path;
 /// Largest ratio of the largest to the smallest radius of a packing.
 pub const MAX_RADIUS_RATIO: f64 = 20.0;
 
+/// Copies per cell vector of `packing.tile`: an integer (the same along every periodic axis) or
+/// one integer per axis (two in 2D), each ≥ 1; only with `packing.file`.
+pub(crate) fn tile(cx: &Ctx, rp: &RawPacking, dim: Dim) -> Result<[usize; 3], ScenarioError> {
+    let Some(v) = &rp.tile else {
+        return Ok([1, 1, 1]);
+    };
+    let nd = dim.n();
+    let allowed = if dim == Dim::Two {
+        "copies per cell vector: an integer ≥ 1 or two of them, e.g. 4 or [4, 2]"
+    } else {
+        "copies per cell vector: an integer ≥ 1 or three of them, e.g. 5 or [5, 5, 5]"
+    };
+    let one = |x: &toml::Value| match x.as_integer() {
+        Some(k) if (1..=1000).contains(&k) => Some(k as usize),
+        _ => None,
+    };
+    let k: Vec<Option<usize>> = match v {
+        toml::Value::Array(a) if a.len() == nd => a.iter().map(one).collect(),
+        toml::Value::Array(_) => vec![None],
+        x => vec![one(x); nd],
+    };
+    if k.iter().any(|x| x.is_none()) {
+        return Err(cx.bad("packing.tile", v, allowed));
+    }
+    if rp.file.is_none() {
+        return Err(cx.bad(
+            "packing.tile",
+            v,
+            "only with `packing.file`: compact a small packing in one run, then tile its \
+             `packing-final.csv` in the next",
+        ));
+    }
+    let mut out = [1usize; 3];
+    for (a, x) in k.into_iter().enumerate() {
+        out[a] = x.unwrap_or(1);
+    }
+    Ok(out)
+}
+
 /// The particles of `[packing]` and the 2D monolayer thickness (m) if given. `base` resolves a
 /// relative `file`; `first_stress` (Pa), the first stage's stress, is the default compaction
 /// pressure; `max_stress` (Pa) bounds the compaction pressure.

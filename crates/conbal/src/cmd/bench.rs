@@ -14,9 +14,15 @@ use conbal_core::step::Pipeline;
 /// Options of `conbal bench`.
 #[derive(clap::Args)]
 pub struct BenchArgs {
-    /// Particles in the 3D reference problem.
+    /// Particles in the 3D reference problem. Above 8000 the compacted packing is a smaller one
+    /// tiled K × K × K times (the smallest K that divides the count into at most 8000), e.g.
+    /// 1,000,000 = 8000 × 5³, as with `--tile`.
     #[arg(long, default_value_t = 8000)]
     particles: usize,
+    /// Copies K per cell vector of the compacted packing (K³ times the particles, contacts and
+    /// histories; the same mechanical state, made in seconds).
+    #[arg(long)]
+    tile: Option<usize>,
     /// Timed shear steps per measurement.
     #[arg(long, default_value_t = 2000)]
     steps: u64,
@@ -207,6 +213,7 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
         }
         let mut contact_steps = 0.0;
         let rebuilds = r.world.nb.rebuilds;
+        pipe.profile = Default::default();
         let t = std::time::Instant::now();
         for _ in 0..steps {
             pipe.step(&mut r.world)?;
@@ -214,6 +221,20 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
         }
         let s = t.elapsed().as_secs_f64();
         if std::env::var_os("CONBAL_BENCH_VERBOSE").is_some() {
+            let f = pipe.profile;
+            let per = |x: f64| x * 1e6 / contact_steps;
+            eprintln!(
+                "bench: µs/contact-step by stage: forces {:.4}, integrate {:.4}, rebuild {:.4}, \
+                 retune {:.4}, prepare {:.4}, finish {:.4} (total {:.4} of {:.4} timed)",
+                per(f.forces),
+                per(f.integrate),
+                per(f.rebuild),
+                per(f.retune),
+                per(f.prepare),
+                per(f.finish),
+                per(f.total()),
+                per(s)
+            );
             eprintln!(
                 "bench: {} neighbour rebuilds in {steps} steps",
                 r.world.nb.rebuilds - rebuilds
@@ -245,13 +266,12 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
-    // Enter the shear stage: set up its control by running one step of it.
+/// Enters the shear stage of `run` (its control set up by one step of it) and describes it.
+fn enter(label: &str, run: &mut Run) -> Result<Run> {
     run.progress.started = false;
     let mut probe = run.clone();
-    let mut pipe = Pipeline::new();
     probe
-        .run(&mut pipe, &mut StopEarly { after_step: true })
+        .run(&mut Pipeline::new(), &mut StopEarly { after_step: true })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let w = &probe.world;
     println!(
@@ -263,14 +283,32 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
         w.dt,
         memory_per_particle(&probe)
     );
+    Ok(probe)
+}
+
+/// Times `run` on each thread count; with `small` (the packing it was tiled from), each
+/// repetition times the small one just before, and the ratio of the two is reported too, so that
+/// the drift of the machine's speed cancels.
+fn report(label: &str, run: &mut Run, small: Option<&mut Run>, args: &BenchArgs) -> Result<()> {
+    let probe = enter(label, run)?;
+    let small = match small {
+        Some(s) => Some(enter("  tiled from", s)?),
+        None => None,
+    };
     let mut base = None;
     for &t in &args.threads {
-        let mut per_c = Vec::new();
-        let mut per_p = Vec::new();
+        let (mut per_c, mut per_p, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..args.repeat {
+            let reference = match &small {
+                Some(s) => Some(time_steps(s, args.steps.max(1000), t)?.0),
+                None => None,
+            };
             let (c, p, _) = time_steps(&probe, args.steps, t)?;
             per_c.push(c);
             per_p.push(p);
+            if let Some(r) = reference {
+                ratio.push(c / r);
+            }
         }
         let (c, p) = (median(per_c), median(per_p));
         let speedup = base.map(|b: f64| b / c).unwrap_or(1.0);
@@ -278,6 +316,13 @@ fn report(label: &str, run: &mut Run, args: &BenchArgs) -> Result<()> {
             base = Some(c);
         }
         println!("  {t} thread(s): {c:.4} µs/contact-step, {p:.4} µs/particle-step (median of {}), speed-up {speedup:.2}×", args.repeat);
+        if !ratio.is_empty() {
+            println!(
+                "    against the packing it was tiled from, timed just before each: {:.3}× (median; all: {})",
+                median(ratio.clone()),
+                ratio.iter().map(|r| format!("{r:.3}")).collect::<Vec<_>>().join(", ")
+            );
+        }
     }
     Ok(())
 }
@@ -318,6 +363,9 @@ fn check(args: &BenchArgs) -> Result<()> {
     if args.no_sliding_pairs && args.law != "mindlin-deresiewicz" {
         return bad("--no-sliding-pairs: only with --law mindlin-deresiewicz".to_string());
     }
+    if args.tile == Some(0) {
+        return bad("--tile 0: copies per axis must be ≥ 1".to_string());
+    }
     if let Some(skin) = args.skin {
         if !(skin.is_finite() && (0.001..=2.0).contains(&skin)) {
             return bad(format!(
@@ -326,6 +374,30 @@ fn check(args: &BenchArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Largest packing the benchmark compacts itself; larger ones are tiled from a smaller one.
+const MAX_COMPACTED: usize = 8000;
+
+/// The compacted particles and copies per axis that make `--particles` (with `--tile`).
+fn base_and_tile(args: &BenchArgs) -> Result<(usize, usize)> {
+    if let Some(k) = args.tile {
+        return Ok((args.particles, k));
+    }
+    let n = args.particles;
+    if n <= MAX_COMPACTED {
+        return Ok((n, 1));
+    }
+    (2..=n)
+        .take_while(|k| k * k * k <= n)
+        .find(|k| n.is_multiple_of(k * k * k) && n / (k * k * k) <= MAX_COMPACTED)
+        .map(|k| (n / (k * k * k), k))
+        .ok_or_else(|| {
+            crate::InputError(format!(
+                "bench: --particles {n}: above {MAX_COMPACTED} the count must be N × K³ with                  N ≤ {MAX_COMPACTED} (the packing is tiled), e.g. 1000000 = 8000 × 5³; or give                  --tile K to tile {n} particles"
+            ))
+            .into()
+        })
 }
 
 /// Runs the benchmark.
@@ -342,20 +414,30 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.no_sliding_pairs {
         law.push_str("-nopairs");
     }
+    let (base, k) = base_and_tile(&args)?;
     let cache = std::env::temp_dir().join(format!(
-        "conbal-bench3d-{}-{law}-f{}.bin",
-        args.particles,
+        "conbal-bench3d-{base}-{law}-f{}.bin",
         crate::io::checkpoint::FORMAT
     ));
     let mut run3 = prepare(
-        &scenario_3d(
-            args.particles,
-            &args.law,
-            args.cells,
-            !args.no_sliding_pairs,
-        ),
+        &scenario_3d(base, &args.law, args.cells, !args.no_sliding_pairs),
         &cache,
     )?;
+    let mut small = None;
+    if k > 1 {
+        let t = std::time::Instant::now();
+        let mut tiled = run3.clone();
+        tiled.world = run3
+            .world
+            .tiled([k, k, k])
+            .map_err(|e| crate::InputError(format!("bench: --tile {k}: {e}")))?;
+        println!(
+            "bench: {base} compacted particles tiled {k} × {k} × {k} = {} particles in {:.1} s",
+            run3.world.particles.len(),
+            t.elapsed().as_secs_f64()
+        );
+        small = Some(std::mem::replace(&mut run3, tiled));
+    }
     if !matches!(run3.world.dynamics.time_step, TimeStep::Rayleigh(_)) {
         anyhow::bail!("bench: unexpected time-step rule");
     }
@@ -363,7 +445,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
         run3.world.dynamics.skin = skin * run3.world.r_min();
         run3.world.nb.pending = true;
     }
-    report(&format!("3D triaxial, {}", args.law), &mut run3, &args)?;
+    report(
+        &format!("3D triaxial, {}", args.law),
+        &mut run3,
+        small.as_mut(),
+        &args,
+    )?;
     if !args.no_2d {
         // The quick start with the chosen law (its own default is `hertz-mindlin`).
         if !super::run::QUICKSTART.contains("law = \"hertz-mindlin\"") {
@@ -384,6 +471,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         report(
             &format!("2D quick start (shear), {}", args.law),
             &mut run2,
+            None,
             &args,
         )?;
     }

@@ -67,6 +67,15 @@ fn threads(n: Option<usize>) -> Result<usize> {
 
 /// Runs `run` with its outputs through `writer`: the run-folder files, the interrupt and failure
 /// checkpoints; `announce` prints the closing line.
+/// Writes the packing of `run` as CSV to `path`, atomically and streamed.
+fn write_packing(path: &Path, run: &conbal_core::program::Run) -> Result<()> {
+    crate::io::write_atomic_with(path, |f| {
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
+        conbal_core::packing::write_csv(&run.world.cell, &run.world.particles, &mut w)?;
+        Ok(std::io::Write::flush(&mut w)?)
+    })
+}
+
 fn execute(
     mut run: conbal_core::program::Run,
     mut writer: Writer,
@@ -76,8 +85,7 @@ fn execute(
     let t0 = std::time::Instant::now();
     if run.world.step == 0 {
         writer.row(&run)?;
-        let pk = conbal_core::packing::to_csv(&run.world.cell, &run.world.particles);
-        write_atomic(&writer.dir.join("packing-initial.csv"), pk.as_bytes())?;
+        write_packing(&writer.dir.join("packing-initial.csv"), &run)?;
     }
     let mut pipe = Pipeline::new();
     crate::interrupt::install();
@@ -108,8 +116,7 @@ fn execute(
         });
     }
     if run.finished() {
-        let pk = conbal_core::packing::to_csv(&run.world.cell, &run.world.particles);
-        write_atomic(&writer.dir.join("packing-final.csv"), pk.as_bytes())?;
+        write_packing(&writer.dir.join("packing-final.csv"), &run)?;
     } else {
         writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
     }

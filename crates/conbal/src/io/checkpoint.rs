@@ -4,11 +4,12 @@
 //! before anything is decoded, and the decoded run is checked for structure
 //! ([`Run::check`]): a damaged or inconsistent file is refused with a message, never run.
 
-use super::write_atomic;
+use super::write_atomic_with;
 use anyhow::{bail, Context, Result};
 use conbal_core::program::Run;
 use conbal_scenario::OutputConfig;
 use serde::{Deserialize, Serialize};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"CONBALCK";
@@ -32,27 +33,105 @@ pub struct Checkpoint {
     pub run: Run,
 }
 
-/// Serializes a checkpoint.
-pub fn encode_checkpoint(c: &Checkpoint) -> Result<Vec<u8>> {
-    let body = postcard::to_stdvec(c).context("cannot encode checkpoint")?;
-    let mut out = Vec::with_capacity(HEADER + body.len());
-    out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&FORMAT.to_le_bytes());
-    out.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    out.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
-    out.extend(body);
-    Ok(out)
+/// A checkpoint to write, borrowing the run: it serializes exactly as [`Checkpoint`], without a
+/// copy of the state.
+#[derive(Serialize)]
+pub struct CheckpointRef<'a> {
+    /// Scenario name.
+    pub name: &'a str,
+    /// Output settings of the run.
+    pub output: &'a OutputConfig,
+    /// The scenario text the run came from.
+    pub scenario: &'a str,
+    /// The run.
+    pub run: &'a Run,
 }
 
-/// Reads a checkpoint file.
+impl Checkpoint {
+    /// The checkpoint as one to write.
+    pub fn as_ref(&self) -> CheckpointRef<'_> {
+        CheckpointRef {
+            name: &self.name,
+            output: &self.output,
+            scenario: &self.scenario,
+            run: &self.run,
+        }
+    }
+}
+
+/// A writer that counts and checksums what passes through it.
+struct Summing<W> {
+    inner: W,
+    len: u64,
+    crc: crc32fast::Hasher,
+}
+
+impl<W: Write> Write for Summing<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.len += n as u64;
+        self.crc.update(&buf[..n]);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// Size of the buffers checkpoints are written and read through (bytes).
+const BUFFER: usize = 1 << 20;
+
+/// Writes a checkpoint to `path` atomically (a temporary file, fsync, rename), streaming the
+/// contents: memory beyond the state is one buffer, whatever the size of the run.
+pub fn write_ref(path: &Path, c: &CheckpointRef) -> Result<()> {
+    write_atomic_with(path, |f| {
+        f.write_all(&[0u8; HEADER])?;
+        let (len, crc) = {
+            let mut out = Summing {
+                inner: std::io::BufWriter::with_capacity(BUFFER, &mut *f),
+                len: 0,
+                crc: crc32fast::Hasher::new(),
+            };
+            postcard::to_io(c, &mut out).context("cannot encode checkpoint")?;
+            out.flush()?;
+            (out.len, out.crc.clone().finalize())
+        };
+        let mut head = Vec::with_capacity(HEADER);
+        head.extend_from_slice(MAGIC);
+        head.extend_from_slice(&FORMAT.to_le_bytes());
+        head.extend_from_slice(&len.to_le_bytes());
+        head.extend_from_slice(&crc.to_le_bytes());
+        f.seek(SeekFrom::Start(0))?;
+        f.write_all(&head)?;
+        Ok(())
+    })
+}
+
+/// Writes a checkpoint to `path` atomically.
+pub fn write(path: &Path, c: &Checkpoint) -> Result<()> {
+    write_ref(path, &c.as_ref())
+}
+
+/// Reads a checkpoint file: the header, then the checksum of the contents in one pass, then the
+/// contents decoded in a second, both streamed (memory beyond the state is one buffer).
 pub fn read_checkpoint(path: &Path) -> Result<Checkpoint> {
-    let bytes = std::fs::read(path)
-        .with_context(|| format!("cannot read checkpoint {}", path.display()))?;
-    decode(&bytes).with_context(|| format!("{}: not a usable checkpoint", path.display()))
+    let open = || {
+        std::fs::File::open(path)
+            .with_context(|| format!("cannot read checkpoint {}", path.display()))
+    };
+    decode(open()?, open).with_context(|| format!("{}: not a usable checkpoint", path.display()))
 }
 
-/// Decodes and checks the bytes of a checkpoint.
-fn decode(bytes: &[u8]) -> Result<Checkpoint> {
+/// Checks the header and checksum of the checkpoint read by `first`, then decodes the one
+/// `again` opens at its start.
+fn decode(
+    mut first: std::fs::File,
+    again: impl Fn() -> Result<std::fs::File>,
+) -> Result<Checkpoint> {
+    let size = first.metadata()?.len();
+    let mut head = [0u8; HEADER];
+    let got = read_up_to(&mut first, &mut head)?;
+    let bytes = &head[..got];
     if bytes.len() < 12 || &bytes[..8] != MAGIC {
         bail!("not a conbal checkpoint (no CONBALCK header)");
     }
@@ -66,27 +145,48 @@ fn decode(bytes: &[u8]) -> Result<Checkpoint> {
         bail!("checkpoint format {v}; this conbal reads format {FORMAT}");
     }
     if bytes.len() < HEADER {
-        bail!("truncated: {} bytes, shorter than the header", bytes.len());
+        bail!("truncated: {size} bytes, shorter than the header");
     }
     let len = word(12, 20);
-    let body = &bytes[HEADER..];
-    if body.len() as u64 != len {
+    let body = size - HEADER as u64;
+    if body != len {
         bail!(
-            "truncated or extended: the header announces {len} bytes of contents, the file holds {}",
-            body.len()
+            "truncated or extended: the header announces {len} bytes of contents, the file holds {body}"
         );
     }
-    let (want, got) = (word(20, 24) as u32, crc32fast::hash(body));
+    let mut crc = crc32fast::Hasher::new();
+    let mut buf = vec![0u8; BUFFER];
+    loop {
+        let n = first.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        crc.update(&buf[..n]);
+    }
+    let (want, got) = (word(20, 24) as u32, crc.finalize());
     if want != got {
         bail!("damaged: checksum {got:08x} of the contents, {want:08x} recorded");
     }
-    let c: Checkpoint =
-        postcard::from_bytes(body).context("the contents do not decode (damaged or foreign)")?;
+    drop(buf);
+    let mut f = again()?;
+    f.seek(SeekFrom::Start(HEADER as u64))?;
+    let mut scratch = vec![0u8; 1 << 16];
+    let (c, _): (Checkpoint, _) =
+        postcard::from_io((std::io::BufReader::with_capacity(BUFFER, f), &mut scratch))
+            .context("the contents do not decode (damaged or foreign)")?;
     c.run.check().context("the state is inconsistent")?;
     Ok(c)
 }
 
-/// Writes a checkpoint to `path` atomically.
-pub fn write(path: &Path, c: &Checkpoint) -> Result<()> {
-    write_atomic(path, &encode_checkpoint(c)?)
+/// Reads into `buf` until it is full or the file ends; the bytes read.
+fn read_up_to(f: &mut std::fs::File, buf: &mut [u8]) -> Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        let n = f.read(&mut buf[got..])?;
+        if n == 0 {
+            break;
+        }
+        got += n;
+    }
+    Ok(got)
 }

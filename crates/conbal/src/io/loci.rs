@@ -2,7 +2,7 @@
 //! (`loci/locus-N/`), `loci.csv` and `loci-summary.csv` (schema in
 //! [`conbal_stats::history::loci`]) and the loci figure drawn from them.
 
-use super::checkpoint::{self, Checkpoint};
+use super::checkpoint::{self, CheckpointRef};
 use super::stats::write_stats;
 use super::{read_table, write_atomic};
 use anyhow::{Context, Result};
@@ -101,13 +101,13 @@ impl LocusObserver for LociSink {
         // The states at points 1, 2 and O′, for pictures (`conbal picture`) and later analysis.
         if matches!(label, "1" | "2" | "O") {
             std::fs::create_dir_all(&here).map_err(|e| e.to_string())?;
-            let c = Checkpoint {
-                name: self.name.clone(),
-                output: self.output.clone(),
-                scenario: self.scenario.clone(),
-                run: run.clone(),
+            let c = CheckpointRef {
+                name: &self.name,
+                output: &self.output,
+                scenario: &self.scenario,
+                run,
             };
-            checkpoint::write(&here.join(format!("point-{label}.ckpt")), &c)
+            checkpoint::write_ref(&here.join(format!("point-{label}.ckpt")), &c)
                 .map_err(|e| e.to_string())?;
         }
         Ok(())

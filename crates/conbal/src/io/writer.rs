@@ -1,7 +1,7 @@
 //! The outputs of a run as it goes: `history.csv` rows, checkpoints (with their VTK files),
 //! statistics at stage ends, `summary.json`, and the progress bar.
 
-use super::checkpoint::{self, Checkpoint};
+use super::checkpoint::{self, CheckpointRef};
 use super::loci::{write_loci, LociSink};
 use super::stats::write_stats;
 use super::write_atomic;
@@ -104,14 +104,14 @@ impl Writer {
     /// Writes a checkpoint `file` in the output folder.
     pub fn checkpoint(&mut self, run: &Run, file: &str) -> Result<PathBuf> {
         self.history.flush()?;
-        let c = Checkpoint {
-            name: self.name.clone(),
-            output: self.cfg.clone(),
-            scenario: self.scenario.clone(),
-            run: run.clone(),
+        let c = CheckpointRef {
+            name: &self.name,
+            output: &self.cfg,
+            scenario: &self.scenario,
+            run,
         };
         let path = self.dir.join(file);
-        checkpoint::write(&path, &c)?;
+        checkpoint::write_ref(&path, &c)?;
         if self.cfg.vtk {
             self.vtk(run, file.trim_end_matches(".ckpt"))?;
         }

@@ -1,0 +1,219 @@
+//! Tiling a periodic state: K1 × K2 × K3 copies of the cell side by side make a larger periodic
+//! state that is the same mechanical state (every copy in the same equilibrium, every contact with
+//! the same force and history). It is how a large packing is made in seconds from a compacted
+//! small one; its correlation length is the small cell's, until the copies drift apart at round-off
+//! and the loading makes them differ.
+
+use super::{Cell, Particles, World};
+use crate::contact::{canonical_self_image, Pair};
+use crate::law::{with_law, Law};
+use crate::math::Dim;
+use glam::{DVec3, IVec3};
+
+/// Largest number of particles a tiled state may hold (labels are 32-bit).
+pub const MAX_TILED: usize = 1 << 31;
+
+/// Why a state cannot be tiled.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum TileError {
+    /// A count below 1, or more than one copy across a 2D monolayer.
+    #[error("tile {k:?}: copies per cell vector must be ≥ 1 (and 1 along x3 of a 2D monolayer)")]
+    Count {
+        /// The copies asked for.
+        k: [usize; 3],
+    },
+    /// Too many particles.
+    #[error("tile {k:?}: {n} particles × {copies} copies is more than {MAX_TILED}")]
+    TooMany {
+        /// The copies asked for.
+        k: [usize; 3],
+        /// Particles of the state.
+        n: usize,
+        /// Copies.
+        copies: usize,
+    },
+}
+
+fn check(dim: Dim, n: usize, k: [usize; 3]) -> Result<usize, TileError> {
+    if k.contains(&0) || (dim == Dim::Two && k[2] != 1) {
+        return Err(TileError::Count { k });
+    }
+    let copies = k[0] * k[1] * k[2];
+    match n.checked_mul(copies) {
+        Some(t) if t <= MAX_TILED => Ok(copies),
+        _ => Err(TileError::TooMany { k, n, copies }),
+    }
+}
+
+/// The copy index a + K1 (b + K2 c) of copy (a, b, c), and its shift H (a, b, c) (m).
+fn copies(cell: &Cell, k: [usize; 3]) -> impl Iterator<Item = (usize, IVec3, DVec3)> + '_ {
+    (0..k[2]).flat_map(move |c| {
+        (0..k[1]).flat_map(move |b| {
+            (0..k[0]).map(move |a| {
+                let v = IVec3::new(a as i32, b as i32, c as i32);
+                (a + k[0] * (b + k[1] * c), v, cell.shift(v))
+            })
+        })
+    })
+}
+
+/// The cell K1 × K2 × K3 times larger: each cell vector (column of H) times its count; the
+/// velocity gradient and the 2D thickness are kept.
+fn tiled_cell(cell: &Cell, k: [usize; 3]) -> Cell {
+    let mut t = cell.clone();
+    t.h.x_axis *= k[0] as f64;
+    t.h.y_axis *= k[1] as f64;
+    t.h.z_axis *= k[2] as f64;
+    t
+}
+
+fn tile_vec<T: Copy>(
+    v: &[T],
+    n: usize,
+    f: impl Fn(&T, DVec3) -> T,
+    cell: &Cell,
+    k: [usize; 3],
+) -> Vec<T> {
+    let mut out = Vec::with_capacity(v.len() * n);
+    for (_, _, s) in copies(cell, k) {
+        out.extend(v.iter().map(|x| f(x, s)));
+    }
+    out
+}
+
+/// A packing (cell and particles at rest or moving) tiled K1 × K2 × K3 times: copy (a, b, c) of
+/// particle p is particle p + N (a + K1 (b + K2 c)) with label N (a + K1 (b + K2 c)) + label p.
+pub fn tile_packing(
+    cell: &Cell,
+    p: &Particles,
+    k: [usize; 3],
+) -> Result<(Cell, Particles), TileError> {
+    let n = p.len();
+    let m = check(cell.dim, n, k)?;
+    let same = |x: &DVec3, _: DVec3| *x;
+    let mut id = Vec::with_capacity(n * m);
+    for (c, _, _) in copies(cell, k) {
+        id.extend(p.id.iter().map(|l| (c * n) as u32 + l));
+    }
+    let t = Particles {
+        pos: tile_vec(&p.pos, m, |x, s| *x + s, cell, k),
+        vel: tile_vec(&p.vel, m, same, cell, k),
+        spin: tile_vec(&p.spin, m, same, cell, k),
+        radius: tile_vec(&p.radius, m, |r, _| *r, cell, k),
+        id,
+    };
+    Ok((tiled_cell(cell, k), t))
+}
+
+/// The pairs of a state tiled K times and their histories: pair (i, j, k) of copy c joins copy c
+/// of i to copy c + k (modulo K) of j, whose image in the large cell is ⌊(c + k) / K⌋; sorted and
+/// canonical, a history mirrored where the pair's ends swap.
+fn tile_pairs<L: Law>(
+    law: &L,
+    pairs: &[Pair],
+    hist: &[L::History],
+    n: usize,
+    cell: &Cell,
+    k: [usize; 3],
+) -> (Vec<Pair>, Vec<L::History>) {
+    let kk = IVec3::new(k[0] as i32, k[1] as i32, k[2] as i32);
+    let mut keyed: Vec<(Pair, usize, bool)> =
+        Vec::with_capacity(pairs.len() * k.iter().product::<usize>());
+    for (c, v, _) in copies(cell, k) {
+        for (idx, q) in pairs.iter().enumerate() {
+            let w = v + q.image();
+            let cj = IVec3::new(
+                w.x.rem_euclid(kk.x),
+                w.y.rem_euclid(kk.y),
+                w.z.rem_euclid(kk.z),
+            );
+            let img = IVec3::new(
+                w.x.div_euclid(kk.x),
+                w.y.div_euclid(kk.y),
+                w.z.div_euclid(kk.z),
+            );
+            let copy_j = (cj.x + kk.x * (cj.y + kk.y * cj.z)) as usize;
+            let (a, b) = ((c * n) as u32 + q.i, (copy_j * n) as u32 + q.j);
+            let swap = a > b || (a == b && !canonical_self_image(img));
+            let (a, b, img) = if swap { (b, a, -img) } else { (a, b, img) };
+            let key = Pair {
+                i: a,
+                j: b,
+                k: [img.x as i8, img.y as i8, img.z as i8],
+            };
+            keyed.push((key, idx, swap));
+        }
+    }
+    keyed.sort_unstable_by_key(|e| e.0);
+    let mut out = Vec::with_capacity(keyed.len());
+    let mut h = Vec::with_capacity(keyed.len());
+    for (key, idx, swap) in keyed {
+        let mut x = hist[idx].clone();
+        if swap {
+            law.mirror(&mut x);
+        }
+        out.push(key);
+        h.push(x);
+    }
+    (out, h)
+}
+
+impl World {
+    /// This state tiled K1 × K2 × K3 times (`k`, 1 along x3 in 2D): particles, velocities, spins,
+    /// contacts and their histories copied, extensive energies times the number of copies, stress
+    /// and strain unchanged. The neighbour list is rebuilt at the next step.
+    pub fn tiled(&self, k: [usize; 3]) -> Result<World, TileError> {
+        let n = self.particles.len();
+        let m = check(self.cell.dim, n, k)?;
+        let (cell, particles) = tile_packing(&self.cell, &self.particles, k)?;
+        let old = &self.cell;
+        let mut law = self.law.clone();
+        let pairs = with_law!(&mut law, |l, hist| {
+            let (p, h) = tile_pairs(l, &self.nb.pairs, hist, n, old, k);
+            *hist = h;
+            p
+        });
+        let same = |x: &DVec3, _: DVec3| *x;
+        let mut nb = self.nb.clone();
+        nb.pairs = pairs;
+        nb.disp = tile_vec(&self.nb.disp, m, same, old, k);
+        nb.h_ref = tiled_cell(
+            &Cell {
+                h: self.nb.h_ref,
+                ..old.clone()
+            },
+            k,
+        )
+        .h;
+        nb.pending = true;
+        let mf = m as f64;
+        let mut energy = self.energy;
+        energy.boundary_work *= mf;
+        energy.friction *= mf;
+        energy.local_damping *= mf;
+        energy.viscous *= mf;
+        energy.kinetic *= mf;
+        let mut measures = self.measures;
+        measures.contacts *= m;
+        measures.sliding *= m;
+        Ok(World {
+            cell,
+            particles,
+            mass: tile_vec(&self.mass, m, |x, _| *x, old, k),
+            inertia: tile_vec(&self.inertia, m, |x, _| *x, old, k),
+            material: self.material,
+            law,
+            dynamics: self.dynamics.clone(),
+            nb,
+            control: self.control.clone(),
+            servo: self.servo,
+            step: self.step,
+            time: self.time,
+            dt: self.dt,
+            dt_prev: self.dt_prev,
+            strain: self.strain,
+            energy,
+            measures,
+        })
+    }
+}
