@@ -358,7 +358,11 @@ impl Scenario {
                     if total > 50_000_000 {
                         return Err(cx.bad(
                             "packing.tile",
-                            format!("{t:?} ({} particles × {} = {total})", parts.len(), t.iter().product::<usize>()),
+                            format!(
+                                "{t:?} ({} particles × {} = {total})",
+                                parts.len(),
+                                t.iter().product::<usize>()
+                            ),
                             "at most 5e7 particles in the tiled packing",
                         ));
                     }

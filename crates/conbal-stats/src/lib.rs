@@ -142,26 +142,27 @@ pub fn stats(w: &World, o: &Options) -> Stats {
         o.force_bins.max(1),
     );
     let np = w.particles.len();
+    // The contacts are visited once per measure, never collected: at 10⁶ particles a list of
+    // them would be a second copy of the state.
     let mut per = vec![0u32; np];
-    let mut views = Vec::new();
+    let (mut nc, mut fsum) = (0usize, 0.0f64);
     w.for_each_contact(|c| {
         per[c.pair.i as usize] += 1;
         per[c.pair.j as usize] += 1;
-        views.push(c);
+        nc += 1;
+        fsum += c.fn_el;
     });
-    let nc = views.len();
-    let fsum: f64 = views.iter().map(|c| c.fn_el).sum();
     let mean_fn = if nc > 0 { fsum / nc as f64 } else { 0.0 };
     // Fabric.
     let mut fab = [[0.0; 3]; 3];
-    for c in &views {
+    w.for_each_contact(|c| {
         let n = c.normal.to_array();
         for (a, row) in fab.iter_mut().enumerate() {
             for (b, v) in row.iter_mut().enumerate() {
                 *v += n[a] * n[b];
             }
         }
-    }
+    });
     if nc > 0 {
         for row in fab.iter_mut() {
             for v in row.iter_mut() {
@@ -181,11 +182,11 @@ pub fn stats(w: &World, o: &Options) -> Stats {
     };
     let mut acount = vec![0u64; ka];
     let mut aforce = vec![0.0; ka];
-    for c in &views {
+    w.for_each_contact(|c| {
         let k = bin(angle_of(c.normal, dim), alo, ahi, ka);
         acount[k] += 1;
         aforce[k] += c.fn_el;
-    }
+    });
     let aedges = edges(alo, ahi, ka);
     let adensity: Vec<f64> = (0..ka)
         .map(|k| {
@@ -217,7 +218,9 @@ pub fn stats(w: &World, o: &Options) -> Stats {
         Dim::Three => (0.0, 1.0),
     };
     let mut mcount = vec![0u64; km];
-    for c in &views {
+    let mut sliding = 0;
+    w.for_each_contact(|c| {
+        sliding += c.sliding as usize;
         let ft = c.ft.length();
         let mut m = if mu > 0.0 && c.fn_el > 0.0 {
             ((ft / c.fn_el).atan() / mu.atan()).min(1.0)
@@ -231,13 +234,13 @@ pub fn stats(w: &World, o: &Options) -> Stats {
             }
         }
         mcount[bin(m, mlo, mhi, km)] += 1;
-    }
+    });
     // Normal forces.
     let mut fcount = vec![0u64; kf];
     if mean_fn > 0.0 {
-        for c in &views {
+        w.for_each_contact(|c| {
             fcount[bin(c.fn_el / mean_fn, 0.0, o.force_max, kf)] += 1;
-        }
+        });
     }
     let pdf = |counts: &[u64], lo: f64, hi: f64| -> Vec<f64> {
         let w = (hi - lo) / counts.len() as f64;
@@ -264,7 +267,6 @@ pub fn stats(w: &World, o: &Options) -> Stats {
             zcount += 1;
         }
     }
-    let sliding = views.iter().filter(|c| c.sliding).count();
     Stats {
         dimension: d,
         particles: np,

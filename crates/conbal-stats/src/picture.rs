@@ -2,8 +2,10 @@
 //! its branch vector whose width is one of four classes of the largest normal force (0–¼, ¼–½,
 //! ½–¾, ¾–1), bars across the periodic boundary drawn at both ends, the cell outline shown, a
 //! legend of the bar widths under it and, when asked, a caption of the state above.
-//! 3D states are drawn as the slice of spheres cut by the mid-plane x3 = ½ (in fractional
-//! coordinates), each as its section circle, with the contacts between them.
+//! 3D states are drawn as the slice of spheres cut by a plane parallel to h1, h2 (by default the
+//! mid-plane, x3 = ½ in fractional coordinates), each as its section circle, with the contacts
+//! between them. A [`View`] may also show a window of the cell only, so that a picture of 10⁶
+//! spheres stays readable.
 
 use crate::StatsError;
 use conbal_core::glam::{DVec2, DVec3};
@@ -34,10 +36,31 @@ pub struct Disc {
     pub r: f64,
 }
 
+/// What part of the state a picture shows, in fractional coordinates of the cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct View {
+    /// 3D: the cutting plane at this fraction of the third cell vector, in [0, 1).
+    pub slice: f64,
+    /// The window [s1 from, s2 from, s1 to, s2 to] of the first two cell vectors: spheres whose
+    /// centres lie in it, with their contacts; [0, 0, 1, 1] is the whole cell.
+    pub window: [f64; 4],
+}
+
+impl Default for View {
+    fn default() -> View {
+        View {
+            slice: 0.5,
+            window: [0.0, 0.0, 1.0, 1.0],
+        }
+    }
+}
+
 /// What a picture shows, before drawing.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
-    /// Cell vectors in the plane (m).
+    /// Corner of the window drawn (m): the cell's origin for the whole cell.
+    pub origin: DVec2,
+    /// Cell vectors in the plane (m), or the window's edges.
     pub h1: DVec2,
     /// Second cell vector (m).
     pub h2: DVec2,
@@ -63,18 +86,25 @@ pub fn class(f: f64, f_max: f64) -> u8 {
     }
 }
 
-/// The scene of the current state of `w`.
+/// The scene of the current state of `w`: the whole cell, 3D states cut at their mid-plane.
 pub fn scene(w: &World) -> Scene {
+    scene_of(w, &View::default())
+}
+
+/// The scene of `view` of the current state of `w`. Contacts are visited twice (the largest
+/// force, then the bars), never collected: memory is one slot per sphere and the scene itself.
+pub fn scene_of(w: &World, view: &View) -> Scene {
     let h = w.cell.h;
     let p = &w.particles;
     let h_inv = h.inverse();
     let dim = w.dim();
-    // In 3D: spheres cut by the plane through the cell centre spanned by h1, h2.
+    let [u0, v0, u1, v1] = view.window;
+    // In 3D: spheres cut by the plane spanned by h1, h2 through the point at `slice` of h3.
     let (mid, normal) = match dim {
         Dim::Two => (DVec3::ZERO, DVec3::Z),
         Dim::Three => {
             let nz = h.x_axis.cross(h.y_axis).normalize();
-            (h * DVec3::splat(0.5), nz)
+            (h * DVec3::new(0.5, 0.5, view.slice), nz)
         }
     };
     let wrap = |x: DVec3| -> DVec3 {
@@ -82,12 +112,16 @@ pub fn scene(w: &World) -> Scene {
         xw
     };
     let mut cut = vec![None; p.len()];
+    let mut discs = Vec::new();
     for (i, slot) in cut.iter_mut().enumerate() {
         let x = wrap(p.pos[i]);
         let (c, r) = match dim {
             Dim::Two => (x, p.radius[i]),
             Dim::Three => {
-                let dz = (x - mid).dot(normal);
+                // The nearest image of the sphere across the plane.
+                let mut dz = (x - mid).dot(normal);
+                let period = h.z_axis.dot(normal);
+                dz -= (dz / period).round() * period;
                 if dz.abs() >= p.radius[i] {
                     continue;
                 }
@@ -97,24 +131,20 @@ pub fn scene(w: &World) -> Scene {
                 )
             }
         };
-        *slot = Some((c, r));
+        let f = h_inv * c;
+        let inside = (u0..u1).contains(&f.x) && (v0..v1).contains(&f.y);
+        *slot = Some((c, inside));
+        if inside {
+            discs.push(Disc { c: c.truncate(), r });
+        }
     }
-    let discs: Vec<Disc> = cut
-        .iter()
-        .flatten()
-        .map(|(c, r)| Disc {
-            c: c.truncate(),
-            r: *r,
-        })
-        .collect();
-    let mut contacts = Vec::new();
-    w.for_each_contact(|c| contacts.push(c));
-    let f_max = contacts.iter().map(|c| c.fn_el).fold(0.0, f64::max);
+    let mut f_max = 0.0f64;
+    w.for_each_contact(|c| f_max = f_max.max(c.fn_el));
     let mut bars = Vec::new();
-    for c in &contacts {
+    w.for_each_contact(|c| {
         let (i, j) = (c.pair.i as usize, c.pair.j as usize);
-        let (Some((xi, _)), Some((xj, _))) = (cut[i], cut[j]) else {
-            continue;
+        let (Some((xi, in_i)), Some((xj, in_j))) = (cut[i], cut[j]) else {
+            return;
         };
         let l = c.branch - normal * c.branch.dot(normal);
         let class = class(c.fn_el, f_max);
@@ -122,13 +152,16 @@ pub fn scene(w: &World) -> Scene {
         let b = xj.truncate();
         let li = l.truncate();
         // From i towards j's image; if that is not j itself, also from j back towards i's image.
-        bars.push(Bar {
-            a,
-            b: a + li,
-            class,
-            sliding: c.sliding,
-        });
-        if (a + li - b).length() > 1e-9 * li.length().max(1e-300) {
+        let across = (a + li - b).length() > 1e-9 * li.length().max(1e-300);
+        if in_i || (in_j && !across) {
+            bars.push(Bar {
+                a,
+                b: a + li,
+                class,
+                sliding: c.sliding,
+            });
+        }
+        if across && in_j {
             bars.push(Bar {
                 a: b - li,
                 b,
@@ -136,10 +169,12 @@ pub fn scene(w: &World) -> Scene {
                 sliding: c.sliding,
             });
         }
-    }
+    });
+    let (h1, h2) = (h.x_axis.truncate(), h.y_axis.truncate());
     Scene {
-        h1: h.x_axis.truncate(),
-        h2: h.y_axis.truncate(),
+        origin: h1 * u0 + h2 * v0,
+        h1: h1 * (u1 - u0),
+        h2: h2 * (v1 - v0),
         discs,
         bars,
         f_max,
@@ -182,7 +217,8 @@ pub fn draw_with(s: &Scene, path: &Path, px: u32, style: &Style) -> Result<(), S
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase)
         .unwrap_or_default();
-    let corners = [DVec2::ZERO, s.h1, s.h1 + s.h2, s.h2];
+    let o = s.origin;
+    let corners = [o, o + s.h1, o + s.h1 + s.h2, o + s.h2];
     let r_max = s.discs.iter().map(|d| d.r).fold(0.0, f64::max);
     let lo = corners
         .iter()

@@ -3,121 +3,278 @@
 //! from each centre along the branch vector, with normal force, normal, tangential force and the
 //! sliding flag), and a `.pvd` collection that opens a series of states as an animation.
 
-use crate::StatsError;
-use conbal_core::state::World;
-use std::path::{Path, PathBuf};
-use vtkio::model::{
-    Attribute, Attributes, ByteOrder, DataArray, DataSet, ElementType, IOBuffer, PolyDataPiece,
-    Version, VertexNumbers, Vtk,
-};
+//!
+//! The files are written as they are made, array by array, through a base64 stream: memory
+//! beyond the state is a buffer, whatever the number of particles (the VTK XML "binary" inline
+//! format: base64 of a UInt64 byte count followed by the little-endian values).
 
-fn array(name: &str, comp: u32, data: Vec<f64>) -> Attribute {
-    Attribute::DataArray(DataArray {
-        name: name.into(),
-        elem: if comp == 1 {
-            ElementType::Scalars {
-                num_comp: 1,
-                lookup_table: None,
+use crate::StatsError;
+use base64::engine::general_purpose::STANDARD;
+use base64::write::EncoderWriter;
+use conbal_core::glam::DVec3;
+use conbal_core::state::World;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// One `DataArray` of `count` values of `ty` ("Float64" or "UInt64"), `comps` per tuple, whose
+/// little-endian bytes `fill` hands to its writer (`count` × 8 of them).
+fn data_array(
+    out: &mut dyn Write,
+    ty: &str,
+    name: Option<&str>,
+    comps: usize,
+    count: usize,
+    fill: &mut dyn FnMut(&mut dyn Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    let name = name.map(|n| format!(" Name=\"{n}\"")).unwrap_or_default();
+    write!(
+        out,
+        "<DataArray type=\"{ty}\"{name} format=\"binary\" NumberOfComponents=\"{comps}\">"
+    )?;
+    {
+        let mut b = EncoderWriter::new(&mut *out, &STANDARD);
+        b.write_all(&(8 * count as u64).to_le_bytes())?;
+        fill(&mut b)?;
+        b.finish()?;
+    }
+    out.write_all(b"</DataArray>\n")
+}
+
+/// Float64 values from a visit of them: `visit` calls its argument once per value.
+fn floats(
+    visit: impl Fn(&mut dyn FnMut(f64)),
+) -> impl FnMut(&mut dyn Write) -> std::io::Result<()> {
+    move |w: &mut dyn Write| {
+        let mut err = Ok(());
+        visit(&mut |x: f64| {
+            if err.is_ok() {
+                err = w.write_all(&x.to_le_bytes());
             }
-        } else {
-            ElementType::Vectors
-        },
-        data: IOBuffer::F64(data),
+        });
+        err
+    }
+}
+
+/// UInt64 values 0, 1, 2, … or k, 2k, 3k, …: the connectivity and offsets of vertices and lines.
+fn counting(count: usize, from: u64, by: u64) -> impl FnMut(&mut dyn Write) -> std::io::Result<()> {
+    move |w: &mut dyn Write| {
+        for k in 0..count as u64 {
+            w.write_all(&(from + by * k).to_le_bytes())?;
+        }
+        Ok(())
+    }
+}
+
+fn vectors(v: &[DVec3]) -> impl Fn(&mut dyn FnMut(f64)) + '_ {
+    move |f: &mut dyn FnMut(f64)| {
+        for x in v {
+            f(x.x);
+            f(x.y);
+            f(x.z);
+        }
+    }
+}
+
+/// Writes `path` with `body` through a buffered writer, atomically (a temporary file renamed).
+fn write_file(
+    path: &Path,
+    body: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<(), StatsError> {
+    let tmp = path.with_extension("vtp.tmp");
+    let done = (|| -> std::io::Result<()> {
+        let f = std::fs::File::create(&tmp)?;
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
+        body(&mut w)?;
+        w.flush()?;
+        w.get_ref().sync_all()?;
+        Ok(())
+    })()
+    .and_then(|()| std::fs::rename(&tmp, path));
+    done.map_err(|e| {
+        std::fs::remove_file(&tmp).ok();
+        StatsError::Output {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        }
     })
 }
 
-fn poly(
-    points: Vec<f64>,
-    verts: Option<VertexNumbers>,
-    lines: Option<VertexNumbers>,
-    a: Attributes,
-) -> Vtk {
-    Vtk {
-        version: Version::new((1, 0)),
-        title: String::new(),
-        byte_order: ByteOrder::LittleEndian,
-        file_path: None,
-        data: DataSet::inline(PolyDataPiece {
-            points: IOBuffer::F64(points),
-            verts,
-            lines,
-            polys: None,
-            strips: None,
-            data: a,
-        }),
-    }
-}
+const HEAD: &str = "<VTKFile type=\"PolyData\" version=\"1.0\" byte_order=\"LittleEndian\" \
+                    header_type=\"UInt64\">\n<PolyData>\n";
+const TAIL: &str = "</Piece>\n</PolyData>\n</VTKFile>\n";
 
 /// Writes `DIR/STEM-particles.vtp` and `DIR/STEM-contacts.vtp` for the state of `w`.
 pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], StatsError> {
     let p = &w.particles;
     let n = p.len();
     let h_inv = w.cell.h.inverse();
-    let mut pos = Vec::with_capacity(3 * n);
-    for x in &p.pos {
-        let (xw, _) = w.cell.wrap(&h_inv, *x);
-        pos.extend_from_slice(&xw.to_array());
-    }
+    let wrapped = |i: usize| w.cell.wrap(&h_inv, p.pos[i]).0;
     let (_, per) = w.contact_counts();
-    let flat = |v: &[conbal_core::glam::DVec3]| v.iter().flat_map(|x| x.to_array()).collect();
-    let particles = poly(
-        pos.clone(),
-        Some(VertexNumbers::XML {
-            connectivity: (0..n as u64).collect(),
-            offsets: (1..=n as u64).collect(),
-        }),
-        None,
-        Attributes {
-            point: vec![
-                array("radius", 1, p.radius.clone()),
-                array("velocity", 3, flat(&p.vel)),
-                array("spin", 3, flat(&p.spin)),
-                array("contacts", 1, per.iter().map(|&z| z as f64).collect()),
-                array("id", 1, p.id.iter().map(|&i| i as f64).collect()),
-            ],
-            cell: vec![],
-        },
-    );
-    let mut pts = Vec::new();
-    let (mut fnn, mut normal, mut ft, mut sliding) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    w.for_each_contact(|c| {
-        let i = c.pair.i as usize;
-        let a = conbal_core::glam::DVec3::from_slice(&pos[3 * i..3 * i + 3]);
-        pts.extend_from_slice(&a.to_array());
-        pts.extend_from_slice(&(a + c.branch).to_array());
-        fnn.push(c.fn_el);
-        normal.extend_from_slice(&c.normal.to_array());
-        ft.extend_from_slice(&c.ft.to_array());
-        sliding.push(c.sliding as u8 as f64);
-    });
-    let m = fnn.len() as u64;
-    let contacts = poly(
-        pts,
-        None,
-        Some(VertexNumbers::XML {
-            connectivity: (0..2 * m).collect(),
-            offsets: (1..=m).map(|k| 2 * k).collect(),
-        }),
-        Attributes {
-            point: vec![],
-            cell: vec![
-                array("normal_force", 1, fnn),
-                array("normal", 3, normal),
-                array("tangential_force", 3, ft),
-                array("sliding", 1, sliding),
-            ],
-        },
-    );
     let pp = dir.join(format!("{stem}-particles.vtp"));
-    let pc = dir.join(format!("{stem}-contacts.vtp"));
-    particles.export(&pp).map_err(|e| StatsError::Output {
-        path: pp.to_path_buf(),
-        reason: e.to_string(),
+    write_file(&pp, |out| {
+        out.write_all(HEAD.as_bytes())?;
+        writeln!(
+            out,
+            "<Piece NumberOfPoints=\"{n}\" NumberOfLines=\"0\" NumberOfStrips=\"0\" \
+             NumberOfPolys=\"0\" NumberOfVerts=\"{n}\">\n<PointData Scalars=\"radius\" \
+             Vectors=\"velocity\">"
+        )?;
+        let f64s = "Float64";
+        data_array(
+            out,
+            f64s,
+            Some("radius"),
+            1,
+            n,
+            &mut floats(|f| p.radius.iter().for_each(|&r| f(r))),
+        )?;
+        data_array(
+            out,
+            f64s,
+            Some("velocity"),
+            3,
+            3 * n,
+            &mut floats(vectors(&p.vel)),
+        )?;
+        data_array(
+            out,
+            f64s,
+            Some("spin"),
+            3,
+            3 * n,
+            &mut floats(vectors(&p.spin)),
+        )?;
+        data_array(
+            out,
+            f64s,
+            Some("contacts"),
+            1,
+            n,
+            &mut floats(|f| per.iter().for_each(|&z| f(z as f64))),
+        )?;
+        data_array(
+            out,
+            f64s,
+            Some("id"),
+            1,
+            n,
+            &mut floats(|f| p.id.iter().for_each(|&i| f(i as f64))),
+        )?;
+        out.write_all(b"</PointData>\n<CellData/>\n<Points>\n")?;
+        data_array(
+            out,
+            f64s,
+            None,
+            3,
+            3 * n,
+            &mut floats(|f| {
+                for i in 0..n {
+                    let x = wrapped(i);
+                    f(x.x);
+                    f(x.y);
+                    f(x.z);
+                }
+            }),
+        )?;
+        out.write_all(b"</Points>\n<Verts>\n")?;
+        data_array(
+            out,
+            "UInt64",
+            Some("connectivity"),
+            1,
+            n,
+            &mut counting(n, 0, 1),
+        )?;
+        data_array(out, "UInt64", Some("offsets"), 1, n, &mut counting(n, 1, 1))?;
+        out.write_all(b"</Verts>\n")?;
+        out.write_all(TAIL.as_bytes())
     })?;
-    contacts.export(&pc).map_err(|e| StatsError::Output {
-        path: pc.to_path_buf(),
-        reason: e.to_string(),
+    let mut m = 0;
+    w.for_each_contact(|_| m += 1);
+    let pc = dir.join(format!("{stem}-contacts.vtp"));
+    write_file(&pc, |out| {
+        out.write_all(HEAD.as_bytes())?;
+        writeln!(
+            out,
+            "<Piece NumberOfPoints=\"{}\" NumberOfLines=\"{m}\" NumberOfStrips=\"0\" \
+             NumberOfPolys=\"0\" NumberOfVerts=\"0\">\n<PointData/>\n<CellData \
+             Scalars=\"normal_force\" Vectors=\"normal\">",
+            2 * m
+        )?;
+        let each = |g: fn(&conbal_core::measures::ContactView, &mut dyn FnMut(f64))| {
+            floats(move |f| w.for_each_contact(|c| g(&c, f)))
+        };
+        let f64s = "Float64";
+        data_array(
+            out,
+            f64s,
+            Some("normal_force"),
+            1,
+            m,
+            &mut each(|c, f| f(c.fn_el)),
+        )?;
+        data_array(
+            out,
+            f64s,
+            Some("normal"),
+            3,
+            3 * m,
+            &mut each(|c, f| {
+                f(c.normal.x);
+                f(c.normal.y);
+                f(c.normal.z);
+            }),
+        )?;
+        data_array(
+            out,
+            f64s,
+            Some("tangential_force"),
+            3,
+            3 * m,
+            &mut each(|c, f| {
+                f(c.ft.x);
+                f(c.ft.y);
+                f(c.ft.z);
+            }),
+        )?;
+        data_array(
+            out,
+            f64s,
+            Some("sliding"),
+            1,
+            m,
+            &mut each(|c, f| f(c.sliding as u8 as f64)),
+        )?;
+        out.write_all(b"</CellData>\n<Points>\n")?;
+        // A segment from the centre of i (wrapped into the cell) along the branch vector.
+        data_array(
+            out,
+            f64s,
+            None,
+            3,
+            6 * m,
+            &mut floats(|f| {
+                w.for_each_contact(|c| {
+                    let a = wrapped(c.pair.i as usize);
+                    let b = a + c.branch;
+                    for x in [a.x, a.y, a.z, b.x, b.y, b.z] {
+                        f(x);
+                    }
+                })
+            }),
+        )?;
+        out.write_all(b"</Points>\n<Lines>\n")?;
+        data_array(
+            out,
+            "UInt64",
+            Some("connectivity"),
+            1,
+            2 * m,
+            &mut counting(2 * m, 0, 1),
+        )?;
+        data_array(out, "UInt64", Some("offsets"), 1, m, &mut counting(m, 2, 2))?;
+        out.write_all(b"</Lines>\n")?;
+        out.write_all(TAIL.as_bytes())
     })?;
     Ok([pp, pc])
 }

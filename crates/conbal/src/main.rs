@@ -72,6 +72,15 @@ enum Cmd {
         /// Fill spheres by size (light grey smallest to light blue largest).
         #[arg(long)]
         sizes: bool,
+        /// 3D: cut at this fraction of the third cell vector, in [0, 1) (default 0.5, the
+        /// mid-plane).
+        #[arg(long)]
+        slice: Option<f64>,
+        /// Only the window S1FROM,S2FROM,S1TO,S2TO of the first two cell vectors, in fractions
+        /// of them (e.g. 0,0,0.2,0.2: a fifth of each side), for readable pictures of large
+        /// states.
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        window: Option<Vec<f64>>,
     },
     /// Plots of a run folder (`history.csv`) or of a laboratory folder (`contact.csv`), as PNG and
     /// SVG in `DIR/plots`.
@@ -141,7 +150,16 @@ fn real_main(cli: Cli) -> Result<()> {
             size,
             sliding,
             sizes,
-        } => cmd::picture::run(&checkpoint, &out, size, sliding, sizes),
+            slice,
+            window,
+        } => cmd::picture::run(
+            &checkpoint,
+            &out,
+            size,
+            sliding,
+            sizes,
+            cmd::picture::ViewArgs { slice, window },
+        ),
         Cmd::Plot { dir } => cmd::plot::run(&dir),
         Cmd::Report { dir } => cmd::report::run(&dir),
         Cmd::Vtk { checkpoints, out } => cmd::vtk::run(&checkpoints, &out),

@@ -89,3 +89,12 @@ impl Bar {
         }
     }
 }
+
+/// The process's peak resident memory so far (bytes): `VmHWM` of `/proc/self/status` on Linux,
+/// `None` where the system does not say.
+pub fn peak_memory() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}

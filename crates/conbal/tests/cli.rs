@@ -809,9 +809,17 @@ fn tiled_packing_file() {
         for a in 0..3 {
             for l in 0..4 {
                 let (o, t) = (&base[3 + l], &tiled[3 + l + 4 * (a + 3 * b)]);
-                let want = [o[0] + 2.0e-3 * a as f64, o[1] + 2.0e-3 * b as f64, 0.0, o[3]];
+                let want = [
+                    o[0] + 2.0e-3 * a as f64,
+                    o[1] + 2.0e-3 * b as f64,
+                    0.0,
+                    o[3],
+                ];
                 for c in 0..4 {
-                    assert!((t[c] - want[c]).abs() < 1e-15, "copy ({a}, {b}) of {l}: {t:?}");
+                    assert!(
+                        (t[c] - want[c]).abs() < 1e-15,
+                        "copy ({a}, {b}) of {l}: {t:?}"
+                    );
                 }
             }
         }

@@ -155,7 +155,11 @@ pub fn search(
             pairs
         })
         .collect();
-    let mut pairs: Vec<Pair> = found.concat();
+    // Each block's list is freed as soon as it is copied: never two whole lists at once.
+    let mut pairs: Vec<Pair> = Vec::with_capacity(found.iter().map(Vec::len).sum());
+    for block in found {
+        pairs.extend(block);
+    }
     pairs.par_sort_unstable();
     pairs
 }

@@ -127,6 +127,15 @@ impl Profile {
     }
 }
 
+impl ForceScratch {
+    /// Frees the per-pair buffers (made again by the next step's preparation).
+    fn release(&mut self) {
+        self.consts = Vec::new();
+        self.out = Vec::new();
+        self.touched = Vec::new();
+    }
+}
+
 /// Scratch buffers for stepping a [`World`]; holds no state that affects results.
 #[derive(Default)]
 pub struct Pipeline {
@@ -167,6 +176,9 @@ impl Pipeline {
         };
         let rebuilt = w.nb.pending;
         if rebuilt {
+            // The per-pair scratch is made again for the new list: free it first, so that the
+            // rebuild's own buffers do not come on top of it (at 10⁶ particles, 260 MB).
+            self.forces.release();
             self.rebuild.run(w);
         }
         lap(&mut self.profile.rebuild);

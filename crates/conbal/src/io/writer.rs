@@ -226,6 +226,8 @@ impl Writer {
             "time_step": w.dt,
             "wall_seconds": wall,
             "threads": threads,
+            "neighbour_rebuilds": w.nb.rebuilds,
+            "peak_memory_bytes": crate::progress::peak_memory(),
             "thickness": if dim == Dim::Two { Some(w.cell.thickness) } else { None },
             "stress_volume": w.cell.volume(),
             "finished": run.finished(),
