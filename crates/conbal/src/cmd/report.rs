@@ -10,6 +10,9 @@ use anyhow::{Context, Result};
 use conbal_stats::plot;
 use std::path::{Path, PathBuf};
 
+/// Circles a report's force-chain picture draws at most: of a larger state it shows a window.
+const READABLE: usize = 1500;
+
 fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
@@ -226,12 +229,26 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
         std::fs::create_dir_all(&sub)?;
         conbal_stats::figure::write(&st, &sub)?;
         let pic = sub.join("chains.svg");
-        let style = conbal_stats::picture::Style {
+        let mut style = conbal_stats::picture::Style {
             sliding: true,
             sizes: false,
             caption: super::picture::caption(&c.run),
         };
-        conbal_stats::picture::draw_with(&conbal_stats::picture::scene(w), &pic, 700, &style)?;
+        let mut scene = conbal_stats::picture::scene(w);
+        // A picture stays readable up to some 1500 circles: of a larger state, a window of
+        // the cell's corner that holds about as many.
+        if scene.discs.len() > READABLE {
+            let f = (READABLE as f64 / scene.discs.len() as f64).sqrt();
+            let view = conbal_stats::picture::View {
+                window: [0.0, 0.0, f, f],
+                ..Default::default()
+            };
+            scene = conbal_stats::picture::scene_of(w, &view);
+            style
+                .caption
+                .push_str(&format!("; the window 0–{f:.2} of h1 and h2"));
+        }
+        conbal_stats::picture::draw_with(&scene, &pic, 700, &style)?;
         html.push_str(&format!(
             "<h2>End of stage {k}: {}</h2><p>{} contacts, cn {:.3}, mechanical cn {:.3}, {} rattlers, \
              sliding {:.1} %, ⟨fn⟩ = {:.4e} N; fabric deviator F11 − F22 = {:.4}.</p><div class=\"grid\">\
