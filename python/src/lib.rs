@@ -5,7 +5,7 @@
 //! polled every 20 ms and stops the work after the current step.
 
 use conbal::cmd::run::{parse_scenario, run_scenario, thread_count};
-use conbal::io::checkpoint::{self, Checkpoint};
+use conbal::io::checkpoint;
 use conbal_core::program::{Flow, Observer, Run};
 use conbal_core::step::Pipeline;
 use glam_shim::{m3, v3};
