@@ -442,8 +442,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
         anyhow::bail!("bench: unexpected time-step rule");
     }
     if let Some(skin) = args.skin {
-        run3.world.dynamics.skin = skin * run3.world.r_min();
-        run3.world.nb.pending = true;
+        for w in std::iter::once(&mut run3.world).chain(small.as_mut().map(|s| &mut s.world)) {
+            w.dynamics.skin = skin * w.r_min();
+            w.nb.pending = true;
+        }
     }
     report(
         &format!("3D triaxial, {}", args.law),

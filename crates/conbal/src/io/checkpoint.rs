@@ -81,6 +81,9 @@ impl<W: Write> Write for Summing<W> {
 /// Size of the buffers checkpoints are written and read through (bytes).
 const BUFFER: usize = 1 << 20;
 
+/// Longest string a checkpoint can hold (bytes): the scenario text is the longest.
+const SCRATCH: usize = 256 << 20;
+
 /// Writes a checkpoint to `path` atomically (a temporary file, fsync, rename), streaming the
 /// contents: memory beyond the state is one buffer, whatever the size of the run.
 pub fn write_ref(path: &Path, c: &CheckpointRef) -> Result<()> {
@@ -170,7 +173,9 @@ fn decode(
     drop(buf);
     let mut f = again()?;
     f.seek(SeekFrom::Start(HEADER as u64))?;
-    let mut scratch = vec![0u8; 1 << 16];
+    // Room for the longest string the state holds (the scenario text): zeroed pages the system
+    // maps only when they are written, so only what a string uses is ever resident.
+    let mut scratch = vec![0u8; SCRATCH];
     let (c, _): (Checkpoint, _) =
         postcard::from_io((std::io::BufReader::with_capacity(BUFFER, f), &mut scratch))
             .context("the contents do not decode (damaged or foreign)")?;
@@ -189,4 +194,43 @@ fn read_up_to(f: &mut std::fs::File, buf: &mut [u8]) -> Result<usize> {
         got += n;
     }
     Ok(got)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A checkpoint written and read back through the buffers is the same run, whatever the size
+    /// of its scenario text (here 3 MB, longer than any buffer), and a damaged byte is refused.
+    #[test]
+    fn round_trip_through_the_buffers() {
+        let text = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/tiny.toml"),
+        )
+        .unwrap();
+        let sc = conbal_scenario::parse(&text, "tiny.toml", Path::new(".")).unwrap();
+        let run = sc.build().unwrap();
+        let long = format!("{text}\n# {}\n", "x".repeat(3 << 20));
+        let c = CheckpointRef {
+            name: "tiny",
+            output: &sc.output,
+            scenario: &long,
+            run: &run,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.ckpt");
+        write_ref(&path, &c).unwrap();
+        let back = read_checkpoint(&path).unwrap();
+        assert_eq!(back.scenario, long);
+        assert_eq!(
+            postcard::to_stdvec(&back.run).unwrap(),
+            postcard::to_stdvec(&run).unwrap()
+        );
+        let mut bytes = std::fs::read(&path).unwrap();
+        let k = bytes.len() / 2;
+        bytes[k] ^= 1;
+        std::fs::write(&path, &bytes).unwrap();
+        let err = format!("{:#}", read_checkpoint(&path).err().unwrap());
+        assert!(err.contains("damaged: checksum"), "{err}");
+    }
 }
