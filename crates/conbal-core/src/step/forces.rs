@@ -14,6 +14,9 @@ use crate::CHUNK;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
+/// Pairs ahead whose partner j's position, velocity and spin are prefetched.
+const AHEAD: usize = 24;
+
 /// Size of the pair outputs (bytes) above which they are written with non-temporal stores: about
 /// the last-level cache of a laptop or a server core's share (docs/performance.md).
 const STREAM_BYTES: usize = 32 << 20;
@@ -310,6 +313,13 @@ pub(super) fn pair_forces<L: Law>(
                     // that it is reported.
                     let (mut m, mut a) = (0, 0);
                     for (q, pair) in pairs[b0..b1].iter().enumerate() {
+                        if let Some(ahead) = pairs.get(b0 + q + AHEAD) {
+                            let j = ahead.j as usize;
+                            crate::simd::prefetch_value(&p.pos[j]);
+                            crate::simd::prefetch_value(&p.vel[j]);
+                            crate::simd::prefetch_value(&p.spin[j]);
+                            crate::simd::prefetch_value(&p.radius[j]);
+                        }
                         let (i, j) = (pair.i as usize, pair.j as usize);
                         // Most pairs are inside the cell: skip the image shift for them.
                         let mut l = p.pos[j] - p.pos[i];

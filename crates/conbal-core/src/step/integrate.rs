@@ -9,6 +9,9 @@ use crate::CHUNK;
 use glam::DVec3;
 use rayon::prelude::*;
 
+/// Particles ahead whose pair outputs are prefetched.
+const AHEAD: usize = 8;
+
 /// Sums over the particles of one step.
 #[derive(Clone, Copy, Default)]
 pub(super) struct BodySums {
@@ -76,6 +79,15 @@ impl Integrator {
                 let mut s = BodySums::default();
                 for k in 0..pos.len() {
                     let i = ci * CHUNK + k;
+                    // The outputs of the pairs where a particle further on is j lie elsewhere in
+                    // the list: ask for the first two of them ahead (a hint only).
+                    if let Some(&s0) = j_start.get(i + AHEAD) {
+                        for e in [s0 as usize, s0 as usize + 1] {
+                            if let Some(&q) = j_pairs.get(e) {
+                                crate::simd::prefetch_value(&out[q as usize]);
+                            }
+                        }
+                    }
                     // In pair order: first the pairs where i is j (their i is smaller), +f; then
                     // those where it is i, −f (and +f too for a pair with its own image).
                     let mut f = DVec3::ZERO;

@@ -12,6 +12,9 @@ use rayon::prelude::*;
 
 /// What a re-estimate needs of one touching pair: the pair, its stiffnesses k_n, k_t (N/m), its
 /// branch vector (m) and its overlap (m).
+/// Pairs whose stiffnesses are computed at once (in parallel) before they are summed in order.
+const RETUNE_BLOCK: usize = 1 << 16;
+
 type PairStiffness = Option<(Pair, f64, f64, DVec3, f64)>;
 
 /// Reusable buffers of a re-estimate (per pair, per particle).
@@ -24,9 +27,14 @@ pub(super) struct Retune {
 
 impl World {
     /// The [`PairStiffness`] of every listed pair, in pair order (computed in parallel).
-    fn stiffnesses<L: Law>(&self, law: &L, hist: &[L::History], out: &mut Vec<PairStiffness>) {
-        self.nb
-            .pairs
+    fn stiffnesses<L: Law>(
+        &self,
+        law: &L,
+        pairs: &[Pair],
+        hist: &[L::History],
+        out: &mut Vec<PairStiffness>,
+    ) {
+        pairs
             .par_iter()
             .zip(hist.par_iter())
             .with_min_len(CHUNK)
@@ -58,22 +66,33 @@ impl World {
         k_rot.resize(n, 0.0);
         let mut stiff = [0.0; 6];
         let radius = &self.particles.radius;
-        with_law!(&self.law, |law, hist| self.stiffnesses(law, hist, views));
-        // In pair order, as the sums must not depend on the number of threads.
-        for &(pair, kn, kt, l, overlap) in views.iter().flatten() {
-            let (i, j) = (pair.i as usize, pair.j as usize);
-            let kmax = kn.max(kt);
-            k_trans[i] += kmax;
-            k_trans[j] += kmax;
-            let (di, dj) = (radius[i] - 0.5 * overlap, radius[j] - 0.5 * overlap);
-            k_rot[i] += kt * di * di;
-            k_rot[j] += kt * dj * dj;
-            for (c, &(a, b)) in VOIGT.iter().enumerate() {
-                stiff[c] += if a == b {
-                    kn * l[a] * l[a]
-                } else {
-                    0.25 * (kn + kt) * (l[a] * l[a] + l[b] * l[b])
-                };
+        // Block by block, the stiffnesses in parallel, then their sums in pair order, as the sums
+        // must not depend on the number of threads: the same sums as over the whole list at
+        // once, with a buffer of one block instead of 64 B per listed pair.
+        let all = &self.nb.pairs;
+        for b0 in (0..all.len()).step_by(RETUNE_BLOCK) {
+            let b1 = (b0 + RETUNE_BLOCK).min(all.len());
+            with_law!(&self.law, |law, hist| self.stiffnesses(
+                law,
+                &all[b0..b1],
+                &hist[b0..b1],
+                views
+            ));
+            for &(pair, kn, kt, l, overlap) in views.iter().flatten() {
+                let (i, j) = (pair.i as usize, pair.j as usize);
+                let kmax = kn.max(kt);
+                k_trans[i] += kmax;
+                k_trans[j] += kmax;
+                let (di, dj) = (radius[i] - 0.5 * overlap, radius[j] - 0.5 * overlap);
+                k_rot[i] += kt * di * di;
+                k_rot[j] += kt * dj * dj;
+                for (c, &(a, b)) in VOIGT.iter().enumerate() {
+                    stiff[c] += if a == b {
+                        kn * l[a] * l[a]
+                    } else {
+                        0.25 * (kn + kt) * (l[a] * l[a] + l[b] * l[b])
+                    };
+                }
             }
         }
         let v = self.cell.volume();
