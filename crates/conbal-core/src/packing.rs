@@ -158,15 +158,8 @@ pub fn generate(spec: &PackingSpec) -> Result<(Cell, Particles), PackingError> {
     Ok((cell, Particles::at_rest(pos, radius)))
 }
 
-/// Writes a packing as CSV: a comment line, three rows of H, then `x,y,z,radius` per particle (SI),
-/// in the order of the input labels.
-pub fn to_csv(cell: &Cell, p: &Particles) -> String {
-    let mut out = Vec::new();
-    write_csv(cell, p, &mut out).expect("writing to memory");
-    String::from_utf8(out).expect("the CSV is ASCII")
-}
-
-/// Streams the CSV of [`to_csv`] into `w` (give it a buffered writer), without holding the text.
+/// Writes a packing as CSV into `w` (give it a buffered writer), streamed: a comment line, three
+/// rows of H, then `x,y,z,radius` per particle (SI), in the order of the input labels.
 pub fn write_csv(cell: &Cell, p: &Particles, w: &mut impl std::io::Write) -> std::io::Result<()> {
     w.write_all(b"# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n")?;
     let h = cell.h;
@@ -181,14 +174,9 @@ pub fn write_csv(cell: &Cell, p: &Particles, w: &mut impl std::io::Write) -> std
     Ok(())
 }
 
-/// Parses the CSV of [`to_csv`]; `#` lines and an optional `x,y,z,radius` header are skipped.
-/// For 2D the third row of H gives the thickness (H33) and x3 must be zero.
-pub fn from_csv(text: &str, dim: Dim) -> Result<(Cell, Particles), PackingError> {
-    read_csv(text.as_bytes(), dim)
-}
-
-/// Parses the CSV of [`to_csv`] line by line from `r` (give it a buffered reader), without holding
-/// the text.
+/// Parses the CSV of [`write_csv`] line by line from `r` (give it a buffered reader), without
+/// holding the text; `#` lines and an optional `x,y,z,radius` header are skipped. For 2D the
+/// third row of H gives the thickness (H33) and x3 must be zero.
 pub fn read_csv(mut r: impl std::io::BufRead, dim: Dim) -> Result<(Cell, Particles), PackingError> {
     let mut rows: Vec<[f64; 3]> = Vec::new();
     let mut pos = Vec::new();
@@ -312,7 +300,9 @@ mod tests {
         let (_, p2) = generate(&spec).unwrap();
         assert_eq!(p1.pos, p2.pos);
         assert_eq!(p1.radius.iter().filter(|&&r| r == 0.5e-3).count(), 150);
-        let (c3, p3) = from_csv(&to_csv(&c1, &p1), Dim::Three).unwrap();
+        let mut text = Vec::new();
+        write_csv(&c1, &p1, &mut text).unwrap();
+        let (c3, p3) = read_csv(text.as_slice(), Dim::Three).unwrap();
         assert_eq!(c3.h, c1.h);
         assert_eq!(p3.pos, p1.pos);
     }

@@ -201,8 +201,18 @@ pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], St
              Scalars=\"normal_force\" Vectors=\"normal\">",
             2 * m
         )?;
-        let each = |g: fn(&conbal_core::measures::ContactView, &mut dyn FnMut(f64))| {
-            floats(move |f| w.for_each_contact(|c| g(&c, f)))
+        // One value, or the three components of a vector, of each contact.
+        type View = conbal_core::measures::ContactView;
+        let scalar = |g: fn(&View) -> f64| floats(move |f| w.for_each_contact(|c| f(g(&c))));
+        let vector = |g: fn(&View) -> DVec3| {
+            floats(move |f| {
+                w.for_each_contact(|c| {
+                    let v = g(&c);
+                    f(v.x);
+                    f(v.y);
+                    f(v.z);
+                })
+            })
         };
         let f64s = "Float64";
         data_array(
@@ -211,7 +221,7 @@ pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], St
             Some("normal_force"),
             1,
             m,
-            &mut each(|c, f| f(c.fn_el)),
+            &mut scalar(|c| c.fn_el),
         )?;
         data_array(
             out,
@@ -219,11 +229,7 @@ pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], St
             Some("normal"),
             3,
             3 * m,
-            &mut each(|c, f| {
-                f(c.normal.x);
-                f(c.normal.y);
-                f(c.normal.z);
-            }),
+            &mut vector(|c| c.normal),
         )?;
         data_array(
             out,
@@ -231,11 +237,7 @@ pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], St
             Some("tangential_force"),
             3,
             3 * m,
-            &mut each(|c, f| {
-                f(c.ft.x);
-                f(c.ft.y);
-                f(c.ft.z);
-            }),
+            &mut vector(|c| c.ft),
         )?;
         data_array(
             out,
@@ -243,7 +245,7 @@ pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], St
             Some("sliding"),
             1,
             m,
-            &mut each(|c, f| f(c.sliding as u8 as f64)),
+            &mut scalar(|c| c.sliding as u8 as f64),
         )?;
         out.write_all(b"</CellData>\n<Points>\n")?;
         // A segment from the centre of i (wrapped into the cell) along the branch vector.

@@ -67,20 +67,6 @@ fn tiled_cell(cell: &Cell, k: [usize; 3]) -> Cell {
     t
 }
 
-fn tile_vec<T: Copy>(
-    v: &[T],
-    n: usize,
-    f: impl Fn(&T, DVec3) -> T,
-    cell: &Cell,
-    k: [usize; 3],
-) -> Vec<T> {
-    let mut out = Vec::with_capacity(v.len() * n);
-    for (_, _, s) in copies(cell, k) {
-        out.extend(v.iter().map(|x| f(x, s)));
-    }
-    out
-}
-
 /// A packing (cell and particles at rest or moving) tiled K1 × K2 × K3 times: copy (a, b, c) of
 /// particle p is particle p + N (a + K1 (b + K2 c)) with label N (a + K1 (b + K2 c)) + label p.
 pub fn tile_packing(
@@ -90,16 +76,16 @@ pub fn tile_packing(
 ) -> Result<(Cell, Particles), TileError> {
     let n = p.len();
     let m = check(cell.dim, n, k)?;
-    let same = |x: &DVec3, _: DVec3| *x;
-    let mut id = Vec::with_capacity(n * m);
-    for (c, _, _) in copies(cell, k) {
+    let (mut pos, mut id) = (Vec::with_capacity(n * m), Vec::with_capacity(n * m));
+    for (c, _, s) in copies(cell, k) {
+        pos.extend(p.pos.iter().map(|x| *x + s));
         id.extend(p.id.iter().map(|l| (c * n) as u32 + l));
     }
     let t = Particles {
-        pos: tile_vec(&p.pos, m, |x, s| *x + s, cell, k),
-        vel: tile_vec(&p.vel, m, same, cell, k),
-        spin: tile_vec(&p.spin, m, same, cell, k),
-        radius: tile_vec(&p.radius, m, |r, _| *r, cell, k),
+        pos,
+        vel: p.vel.repeat(m),
+        spin: p.spin.repeat(m),
+        radius: p.radius.repeat(m),
         id,
     };
     Ok((tiled_cell(cell, k), t))
@@ -164,8 +150,8 @@ impl World {
     /// and strain unchanged. The neighbour list is rebuilt at the next step.
     pub fn tiled(&self, k: [usize; 3]) -> Result<World, TileError> {
         let n = self.particles.len();
-        let m = check(self.cell.dim, n, k)?;
         let (cell, particles) = tile_packing(&self.cell, &self.particles, k)?;
+        let m: usize = k.iter().product();
         let old = &self.cell;
         let mut law = self.law.clone();
         let pairs = with_law!(&mut law, |l, hist| {
@@ -173,10 +159,9 @@ impl World {
             *hist = h;
             p
         });
-        let same = |x: &DVec3, _: DVec3| *x;
         let mut nb = self.nb.clone();
         nb.pairs = pairs;
-        nb.disp = tile_vec(&self.nb.disp, m, same, old, k);
+        nb.disp = self.nb.disp.repeat(m);
         nb.h_ref = tiled_cell(
             &Cell {
                 h: self.nb.h_ref,
@@ -199,8 +184,8 @@ impl World {
         Ok(World {
             cell,
             particles,
-            mass: tile_vec(&self.mass, m, |x, _| *x, old, k),
-            inertia: tile_vec(&self.inertia, m, |x, _| *x, old, k),
+            mass: self.mass.repeat(m),
+            inertia: self.inertia.repeat(m),
             material: self.material,
             law,
             dynamics: self.dynamics.clone(),

@@ -10,11 +10,11 @@ use crate::CHUNK;
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// What a re-estimate needs of one touching pair: the pair, its stiffnesses k_n, k_t (N/m), its
-/// branch vector (m) and its overlap (m).
 /// Pairs whose stiffnesses are computed at once (in parallel) before they are summed in order.
 const RETUNE_BLOCK: usize = 1 << 16;
 
+/// What a re-estimate needs of one touching pair: the pair, its stiffnesses k_n, k_t (N/m), its
+/// branch vector (m) and its overlap (m).
 type PairStiffness = Option<(Pair, f64, f64, DVec3, f64)>;
 
 /// Reusable buffers of a re-estimate (per pair, per particle).
@@ -26,7 +26,8 @@ pub(super) struct Retune {
 }
 
 impl World {
-    /// The [`PairStiffness`] of every listed pair, in pair order (computed in parallel).
+    /// The [`PairStiffness`] of each of `pairs` (with their histories `hist`), in pair order
+    /// (computed in parallel).
     fn stiffnesses<L: Law>(
         &self,
         law: &L,

@@ -394,7 +394,9 @@ fn base_and_tile(args: &BenchArgs) -> Result<(usize, usize)> {
         .map(|k| (n / (k * k * k), k))
         .ok_or_else(|| {
             crate::InputError(format!(
-                "bench: --particles {n}: above {MAX_COMPACTED} the count must be N × K³ with                  N ≤ {MAX_COMPACTED} (the packing is tiled), e.g. 1000000 = 8000 × 5³; or give                  --tile K to tile {n} particles"
+                "bench: --particles {n}: above {MAX_COMPACTED} the count must be N × K³ with \
+                 N ≤ {MAX_COMPACTED} (the packing is tiled), e.g. 1000000 = 8000 × 5³; or give \
+                 --tile K to tile {n} particles"
             ))
             .into()
         })
@@ -433,7 +435,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             .map_err(|e| crate::InputError(format!("bench: --tile {k}: {e}")))?;
         println!(
             "bench: {base} compacted particles tiled {k} × {k} × {k} = {} particles in {:.1} s",
-            run3.world.particles.len(),
+            tiled.world.particles.len(),
             t.elapsed().as_secs_f64()
         );
         small = Some(std::mem::replace(&mut run3, tiled));

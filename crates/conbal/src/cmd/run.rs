@@ -65,8 +65,6 @@ fn threads(n: Option<usize>) -> Result<usize> {
     Ok(n)
 }
 
-/// Runs `run` with its outputs through `writer`: the run-folder files, the interrupt and failure
-/// checkpoints; `announce` prints the closing line.
 /// Writes the packing of `run` as CSV to `path`, atomically and streamed.
 fn write_packing(path: &Path, run: &conbal_core::program::Run) -> Result<()> {
     crate::io::write_atomic_with(path, |f| {
@@ -76,6 +74,8 @@ fn write_packing(path: &Path, run: &conbal_core::program::Run) -> Result<()> {
     })
 }
 
+/// Runs `run` with its outputs through `writer`: the run-folder files, the interrupt and failure
+/// checkpoints; `announce` prints the closing line.
 fn execute(
     mut run: conbal_core::program::Run,
     mut writer: Writer,

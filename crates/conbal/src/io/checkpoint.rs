@@ -47,18 +47,6 @@ pub struct CheckpointRef<'a> {
     pub run: &'a Run,
 }
 
-impl Checkpoint {
-    /// The checkpoint as one to write.
-    pub fn as_ref(&self) -> CheckpointRef<'_> {
-        CheckpointRef {
-            name: &self.name,
-            output: &self.output,
-            scenario: &self.scenario,
-            run: &self.run,
-        }
-    }
-}
-
 /// A writer that counts and checksums what passes through it.
 struct Summing<W> {
     inner: W,
@@ -108,11 +96,6 @@ pub fn write_ref(path: &Path, c: &CheckpointRef) -> Result<()> {
         f.write_all(&head)?;
         Ok(())
     })
-}
-
-/// Writes a checkpoint to `path` atomically.
-pub fn write(path: &Path, c: &Checkpoint) -> Result<()> {
-    write_ref(path, &c.as_ref())
 }
 
 /// Reads a checkpoint file: the header, then the checksum of the contents in one pass, then the
