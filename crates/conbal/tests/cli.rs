@@ -267,6 +267,17 @@ fn determinism_and_resume() {
     ] {
         assert!(summary.get(k).is_some(), "summary lacks {k}");
     }
+    // The engine's own cost: every step of this fresh run, within its wall time.
+    let st = &summary["stepping"];
+    assert_eq!(st["steps"], summary["steps"]);
+    let (secs, wall) = (
+        st["seconds"].as_f64().unwrap(),
+        summary["wall_seconds"].as_f64().unwrap(),
+    );
+    assert!(secs > 0.0 && secs <= wall, "stepping {secs} s of {wall} s");
+    let cs = st["contact_steps"].as_f64().unwrap();
+    let us = st["us_per_contact_step"].as_f64().unwrap();
+    assert!(cs > 0.0 && ((us * cs / 1e6) / secs - 1.0).abs() < 1e-9);
 
     // Interrupted at step 3000 (mid-compaction), resumed from its checkpoint into another folder.
     run(&c, "2", &["--stop-at", "3000"]);

@@ -102,6 +102,12 @@ pub struct Lanes {
     pub du: [[f64; BLOCK]; 3],
     /// Rigid twist of the pair about the normal in this step (rad).
     pub twist: [f64; BLOCK],
+    /// Effective radius R* = r_i r_j / (r_i + r_j) (m), from the radii the force loop reads
+    /// anyway (recomputed each step rather than streamed from a per-pair array).
+    pub r_star: [f64; BLOCK],
+    /// Effective mass m* = m_i m_j / (m_i + m_j) (kg); 0 unless the law asks for it
+    /// ([`Law::needs_mass`]).
+    pub m_star: [f64; BLOCK],
 }
 
 impl Default for Lanes {
@@ -113,6 +119,8 @@ impl Default for Lanes {
             vn: [0.0; BLOCK],
             du: [[0.0; BLOCK]; 3],
             twist: [0.0; BLOCK],
+            r_star: [0.0; BLOCK],
+            m_star: [0.0; BLOCK],
         }
     }
 }
@@ -122,6 +130,15 @@ impl Lanes {
     #[inline(always)]
     pub fn normal(&self, c: usize) -> DVec3 {
         DVec3::new(self.n[0][c], self.n[1][c], self.n[2][c])
+    }
+    /// The [`PairConst`] of lane `c`: the numbers of [`PairConst::new`], bit for bit.
+    #[inline(always)]
+    pub fn consts(&self, c: usize) -> PairConst {
+        PairConst {
+            r_star: self.r_star[c],
+            m_star: self.m_star[c],
+            inv_r_star: 1.0 / self.r_star[c],
+        }
     }
     /// The [`Kinematics`] of lane `c` with time step `dt` (s).
     #[inline(always)]
@@ -179,14 +196,13 @@ impl LaneOut {
 
 /// Rotates and updates the contacts of a block one at a time ([`Law::rotate`], then
 /// [`Law::force`]), prefetching the history four contacts ahead: the default of
-/// [`Law::force_lanes`]. Lane c is the pair `pair[c]` of `consts` and `hist`.
+/// [`Law::force_lanes`]. Lane c is the pair `pair[c]` of `hist`.
 #[inline(always)]
 pub fn force_each<L: Law + ?Sized>(
     law: &L,
     k: &Lanes,
     dt: f64,
     pair: &[usize; BLOCK],
-    consts: &[PairConst],
     hist: &mut [L::History],
     out: &mut LaneOut,
 ) {
@@ -203,7 +219,7 @@ pub fn force_each<L: Law + ?Sized>(
         let q = pair[c];
         let h = &mut hist[q];
         law.rotate(h, k.normal(c), k.twist[c]);
-        let r = law.force(&consts[q], &k.kinematics(c, dt), h);
+        let r = law.force(&k.consts(c), &k.kinematics(c, dt), h);
         out.set(c, &r);
     }
 }
@@ -244,6 +260,9 @@ pub trait Law: Sync + Send {
     fn stiffness(&self, c: &PairConst, overlap: f64, h: &Self::History) -> Stiffness;
     /// Elastic energy stored in the contact (J).
     fn elastic_energy(&self, c: &PairConst, overlap: f64, h: &Self::History) -> f64;
+    /// Whether [`Law::force`] reads the effective mass m* (viscous damping): the force loop
+    /// gathers the particles' masses only then, which spares a random read per contact.
+    fn needs_mass(&self) -> bool;
     /// Hints the processor to load the parts of `h` the next `force` call will read (a history
     /// that lives outside the history array); a no-op unless a law overrides it.
     #[inline]
@@ -251,7 +270,7 @@ pub trait Law: Sync + Send {
     /// Tangential force on j currently stored (N), for statistics; `n` is the current normal.
     fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3;
     /// [`Law::rotate`] and [`Law::force`] for the contacts of a block (lane c is the pair
-    /// `pair[c]` of `consts` and `hist`). A law may override it to work on several contacts per
+    /// `pair[c]` of `hist`). A law may override it to work on several contacts per
     /// instruction, but must give the numbers of the contact-by-contact default bit for bit.
     #[inline(always)]
     fn force_lanes(
@@ -259,11 +278,10 @@ pub trait Law: Sync + Send {
         k: &Lanes,
         dt: f64,
         pair: &[usize; BLOCK],
-        consts: &[PairConst],
         hist: &mut [Self::History],
         out: &mut LaneOut,
     ) {
-        force_each(self, k, dt, pair, consts, hist, out);
+        force_each(self, k, dt, pair, hist, out);
     }
 }
 

@@ -169,6 +169,9 @@ impl Law for SpringLaw {
         }
     }
 
+    fn needs_mass(&self) -> bool {
+        self.viscous_damping > 0.0
+    }
     fn friction(&self) -> f64 {
         self.friction
     }
@@ -212,18 +215,17 @@ impl Law for SpringLaw {
         k: &Lanes,
         dt: f64,
         pair: &[usize; BLOCK],
-        consts: &[PairConst],
         hist: &mut [SpringHistory],
         out: &mut LaneOut,
     ) {
         match (self.normal, self.tangential, self.viscous_damping > 0.0) {
             (NormalModel::Hertz { e_star }, TangentialModel::Mindlin { g_star }, false) => {
-                self.hertz_mindlin_lanes::<false>(e_star, g_star, k, dt, pair, consts, hist, out)
+                self.hertz_mindlin_lanes::<false>(e_star, g_star, k, dt, pair, hist, out)
             }
             (NormalModel::Hertz { e_star }, TangentialModel::Mindlin { g_star }, true) => {
-                self.hertz_mindlin_lanes::<true>(e_star, g_star, k, dt, pair, consts, hist, out)
+                self.hertz_mindlin_lanes::<true>(e_star, g_star, k, dt, pair, hist, out)
             }
-            _ => force_each(self, k, dt, pair, consts, hist, out),
+            _ => force_each(self, k, dt, pair, hist, out),
         }
     }
 }

@@ -1,7 +1,7 @@
 //! `hertz-mindlin` lane by lane: the contacts of a block of the force loop updated several per
 //! instruction, bit-identical to the contact-by-contact [`Law::force`].
 
-use super::{rotate_tangent, LaneOut, Lanes, PairConst, SpringHistory, SpringLaw, BLOCK};
+use super::{rotate_tangent, LaneOut, Lanes, SpringHistory, SpringLaw, BLOCK};
 use glam::DVec3;
 
 impl SpringLaw {
@@ -20,7 +20,6 @@ impl SpringLaw {
         k: &Lanes,
         dt: f64,
         pair: &[usize; BLOCK],
-        consts: &[PairConst],
         hist: &mut [SpringHistory],
         out: &mut LaneOut,
     ) {
@@ -34,9 +33,9 @@ impl SpringLaw {
             out.ft[0][c] = ft.x;
             out.ft[1][c] = ft.y;
             out.ft[2][c] = ft.z;
-            out.fn_total[c] = consts[q].r_star;
+            out.fn_total[c] = k.r_star[c];
             if VISCOUS {
-                out.viscous_work[c] = consts[q].m_star;
+                out.viscous_work[c] = k.m_star[c];
             }
         }
         let ft = &mut out.ft;

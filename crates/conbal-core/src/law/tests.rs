@@ -75,9 +75,6 @@ fn hertz_mindlin_lanes_equal_the_contact_by_contact_law() {
         };
         let mut pair = [0usize; BLOCK];
         let mut hist = vec![SpringHistory::default(); BLOCK + 3];
-        let consts: Vec<PairConst> = (0..BLOCK + 3)
-            .map(|q| PairConst::new(5e-4 + 1e-6 * q as f64, 7.5e-4, 1e-6, 2e-6))
-            .collect();
         for c in 0..m {
             let n = DVec3::new(lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)).normalize();
             let t = n.any_orthonormal_vector();
@@ -93,6 +90,9 @@ fn hertz_mindlin_lanes_equal_the_contact_by_contact_law() {
                 _ => (t + n * 1e-4 * lcg(&mut seed)) * 0.02 * lcg(&mut seed),
             };
             hist[pair[c]] = SpringHistory { ft, fn_el: 0.0 };
+            let pc = PairConst::new(5e-4 + 1e-6 * pair[c] as f64, 7.5e-4, 1e-6, 2e-6);
+            k.r_star[c] = pc.r_star;
+            k.m_star[c] = pc.m_star;
             for (a, v) in n.to_array().into_iter().enumerate() {
                 k.n[a][c] = v;
             }
@@ -111,8 +111,8 @@ fn hertz_mindlin_lanes_equal_the_contact_by_contact_law() {
         }
         let (mut ha, mut hb) = (hist.clone(), hist);
         let (mut oa, mut ob) = (LaneOut::default(), LaneOut::default());
-        force_each(&law, &k, 1e-7, &pair, &consts, &mut ha, &mut oa);
-        law.force_lanes(&k, 1e-7, &pair, &consts, &mut hb, &mut ob);
+        force_each(&law, &k, 1e-7, &pair, &mut ha, &mut oa);
+        law.force_lanes(&k, 1e-7, &pair, &mut hb, &mut ob);
         let bits = |h: &[SpringHistory]| {
             h.iter()
                 .flat_map(|h| h.ft.to_array().map(f64::to_bits))

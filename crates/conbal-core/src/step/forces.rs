@@ -7,14 +7,14 @@
 //! the number of threads.
 
 use crate::contact::Pair;
-use crate::law::{LaneOut, Lanes, Law, PairConst, BLOCK};
+use crate::law::{LaneOut, Lanes, Law, BLOCK};
 use crate::math::outer;
 use crate::state::{Cell, Particles};
 use crate::CHUNK;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
-/// Pairs ahead whose partner j's position, velocity and spin are prefetched.
+/// Pairs ahead whose partner j's position, velocity, spin, radius (and mass) are prefetched.
 const AHEAD: usize = 24;
 
 /// Size of the pair outputs (bytes) above which they are written with non-temporal stores: about
@@ -188,13 +188,29 @@ impl Default for Gather {
 }
 
 impl Gather {
-    /// Loads the velocities of the first `m` lanes' particles.
+    /// Loads the velocities of the first `m` lanes' particles, and their effective masses into
+    /// `lanes` if `mass` is given (else zero).
     #[inline(always)]
-    fn gather(&mut self, m: usize, pairs: &[Pair], p: &Particles, rotation: bool) {
+    fn gather(
+        &mut self,
+        lanes: &mut Lanes,
+        m: usize,
+        pairs: &[Pair],
+        p: &Particles,
+        mass: Option<&[f64]>,
+        rotation: bool,
+    ) {
         let m = m.min(BLOCK);
         for c in 0..m {
             let pair = &pairs[self.pair[c]];
             let (i, j) = (pair.i as usize, pair.j as usize);
+            lanes.m_star[c] = match mass {
+                Some(mass) => {
+                    let (mi, mj) = (mass[i], mass[j]);
+                    mi * mj / (mi + mj)
+                }
+                None => 0.0,
+            };
             let dv = p.vel[j] - p.vel[i];
             self.dv[0][c] = dv.x;
             self.dv[1][c] = dv.y;
@@ -258,6 +274,8 @@ impl Gather {
             lanes.du[1][c] = (vy - ny * vn) * dt;
             lanes.du[2][c] = (vz - nz * vn) * dt;
             lanes.twist[c] = twist;
+            // r_i r_j / (r_i + r_j), as PairConst::new.
+            lanes.r_star[c] = self.ri[c] * self.rj[c] / self.sum_r[c];
         }
     }
 }
@@ -274,8 +292,8 @@ pub(super) fn pair_forces<L: Law>(
     out: &mut [PairOut],
     touched: &mut [bool],
     pairs: &[Pair],
-    consts: &[PairConst],
     p: &Particles,
+    mass: &[f64],
     cell: &Cell,
     dt: f64,
     rotation: bool,
@@ -285,18 +303,18 @@ pub(super) fn pair_forces<L: Law>(
     // Outputs far larger than the last-level cache are written around it (read once, by the
     // integration, after every other pair's).
     let stream = std::mem::size_of_val(out) > STREAM_BYTES;
+    let mass = law.needs_mass().then_some(mass);
     pairs
         .par_chunks(CHUNK)
         .zip(hist.par_chunks_mut(CHUNK))
         .zip(out.par_chunks_mut(CHUNK))
-        .zip(consts.par_chunks(CHUNK))
         .zip(touched.par_chunks_mut(CHUNK))
         // At most four chunks per task, so that a thread that runs out of work can take over
         // part of what is left (docs/performance.md).
         .with_max_len(4)
         // The block scratch is made once per thread: every stage writes the lanes it reads, so
         // nothing passes from one block to the next.
-        .map(|((((pairs, hist), out), consts), touched)| {
+        .map(|(((pairs, hist), out), touched)| {
             BLOCKS.with_borrow_mut(|b| {
                 let mut s = PairSums::default();
                 let Blocks {
@@ -319,6 +337,9 @@ pub(super) fn pair_forces<L: Law>(
                             crate::simd::prefetch_value(&p.vel[j]);
                             crate::simd::prefetch_value(&p.spin[j]);
                             crate::simd::prefetch_value(&p.radius[j]);
+                            if let Some(mass) = mass {
+                                crate::simd::prefetch_value(&mass[j]);
+                            }
                         }
                         let (i, j) = (pair.i as usize, pair.j as usize);
                         // Most pairs are inside the cell: skip the image shift for them.
@@ -349,7 +370,7 @@ pub(super) fn pair_forces<L: Law>(
                         out[q] = PairOut::default();
                     }
                     // 2: the normal, overlap and relative motion at the contact point.
-                    g.gather(m, pairs, p, rotation);
+                    g.gather(lanes, m, pairs, p, mass, rotation);
                     lanes.len = m;
                     if rotation {
                         g.kinematics::<true>(lanes, &lg, dt);
@@ -357,7 +378,7 @@ pub(super) fn pair_forces<L: Law>(
                         g.kinematics::<false>(lanes, &lg, dt);
                     }
                     // 3: the law.
-                    law.force_lanes(lanes, dt, &g.pair, consts, hist, res);
+                    law.force_lanes(lanes, dt, &g.pair, hist, res);
                     // 4: forces, torque factors and force magnitudes lane by lane; then out, and
                     // the sums in pair order.
                     fm.compute(lanes, res);
@@ -419,6 +440,7 @@ mod tests {
             for c in 0..m {
                 let l = DVec3::new(r(), r(), r()) * 2.5e-3;
                 let (ri, rj) = (5e-4 * (1.5 + r()), 7.5e-4 * (1.5 + r()));
+                let sum_r = ri + rj;
                 let dv = DVec3::new(r(), r(), r()) * 1e-2;
                 let (wi, wj) = (DVec3::new(r(), r(), r()), DVec3::new(r(), r(), r()) * 30.0);
                 for a in 0..3 {
@@ -428,7 +450,7 @@ mod tests {
                     g.wj[a][c] = wj[a];
                 }
                 g.dist[c] = l.length_squared();
-                g.sum_r[c] = l.length() * (1.0 + 1e-3 * r());
+                g.sum_r[c] = sum_r;
                 g.ri[c] = ri;
                 g.rj[c] = rj;
                 input.push((l, g.sum_r[c], ri, rj, dv, wi, wj));
@@ -459,6 +481,9 @@ mod tests {
                 assert_eq!(k.overlap.to_bits(), overlap.to_bits());
                 assert_eq!((-k.overlap_rate).to_bits(), vn.to_bits());
                 assert_eq!(lanes.twist[c].to_bits(), twist.to_bits());
+                // R* as the pair constants have it.
+                let want = crate::law::PairConst::new(ri, rj, 1.0, 1.0).r_star;
+                assert_eq!(lanes.consts(c).r_star.to_bits(), want.to_bits());
             }
         }
     }

@@ -20,7 +20,7 @@ mod integrate;
 mod rebuild;
 mod retune;
 
-use crate::law::{with_law, PairConst};
+use crate::law::with_law;
 use crate::math::{ddot, sym};
 use crate::state::World;
 use accumulate::Csr;
@@ -86,11 +86,9 @@ pub enum StepError {
     },
 }
 
-/// Scratch of the force stage: per-pair constants, outputs and contact flags, per-chunk sums.
+/// Scratch of the force stage: per-pair outputs and contact flags, per-chunk sums.
 #[derive(Default)]
 struct ForceScratch {
-    /// Per listed pair: R*, m*, 1/R* (rebuilt with the list).
-    consts: Vec<PairConst>,
     /// Per listed pair: the force on j, its torque factor and half the overlap.
     out: Vec<PairOut>,
     /// Per listed pair: it touched at the last step (its history and output may be non-zero).
@@ -118,6 +116,8 @@ pub struct Profile {
     pub finish: f64,
     /// Steps timed.
     pub steps: u64,
+    /// Contacts summed over the steps timed (contact-steps), for the cost per contact-step.
+    pub contact_steps: u64,
 }
 
 impl Profile {
@@ -125,12 +125,16 @@ impl Profile {
     pub fn total(&self) -> f64 {
         self.rebuild + self.retune + self.prepare + self.forces + self.integrate + self.finish
     }
+
+    /// Wall time per contact-step (µs) of the steps timed; `None` before the first contact.
+    pub fn us_per_contact_step(&self) -> Option<f64> {
+        (self.contact_steps > 0).then(|| 1e6 * self.total() / self.contact_steps as f64)
+    }
 }
 
 impl ForceScratch {
     /// Frees the per-pair buffers (made again by the next step's preparation).
     fn release(&mut self) {
-        self.consts = Vec::new();
         self.out = Vec::new();
         self.touched = Vec::new();
     }
@@ -223,6 +227,7 @@ impl Pipeline {
         self.finish(w, &sums, &body, l);
         lap(&mut self.profile.finish);
         self.profile.steps += 1;
+        self.profile.contact_steps += sums.contacts as u64;
         let (moved2, p) = body.fastest;
         let limit = 0.5 * w.dynamics.skin;
         if moved2.is_nan() || moved2.sqrt() > limit {
@@ -250,13 +255,6 @@ impl Pipeline {
             self.csr.build(w);
             self.built_for = Some(key);
             self.r_max = w.r_max();
-            let (r, m) = (&w.particles.radius, &w.mass);
-            let consts = &mut self.forces.consts;
-            consts.clear();
-            consts.extend(w.nb.pairs.iter().map(|q| {
-                let (i, j) = (q.i as usize, q.j as usize);
-                PairConst::new(r[i], r[j], m[i], m[j])
-            }));
             self.integrator.refresh(w);
         }
         let f = &mut self.forces;
@@ -273,12 +271,12 @@ impl Pipeline {
     /// Contact forces from positions at t, velocities at t − dt/2 and the last L; records the
     /// stress, the contact counts and the contact dissipation.
     fn forces(&mut self, w: &mut World) -> Result<PairSums, StepError> {
-        let (pairs, parts, cell) = (&w.nb.pairs, &w.particles, &w.cell);
+        let (pairs, parts, mass, cell) = (&w.nb.pairs, &w.particles, &w.mass, &w.cell);
         let (dt, rot) = (w.dt, w.dynamics.rotation);
         let f = &mut self.forces;
-        let (consts, out, tch, chunks) = (&f.consts, &mut f.out, &mut f.touched, &mut f.sums);
+        let (out, tch, chunks) = (&mut f.out, &mut f.touched, &mut f.sums);
         let sums = with_law!(&mut w.law, |law, hist| pair_forces(
-            chunks, law, hist, out, tch, pairs, consts, parts, cell, dt, rot
+            chunks, law, hist, out, tch, pairs, parts, mass, cell, dt, rot
         ));
         if let Some((i, j)) = sums.bad {
             let id = &w.particles.id;

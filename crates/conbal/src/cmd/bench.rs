@@ -177,8 +177,7 @@ fn memory_per_particle(run: &Run) -> f64 {
     let p = w.nb.pairs.len() as f64;
     // Particles: pos, vel, spin, disp (4 × 24 B); radius, mass, inertia and their inverses
     // (5 × 8 B); label 4 B; where its pairs start as i and as j (2 × 4 B).
-    // Pairs: key 12 B + history + pipeline output 64 B + constants 24 B + index as j 4 B +
-    // touched flag 1 B.
+    // Pairs: key 12 B + history + pipeline output 64 B + index as j 4 B + touched flag 1 B.
     let hist = match &w.law {
         ContactLaw::Spring { .. } => std::mem::size_of::<conbal_core::law::SpringHistory>() as f64,
         // The field is allocated for contacts only, not for every listed pair: the cells of
@@ -196,7 +195,7 @@ fn memory_per_particle(run: &Run) -> f64 {
                 + heap as f64 / p.max(1.0)
         }
     };
-    (n * (4.0 * 24.0 + 5.0 * 8.0 + 4.0 + 8.0) + p * (12.0 + hist + 64.0 + 24.0 + 4.0 + 1.0)) / n
+    (n * (4.0 * 24.0 + 5.0 * 8.0 + 4.0 + 8.0) + p * (12.0 + hist + 64.0 + 4.0 + 1.0)) / n
 }
 
 fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)> {

@@ -94,7 +94,7 @@ fn execute(
     if let Some(sig) = crate::interrupt::received().filter(|_| !run.finished()) {
         // After a whole step (or, inside a yield-locus stage, at its start): resumable.
         let path = writer.checkpoint(&run, "interrupted.ckpt")?;
-        writer.summary(&run, wall, threads, true)?;
+        writer.summary(&run, wall, threads, &pipe.profile, true)?;
         eprintln!(
             "conbal: interrupted at step {} (signal {sig}); the state is in {}; continue with `conbal resume {}`",
             run.world.step,
@@ -105,7 +105,9 @@ fn execute(
     }
     if let Err(e) = res {
         let path = writer.checkpoint(&run, "failed.ckpt").ok();
-        writer.summary(&run, wall, threads, false).ok();
+        writer
+            .summary(&run, wall, threads, &pipe.profile, false)
+            .ok();
         return Err(anyhow::anyhow!("{e}")).with_context(|| {
             format!(
                 "run stopped at step {}{}",
@@ -120,7 +122,7 @@ fn execute(
     } else {
         writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
     }
-    writer.summary(&run, wall, threads, false)?;
+    writer.summary(&run, wall, threads, &pipe.profile, false)?;
     if announce && !writer_quiet() {
         eprintln!(
             "conbal: {} steps in {:.1} s; outputs in {}",

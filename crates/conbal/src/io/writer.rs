@@ -181,6 +181,7 @@ impl Writer {
         run: &Run,
         wall: f64,
         threads: usize,
+        profile: &conbal_core::step::Profile,
         interrupted: bool,
     ) -> Result<()> {
         self.history.flush()?;
@@ -228,6 +229,12 @@ impl Writer {
             "threads": threads,
             "neighbour_rebuilds": w.nb.rebuilds,
             "peak_memory_bytes": crate::progress::peak_memory(),
+            "stepping": {
+                "steps": profile.steps,
+                "seconds": profile.total(),
+                "contact_steps": profile.contact_steps,
+                "us_per_contact_step": profile.us_per_contact_step(),
+            },
             "thickness": if dim == Dim::Two { Some(w.cell.thickness) } else { None },
             "stress_volume": w.cell.volume(),
             "finished": run.finished(),

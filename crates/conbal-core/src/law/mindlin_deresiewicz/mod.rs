@@ -432,6 +432,9 @@ impl Law for MdLaw {
         4.0 / 3.0 * self.e_star * (c.r_star * overlap).sqrt() * overlap
     }
 
+    fn needs_mass(&self) -> bool {
+        self.viscous_damping > 0.0
+    }
     fn friction(&self) -> f64 {
         self.friction
     }
