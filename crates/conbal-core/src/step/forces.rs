@@ -17,8 +17,9 @@ use rayon::prelude::*;
 /// Pairs ahead whose partner j's position, velocity, spin, radius (and mass) are prefetched.
 const AHEAD: usize = 24;
 
-/// Size of the pair outputs (bytes) above which they are written with non-temporal stores: about
-/// the last-level cache of a laptop or a server core's share (docs/performance.md).
+/// Size of the step's working set (bytes: pair keys, histories and outputs, the particles'
+/// arrays) above which the pair outputs are written with non-temporal stores: about the
+/// last-level cache of a laptop or a server core's share (docs/performance.md).
 const STREAM_BYTES: usize = 32 << 20;
 
 /// Per-pair output of the force loop: force on j, the torque factor F × n, half the overlap;
@@ -300,9 +301,15 @@ pub(super) fn pair_forces<L: Law>(
 ) -> PairSums {
     let h = cell.h;
     let lg = cell.l;
-    // Outputs far larger than the last-level cache are written around it (read once, by the
-    // integration, after every other pair's).
-    let stream = std::mem::size_of_val(out) > STREAM_BYTES;
+    // When the step's data do not fit in the last-level cache, the outputs are written around
+    // it (read once, by the integration, after every other pair's), so that they do not evict
+    // what the loop reads.
+    let per_particle = std::mem::size_of::<DVec3>() * 4 + std::mem::size_of::<f64>() * 5;
+    let working_set = std::mem::size_of_val(out)
+        + std::mem::size_of_val(hist)
+        + std::mem::size_of_val(pairs)
+        + p.pos.len() * per_particle;
+    let stream = working_set > STREAM_BYTES;
     let mass = law.needs_mass().then_some(mass);
     pairs
         .par_chunks(CHUNK)
