@@ -16,6 +16,7 @@
 
 pub mod contact;
 pub mod control;
+pub mod domain;
 pub mod lab;
 pub mod law;
 pub mod material;

@@ -51,31 +51,16 @@ impl Rebuild {
     }
 }
 
-/// Spreads the low 21 bits of `v` to every third bit (for a 3D Morton key).
-fn spread3(v: u64) -> u64 {
-    let mut x = v & 0x1f_ffff;
-    x = (x | (x << 32)) & 0x1f00000000ffff;
-    x = (x | (x << 16)) & 0x1f0000ff0000ff;
-    x = (x | (x << 8)) & 0x100f00f00f00f00f;
-    x = (x | (x << 4)) & 0x10c30c30c30c30c3;
-    x = (x | (x << 2)) & 0x1249249249249249;
-    x
-}
-
 /// Renumbers the particles of `w` along a Morton curve of their (wrapped) fractional coordinates
 /// on a 2^21 grid per axis; ties keep the old order, so the result depends only on the state.
 /// Returns the new index of each old index.
 fn renumber(w: &mut World, h_inv: &glam::DMat3) -> Vec<u32> {
     let n = w.particles.len();
-    let q = |f: f64| ((f.clamp(0.0, 1.0) * 2_097_151.0) as u64).min(2_097_151);
     let key: Vec<u64> = w
         .particles
         .pos
         .iter()
-        .map(|x| {
-            let f = *h_inv * *x;
-            spread3(q(f.x)) | (spread3(q(f.y)) << 1) | (spread3(q(f.z)) << 2)
-        })
+        .map(|x| crate::domain::morton_key(*h_inv * *x))
         .collect();
     let mut perm: Vec<u32> = (0..n as u32).collect();
     perm.sort_by_key(|&i| (key[i as usize], i));
