@@ -10,9 +10,7 @@ use crate::contact::Pair;
 use crate::law::{LaneOut, Lanes, Law, BLOCK};
 use crate::math::outer;
 use crate::state::{Cell, Particles};
-use crate::CHUNK;
 use glam::{DMat3, DVec3};
-use rayon::prelude::*;
 
 /// Pairs ahead whose partner j's position, velocity, spin, radius (and mass) are prefetched.
 const AHEAD: usize = 24;
@@ -283,11 +281,15 @@ impl Gather {
 
 /// Contact forces of all listed pairs into `out`, in blocks of [`BLOCK`] pairs (module docs); laws
 /// that override [`Law::force_lanes`] work on several contacts per instruction. Each contact sees
-/// the same operations in the same order as in a single loop, and the sums run in pair order, so
-/// the results do not depend on the blocking; `sums` is the per-chunk scratch.
+/// the same operations in the same order as in a single loop, and the sums run in pair order
+/// within each chunk of particles (the pairs `bounds[c]..bounds[c + 1]`, whose i is in chunk c),
+/// then over the chunks in order: so the results depend neither on the blocking nor on the
+/// threads, and a process that owns whole chunks can take the same sums (docs/parallel.md);
+/// `sums` is the per-chunk scratch.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn pair_forces<L: Law>(
     sums: &mut Vec<PairSums>,
+    bounds: &[usize],
     law: &L,
     hist: &mut [L::History],
     out: &mut [PairOut],
@@ -311,17 +313,10 @@ pub(super) fn pair_forces<L: Law>(
         + p.pos.len() * per_particle;
     let stream = working_set > STREAM_BYTES;
     let mass = law.needs_mass().then_some(mass);
-    pairs
-        .par_chunks(CHUNK)
-        .zip(hist.par_chunks_mut(CHUNK))
-        .zip(out.par_chunks_mut(CHUNK))
-        .zip(touched.par_chunks_mut(CHUNK))
-        // At most four chunks per task, so that a thread that runs out of work can take over
-        // part of what is left (docs/performance.md).
-        .with_max_len(4)
-        // The block scratch is made once per thread: every stage writes the lanes it reads, so
-        // nothing passes from one block to the next.
-        .map(|(((pairs, hist), out), touched)| {
+    // The block scratch is made once per thread: every stage writes the lanes it reads, so
+    // nothing passes from one block to the next.
+    let chunk =
+        |pairs: &[Pair], hist: &mut [L::History], out: &mut [PairOut], touched: &mut [bool]| {
             BLOCKS.with_borrow_mut(|b| {
                 let mut s = PairSums::default();
                 let Blocks {
@@ -419,9 +414,52 @@ pub(super) fn pair_forces<L: Law>(
                 }
                 s
             })
-        })
-        .collect_into_vec(sums);
+        };
+    sums.resize(bounds.len().saturating_sub(1), PairSums::default());
+    by_chunks(bounds, pairs, hist, out, touched, sums, &chunk);
     sums.iter().fold(PairSums::default(), |a, b| a.add(b))
+}
+
+/// Runs `f` on the pairs of each chunk of particles (pairs `bounds[c]..bounds[c + 1]`, offsets
+/// from `bounds[0]` into the slices), each chunk's sums into `sums[c]`: in parallel by halves, at
+/// most four chunks per task, so that a thread that runs out of work can take over part of what
+/// is left (docs/performance.md).
+fn by_chunks<H: Send, F>(
+    bounds: &[usize],
+    pairs: &[Pair],
+    hist: &mut [H],
+    out: &mut [PairOut],
+    touched: &mut [bool],
+    sums: &mut [PairSums],
+    f: &F,
+) where
+    F: Fn(&[Pair], &mut [H], &mut [PairOut], &mut [bool]) -> PairSums + Sync,
+{
+    let k = sums.len();
+    if k <= 4 {
+        let base = bounds[0];
+        for (c, s) in sums.iter_mut().enumerate() {
+            let (a, b) = (bounds[c] - base, bounds[c + 1] - base);
+            *s = f(
+                &pairs[a..b],
+                &mut hist[a..b],
+                &mut out[a..b],
+                &mut touched[a..b],
+            );
+        }
+        return;
+    }
+    let mid = k / 2;
+    let at = bounds[mid] - bounds[0];
+    let (pl, pr) = pairs.split_at(at);
+    let (hl, hr) = hist.split_at_mut(at);
+    let (ol, or) = out.split_at_mut(at);
+    let (tl, tr) = touched.split_at_mut(at);
+    let (sl, sr) = sums.split_at_mut(mid);
+    rayon::join(
+        || by_chunks(&bounds[..=mid], pl, hl, ol, tl, sl, f),
+        || by_chunks(&bounds[mid..], pr, hr, or, tr, sr, f),
+    );
 }
 
 #[cfg(test)]

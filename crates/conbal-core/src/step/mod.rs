@@ -94,7 +94,10 @@ struct ForceScratch {
     /// Per listed pair: it touched at the last step (its history and output may be non-zero).
     /// Pairs apart at two steps in a row are not written again (nor their histories read).
     touched: Vec<bool>,
-    /// Per chunk of pairs: its sums.
+    /// Per chunk of particles: where its pairs (those whose i is in it) start, and the pair
+    /// count last (rebuilt with the list).
+    bounds: Vec<usize>,
+    /// Per chunk of particles: the sums of its pairs.
     sums: Vec<PairSums>,
 }
 
@@ -253,6 +256,13 @@ impl Pipeline {
         let key = (w.nb.rebuilds, pairs);
         if self.built_for != Some(key) {
             self.csr.build(w);
+            let n = w.particles.len();
+            let starts = &self.csr.i_start;
+            self.forces.bounds.clear();
+            self.forces.bounds.extend(
+                (0..n.div_ceil(crate::CHUNK) + 1)
+                    .map(|c| starts[(c * crate::CHUNK).min(n)] as usize),
+            );
             self.built_for = Some(key);
             self.r_max = w.r_max();
             self.integrator.refresh(w);
@@ -274,9 +284,9 @@ impl Pipeline {
         let (pairs, parts, mass, cell) = (&w.nb.pairs, &w.particles, &w.mass, &w.cell);
         let (dt, rot) = (w.dt, w.dynamics.rotation);
         let f = &mut self.forces;
-        let (out, tch, chunks) = (&mut f.out, &mut f.touched, &mut f.sums);
+        let (out, tch, chunks, bounds) = (&mut f.out, &mut f.touched, &mut f.sums, &f.bounds);
         let sums = with_law!(&mut w.law, |law, hist| pair_forces(
-            chunks, law, hist, out, tch, pairs, parts, mass, cell, dt, rot
+            chunks, bounds, law, hist, out, tch, pairs, parts, mass, cell, dt, rot
         ));
         if let Some((i, j)) = sums.bad {
             let id = &w.particles.id;

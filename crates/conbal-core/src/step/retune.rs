@@ -69,7 +69,10 @@ impl World {
         let radius = &self.particles.radius;
         // Block by block, the stiffnesses in parallel, then their sums in pair order, as the sums
         // must not depend on the number of threads: the same sums as over the whole list at
-        // once, with a buffer of one block instead of 64 B per listed pair.
+        // once, with a buffer of one block instead of 64 B per listed pair. The servo stiffness
+        // is summed per chunk of particles (the pairs whose i is in it) and then over the chunks
+        // in order, as the force stage sums the stress (docs/parallel.md).
+        let (mut chunk, mut part) = (0, [0.0; 6]);
         let all = &self.nb.pairs;
         for b0 in (0..all.len()).step_by(RETUNE_BLOCK) {
             let b1 = (b0 + RETUNE_BLOCK).min(all.len());
@@ -81,6 +84,10 @@ impl World {
             ));
             for &(pair, kn, kt, l, overlap) in views.iter().flatten() {
                 let (i, j) = (pair.i as usize, pair.j as usize);
+                if i / CHUNK != chunk {
+                    add_to(&mut stiff, &mut part);
+                    chunk = i / CHUNK;
+                }
                 let kmax = kn.max(kt);
                 k_trans[i] += kmax;
                 k_trans[j] += kmax;
@@ -88,7 +95,7 @@ impl World {
                 k_rot[i] += kt * di * di;
                 k_rot[j] += kt * dj * dj;
                 for (c, &(a, b)) in VOIGT.iter().enumerate() {
-                    stiff[c] += if a == b {
+                    part[c] += if a == b {
                         kn * l[a] * l[a]
                     } else {
                         0.25 * (kn + kt) * (l[a] * l[a] + l[b] * l[b])
@@ -96,6 +103,7 @@ impl World {
                 }
             }
         }
+        add_to(&mut stiff, &mut part);
         let v = self.cell.volume();
         for s in stiff.iter_mut() {
             *s /= v;
@@ -118,5 +126,13 @@ impl World {
                 (safety * t2.sqrt()).min(cap)
             }
         };
+    }
+}
+
+/// Adds a chunk's partial sums to the total and clears them.
+fn add_to(total: &mut [f64; 6], part: &mut [f64; 6]) {
+    for (t, p) in total.iter_mut().zip(part.iter_mut()) {
+        *t += *p;
+        *p = 0.0;
     }
 }
