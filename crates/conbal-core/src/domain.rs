@@ -276,7 +276,7 @@ mod tests {
             for r in 0..ranks {
                 let range = p.range(r);
                 assert_eq!(range.start, next);
-                assert!(range.start % 64 == 0 || range.start == n);
+                assert!(range.start.is_multiple_of(64) || range.start == n);
                 let w: u64 = work[range.clone()].iter().sum();
                 // Within one chunk of the mean (the cut falls on chunk boundaries).
                 let mean = total as f64 / ranks as f64;
