@@ -24,6 +24,7 @@ pub mod math;
 pub mod measures;
 pub mod packing;
 pub mod program;
+pub mod reduce;
 pub mod simd;
 pub mod state;
 pub mod step;
@@ -31,5 +32,5 @@ pub mod step;
 pub use glam;
 
 /// Fixed chunk length of every parallel loop: reductions are summed per chunk, then over chunks
-/// in order, which makes them independent of the thread count.
+/// along a fixed tree ([`reduce`]), which makes them independent of the thread and process count.
 pub const CHUNK: usize = 512;

@@ -3,8 +3,8 @@
 //! others reset), kinematics, the law, and the forces — with the touching contacts held lane by
 //! lane (structures of arrays), so that the kinematics, the lane laws and the forces work on
 //! several contacts per instruction. Forces go into a pair-indexed array; the Love–Weber stress
-//! and the counts are summed per fixed chunk and then over chunks in order, so nothing depends on
-//! the number of threads.
+//! and the counts are summed per chunk of particles (into a per-chunk array the caller folds along
+//! the fixed tree of [`crate::reduce`]), so nothing depends on the number of threads or processes.
 
 use crate::contact::Pair;
 use crate::law::{LaneOut, Lanes, Law, BLOCK};
@@ -68,7 +68,8 @@ impl Default for PairSums {
 }
 
 impl PairSums {
-    fn add(mut self, o: &PairSums) -> PairSums {
+    /// The sums of two sets of pairs (the first pair whose force is not finite from `self` first).
+    pub(super) fn add(mut self, o: &PairSums) -> PairSums {
         self.stress += o.stress;
         self.fsum += o.fsum;
         self.contacts += o.contacts;
@@ -282,10 +283,10 @@ impl Gather {
 /// Contact forces of all listed pairs into `out`, in blocks of [`BLOCK`] pairs (module docs); laws
 /// that override [`Law::force_lanes`] work on several contacts per instruction. Each contact sees
 /// the same operations in the same order as in a single loop, and the sums run in pair order
-/// within each chunk of particles (the pairs `bounds[c]..bounds[c + 1]`, whose i is in chunk c),
-/// then over the chunks in order: so the results depend neither on the blocking nor on the
-/// threads, and a process that owns whole chunks can take the same sums (docs/parallel.md);
-/// `sums` is the per-chunk scratch.
+/// within each chunk of particles (the pairs `bounds[c]..bounds[c + 1]`, whose i is in chunk c)
+/// into `sums[c]`, for the caller to fold along the tree of [`crate::reduce`]: so the results
+/// depend neither on the blocking nor on the threads, and a process that owns whole chunks can
+/// take the same sums (docs/parallel.md).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn pair_forces<L: Law>(
     sums: &mut Vec<PairSums>,
@@ -300,7 +301,7 @@ pub(super) fn pair_forces<L: Law>(
     cell: &Cell,
     dt: f64,
     rotation: bool,
-) -> PairSums {
+) {
     let h = cell.h;
     let lg = cell.l;
     // When the step's data do not fit in the last-level cache, the outputs are written around
@@ -417,7 +418,6 @@ pub(super) fn pair_forces<L: Law>(
         };
     sums.resize(bounds.len().saturating_sub(1), PairSums::default());
     by_chunks(bounds, pairs, hist, out, touched, sums, &chunk);
-    sums.iter().fold(PairSums::default(), |a, b| a.add(b))
 }
 
 /// Runs `f` on the pairs of each chunk of particles (pairs `bounds[c]..bounds[c + 1]`, offsets

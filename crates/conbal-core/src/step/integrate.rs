@@ -147,7 +147,14 @@ impl Integrator {
                 s
             })
             .collect_into_vec(&mut self.sums);
-        self.sums.iter().fold(BodySums::default(), |a, b| BodySums {
+        crate::reduce::fold(&self.sums, BodySums::add).unwrap_or_default()
+    }
+}
+
+impl BodySums {
+    /// The sums of two runs of particles (the fastest of the first wins a tie; NaN wins).
+    pub(super) fn add(a: BodySums, b: BodySums) -> BodySums {
+        BodySums {
             unbalanced: a.unbalanced + b.unbalanced,
             damping: a.damping + b.damping,
             kinetic: a.kinetic + b.kinetic,
@@ -158,7 +165,7 @@ impl Integrator {
             } else {
                 a.fastest
             },
-        })
+        }
     }
 }
 

@@ -285,9 +285,10 @@ impl Pipeline {
         let (dt, rot) = (w.dt, w.dynamics.rotation);
         let f = &mut self.forces;
         let (out, tch, chunks, bounds) = (&mut f.out, &mut f.touched, &mut f.sums, &f.bounds);
-        let sums = with_law!(&mut w.law, |law, hist| pair_forces(
+        with_law!(&mut w.law, |law, hist| pair_forces(
             chunks, bounds, law, hist, out, tch, pairs, parts, mass, cell, dt, rot
         ));
+        let sums = crate::reduce::fold(chunks, |a, b| a.add(&b)).unwrap_or_default();
         if let Some((i, j)) = sums.bad {
             let id = &w.particles.id;
             let (i, j) = (id[i as usize], id[j as usize]);

@@ -23,6 +23,8 @@ pub(super) struct Retune {
     pairs: Vec<PairStiffness>,
     k_trans: Vec<f64>,
     k_rot: Vec<f64>,
+    /// Per chunk of particles: the servo stiffness of its pairs (those whose i is in it).
+    parts: Vec<[f64; 6]>,
 }
 
 impl World {
@@ -60,19 +62,20 @@ impl World {
             pairs: views,
             k_trans,
             k_rot,
+            parts,
         } = scratch;
         k_trans.clear();
         k_trans.resize(n, 0.0);
         k_rot.clear();
         k_rot.resize(n, 0.0);
-        let mut stiff = [0.0; 6];
+        parts.clear();
+        parts.resize(n.div_ceil(CHUNK), [0.0; 6]);
         let radius = &self.particles.radius;
         // Block by block, the stiffnesses in parallel, then their sums in pair order, as the sums
         // must not depend on the number of threads: the same sums as over the whole list at
         // once, with a buffer of one block instead of 64 B per listed pair. The servo stiffness
         // is summed per chunk of particles (the pairs whose i is in it) and then over the chunks
-        // in order, as the force stage sums the stress (docs/parallel.md).
-        let (mut chunk, mut part) = (0, [0.0; 6]);
+        // along the tree of `crate::reduce`, as the force stage sums the stress (docs/parallel.md).
         let all = &self.nb.pairs;
         for b0 in (0..all.len()).step_by(RETUNE_BLOCK) {
             let b1 = (b0 + RETUNE_BLOCK).min(all.len());
@@ -84,10 +87,7 @@ impl World {
             ));
             for &(pair, kn, kt, l, overlap) in views.iter().flatten() {
                 let (i, j) = (pair.i as usize, pair.j as usize);
-                if i / CHUNK != chunk {
-                    add_to(&mut stiff, &mut part);
-                    chunk = i / CHUNK;
-                }
+                let part = &mut parts[i / CHUNK];
                 let kmax = kn.max(kt);
                 k_trans[i] += kmax;
                 k_trans[j] += kmax;
@@ -103,7 +103,7 @@ impl World {
                 }
             }
         }
-        add_to(&mut stiff, &mut part);
+        let mut stiff = crate::reduce::fold(parts, add6).unwrap_or([0.0; 6]);
         let v = self.cell.volume();
         for s in stiff.iter_mut() {
             *s /= v;
@@ -129,10 +129,7 @@ impl World {
     }
 }
 
-/// Adds a chunk's partial sums to the total and clears them.
-fn add_to(total: &mut [f64; 6], part: &mut [f64; 6]) {
-    for (t, p) in total.iter_mut().zip(part.iter_mut()) {
-        *t += *p;
-        *p = 0.0;
-    }
+/// The component-wise sum of two servo stiffnesses.
+fn add6(a: [f64; 6], b: [f64; 6]) -> [f64; 6] {
+    std::array::from_fn(|c| a[c] + b[c])
 }

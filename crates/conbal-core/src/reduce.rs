@@ -1,0 +1,190 @@
+//! Sums of per-chunk values along a fixed binary tree, so that a sum comes out with the same bits
+//! whether one process holds every chunk or several processes hold contiguous runs of them.
+//!
+//! The tree is the dyadic one over the chunk indices 0..n: node (l, k) covers the chunks
+//! [k 2^l, (k + 1) 2^l) that exist, and its value is its left child's combined with its right
+//! child's (the left child's alone where the right one is past the end). A process holding the
+//! chunks [a, b) computes the values of the largest nodes inside its run ([`nodes`], at most two
+//! per level); with every process's nodes, any process finds the root ([`root`]) by the same
+//! combinations in the same order as [`fold`] over all chunks at once. Adding floating-point
+//! numbers is not associative, so the order is what makes results independent of the split.
+
+/// A node of the tree: its level l, its index k (it covers chunks [k 2^l, (k + 1) 2^l)) and its
+/// value.
+pub type Node<T> = (u32, u64, T);
+
+/// The value of every chunk of `v` folded along the tree (`None` for no chunks).
+pub fn fold<T: Copy>(v: &[T], f: impl Fn(T, T) -> T + Copy) -> Option<T> {
+    let n = v.len() as u64;
+    (n > 0).then(|| value(v, 0, n, levels(n), 0, f))
+}
+
+/// Levels of the tree over n chunks: the root is at level ⌈log2 n⌉.
+fn levels(n: u64) -> u32 {
+    n.max(1).next_power_of_two().trailing_zeros()
+}
+
+/// Value of node (l, k) over the chunks `v` that start at chunk `first`, all inside it; `n` is
+/// the total chunk count.
+fn value<T: Copy>(v: &[T], first: u64, n: u64, l: u32, k: u64, f: impl Fn(T, T) -> T + Copy) -> T {
+    if l == 0 {
+        return v[(k - first) as usize];
+    }
+    let left = value(v, first, n, l - 1, 2 * k, f);
+    let right_start = (2 * k + 1) << (l - 1);
+    if right_start >= n {
+        left
+    } else {
+        f(left, value(v, first, n, l - 1, 2 * k + 1, f))
+    }
+}
+
+/// The largest nodes inside the run of chunks [first, first + v.len()) of a tree over `n` chunks,
+/// with their values (`v` holds the run's chunk values), in chunk order.
+pub fn nodes<T: Copy>(v: &[T], first: u64, n: u64, f: impl Fn(T, T) -> T + Copy) -> Vec<Node<T>> {
+    let end = first + v.len() as u64;
+    let mut out = Vec::new();
+    let mut a = first;
+    let top = levels(n);
+    while a < end {
+        // The highest level at which a is a node's start and the node's chunks (up to n) lie
+        // inside the run.
+        let mut l = 0;
+        while l < top {
+            let up = l + 1;
+            if a % (1u64 << up) != 0 {
+                break;
+            }
+            let stop = (a + (1u64 << up)).min(n);
+            if stop > end {
+                break;
+            }
+            l = up;
+            if a + (1u64 << l) >= n {
+                break;
+            }
+        }
+        out.push((l, a >> l, value(v, first, n, l, a >> l, f)));
+        a = (a + (1u64 << l)).min(n).max(a + 1);
+    }
+    out
+}
+
+/// The root of the tree over `n` chunks from the nodes of every run (any order; together they
+/// must cover the chunks exactly): the same value as [`fold`] over all chunk values. `None` for
+/// no chunks or nodes that do not cover them.
+pub fn root<T: Copy>(nodes: &[Node<T>], n: u64, f: impl Fn(T, T) -> T + Copy) -> Option<T> {
+    if n == 0 {
+        return None;
+    }
+    let mut sorted: Vec<&Node<T>> = nodes.iter().collect();
+    sorted.sort_by_key(|(l, k, _)| (*k << *l, *l));
+    fn find<T: Copy>(
+        sorted: &[&Node<T>],
+        n: u64,
+        l: u32,
+        k: u64,
+        f: impl Fn(T, T) -> T + Copy,
+    ) -> Option<T> {
+        let start = k << l;
+        if let Ok(q) = sorted.binary_search_by_key(&(start, l), |(l2, k2, _)| (*k2 << *l2, *l2)) {
+            return Some(sorted[q].2);
+        }
+        if l == 0 {
+            return None;
+        }
+        let left = find(sorted, n, l - 1, 2 * k, f)?;
+        if ((2 * k + 1) << (l - 1)) >= n {
+            Some(left)
+        } else {
+            Some(f(left, find(sorted, n, l - 1, 2 * k + 1, f)?))
+        }
+    }
+    find(&sorted, n, levels(n), 0, f)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::lcg;
+
+    fn add(a: f64, b: f64) -> f64 {
+        a + b
+    }
+
+    #[test]
+    fn fold_is_the_dyadic_tree() {
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        // ((1 + 2) + (3 + 4)) + 5, checked with terms whose sums round differently by order.
+        assert_eq!(fold(&v, add), Some(15.0));
+        let w = [1e16, 1.0, -1e16, 1.0, 1.0];
+        let expect = ((1e16 + 1.0) + (-1e16 + 1.0)) + 1.0;
+        assert_eq!(fold(&w, add), Some(expect));
+        assert_eq!(fold::<f64>(&[], add), None);
+        assert_eq!(fold(&[7.0], add), Some(7.0));
+    }
+
+    #[test]
+    fn any_split_into_runs_gives_the_same_bits() {
+        let mut seed = 11u64;
+        for n in 1..70usize {
+            // Values of very different magnitudes, so that a different order changes the bits.
+            let v: Vec<f64> = (0..n)
+                .map(|_| lcg(&mut seed) * 10f64.powi((lcg(&mut seed) * 30.0) as i32))
+                .collect();
+            let whole = fold(&v, add).unwrap();
+            for parts in 1..=6usize.min(n) {
+                // Random cut points.
+                let mut cuts: Vec<usize> = (1..parts)
+                    .map(|_| ((lcg(&mut seed) + 0.5) * n as f64) as usize % n)
+                    .collect();
+                cuts.push(0);
+                cuts.push(n);
+                cuts.sort();
+                let mut all = Vec::new();
+                for w in cuts.windows(2) {
+                    // Every split, including empty runs and runs at either end.
+                    let (a, b) = (w[0], w[1]);
+                    let ns = nodes(&v[a..b], a as u64, n as u64, add);
+                    assert!(ns.len() <= 2 * 64);
+                    all.extend(ns);
+                }
+                assert_eq!(
+                    root(&all, n as u64, add).unwrap().to_bits(),
+                    whole.to_bits(),
+                    "n {n}, cuts {cuts:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn every_three_way_split_of_small_trees_gives_the_same_bits() {
+        for n in 1..20u64 {
+            let v: Vec<f64> = (0..n)
+                .map(|x| 1.0 / (x as f64 + 3.0) * 1e3f64.powi(x as i32 % 5))
+                .collect();
+            let whole = fold(&v, add).unwrap().to_bits();
+            for a in 0..=n {
+                for b in a..=n {
+                    let (a, b) = (a as usize, b as usize);
+                    let mut all = nodes(&v[..a], 0, n, add);
+                    all.extend(nodes(&v[a..b], a as u64, n, add));
+                    all.extend(nodes(&v[b..], b as u64, n, add));
+                    assert_eq!(
+                        root(&all, n, add).map(f64::to_bits),
+                        Some(whole),
+                        "{n} {a} {b}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn missing_runs_are_noticed() {
+        let v = [1.0, 2.0, 3.0, 4.0];
+        let ns = nodes(&v[..2], 0, 4, add);
+        assert_eq!(root(&ns, 4, add), None);
+    }
+}
