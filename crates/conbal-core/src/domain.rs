@@ -78,6 +78,19 @@ impl Partition {
         Partition { starts }
     }
 
+    /// [`Partition::balanced`] from the work of each chunk of `align` particles (`n` particles in
+    /// all): the same cut, from one number per chunk.
+    pub fn from_chunk_work(chunk_work: &[u64], ranks: usize, align: usize, n: usize) -> Partition {
+        let mut p = Partition::balanced(chunk_work, ranks, 1);
+        for s in p.starts.iter_mut() {
+            *s = (*s * align.max(1)).min(n);
+        }
+        if let Some(last) = p.starts.last_mut() {
+            *last = n;
+        }
+        p
+    }
+
     /// Ranks.
     pub fn ranks(&self) -> usize {
         self.starts.len() - 1

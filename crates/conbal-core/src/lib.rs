@@ -14,8 +14,10 @@
 #![warn(missing_docs)]
 #![deny(unsafe_code)]
 
+pub mod comm;
 pub mod contact;
 pub mod control;
+pub mod dist;
 pub mod domain;
 pub mod lab;
 pub mod law;

@@ -52,7 +52,7 @@ pub fn nodes<T: Copy>(v: &[T], first: u64, n: u64, f: impl Fn(T, T) -> T + Copy)
         let mut l = 0;
         while l < top {
             let up = l + 1;
-            if a % (1u64 << up) != 0 {
+            if !a.is_multiple_of(1u64 << up) {
                 break;
             }
             let stop = (a + (1u64 << up)).min(n);

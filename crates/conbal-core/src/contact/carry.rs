@@ -24,15 +24,7 @@ pub fn old_keys(
         .iter()
         .enumerate()
         .map(|(idx, p)| {
-            let k = p.image();
-            let r = |row: [i32; 3]| (row[0] * k.x + row[1] * k.y + row[2] * k.z) as i8;
-            let k = Pair {
-                k: [r(m[0]), r(m[1]), r(m[2])],
-                ..*p
-            }
-            .image();
-            // The image of j seen from i becomes k − m_j + m_i.
-            let k = k - shift[p.j as usize] + shift[p.i as usize];
+            let k = carried_image(p, m, shift[p.i as usize], shift[p.j as usize]);
             let (a, b) = (inv[p.i as usize], inv[p.j as usize]);
             let swap = a > b || (a == b && !super::canonical_self_image(k));
             let (a, b, k) = if swap { (b, a, -k) } else { (a, b, k) };
@@ -47,6 +39,25 @@ pub fn old_keys(
     // Keys are unique: the order does not depend on the sort or the threads.
     old.par_sort_unstable_by_key(|o| o.0);
     old
+}
+
+/// The image of j seen from i of pair `p` after a rebuild that wrapped i by the lattice vector
+/// `shift_i` and j by `shift_j` (x_new = x_old + H m) and re-chose the cell basis (`basis`, rows:
+/// new image components from the old): k' = B k − m_j + m_i.
+pub(crate) fn carried_image(
+    p: &Pair,
+    basis: [[i32; 3]; 3],
+    shift_i: IVec3,
+    shift_j: IVec3,
+) -> IVec3 {
+    let k = p.image();
+    let r = |row: [i32; 3]| (row[0] * k.x + row[1] * k.y + row[2] * k.z) as i8;
+    let k = Pair {
+        k: [r(basis[0]), r(basis[1]), r(basis[2])],
+        ..*p
+    }
+    .image();
+    k - shift_j + shift_i
 }
 
 /// New histories for `new` pairs: the old history where the key matches (mirrored if the pair's

@@ -34,6 +34,20 @@ pub fn search(
     s: &mut Scratch,
 ) -> Vec<Pair> {
     let r_max = rad.iter().cloned().fold(0.0, f64::max);
+    search_within(cell, h_inv, pos, rad, skin, r_max, s)
+}
+
+/// [`search`] with the bins made for radii up to `r_max` (m; at least the largest of `rad`): a
+/// rank searching its part of a world bins it as the whole world would be binned.
+pub fn search_within(
+    cell: &Cell,
+    h_inv: &DMat3,
+    pos: &[DVec3],
+    rad: &[f64],
+    skin: f64,
+    r_max: f64,
+    s: &mut Scratch,
+) -> Vec<Pair> {
     let cut = 2.0 * r_max + skin;
     let widths = cell.widths();
     let dim = cell.dim;

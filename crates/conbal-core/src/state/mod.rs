@@ -109,6 +109,25 @@ pub struct World {
     pub energy: Energy,
     /// Last step's measurements.
     pub measures: Measures,
+    /// When this world is the part of a world spread over several ranks that one rank holds:
+    /// what it knows of the whole (docs/parallel.md). Never saved: checkpoints hold whole worlds.
+    #[serde(skip)]
+    pub part: Option<crate::dist::Part>,
+}
+
+/// Sums and extremes over every particle of a world (of the whole world, for a part of one).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Whole {
+    /// Particles.
+    pub count: u64,
+    /// Σ 4/3 π r³ in label order (m³).
+    pub volume: f64,
+    /// Σ π r² in label order (m²): the area on the plane x3 = 0 of a 2D monolayer.
+    pub area: f64,
+    /// Smallest radius (m).
+    pub r_min: f64,
+    /// Largest radius (m).
+    pub r_max: f64,
 }
 
 impl World {
@@ -162,6 +181,7 @@ impl World {
             strain: DMat3::ZERO,
             energy: Energy::default(),
             measures: Measures::default(),
+            part: None,
         };
         w.dt = w.rayleigh_cap();
         w
@@ -172,18 +192,60 @@ impl World {
         self.cell.dim
     }
 
+    /// Sums and extremes over every particle (of the whole world, for a part of one). The
+    /// sums run in label order, so that they do not change when particles are renumbered.
+    pub fn whole(&self) -> Whole {
+        if let Some(p) = &self.part {
+            return p.whole;
+        }
+        let r = &self.particles.radius;
+        let mut order = vec![usize::MAX; r.len()];
+        for (i, &id) in self.particles.id.iter().enumerate() {
+            if let Some(o) = order.get_mut(id as usize) {
+                *o = i;
+            }
+        }
+        let pi = std::f64::consts::PI;
+        let (mut volume, mut area) = (0.0, 0.0);
+        // Labels are 0..n each once in a valid state; any others are summed after.
+        let stray = (0..r.len()).filter(|&i| order.get(self.particles.id[i] as usize) != Some(&i));
+        for i in order
+            .iter()
+            .copied()
+            .filter(|&i| i != usize::MAX)
+            .chain(stray)
+        {
+            volume += 4.0 / 3.0 * pi * r[i] * r[i] * r[i];
+            area += pi * r[i] * r[i];
+        }
+        Whole {
+            count: r.len() as u64,
+            volume,
+            area,
+            r_min: r.iter().cloned().fold(f64::INFINITY, f64::min),
+            r_max: r.iter().cloned().fold(0.0, f64::max),
+        }
+    }
+
     /// Smallest radius (m).
     pub fn r_min(&self) -> f64 {
-        self.particles
-            .radius
-            .iter()
-            .cloned()
-            .fold(f64::INFINITY, f64::min)
+        match &self.part {
+            Some(p) => p.whole.r_min,
+            None => self
+                .particles
+                .radius
+                .iter()
+                .cloned()
+                .fold(f64::INFINITY, f64::min),
+        }
     }
 
     /// Largest radius (m).
     pub fn r_max(&self) -> f64 {
-        self.particles.radius.iter().cloned().fold(0.0, f64::max)
+        match &self.part {
+            Some(p) => p.whole.r_max,
+            None => self.particles.radius.iter().cloned().fold(0.0, f64::max),
+        }
     }
 
     /// The Rayleigh step of the smallest sphere (s) under the time-step rule: the cap of every
@@ -201,25 +263,13 @@ impl World {
 
     /// Porosity: 1 − V_solid / V_cell in 3D; area porosity on the plane x3 = 0 in 2D.
     pub fn porosity(&self) -> f64 {
-        let pi = std::f64::consts::PI;
+        let w = self.whole();
         match self.dim() {
-            Dim::Three => {
-                let vs: f64 = self
-                    .particles
-                    .radius
-                    .iter()
-                    .map(|r| 4.0 / 3.0 * pi * r * r * r)
-                    .sum();
-                1.0 - vs / self.cell.volume()
-            }
-            Dim::Two => {
-                let a: f64 = self.particles.radius.iter().map(|r| pi * r * r).sum();
-                1.0 - a / self.cell.area()
-            }
+            Dim::Three => 1.0 - w.volume / self.cell.volume(),
+            Dim::Two => 1.0 - w.area / self.cell.area(),
         }
     }
 
-    /// Number of listed pairs in contact and, per particle, its contact count.
     /// Kinetic energy of the fluctuating motion at mid-step velocities (J).
     pub fn kinetic_energy(&self) -> f64 {
         let p = &self.particles;

@@ -199,6 +199,7 @@ impl World {
             strain: self.strain,
             energy,
             measures,
+            part: None,
         })
     }
 }

@@ -34,7 +34,7 @@ pub(super) struct PairOut {
 }
 
 /// Sums over the pairs of one step.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub(super) struct PairSums {
     /// Σ F ⊗ l (N m).
     pub(super) stress: DMat3,
@@ -48,7 +48,7 @@ pub(super) struct PairSums {
     pub(super) friction: f64,
     /// Viscous dissipation of the step (J).
     pub(super) viscous: f64,
-    /// The first pair (particle indices) whose force is not finite.
+    /// The first pair (the labels of its particles) whose force is not finite.
     pub(super) bad: Option<(u32, u32)>,
 }
 
@@ -389,7 +389,9 @@ pub(super) fn pair_forces<L: Law>(
                         let q = g.pair[c];
                         let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
                         if !fm.finite[c] {
-                            s.bad = s.bad.or(Some((pairs[q].i, pairs[q].j)));
+                            s.bad = s
+                                .bad
+                                .or(Some((p.id[pairs[q].i as usize], p.id[pairs[q].j as usize])));
                         }
                         let o = PairOut {
                             f,

@@ -13,7 +13,7 @@ use rayon::prelude::*;
 const AHEAD: usize = 8;
 
 /// Sums over the particles of one step.
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub(super) struct BodySums {
     /// Σ |ΣF| over particles (N).
     pub(super) unbalanced: f64,
@@ -23,8 +23,9 @@ pub(super) struct BodySums {
     pub(super) kinetic: f64,
     /// Largest squared displacement since the last rebuild (m²).
     pub(super) max_disp2: f64,
-    /// Largest squared fluctuating displacement in this step (m²) and its particle (NaN wins).
-    pub(super) fastest: (f64, usize),
+    /// Largest squared fluctuating displacement in this step (m²) and its particle's label (NaN
+    /// wins).
+    pub(super) fastest: (f64, u32),
 }
 
 /// Scratch of the integration: inverse masses and inertias (rebuilt with the pair list, in the
@@ -45,8 +46,9 @@ impl Integrator {
         self.inv_inertia.extend(w.inertia.iter().map(|m| 1.0 / m));
     }
 
-    /// Sums the pair outputs `out` on every particle and advances velocities, spins and positions
-    /// by one step of `w.dt` under the velocity gradient `w.cell.l`.
+    /// Sums the pair outputs `out` on every owned particle and advances their velocities, spins
+    /// and positions by one step of `w.dt` under the velocity gradient `w.cell.l` (a part's
+    /// ghosts are moved by their owners). Collective for a part.
     pub(super) fn run(&mut self, w: &mut World, csr: &Csr, out: &[PairOut]) -> BodySums {
         let dt = w.dt;
         // Kick of the velocity at t: from t − dt_prev/2 to t + dt/2.
@@ -65,20 +67,25 @@ impl Integrator {
         let inertia = &w.inertia;
         let inv_mass = &self.inv_mass;
         let inv_inertia = &self.inv_inertia;
+        let own = w
+            .part
+            .as_ref()
+            .map_or(0..w.particles.len(), |p| p.own.clone());
+        let first = own.start;
         let p = &mut w.particles;
         let radius = &p.radius;
-        let disp = &mut w.nb.disp;
-        p.pos
-            .as_mut_slice()
+        let id = &p.id;
+        let disp = &mut w.nb.disp[own.clone()];
+        p.pos[own.clone()]
             .par_chunks_mut(CHUNK)
-            .zip(p.vel.par_chunks_mut(CHUNK))
-            .zip(p.spin.par_chunks_mut(CHUNK))
+            .zip(p.vel[own.clone()].par_chunks_mut(CHUNK))
+            .zip(p.spin[own.clone()].par_chunks_mut(CHUNK))
             .zip(disp.par_chunks_mut(CHUNK))
             .enumerate()
             .map(|(ci, (((pos, vel), spin), disp))| {
                 let mut s = BodySums::default();
                 for k in 0..pos.len() {
-                    let i = ci * CHUNK + k;
+                    let i = first + ci * CHUNK + k;
                     // The outputs of the pairs where a particle further on is j lie elsewhere in
                     // the list: ask for the first two of them ahead (a hint only).
                     if let Some(&s0) = j_start.get(i + AHEAD) {
@@ -134,7 +141,7 @@ impl Integrator {
                     s.max_disp2 = s.max_disp2.max(disp[k].length_squared());
                     let step2 = step.length_squared();
                     if !s.fastest.0.is_nan() && (step2.is_nan() || step2 > s.fastest.0) {
-                        s.fastest = (step2, i);
+                        s.fastest = (step2, id[i]);
                     }
                     if rotation {
                         let (w_new, wr) = damped_update(spin[k], t, alpha, kick * inv_inertia[i]);
@@ -147,7 +154,11 @@ impl Integrator {
                 s
             })
             .collect_into_vec(&mut self.sums);
-        crate::reduce::fold(&self.sums, BodySums::add).unwrap_or_default()
+        match &w.part {
+            Some(part) => part.fold(&self.sums, BodySums::add),
+            None => crate::reduce::fold(&self.sums, BodySums::add),
+        }
+        .unwrap_or_default()
     }
 }
 

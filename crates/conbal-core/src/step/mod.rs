@@ -48,9 +48,9 @@ pub enum StepError {
         "non-finite contact force between particles {i} and {j} (input labels) at step {step}"
     )]
     NonFinite {
-        /// First particle.
+        /// First particle (input label).
         i: u32,
-        /// Second particle.
+        /// Second particle (input label).
         j: u32,
         /// Step.
         step: u64,
@@ -181,6 +181,10 @@ impl Pipeline {
             *slot += (now - clock).as_secs_f64();
             clock = now;
         };
+        // A part's ghosts take their owners' state of the last step (the rebuild needs it too).
+        if let Some(part) = &w.part {
+            part.update_ghosts(&mut w.particles);
+        }
         let rebuilt = w.nb.pending;
         if rebuilt {
             // The per-pair scratch is made again for the new list: free it first, so that the
@@ -231,11 +235,11 @@ impl Pipeline {
         lap(&mut self.profile.finish);
         self.profile.steps += 1;
         self.profile.contact_steps += sums.contacts as u64;
-        let (moved2, p) = body.fastest;
+        let (moved2, label) = body.fastest;
         let limit = 0.5 * w.dynamics.skin;
         if moved2.is_nan() || moved2.sqrt() > limit {
             return Err(StepError::Runaway {
-                label: w.particles.id[p],
+                label,
                 moved: moved2.sqrt(),
                 limit,
                 step: w.step,
@@ -256,13 +260,21 @@ impl Pipeline {
         let key = (w.nb.rebuilds, pairs);
         if self.built_for != Some(key) {
             self.csr.build(w);
-            let n = w.particles.len();
+            // The pairs of each owned chunk of particles, between those whose first particle is
+            // a ghost before and after the owned ones (a part's; none in a whole world).
+            let own = w
+                .part
+                .as_ref()
+                .map_or(0..w.particles.len(), |p| p.own.clone());
             let starts = &self.csr.i_start;
-            self.forces.bounds.clear();
-            self.forces.bounds.extend(
-                (0..n.div_ceil(crate::CHUNK) + 1)
-                    .map(|c| starts[(c * crate::CHUNK).min(n)] as usize),
+            let b = &mut self.forces.bounds;
+            b.clear();
+            b.push(0);
+            b.extend(
+                (0..own.len().div_ceil(crate::CHUNK) + 1)
+                    .map(|c| starts[(own.start + c * crate::CHUNK).min(own.end)] as usize),
             );
+            b.push(pairs);
             self.built_for = Some(key);
             self.r_max = w.r_max();
             self.integrator.refresh(w);
@@ -288,10 +300,15 @@ impl Pipeline {
         with_law!(&mut w.law, |law, hist| pair_forces(
             chunks, bounds, law, hist, out, tch, pairs, parts, mass, cell, dt, rot
         ));
-        let sums = crate::reduce::fold(chunks, |a, b| a.add(&b)).unwrap_or_default();
+        // The first and last entries hold the pairs whose first particle is a ghost.
+        let own = &chunks[1..chunks.len() - 1];
+        let add = |a: PairSums, b: PairSums| a.add(&b);
+        let sums = match &w.part {
+            Some(p) => p.fold(own, add),
+            None => crate::reduce::fold(own, add),
+        }
+        .unwrap_or_default();
         if let Some((i, j)) = sums.bad {
-            let id = &w.particles.id;
-            let (i, j) = (id[i as usize], id[j as usize]);
             return Err(StepError::NonFinite { i, j, step: w.step });
         }
         let vol = w.cell.volume();
@@ -307,7 +324,11 @@ impl Pipeline {
     /// clock, and the skin criterion for the next rebuild.
     fn finish(&mut self, w: &mut World, sums: &PairSums, body: &BodySums, l: DMat3) {
         let vol = w.cell.volume();
-        let np = w.particles.len().max(1) as f64;
+        let np = w
+            .part
+            .as_ref()
+            .map_or(w.particles.len() as u64, |p| p.total)
+            .max(1) as f64;
         let mean_contact = if sums.contacts > 0 {
             sums.fsum / sums.contacts as f64
         } else {

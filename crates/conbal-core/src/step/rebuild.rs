@@ -20,6 +20,10 @@ pub(super) struct Rebuild {
 impl Rebuild {
     /// Rebuilds the neighbour list of `w`, keeping the history of every pair that stays listed.
     pub(super) fn run(&mut self, w: &mut World) {
+        if w.part.is_some() {
+            crate::dist::rebuild::rebuild(w, &mut self.search);
+            return;
+        }
         let n = w.particles.len();
         let basis = w.cell.reduce();
         let h_inv = w.cell.h.inverse();

@@ -68,8 +68,9 @@ impl World {
         k_trans.resize(n, 0.0);
         k_rot.clear();
         k_rot.resize(n, 0.0);
+        let own = self.part.as_ref().map_or(0..n, |p| p.own.clone());
         parts.clear();
-        parts.resize(n.div_ceil(CHUNK), [0.0; 6]);
+        parts.resize(own.len().div_ceil(CHUNK), [0.0; 6]);
         let radius = &self.particles.radius;
         // Block by block, the stiffnesses in parallel, then their sums in pair order, as the sums
         // must not depend on the number of threads: the same sums as over the whole list at
@@ -87,13 +88,19 @@ impl World {
             ));
             for &(pair, kn, kt, l, overlap) in views.iter().flatten() {
                 let (i, j) = (pair.i as usize, pair.j as usize);
-                let part = &mut parts[i / CHUNK];
                 let kmax = kn.max(kt);
                 k_trans[i] += kmax;
                 k_trans[j] += kmax;
                 let (di, dj) = (radius[i] - 0.5 * overlap, radius[j] - 0.5 * overlap);
                 k_rot[i] += kt * di * di;
                 k_rot[j] += kt * dj * dj;
+                // A part sums the servo stiffness of the pairs whose first particle it owns.
+                let Some(part) = i
+                    .checked_sub(own.start)
+                    .and_then(|o| parts.get_mut(o / CHUNK))
+                else {
+                    continue;
+                };
                 for (c, &(a, b)) in VOIGT.iter().enumerate() {
                     part[c] += if a == b {
                         kn * l[a] * l[a]
@@ -103,7 +110,11 @@ impl World {
                 }
             }
         }
-        let mut stiff = crate::reduce::fold(parts, add6).unwrap_or([0.0; 6]);
+        let mut stiff = match &self.part {
+            Some(p) => p.fold(parts, add6),
+            None => crate::reduce::fold(parts, add6),
+        }
+        .unwrap_or([0.0; 6]);
         let v = self.cell.volume();
         for s in stiff.iter_mut() {
             *s /= v;
@@ -115,13 +126,16 @@ impl World {
             TimeStep::Rayleigh(_) => cap,
             TimeStep::Stiffness(safety) => {
                 let mut t2 = f64::INFINITY;
-                for i in 0..n {
+                for i in own.clone() {
                     if k_trans[i] > 0.0 {
                         t2 = t2.min(self.mass[i] / k_trans[i]);
                     }
                     if self.dynamics.rotation && k_rot[i] > 0.0 {
                         t2 = t2.min(self.inertia[i] / k_rot[i]);
                     }
+                }
+                if let Some(p) = &self.part {
+                    t2 = p.min(t2);
                 }
                 (safety * t2.sqrt()).min(cap)
             }

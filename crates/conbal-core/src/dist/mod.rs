@@ -1,0 +1,436 @@
+//! A world spread over several ranks (docs/parallel.md): each rank holds a *part* of the world —
+//! the particles it owns, a contiguous stretch of the global Morton order cut at whole chunks,
+//! and ghost copies of the other ranks' particles its pairs reach — and steps it with the same
+//! pipeline as a whole world. [`Part`] is what a part knows about the whole; [`split`] makes the
+//! parts of a world every rank holds, [`gather`] makes the whole world again (for outputs and
+//! checkpoints, in the one-process format). The rebuild of the neighbour list of a part, which
+//! renumbers, migrates particles and their contact histories and finds the new ghosts, is in
+//! [`rebuild`].
+//!
+//! Every sum is taken by chunk and folded along the tree of [`crate::reduce`], per-particle force
+//! sums see their pairs in the same order, and a pair with ends on two ranks is computed on both
+//! from the same inputs: a part steps to the same bits as the whole world.
+
+pub(crate) mod rebuild;
+
+use crate::comm::Comm;
+use crate::contact::Pair;
+use crate::domain::Partition;
+use crate::law::with_law;
+use crate::state::{Particles, World};
+use crate::CHUNK;
+use glam::DVec3;
+use serde::{de::DeserializeOwned, Deserialize, Serialize};
+use std::ops::Range;
+use std::sync::Arc;
+
+/// What the part of a world held by one rank knows about the whole (not saved: a checkpoint
+/// holds the whole world).
+#[derive(Clone)]
+pub struct Part {
+    comm: Arc<dyn Comm>,
+    /// Local indices of the particles this rank owns (the others are ghosts).
+    pub own: Range<usize>,
+    /// Global index (position in the whole world's order) of each local particle, ascending.
+    pub global: Vec<u64>,
+    /// Particles in the whole world.
+    pub total: u64,
+    /// Sums and extremes over the whole world's particles.
+    pub whole: crate::state::Whole,
+    /// Per rank that holds ghosts of ours: the local indices of the owned particles it holds, in
+    /// the order they are sent.
+    send: Vec<(usize, Vec<u32>)>,
+    /// Per rank whose particles we hold as ghosts: their local indices, in the order it sends.
+    recv: Vec<(usize, Vec<u32>)>,
+}
+
+impl std::fmt::Debug for Part {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Part")
+            .field("rank", &self.comm.rank())
+            .field("ranks", &self.comm.size())
+            .field("own", &self.own)
+            .field("particles", &self.global.len())
+            .field("total", &self.total)
+            .finish()
+    }
+}
+
+/// A reduction message or record could not be decoded: a bug or a mismatched build on another
+/// rank, never user input.
+fn decode<T: DeserializeOwned>(b: &[u8]) -> T {
+    postcard::from_bytes(b).expect("a message from another rank of the same build decodes")
+}
+
+fn encode<T: Serialize>(v: &T) -> Vec<u8> {
+    postcard::to_allocvec(v).expect("encoding to memory does not fail")
+}
+
+impl Part {
+    /// This rank.
+    pub fn rank(&self) -> usize {
+        self.comm.rank()
+    }
+
+    /// Number of ranks.
+    pub fn ranks(&self) -> usize {
+        self.comm.size()
+    }
+
+    /// The communicator.
+    pub fn comm(&self) -> &Arc<dyn Comm> {
+        &self.comm
+    }
+
+    /// Index of the first chunk this rank owns.
+    fn first_chunk(&self) -> u64 {
+        self.global
+            .get(self.own.start)
+            .map_or(0, |g| g / CHUNK as u64)
+    }
+
+    /// Folds the values of the owned chunks (in order) with those of every other rank along the
+    /// tree of [`crate::reduce`]: the value [`crate::reduce::fold`] gives over every chunk of the
+    /// whole world. Collective.
+    pub(crate) fn fold<T>(&self, own: &[T], f: impl Fn(T, T) -> T + Copy) -> Option<T>
+    where
+        T: Copy + Serialize + DeserializeOwned,
+    {
+        let n = self.total.div_ceil(CHUNK as u64);
+        let nodes = if own.is_empty() {
+            Vec::new()
+        } else {
+            crate::reduce::nodes(own, self.first_chunk(), n, f)
+        };
+        let all: Vec<crate::reduce::Node<T>> = self
+            .comm
+            .all_gather(&encode(&nodes))
+            .iter()
+            .flat_map(|b| decode::<Vec<crate::reduce::Node<T>>>(b))
+            .collect();
+        crate::reduce::root(&all, n, f)
+    }
+
+    /// The smallest of every rank's `x` (exact, whatever the order). Collective.
+    pub(crate) fn min(&self, x: f64) -> f64 {
+        self.comm
+            .all_gather(&x.to_le_bytes())
+            .iter()
+            .map(|b| f64::from_le_bytes(b[..8].try_into().expect("8 bytes")))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Sends the positions, velocities and spins of the owned particles to the ranks that hold
+    /// them as ghosts, and updates the ghosts from their owners. Collective among neighbours.
+    pub(crate) fn update_ghosts(&self, p: &mut Particles) {
+        let out = self
+            .send
+            .iter()
+            .map(|(r, list)| {
+                let mut b = Vec::with_capacity(list.len() * 72);
+                for &i in list {
+                    let i = i as usize;
+                    for v in [p.pos[i], p.vel[i], p.spin[i]] {
+                        for c in v.to_array() {
+                            b.extend_from_slice(&c.to_le_bytes());
+                        }
+                    }
+                }
+                (*r, b)
+            })
+            .collect();
+        let from: Vec<usize> = self.recv.iter().map(|(r, _)| *r).collect();
+        let got = self.comm.exchange(out, &from);
+        for ((_, list), b) in self.recv.iter().zip(got) {
+            let mut words = b
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
+            let mut next = || {
+                DVec3::new(
+                    words.next().expect("ghost data"),
+                    words.next().expect("ghost data"),
+                    words.next().expect("ghost data"),
+                )
+            };
+            for &i in list {
+                let i = i as usize;
+                p.pos[i] = next();
+                p.vel[i] = next();
+                p.spin[i] = next();
+            }
+        }
+    }
+}
+
+/// One particle's whole state, as it travels between ranks.
+#[derive(Clone, Serialize, Deserialize)]
+pub(crate) struct Body {
+    /// Global index.
+    pub g: u64,
+    pub pos: DVec3,
+    pub vel: DVec3,
+    pub spin: DVec3,
+    pub disp: DVec3,
+    pub radius: f64,
+    pub mass: f64,
+    pub inertia: f64,
+    pub id: u32,
+}
+
+impl Body {
+    fn of(w: &World, i: usize, g: u64) -> Body {
+        let p = &w.particles;
+        Body {
+            g,
+            pos: p.pos[i],
+            vel: p.vel[i],
+            spin: p.spin[i],
+            disp: w.nb.disp[i],
+            radius: p.radius[i],
+            mass: w.mass[i],
+            inertia: w.inertia[i],
+            id: p.id[i],
+        }
+    }
+}
+
+/// Replaces the particles of `w` by `bodies` (in their order).
+fn set_bodies(w: &mut World, bodies: &[Body]) {
+    let p = &mut w.particles;
+    p.pos = bodies.iter().map(|b| b.pos).collect();
+    p.vel = bodies.iter().map(|b| b.vel).collect();
+    p.spin = bodies.iter().map(|b| b.spin).collect();
+    p.radius = bodies.iter().map(|b| b.radius).collect();
+    p.id = bodies.iter().map(|b| b.id).collect();
+    w.mass = bodies.iter().map(|b| b.mass).collect();
+    w.inertia = bodies.iter().map(|b| b.inertia).collect();
+    w.nb.disp = bodies.iter().map(|b| b.disp).collect();
+}
+
+/// The world `w` without particles or pairs (the rest copied, the part left out).
+fn shell(w: &World) -> World {
+    World {
+        cell: w.cell.clone(),
+        particles: Particles::default(),
+        mass: Vec::new(),
+        inertia: Vec::new(),
+        material: w.material,
+        law: crate::law::ContactLaw::new(w.law.spec()),
+        dynamics: w.dynamics.clone(),
+        nb: crate::contact::Neighbours {
+            pairs: Vec::new(),
+            disp: Vec::new(),
+            h_ref: w.nb.h_ref,
+            pending: w.nb.pending,
+            rebuilds: w.nb.rebuilds,
+        },
+        control: w.control.clone(),
+        servo: w.servo,
+        step: w.step,
+        time: w.time,
+        dt: w.dt,
+        dt_prev: w.dt_prev,
+        strain: w.strain,
+        energy: w.energy,
+        measures: w.measures,
+        part: None,
+    }
+}
+
+/// Work of each particle for the partition: one plus its listed pairs.
+fn work(w: &World) -> Vec<u64> {
+    let mut work = vec![1u64; w.particles.len()];
+    for p in &w.nb.pairs {
+        work[p.i as usize] += 1;
+        work[p.j as usize] += 1;
+    }
+    work
+}
+
+/// The part of the whole world `w` (the same on every rank) that this rank of `comm` owns: its
+/// stretch of the current order, balanced by work, with the ghosts its listed pairs reach and
+/// the histories of those pairs (a list due to be rebuilt is carried over by the next step, as in
+/// one process). Collective.
+pub fn split(w: &World, comm: Arc<dyn Comm>) -> World {
+    let n = w.particles.len();
+    let (rank, size) = (comm.rank(), comm.size());
+    let work = work(w);
+    let chunk_work: Vec<u64> = work.chunks(CHUNK).map(|c| c.iter().sum()).collect();
+    let cut = Partition::from_chunk_work(&chunk_work, size, CHUNK, n);
+    let own = cut.range(rank);
+    let mine = |i: u32| own.contains(&(i as usize));
+    let mut local: Vec<usize> = own.clone().collect();
+    for p in &w.nb.pairs {
+        if mine(p.i) && !mine(p.j) {
+            local.push(p.j as usize);
+        }
+        if mine(p.j) && !mine(p.i) {
+            local.push(p.i as usize);
+        }
+    }
+    local.sort_unstable();
+    local.dedup();
+    let mut part = shell(w);
+    let bodies: Vec<Body> = local.iter().map(|&i| Body::of(w, i, i as u64)).collect();
+    set_bodies(&mut part, &bodies);
+    let at = |g: u32| {
+        local
+            .binary_search(&(g as usize))
+            .expect("a listed partner is local") as u32
+    };
+    let keep: Vec<usize> = (0..w.nb.pairs.len())
+        .filter(|&q| mine(w.nb.pairs[q].i) || mine(w.nb.pairs[q].j))
+        .collect();
+    part.nb.pairs = keep
+        .iter()
+        .map(|&q| {
+            let p = w.nb.pairs[q];
+            Pair {
+                i: at(p.i),
+                j: at(p.j),
+                k: p.k,
+            }
+        })
+        .collect();
+    part.law = w.law.clone();
+    with_law!(&mut part.law, |_l, hist| {
+        *hist = keep.iter().map(|&q| std::mem::take(&mut hist[q])).collect();
+    });
+    let global: Vec<u64> = local.iter().map(|&i| i as u64).collect();
+    let owner: Vec<usize> = local.iter().map(|&i| cut.owner(i)).collect();
+    let start = local.partition_point(|&i| i < own.start);
+    // Ghost routing: ask each owner for the ghosts we hold of it, in ascending order.
+    let mut recv: Vec<(usize, Vec<u32>)> = Vec::new();
+    let mut asks = vec![Vec::<u64>::new(); size];
+    for (l, &g) in global.iter().enumerate() {
+        let o = owner[l];
+        if o != rank {
+            match recv.last_mut() {
+                Some((r, list)) if *r == o => list.push(l as u32),
+                _ => recv.push((o, vec![l as u32])),
+            }
+            asks[o].push(g);
+        }
+    }
+    recv.sort_by_key(|(r, _)| *r);
+    for (r, list) in recv.iter_mut() {
+        list.sort_by_key(|&l| global[l as usize]);
+        debug_assert!(asks[*r].len() == list.len());
+    }
+    let got = comm.all_to_all(asks.iter().map(encode).collect());
+    let send = got
+        .iter()
+        .enumerate()
+        .filter_map(|(r, b)| {
+            let want: Vec<u64> = decode(b);
+            (!want.is_empty()).then(|| {
+                (
+                    r,
+                    want.iter()
+                        .map(|g| {
+                            global
+                                .binary_search(g)
+                                .expect("a ghost asked for is owned here")
+                                as u32
+                        })
+                        .collect(),
+                )
+            })
+        })
+        .collect();
+    part.part = Some(Part {
+        comm,
+        own: start..start + own.len(),
+        global,
+        total: n as u64,
+        whole: w.whole(),
+        send,
+        recv,
+    });
+    part
+}
+
+/// One pair as it travels to the rank that gathers: global indices, image, history.
+#[derive(Serialize, Deserialize)]
+struct PairRecord {
+    i: u64,
+    j: u64,
+    k: [i8; 3],
+    hist: Vec<u8>,
+}
+
+/// What a rank sends to the one that gathers: its owned particles and the pairs whose first
+/// particle it owns.
+#[derive(Serialize, Deserialize)]
+struct Share {
+    bodies: Vec<Body>,
+    pairs: Vec<PairRecord>,
+}
+
+fn share_of<H: Serialize>(w: &World, part: &Part, hist: &[H]) -> Share {
+    let bodies = part
+        .own
+        .clone()
+        .map(|i| Body::of(w, i, part.global[i]))
+        .collect();
+    let pairs =
+        w.nb.pairs
+            .iter()
+            .zip(hist)
+            .filter(|(p, _)| part.own.contains(&(p.i as usize)))
+            .map(|(p, h)| PairRecord {
+                i: part.global[p.i as usize],
+                j: part.global[p.j as usize],
+                k: p.k,
+                hist: encode(h),
+            })
+            .collect();
+    Share { bodies, pairs }
+}
+
+fn assemble<H: DeserializeOwned>(shares: Vec<Share>, whole: &mut World, hist: &mut Vec<H>) {
+    let mut bodies = Vec::new();
+    let mut pairs = Vec::new();
+    hist.clear();
+    for s in shares {
+        bodies.extend(s.bodies);
+        for p in s.pairs {
+            pairs.push(Pair {
+                i: p.i as u32,
+                j: p.j as u32,
+                k: p.k,
+            });
+            hist.push(decode(&p.hist));
+        }
+    }
+    bodies.sort_by_key(|b| b.g);
+    set_bodies(whole, &bodies);
+    whole.nb.pairs = pairs;
+}
+
+/// The whole world of a part, on rank `root` (`None` on the others), in the one-process format:
+/// particles in the global order, the pairs sorted, their histories. Collective. A world that is
+/// not a part is returned as it is, on every rank.
+pub fn gather_to(w: &World, root: Option<usize>) -> Option<World> {
+    let Some(part) = &w.part else {
+        return Some(w.clone());
+    };
+    let share = with_law!(&w.law, |_l, hist| encode(&share_of(w, part, hist)));
+    let got = match root {
+        Some(r) => {
+            let mut out = vec![Vec::new(); part.ranks()];
+            out[r] = share;
+            part.comm.all_to_all(out)
+        }
+        None => part.comm.all_gather(&share),
+    };
+    if root.is_some_and(|r| r != part.rank()) {
+        return None;
+    }
+    let shares: Vec<Share> = got.iter().map(|b| decode(b)).collect();
+    let mut whole = shell(w);
+    let mut law = whole.law.clone();
+    with_law!(&mut law, |_l, hist| assemble(shares, &mut whole, hist));
+    whole.law = law;
+    Some(whole)
+}

@@ -1,0 +1,324 @@
+//! The neighbour-list rebuild of a part (docs/parallel.md): the same list, order and histories as
+//! the rebuild of the whole world ([`crate::step`]), found by the ranks together.
+//!
+//! 1. Every rank wraps its particles and ghosts (the cell and its reduced basis are the same on
+//!    every rank) and turns the history of each pair whose first particle it owns into a record
+//!    keyed by the labels of both ends and the pair's image after the wrap, which travels with
+//!    that particle.
+//! 2. The owned particles, keyed by (Morton key, old global index), are sorted across ranks: sent
+//!    to the rank whose key range holds them (the ranges start at each rank's smallest key), each
+//!    rank sorts what it holds, and the counts give every particle its new global index.
+//! 3. The new order is cut by work (one plus the listed pairs of each particle) at whole chunks,
+//!    and the particles move to their new owners.
+//! 4. Each rank sends every other rank the particles within the search cutoff of its boxes
+//!    ([`crate::domain::Ghosts`]); the pure search runs over the owned particles and ghosts and
+//!    keeps the pairs with an owned end.
+//! 5. Each new pair takes the record of its key (mirrored if its ends swapped), from the rank
+//!    that holds it when its other end is a ghost there.
+
+use super::{decode, encode, set_bodies, Body, Part};
+use crate::contact::carry::carried_image;
+use crate::contact::{search, Pair};
+use crate::domain::{morton_key, Ghosts, Partition};
+use crate::law::{with_law, Law};
+use crate::state::World;
+use crate::CHUNK;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// A contact history travelling with its pair's first particle: the labels of the ends a → b,
+/// the image of b seen from a after the rebuild's wrap and basis change, the history's bytes.
+#[derive(Clone, Serialize, Deserialize)]
+struct Record {
+    a: u32,
+    b: u32,
+    k: [i8; 3],
+    hist: Vec<u8>,
+}
+
+/// An owned particle on its way through the sort: its Morton key, its state, its work and the
+/// records of the pairs it was the first particle of.
+#[derive(Serialize, Deserialize)]
+struct Traveller {
+    key: u64,
+    body: Body,
+    work: u64,
+    records: Vec<Record>,
+}
+
+/// Rebuilds the list of the part `w` (module docs). Collective.
+pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
+    let part = w.part.take().expect("the rebuild of a part");
+    let comm = part.comm.clone();
+    let (rank, size) = (comm.rank(), comm.size());
+    let basis = w.cell.reduce();
+    let h_inv = w.cell.h.inverse();
+    let n = w.particles.len();
+
+    // 1. Wrap, and the records of the pairs whose first particle is owned.
+    let mut shifts = Vec::with_capacity(n);
+    for x in w.particles.pos.iter_mut() {
+        let (xw, m) = w.cell.wrap(&h_inv, *x);
+        *x = xw;
+        shifts.push(m);
+    }
+    let mut work = vec![1u64; n];
+    for p in &w.nb.pairs {
+        work[p.i as usize] += 1;
+        work[p.j as usize] += 1;
+    }
+    let mut records: Vec<Vec<Record>> = (0..n).map(|_| Vec::new()).collect();
+    let id = &w.particles.id;
+    with_law!(&w.law, |_l, hist| {
+        for (p, h) in w.nb.pairs.iter().zip(hist.iter()) {
+            let (i, j) = (p.i as usize, p.j as usize);
+            if part.own.contains(&i) {
+                let k = carried_image(p, basis, shifts[i], shifts[j]);
+                records[i].push(Record {
+                    a: id[i],
+                    b: id[j],
+                    k: [k.x as i8, k.y as i8, k.z as i8],
+                    hist: encode(h),
+                });
+            }
+        }
+    });
+    let mut mine: Vec<Traveller> = part
+        .own
+        .clone()
+        .map(|i| Traveller {
+            key: morton_key(h_inv * w.particles.pos[i]),
+            body: Body::of(w, i, part.global[i]),
+            work: work[i],
+            records: std::mem::take(&mut records[i]),
+        })
+        .collect();
+    drop(records);
+    let order = |t: &Traveller| (t.key, t.body.g);
+    mine.sort_by_key(order);
+
+    // 2. The sort across ranks: rank r takes the keys from the largest first key of ranks ≤ r.
+    let firsts: Vec<Option<(u64, u64)>> = comm
+        .all_gather(&encode(&mine.first().map(order)))
+        .iter()
+        .map(|b| decode(b))
+        .collect();
+    let mut starts = Vec::with_capacity(size);
+    let mut at = (0u64, 0u64);
+    for (r, f) in firsts.iter().enumerate() {
+        if let Some(f) = f {
+            if r > 0 {
+                at = at.max(*f);
+            }
+        }
+        starts.push(at);
+    }
+    let mut out: Vec<Vec<Traveller>> = (0..size).map(|_| Vec::new()).collect();
+    for t in mine {
+        let r = starts.partition_point(|s| *s <= order(&t)).max(1) - 1;
+        out[r].push(t);
+    }
+    let mut mine: Vec<Traveller> = comm
+        .all_to_all(out.iter().map(encode).collect())
+        .iter()
+        .flat_map(|b| decode::<Vec<Traveller>>(b))
+        .collect();
+    mine.sort_by_key(order);
+    let counts: Vec<u64> = comm
+        .all_gather(&(mine.len() as u64).to_le_bytes())
+        .iter()
+        .map(|b| u64::from_le_bytes(b[..8].try_into().expect("8 bytes")))
+        .collect();
+    let total: u64 = counts.iter().sum();
+    let offset: u64 = counts[..rank].iter().sum();
+    for (q, t) in mine.iter_mut().enumerate() {
+        t.body.g = offset + q as u64;
+    }
+
+    // 3. The cut by work, and the move to the new owners.
+    let chunks = total.div_ceil(CHUNK as u64) as usize;
+    let mut partial: Vec<(u64, u64)> = Vec::new();
+    for t in &mine {
+        let c = t.body.g / CHUNK as u64;
+        match partial.last_mut() {
+            Some((pc, wsum)) if *pc == c => *wsum += t.work,
+            _ => partial.push((c, t.work)),
+        }
+    }
+    let mut chunk_work = vec![0u64; chunks];
+    for b in comm.all_gather(&encode(&partial)) {
+        for (c, wsum) in decode::<Vec<(u64, u64)>>(&b) {
+            chunk_work[c as usize] += wsum;
+        }
+    }
+    let cut = Partition::from_chunk_work(&chunk_work, size, CHUNK, total as usize);
+    let mut out: Vec<Vec<Traveller>> = (0..size).map(|_| Vec::new()).collect();
+    for t in mine {
+        out[cut.owner(t.body.g as usize)].push(t);
+    }
+    // Ranks hold ascending ranges: the concatenation in rank order is in global order.
+    let mine: Vec<Traveller> = comm
+        .all_to_all(out.iter().map(encode).collect())
+        .iter()
+        .flat_map(|b| decode::<Vec<Traveller>>(b))
+        .collect();
+
+    // 4. Ghosts: every rank's key range, and the particles within the cutoff of each.
+    let range = match (mine.first(), mine.last()) {
+        (Some(a), Some(b)) => Some((a.key, b.key)),
+        _ => None,
+    };
+    let ranges: Vec<Option<(u64, u64)>> = comm
+        .all_gather(&encode(&range))
+        .iter()
+        .map(|b| decode(b))
+        .collect();
+    let cutoff = 2.0 * part.whole.r_max + w.dynamics.skin;
+    let widths = w.cell.widths();
+    let dim = w.dim();
+    let mut send: Vec<(usize, Vec<u32>)> = Vec::new();
+    let mut out = vec![Vec::<Body>::new(); size];
+    for (q, r) in ranges.iter().enumerate() {
+        let Some((lo, hi)) = *r else { continue };
+        if q == rank {
+            continue;
+        }
+        let rule = Ghosts::new(lo..hi + 1, cutoff, widths, dim);
+        let mut list = Vec::new();
+        for (o, t) in mine.iter().enumerate() {
+            if rule.images_of(h_inv * t.body.pos).next().is_some() {
+                list.push(o as u32);
+                out[q].push(t.body.clone());
+            }
+        }
+        if !list.is_empty() {
+            send.push((q, list));
+        }
+    }
+    let got: Vec<Vec<Body>> = comm
+        .all_to_all(out.iter().map(encode).collect())
+        .iter()
+        .map(|b| decode(b))
+        .collect();
+
+    // The part's particles: owned and ghosts in global order.
+    let mut bodies: Vec<(Body, u32)> = mine.iter().map(|t| (t.body.clone(), rank as u32)).collect();
+    for (q, list) in got.iter().enumerate() {
+        bodies.extend(list.iter().map(|b| (b.clone(), q as u32)));
+    }
+    bodies.sort_by_key(|(b, _)| b.g);
+    let global: Vec<u64> = bodies.iter().map(|(b, _)| b.g).collect();
+    let owner: Vec<u32> = bodies.iter().map(|(_, o)| *o).collect();
+    let start = owner.partition_point(|&o| (o as usize) < rank);
+    let own = start..start + mine.len();
+    debug_assert!(owner[own.clone()].iter().all(|&o| o as usize == rank));
+    let local = |g: u64| global.binary_search(&g).expect("a local particle") as u32;
+    for (_, list) in send.iter_mut() {
+        for o in list.iter_mut() {
+            *o = (start + *o as usize) as u32;
+        }
+    }
+    let recv: Vec<(usize, Vec<u32>)> = got
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| !l.is_empty())
+        .map(|(q, l)| (q, l.iter().map(|b| local(b.g)).collect()))
+        .collect();
+    let plain: Vec<Body> = bodies.into_iter().map(|(b, _)| b).collect();
+    set_bodies(w, &plain);
+    drop(plain);
+
+    // The search over the part, and the pairs with an owned end.
+    let p = &w.particles;
+    let owned = |i: u32| own.contains(&(i as usize));
+    let mut pairs = search::search_within(
+        &w.cell,
+        &h_inv,
+        &p.pos,
+        &p.radius,
+        w.dynamics.skin,
+        part.whole.r_max,
+        scratch,
+    );
+    pairs.retain(|q| owned(q.i) || owned(q.j));
+
+    // 5. Histories by key: ours, then those of pairs whose record is on the other end's owner.
+    let mut held: HashMap<(u32, u32, [i8; 3]), Record> = HashMap::new();
+    for t in mine {
+        for r in t.records {
+            held.insert((r.a, r.b, r.k), r);
+        }
+    }
+    let find = |held: &HashMap<(u32, u32, [i8; 3]), Record>, q: &Pair| -> Option<(Vec<u8>, bool)> {
+        let (a, b) = (p.id[q.i as usize], p.id[q.j as usize]);
+        // Same orientation and image: the pair as it was; else its ends swapped (for a pair
+        // with its own image: the image changed sign), and the history is mirrored.
+        if let Some(r) = held.get(&(a, b, q.k)) {
+            return Some((r.hist.clone(), false));
+        }
+        let swapped = held.get(&(b, a, [-q.k[0], -q.k[1], -q.k[2]]))?;
+        Some((swapped.hist.clone(), true))
+    };
+    let mut found: Vec<Option<(Vec<u8>, bool)>> = Vec::with_capacity(pairs.len());
+    let mut out = vec![Vec::<Record>::new(); size];
+    for q in &pairs {
+        let f = find(&held, q);
+        if f.is_some() {
+            // The other end's owner lists the pair too: send it the record.
+            for e in [q.i, q.j] {
+                let o = owner[e as usize] as usize;
+                if o != rank {
+                    let (a, b) = (p.id[q.i as usize], p.id[q.j as usize]);
+                    let r = held
+                        .get(&(a, b, q.k))
+                        .or_else(|| held.get(&(b, a, [-q.k[0], -q.k[1], -q.k[2]])))
+                        .expect("found above");
+                    out[o].push(r.clone());
+                }
+            }
+        }
+        found.push(f);
+    }
+    let mut theirs: HashMap<(u32, u32, [i8; 3]), Record> = HashMap::new();
+    for b in comm.all_to_all(out.iter().map(encode).collect()) {
+        for r in decode::<Vec<Record>>(&b) {
+            theirs.insert((r.a, r.b, r.k), r);
+        }
+    }
+    for (q, f) in pairs.iter().zip(found.iter_mut()) {
+        if f.is_none() {
+            *f = find(&theirs, q);
+        }
+    }
+    with_law!(&mut w.law, |law, hist| {
+        *hist = found
+            .into_iter()
+            .map(|f| match f {
+                Some((bytes, swap)) => {
+                    let mut h = decode(&bytes);
+                    if swap {
+                        law.mirror(&mut h);
+                    }
+                    h
+                }
+                None => Default::default(),
+            })
+            .collect();
+    });
+    let n = w.particles.len();
+    w.nb.pairs = pairs;
+    w.nb.disp.clear();
+    w.nb.disp.resize(n, DVec3::ZERO);
+    w.nb.h_ref = w.cell.h;
+    w.nb.pending = false;
+    w.nb.rebuilds += 1;
+    w.part = Some(Part {
+        own,
+        global,
+        total,
+        send,
+        recv,
+        ..part
+    });
+}

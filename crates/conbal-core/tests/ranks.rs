@@ -1,0 +1,223 @@
+//! A world spread over ranks (here threads of one process, `comm::Threads`) steps to the same
+//! bits as the whole world: positions, velocities, spins, the pair list and every contact
+//! history, the stress and the energy account, for 1 to 4 ranks, both laws, 2D and 3D, through
+//! neighbour rebuilds, migrations and lattice reductions.
+
+use conbal_core::comm::Threads;
+use conbal_core::control::{default_integral_gain, ControlSpec, DEFAULT_GAIN};
+use conbal_core::dist;
+use conbal_core::law::{hertz_mindlin, LawSpec, MdLaw};
+use conbal_core::material::Material;
+use conbal_core::math::Dim;
+use conbal_core::packing::{generate, PackingSpec};
+use conbal_core::program::*;
+use conbal_core::state::*;
+use conbal_core::step::Pipeline;
+use glam::DMat3;
+
+fn world(dim: Dim, n: usize, law: LawSpec) -> World {
+    let spec = PackingSpec {
+        dim,
+        count: n,
+        radii: vec![0.5e-3, 0.75e-3],
+        fractions: vec![0.5, 0.5],
+        initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 },
+        seed: 9,
+        thickness: None,
+    };
+    let (cell, parts) = generate(&spec).unwrap();
+    let dynamics = Dynamics {
+        rotation: true,
+        local_damping: 0.3,
+        density_scaling: 1.0,
+        time_step: TimeStep::Stiffness(0.5),
+        skin: 0.02e-3,
+        retune_every: 20,
+    };
+    World::new(cell, parts, Material::GLASS_BEADS, law, dynamics)
+}
+
+/// A run that compacts `w` and then shears it (simple shear γ12 at constant p), `steps` steps in
+/// all.
+fn program(w: World, steps: u64, max_rate: f64) -> Run {
+    let stage = |name: &str, kind, max| Stage {
+        name: String::from(name),
+        kind,
+        end: EndRule {
+            stress_tolerance: 1e-9,
+            unbalanced: 1e-9,
+            max_steps: Some(max),
+        },
+        max_rate,
+        gain: DEFAULT_GAIN,
+        integral_gain: default_integral_gain(DEFAULT_GAIN),
+    };
+    let dim = w.dim();
+    let mut d = DMat3::ZERO;
+    d.x_axis.y = 1.0;
+    d.y_axis.x = 1.0;
+    let stages = vec![
+        stage(
+            "compact",
+            StageKind::Compact(Compact {
+                pressure: 200e3,
+                friction: 0.1,
+                target_porosity: None,
+            }),
+            steps / 2,
+        ),
+        stage(
+            "shear",
+            StageKind::Shear(Shear {
+                direction: normalize_direction(&d, dim).unwrap(),
+                mean_stress: 200e3,
+                strain: 1.0,
+                rate: 20.0,
+                simple: true,
+            }),
+            steps - steps / 2,
+        ),
+    ];
+    let mut w = w;
+    w.control = ControlSpec::fixed();
+    Run {
+        world: w,
+        stages,
+        progress: Progress::default(),
+    }
+}
+
+struct Quiet;
+impl Observer for Quiet {
+    fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        Ok(Flow::Continue)
+    }
+}
+
+/// Every number of the state that the whole world and the gathered parts must share, as bits.
+fn assert_same(a: &World, b: &World, what: &str) {
+    let first = |x: &[glam::DVec3], y: &[glam::DVec3]| {
+        x.iter()
+            .zip(y)
+            .position(|(p, q)| p.to_array().map(f64::to_bits) != q.to_array().map(f64::to_bits))
+    };
+    assert_eq!(a.step, b.step, "{what}: step");
+    assert_eq!(a.particles.id, b.particles.id, "{what}: order");
+    assert_eq!(
+        first(&a.particles.pos, &b.particles.pos),
+        None,
+        "{what}: positions"
+    );
+    assert_eq!(
+        first(&a.particles.vel, &b.particles.vel),
+        None,
+        "{what}: velocities"
+    );
+    assert_eq!(
+        first(&a.particles.spin, &b.particles.spin),
+        None,
+        "{what}: spins"
+    );
+    assert!(a.nb.pairs == b.nb.pairs, "{what}: pairs");
+    assert_eq!(a.nb.rebuilds, b.nb.rebuilds, "{what}: rebuilds");
+    assert!(a.law == b.law, "{what}: histories");
+    let h = |w: &World| w.cell.h.to_cols_array().map(f64::to_bits);
+    assert_eq!(h(a), h(b), "{what}: cell");
+    assert_eq!(a.measures, b.measures, "{what}: measures");
+    assert_eq!(a.energy, b.energy, "{what}: energy");
+    assert_eq!(a.dt.to_bits(), b.dt.to_bits(), "{what}: dt");
+}
+
+fn check(w: World, steps: u64, what: &str) {
+    check_with(w, steps, what, &[1, 2, 3, 4], |_| ());
+}
+
+/// [`check`] on `ranks`, with `change` applied to the dense world before the runs.
+fn check_with(w: World, steps: u64, what: &str, ranks: &[usize], change: impl Fn(&mut World)) {
+    // Denser first, on the whole world: the parts start from a listed state with contacts.
+    let t = std::time::Instant::now();
+    let mut dense = program(w, 6000, 1000.0);
+    dense.stages.truncate(1);
+    dense.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+    let mut w = dense.world;
+    eprintln!(
+        "{what}: {} contacts after {} steps, {:?}",
+        w.measures.contacts,
+        w.step,
+        t.elapsed()
+    );
+    change(&mut w);
+    let mut whole = program(w.clone(), steps, 50.0);
+    whole.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+    assert!(
+        whole.world.nb.rebuilds > 3,
+        "{what}: rebuilds {}",
+        whole.world.nb.rebuilds
+    );
+    for &ranks in ranks {
+        let got = Threads::run(ranks, |comm| {
+            let mut run = program(dist::split(&w, comm), steps, 50.0);
+            run.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+            dist::gather_to(&run.world, Some(0))
+        });
+        let gathered = got.into_iter().next().unwrap().unwrap();
+        eprintln!("{what}: {ranks} ranks {:?}", t.elapsed());
+        assert_same(&whole.world, &gathered, &format!("{what}, {ranks} ranks"));
+    }
+}
+
+#[test]
+fn parts_step_like_the_whole_world_3d_hertz_mindlin() {
+    let law = LawSpec::Spring(hertz_mindlin(&Material::GLASS_BEADS, 0.3, 0.0));
+    check(world(Dim::Three, 1600, law), 300, "3D hertz-mindlin");
+}
+
+#[test]
+fn parts_step_like_the_whole_world_2d_hertz_mindlin() {
+    let law = LawSpec::Spring(hertz_mindlin(&Material::GLASS_BEADS, 0.3, 0.0));
+    check(world(Dim::Two, 1800, law), 300, "2D hertz-mindlin");
+}
+
+#[test]
+fn parts_step_like_the_whole_world_3d_mindlin_deresiewicz() {
+    let m = Material::GLASS_BEADS;
+    let law = LawSpec::Md(MdLaw::new(m.e_star(), m.g_star(), 0.3, 0.0));
+    check(world(Dim::Three, 1600, law), 300, "3D mindlin-deresiewicz");
+}
+
+#[test]
+fn parts_step_like_the_whole_world_2d_mindlin_deresiewicz() {
+    let m = Material::GLASS_BEADS;
+    let law = LawSpec::Md(MdLaw::new(m.e_star(), m.g_star(), 0.3, 0.0));
+    check(world(Dim::Two, 1800, law), 300, "2D mindlin-deresiewicz");
+}
+
+/// The same lattice in a skewed basis (h2 ← h2 + h1, every image index re-expressed): the
+/// physical state is unchanged, and the first rebuild reduces the basis again, re-expressing
+/// every image and carrying every history through it, in the parts as in the whole world. With 3
+/// ranks over 2 chunks, one rank owns nothing.
+#[test]
+fn parts_follow_a_lattice_reduction_and_ranks_may_own_nothing() {
+    let law = LawSpec::Spring(hertz_mindlin(&Material::GLASS_BEADS, 0.3, 0.0));
+    let skew = |w: &mut World| {
+        let h0 = w.cell.h.col(0);
+        *w.cell.h.col_mut(1) += h0;
+        for p in w.nb.pairs.iter_mut() {
+            p.k[0] -= p.k[1];
+        }
+        w.nb.pending = true;
+        let mut c = w.cell.clone();
+        assert_ne!(
+            c.reduce(),
+            [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+            "the basis is reduced"
+        );
+    };
+    check_with(
+        world(Dim::Three, 1000, law),
+        200,
+        "3D skewed basis",
+        &[1, 2, 3],
+        skew,
+    );
+}
