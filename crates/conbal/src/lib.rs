@@ -4,7 +4,10 @@
 pub mod cmd;
 pub mod interrupt;
 pub mod io;
+#[cfg(feature = "mpi")]
+pub mod mpi_comm;
 pub mod progress;
+pub mod ranks;
 
 /// Bad user input: exit code 2 on the command line, `ScenarioError` / `ValueError` in Python.
 #[derive(Debug)]

@@ -120,6 +120,9 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Stop after this step, leaving a checkpoint (for testing resume).
+        #[arg(long, hide = true)]
+        stop_at: Option<u64>,
     },
     /// Speed benchmark: µs per contact-step on the reference 3D triaxial problem and the 2D quick start.
     Bench(cmd::bench::BenchArgs),
@@ -141,7 +144,8 @@ fn real_main(cli: Cli) -> Result<()> {
             out,
             threads,
             quiet,
-        } => cmd::run::resume(&checkpoint, out, threads, quiet),
+            stop_at,
+        } => cmd::run::resume(&checkpoint, out, threads, quiet, stop_at),
         Cmd::Bench(args) => cmd::bench::run(args),
         Cmd::Contact { path, out } => cmd::contact::run(&path, out),
         Cmd::Picture {
@@ -176,13 +180,39 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
-    match real_main(cli) {
+    // Under mpirun (the MPI build): every rank runs this program; MPI ends when `_mpi` drops.
+    #[cfg(feature = "mpi")]
+    let _mpi = match conbal::mpi_comm::start() {
+        Some((universe, comm)) => {
+            conbal::ranks::set_comm(Some(std::sync::Arc::new(comm)));
+            Some(universe)
+        }
+        None => {
+            eprintln!("conbal: error: MPI could not start");
+            return ExitCode::from(1);
+        }
+    };
+    let result = match conbal::ranks::comm() {
+        Some(c) if !matches!(cli.cmd, Cmd::Run { .. } | Cmd::Resume { .. }) => {
+            Err(InputError(format!(
+                "under mpirun ({} ranks) conbal runs `run` and `resume`; run the other \
+                 subcommands in one process",
+                c.size()
+            ))
+            .into())
+        }
+        _ => real_main(cli),
+    };
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             if let Some(interrupt::Interrupted(sig)) = e.downcast_ref::<interrupt::Interrupted>() {
                 return ExitCode::from((128 + sig.clamp(&0, &127)) as u8);
             }
-            eprintln!("conbal: error: {e:#}");
+            // Every rank fails alike; rank 0 says why.
+            if conbal::ranks::is_root() {
+                eprintln!("conbal: error: {e:#}");
+            }
             if e.downcast_ref::<InputError>().is_some() {
                 ExitCode::from(2)
             } else {

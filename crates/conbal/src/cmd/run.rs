@@ -75,22 +75,48 @@ fn write_packing(path: &Path, run: &conbal_core::program::Run) -> Result<()> {
 }
 
 /// Runs `run` with its outputs through `writer`: the run-folder files, the interrupt and failure
-/// checkpoints; `announce` prints the closing line.
+/// checkpoints; `announce` prints the closing line. Spread over the ranks of
+/// [`crate::ranks::comm`] when there are several (`writer` on rank 0 only).
 fn execute(
     mut run: conbal_core::program::Run,
-    mut writer: Writer,
+    mut writer: Option<Writer>,
     threads: usize,
     announce: bool,
 ) -> Result<()> {
     let t0 = std::time::Instant::now();
-    if run.world.step == 0 {
-        writer.row(&run)?;
-        write_packing(&writer.dir.join("packing-initial.csv"), &run)?;
+    let comm = crate::ranks::comm();
+    if let Some(c) = &comm {
+        crate::ranks::refuse_experiments(&run)?;
+        let start = match writer.as_mut() {
+            Some(w) if run.world.step == 0 => initial_outputs(w, &run),
+            _ => Ok(()),
+        };
+        crate::ranks::agree_ok(&**c, start)?;
+        run.world = conbal_core::dist::split(&run.world, c.clone());
+    } else if let Some(w) = writer.as_mut().filter(|_| run.world.step == 0) {
+        initial_outputs(w, &run)?;
     }
     let mut pipe = Pipeline::new();
     crate::interrupt::install();
-    let res = run.run(&mut pipe, &mut writer);
+    let res = match &comm {
+        Some(c) => {
+            let mut obs = crate::ranks::Spread::new(c.clone(), writer.as_mut());
+            run.run(&mut pipe, &mut obs)
+        }
+        None => {
+            let w = writer.as_mut().expect("one process writes its outputs");
+            run.run(&mut pipe, w)
+        }
+    };
     let wall = t0.elapsed().as_secs_f64();
+    if comm.is_some() {
+        // The whole world on rank 0, for the closing outputs; the other ranks are done.
+        match conbal_core::dist::gather_to(&run.world, Some(0)) {
+            Some(world) => run.world = world,
+            None => return res.map_err(|e| anyhow::anyhow!("{e}")),
+        }
+    }
+    let mut writer = writer.expect("rank 0 writes the outputs");
     if let Some(sig) = crate::interrupt::received().filter(|_| !run.finished()) {
         // After a whole step (or, inside a yield-locus stage, at its start): resumable.
         let path = writer.checkpoint(&run, "interrupted.ckpt")?;
@@ -124,14 +150,23 @@ fn execute(
     }
     writer.summary(&run, wall, threads, &pipe.profile, false)?;
     if announce && !writer_quiet() {
+        let ranks = comm
+            .map(|c| format!(" on {} ranks", c.size()))
+            .unwrap_or_default();
         eprintln!(
-            "conbal: {} steps in {:.1} s; outputs in {}",
+            "conbal: {} steps in {:.1} s{ranks}; outputs in {}",
             run.world.step,
             wall,
             writer.dir.display()
         );
     }
     Ok(())
+}
+
+/// The first history row and `packing-initial.csv` of a run that starts at step 0.
+fn initial_outputs(writer: &mut Writer, run: &conbal_core::program::Run) -> Result<()> {
+    writer.row(run)?;
+    write_packing(&writer.dir.join("packing-initial.csv"), run)
 }
 
 fn writer_quiet() -> bool {
@@ -208,28 +243,42 @@ pub fn run_scenario(
     announce: bool,
 ) -> Result<PathBuf> {
     let dir = out.unwrap_or_else(|| PathBuf::from(&sc.name));
-    take_folder(&dir, force)?;
     let run = sc.build().map_err(|e| InputError(e.to_string()))?;
-    let mut w = Writer::new(
-        &dir,
-        sc.output.clone(),
-        sc.name.clone(),
-        text.to_string(),
-        None,
-        quiet,
-    )?;
-    write_atomic(&dir.join("scenario.toml"), text.as_bytes())?;
-    w.stop_at = stop_at;
+    // Rank 0 alone owns the folder; every rank learns whether it could.
+    let setup = || -> Result<Writer> {
+        take_folder(&dir, force)?;
+        let mut w = Writer::new(
+            &dir,
+            sc.output.clone(),
+            sc.name.clone(),
+            text.to_string(),
+            None,
+            quiet,
+        )?;
+        write_atomic(&dir.join("scenario.toml"), text.as_bytes())?;
+        w.stop_at = stop_at;
+        Ok(w)
+    };
+    let w = match crate::ranks::comm() {
+        None => Some(setup()?),
+        Some(c) => {
+            let w = if c.rank() == 0 { Some(setup()) } else { None };
+            let w = w.transpose();
+            crate::ranks::agree_ok(&*c, w)?
+        }
+    };
     execute(run, w, threads, announce)?;
     Ok(dir)
 }
 
-/// `conbal resume`: the run of `checkpoint` continued into `out` (default: its folder).
+/// `conbal resume`: the run of `checkpoint` continued into `out` (default: its folder), up to
+/// step `stop_at` if given.
 pub fn resume(
     checkpoint: &Path,
     out: Option<PathBuf>,
     t: Option<usize>,
     quiet: bool,
+    stop_at: Option<u64>,
 ) -> Result<()> {
     let ck = read_checkpoint(checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
     let n = threads(t)?;
@@ -261,16 +310,28 @@ pub fn resume(
         ))
         .into());
     }
-    let w = Writer::new(
-        &dir,
-        ck.output.clone(),
-        ck.name.clone(),
-        ck.scenario.clone(),
-        Some(ck.run.world.step),
-        quiet,
-    )?;
-    if own.is_none() {
-        write_atomic(&dir.join("scenario.toml"), ck.scenario.as_bytes())?;
-    }
+    let setup = || -> Result<Writer> {
+        let w = Writer::new(
+            &dir,
+            ck.output.clone(),
+            ck.name.clone(),
+            ck.scenario.clone(),
+            Some(ck.run.world.step),
+            quiet,
+        )?;
+        if own.is_none() {
+            write_atomic(&dir.join("scenario.toml"), ck.scenario.as_bytes())?;
+        }
+        let mut w = w;
+        w.stop_at = stop_at;
+        Ok(w)
+    };
+    let w = match crate::ranks::comm() {
+        None => Some(setup()?),
+        Some(c) => {
+            let w = if c.rank() == 0 { Some(setup()) } else { None };
+            crate::ranks::agree_ok(&*c, w.transpose())?
+        }
+    };
     execute(ck.run, w, n, true)
 }

@@ -34,6 +34,10 @@ pub struct Writer {
     /// Stop after this step (tests of resume).
     pub stop_at: Option<u64>,
     loci: LociSink,
+    /// Whether the next step's wall-time checkpoint is due, decided ahead by
+    /// [`Writer::wants_world`] (a run spread over ranks gathers the world for it); `None`: by
+    /// the clock at the step.
+    autosave_due: Option<bool>,
 }
 
 impl Writer {
@@ -92,7 +96,18 @@ impl Writer {
             autosaves: std::collections::VecDeque::new(),
             stop_at: None,
             loci,
+            autosave_due: None,
         })
+    }
+
+    /// Whether the outputs of step `step` read the whole state (a history row, a checkpoint, a
+    /// wall-time checkpoint now due); the wall-time decision is kept for the step's call.
+    pub fn wants_world(&mut self, step: u64) -> bool {
+        let every = self.cfg.checkpoint_minutes * 60.0;
+        let due = every > 0.0 && self.last_autosave.elapsed().as_secs_f64() >= every;
+        self.autosave_due = Some(due);
+        due || step.is_multiple_of(self.cfg.every)
+            || (self.cfg.checkpoint_every > 0 && step.is_multiple_of(self.cfg.checkpoint_every))
     }
 
     /// Writes a history row now.
@@ -161,7 +176,11 @@ impl Writer {
     /// the last one; the two most recent are kept.
     fn autosave(&mut self, run: &Run) -> Result<()> {
         let every = self.cfg.checkpoint_minutes * 60.0;
-        if every <= 0.0 || self.last_autosave.elapsed().as_secs_f64() < every {
+        let due = self
+            .autosave_due
+            .take()
+            .unwrap_or_else(|| every > 0.0 && self.last_autosave.elapsed().as_secs_f64() >= every);
+        if !due {
             return Ok(());
         }
         let path = self.checkpoint(run, &format!("autosave-{}.ckpt", run.world.step))?;
@@ -189,6 +208,7 @@ impl Writer {
         let w = &run.world;
         let dim = w.dim();
         let (cn, cn_mech) = conbal_stats::coordination(w);
+        let ranks = crate::ranks::comm().map_or(1, |c| c.size());
         let mut stages: Vec<_> = run
             .progress
             .ended
@@ -227,6 +247,7 @@ impl Writer {
             "time_step": w.dt,
             "wall_seconds": wall,
             "threads": threads,
+            "ranks": ranks,
             "neighbour_rebuilds": w.nb.rebuilds,
             "peak_memory_bytes": crate::progress::peak_memory(),
             "stepping": {

@@ -1,0 +1,156 @@
+//! Runs spread over several ranks (docs/parallel.md): every rank builds the same run, keeps its
+//! part of the world ([`conbal_core::dist::split`]) and steps it; rank 0 alone writes the run
+//! folder, from the whole world gathered whenever an output needs it, so that every file is the
+//! one a single process writes.
+
+use crate::io::writer::Writer;
+use crate::InputError;
+use anyhow::Result;
+use conbal_core::comm::Comm;
+use conbal_core::dist;
+use conbal_core::program::{Flow, Observer, Run, StageKind};
+use std::cell::RefCell;
+use std::sync::Arc;
+
+thread_local! {
+    /// The ranks of the run this thread drives (the main thread's, in the MPI build).
+    static COMM: RefCell<Option<Arc<dyn Comm>>> = const { RefCell::new(None) };
+}
+
+/// The ranks of the run this thread drives, when there are more than one.
+pub fn comm() -> Option<Arc<dyn Comm>> {
+    COMM.with_borrow(|c| c.clone()).filter(|c| c.size() > 1)
+}
+
+/// Sets the ranks of the run this thread drives: the MPI build's start-up, or a test that runs
+/// ranks as threads.
+pub fn set_comm(c: Option<Arc<dyn Comm>>) {
+    COMM.with_borrow_mut(|slot| *slot = c);
+}
+
+/// Whether this process writes the outputs: rank 0, or the only process.
+pub fn is_root() -> bool {
+    comm().is_none_or(|c| c.rank() == 0)
+}
+
+/// Every rank's flag, combined: the largest.
+fn agree(comm: &dyn Comm, mine: u8) -> u8 {
+    comm.all_gather(&[mine])
+        .iter()
+        .filter_map(|b| b.first().copied())
+        .max()
+        .unwrap_or(mine)
+}
+
+/// Whether every rank succeeded at a step that only some of them may fail (rank 0's set-up):
+/// `Err` on every rank if one failed, with that rank's message where it is this one.
+pub fn agree_ok<T>(comm: &dyn Comm, r: Result<T>) -> Result<T> {
+    let bad = agree(comm, r.is_err() as u8);
+    match r {
+        Err(e) => Err(e),
+        Ok(_) if bad > 0 => Err(anyhow::anyhow!("another rank failed (rank 0 says why)")),
+        Ok(v) => Ok(v),
+    }
+}
+
+/// The stages a run spread over ranks cannot do yet: they run on copies of the whole state.
+pub fn refuse_experiments(run: &Run) -> Result<()> {
+    for (i, s) in run.stages.iter().enumerate().skip(run.progress.stage) {
+        let what = match s.kind {
+            StageKind::YieldLocus(_) => "yield-locus",
+            StageKind::DynamicProperties(_) => "dynamic-properties",
+            StageKind::Stiffness(_) => "stiffness",
+            _ => continue,
+        };
+        return Err(InputError(format!(
+            "stage {} (`{}`, {what}): experiment stages run in one process only for now; \
+             run this scenario without mpirun (threads: --threads)",
+            i + 1,
+            s.name
+        ))
+        .into());
+    }
+    Ok(())
+}
+
+/// The run `run` with the whole world `world` in place of its part.
+fn view(run: &Run, world: conbal_core::state::World) -> Run {
+    Run {
+        world,
+        stages: run.stages.clone(),
+        progress: run.progress.clone(),
+    }
+}
+
+/// The observer of every rank of a spread run: on rank 0 it drives the [`Writer`] with the whole
+/// world whenever the writer needs one (gathered from every rank), and every rank stops where
+/// rank 0 stops.
+pub struct Spread<'a> {
+    comm: Arc<dyn Comm>,
+    writer: Option<&'a mut Writer>,
+}
+
+impl<'a> Spread<'a> {
+    /// The observer of rank `comm.rank()`; `writer` on rank 0 only.
+    pub fn new(comm: Arc<dyn Comm>, writer: Option<&'a mut Writer>) -> Spread<'a> {
+        Spread { comm, writer }
+    }
+
+    /// Calls `f` with the whole run when `whole` (gathered) or the part, on rank 0; then every
+    /// rank agrees on how to go on.
+    fn call(
+        &mut self,
+        run: &Run,
+        whole: bool,
+        f: impl FnOnce(&mut Writer, &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>>,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        let gathered = if whole {
+            dist::gather_to(&run.world, Some(0))
+        } else {
+            None
+        };
+        let mut status = 0u8;
+        let mut error = None;
+        if let Some(w) = self.writer.as_deref_mut() {
+            let r = match gathered {
+                Some(g) => f(w, &view(run, g)),
+                None => f(w, run),
+            };
+            match r {
+                Ok(Flow::Stop) => status = 1,
+                Ok(Flow::Continue) => {}
+                Err(e) => {
+                    status = 2;
+                    error = Some(e);
+                }
+            }
+        }
+        if crate::interrupt::received().is_some() {
+            status = status.max(1);
+        }
+        match agree(&*self.comm, status) {
+            2 => Err(error.unwrap_or_else(|| "rank 0 could not write the outputs".into())),
+            1 => Ok(Flow::Stop),
+            _ => Ok(Flow::Continue),
+        }
+    }
+}
+
+impl Observer for Spread<'_> {
+    fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        let wants = self
+            .writer
+            .as_deref_mut()
+            .is_some_and(|w| w.wants_world(run.world.step));
+        let whole = agree(&*self.comm, wants as u8) > 0;
+        self.call(run, whole, |w, r| w.step(r))
+    }
+
+    fn stage_end(
+        &mut self,
+        run: &Run,
+        index: usize,
+    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        self.call(run, true, |w, r| w.stage_end(r, index))
+    }
+}

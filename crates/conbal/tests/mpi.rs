@@ -1,0 +1,140 @@
+//! The MPI build under `mpirun` (`cargo test --release --features mpi --test mpi`; needs Open
+//! MPI or MPICH): `conbal run` on 1, 2 and 4 ranks writes the `history.csv` and checkpoint of one
+//! process byte for byte (3D `hertz-mindlin`, 2D `mindlin-deresiewicz`), a 4-rank checkpoint
+//! resumes on 1 and on 2 ranks to the bytes of the run that never stopped, and the subcommands that
+//! do not run the engine refuse to run on several ranks.
+#![cfg(feature = "mpi")]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn exe() -> &'static str {
+    env!("CARGO_BIN_EXE_conbal")
+}
+
+/// `conbal ARGS` in one process (no mpirun) or on `np` ranks under mpirun.
+fn conbal(np: Option<usize>, args: &[&str]) -> std::process::Output {
+    let mut c = match np {
+        None => Command::new(exe()),
+        Some(n) => {
+            let mut c = Command::new("mpirun");
+            c.args([
+                "--allow-run-as-root",
+                "--oversubscribe",
+                "-np",
+                &n.to_string(),
+                exe(),
+            ]);
+            c
+        }
+    };
+    c.args(args).env("CONBAL_QUIET", "1");
+    c.output().expect("mpirun and the conbal binary start")
+}
+
+fn ok(out: std::process::Output, what: &str) {
+    assert!(
+        out.status.success(),
+        "{what}: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn bytes(p: PathBuf) -> Vec<u8> {
+    std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// A scenario of this test folder, `law` and `dimension` replaced.
+fn scenario(dir: &Path, dim: u32, law: &str) -> PathBuf {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ranks-3d.toml");
+    let text = std::fs::read_to_string(file)
+        .unwrap()
+        .replace("dimension = 3", &format!("dimension = {dim}"))
+        .replace("law = \"hertz-mindlin\"", &format!("law = \"{law}\""));
+    let p = dir.join(format!("s{dim}-{law}.toml"));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn mpirun_gives_the_bytes_of_one_process_and_resumes_on_any_rank_count() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t = tmp.path();
+    for (dim, law) in [(3, "hertz-mindlin"), (2, "mindlin-deresiewicz")] {
+        let sc = scenario(t, dim, law);
+        let sc = sc.to_str().unwrap();
+        let tag = format!("{dim}d-{law}");
+        let dir = |name: &str| t.join(format!("{tag}-{name}"));
+        let run = |np, name: &str, stop: &str| {
+            let d = dir(name);
+            let out = conbal(
+                np,
+                &[
+                    "run",
+                    sc,
+                    "--out",
+                    d.to_str().unwrap(),
+                    "--stop-at",
+                    stop,
+                    "--threads",
+                    "1",
+                ],
+            );
+            ok(out, &format!("{tag} {name}"));
+        };
+        run(None, "one", "2000");
+        run(None, "straight", "4000");
+        let history = bytes(dir("one").join("history.csv"));
+        let ckpt = bytes(dir("one").join("step-2000.ckpt"));
+        for np in [1, 2, 4] {
+            let name = format!("np{np}");
+            run(Some(np), &name, "2000");
+            let d = dir(&name);
+            assert!(
+                bytes(d.join("history.csv")) == history,
+                "{tag}, {np} ranks: history.csv"
+            );
+            assert!(
+                bytes(d.join("step-2000.ckpt")) == ckpt,
+                "{tag}, {np} ranks: checkpoint"
+            );
+        }
+        let straight = bytes(dir("straight").join("history.csv"));
+        let end = bytes(dir("straight").join("step-4000.ckpt"));
+        for np in [1, 2] {
+            let d = dir(&format!("resumed{np}"));
+            std::fs::create_dir_all(&d).unwrap();
+            for f in ["step-2000.ckpt", "history.csv", "scenario.toml"] {
+                std::fs::copy(dir("np4").join(f), d.join(f)).unwrap();
+            }
+            let ck = d.join("step-2000.ckpt");
+            let args = [
+                "resume",
+                ck.to_str().unwrap(),
+                "--stop-at",
+                "4000",
+                "--threads",
+                "1",
+            ];
+            ok(conbal(Some(np), &args), &format!("{tag}: resume on {np}"));
+            assert!(
+                bytes(d.join("history.csv")) == straight,
+                "{tag}: resumed on {np}: history"
+            );
+            assert!(
+                bytes(d.join("step-4000.ckpt")) == end,
+                "{tag}: resumed on {np}: checkpoint"
+            );
+        }
+    }
+    // Subcommands that do not run the engine refuse several ranks, naming what does.
+    let ck = t.join("3d-hertz-mindlin-one/step-2000.ckpt");
+    let out = conbal(Some(2), &["stats", ck.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("under mpirun (2 ranks)") && err.contains("`run` and `resume`"),
+        "{err}"
+    );
+}
