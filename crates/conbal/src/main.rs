@@ -171,6 +171,14 @@ fn real_main(cli: Cli) -> Result<()> {
     }
 }
 
+/// The rank count an MPI launcher (Open MPI's or MPICH's mpirun) gave this process, if any.
+#[cfg(not(feature = "mpi"))]
+fn launched_ranks() -> Option<usize> {
+    ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"]
+        .iter()
+        .find_map(|v| std::env::var(v).ok()?.parse().ok())
+}
+
 fn main() -> ExitCode {
     // Output piped into a program that stops reading (`conbal bench | head`) ends conbal quietly,
     // as for other command-line tools, instead of a panic on the failed write.
@@ -192,6 +200,15 @@ fn main() -> ExitCode {
             return ExitCode::from(1);
         }
     };
+    // A build without MPI under mpirun would run independent copies over the same folder.
+    #[cfg(not(feature = "mpi"))]
+    if let Some(n) = launched_ranks().filter(|&n| n > 1) {
+        eprintln!(
+            "conbal: error: mpirun started {n} copies of a conbal built without MPI; build it \
+             with `cargo build --release --features mpi` to run one simulation over {n} ranks"
+        );
+        return ExitCode::from(2);
+    }
     let result = match conbal::ranks::comm() {
         Some(c) if !matches!(cli.cmd, Cmd::Run { .. } | Cmd::Resume { .. }) => {
             Err(InputError(format!(
