@@ -210,10 +210,15 @@ fn main() -> ExitCode {
         return ExitCode::from(2);
     }
     let result = match conbal::ranks::comm() {
-        Some(c) if !matches!(cli.cmd, Cmd::Run { .. } | Cmd::Resume { .. }) => {
+        Some(c)
+            if !matches!(
+                cli.cmd,
+                Cmd::Run { .. } | Cmd::Resume { .. } | Cmd::Bench(_)
+            ) =>
+        {
             Err(InputError(format!(
-                "under mpirun ({} ranks) conbal runs `run` and `resume`; run the other \
-                 subcommands in one process",
+                "under mpirun ({} ranks) conbal runs `run`, `resume` and `bench`; run the \
+                 other subcommands in one process",
                 c.size()
             ))
             .into())

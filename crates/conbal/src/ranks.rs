@@ -4,11 +4,10 @@
 //! one a single process writes.
 
 use crate::io::writer::Writer;
-use crate::InputError;
 use anyhow::Result;
 use conbal_core::comm::Comm;
 use conbal_core::dist;
-use conbal_core::program::{Flow, Observer, Run, StageKind};
+use conbal_core::program::{Flow, Observer, Run};
 use std::cell::RefCell;
 use std::sync::Arc;
 
@@ -51,26 +50,6 @@ pub fn agree_ok<T>(comm: &dyn Comm, r: Result<T>) -> Result<T> {
         Ok(_) if bad > 0 => Err(anyhow::anyhow!("another rank failed (rank 0 says why)")),
         Ok(v) => Ok(v),
     }
-}
-
-/// The stages a run spread over ranks cannot do yet: they run on copies of the whole state.
-pub fn refuse_experiments(run: &Run) -> Result<()> {
-    for (i, s) in run.stages.iter().enumerate().skip(run.progress.stage) {
-        let what = match s.kind {
-            StageKind::YieldLocus(_) => "yield-locus",
-            StageKind::DynamicProperties(_) => "dynamic-properties",
-            StageKind::Stiffness(_) => "stiffness",
-            _ => continue,
-        };
-        return Err(InputError(format!(
-            "stage {} (`{}`, {what}): experiment stages run in one process only for now; \
-             run this scenario without mpirun (threads: --threads)",
-            i + 1,
-            s.name
-        ))
-        .into());
-    }
-    Ok(())
 }
 
 /// The run `run` with the whole world `world` in place of its part.
@@ -136,7 +115,49 @@ impl<'a> Spread<'a> {
     }
 }
 
+impl Spread<'_> {
+    /// `f` on rank 0's writer with `run` (the whole run: experiments get it on every rank); then
+    /// every rank agrees whether it succeeded.
+    fn on_root(
+        &mut self,
+        run: &Run,
+        f: impl FnOnce(&mut Writer, &Run) -> Result<(), Box<dyn std::error::Error + Send + Sync>>,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        let r = match self.writer.as_deref_mut() {
+            Some(w) => f(w, run),
+            None => Ok(()),
+        };
+        match (agree(&*self.comm, r.is_err() as u8), r) {
+            (_, Err(e)) => Err(e),
+            (0, Ok(())) => Ok(()),
+            _ => Err("rank 0 could not write the outputs".into()),
+        }
+    }
+}
+
 impl Observer for Spread<'_> {
+    fn branches(&self) -> Option<&dyn conbal_core::program::locus::LocusObserver> {
+        self.writer.as_deref().and_then(|w| w.branches())
+    }
+
+    fn experiment(
+        &mut self,
+        run: &Run,
+        index: usize,
+        result: &conbal_core::program::Experiment,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        self.on_root(run, |w, r| w.experiment(r, index, result))
+    }
+
+    fn loci(
+        &mut self,
+        run: &Run,
+        index: usize,
+        loci: &[conbal_core::program::locus::Locus],
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        self.on_root(run, |w, r| w.loci(r, index, loci))
+    }
+
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         let wants = self
             .writer

@@ -1,8 +1,8 @@
 //! The MPI build under `mpirun` (`cargo test --release --features mpi --test mpi`; needs Open
 //! MPI or MPICH): `conbal run` on 1, 2 and 4 ranks writes the `history.csv` and checkpoint of one
 //! process byte for byte (3D `hertz-mindlin`, 2D `mindlin-deresiewicz`), a 4-rank checkpoint
-//! resumes on 1 and on 2 ranks to the bytes of the run that never stopped, and the subcommands that
-//! do not run the engine refuse to run on several ranks.
+//! resumes on 1 and on 2 ranks to the bytes of the run that never stopped, `bench` runs on 2
+//! ranks, and the subcommands that do not run the engine refuse to run on several ranks.
 #![cfg(feature = "mpi")]
 
 use std::path::{Path, PathBuf};
@@ -128,13 +128,32 @@ fn mpirun_gives_the_bytes_of_one_process_and_resumes_on_any_rank_count() {
             );
         }
     }
+    // The benchmark on 2 ranks: rank 0 compacts (or reads the cache), both time, rank 0 reports.
+    let out = conbal(
+        Some(2),
+        &[
+            "bench",
+            "--particles",
+            "600",
+            "--steps",
+            "50",
+            "--repeat",
+            "1",
+            "--threads",
+            "1",
+            "--no-2d",
+        ],
+    );
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    ok(out, "bench on 2 ranks");
+    assert_eq!(text.matches("µs/contact-step").count(), 1, "{text}");
     // Subcommands that do not run the engine refuse several ranks, naming what does.
     let ck = t.join("3d-hertz-mindlin-one/step-2000.ckpt");
     let out = conbal(Some(2), &["stats", ck.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("under mpirun (2 ranks)") && err.contains("`run` and `resume`"),
+        err.contains("under mpirun (2 ranks)") && err.contains("`run`, `resume` and `bench`"),
         "{err}"
     );
 }

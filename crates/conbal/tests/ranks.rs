@@ -102,3 +102,51 @@ fn spread_runs_write_the_files_of_one_process_and_resume_on_any_rank_count() {
         );
     }
 }
+
+/// Every file under `dir` (relative paths, sorted), but `summary.json` (wall time, threads,
+/// ranks).
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                todo.push(p);
+            } else if p.file_name().unwrap() != "summary.json" {
+                out.push(p.strip_prefix(dir).unwrap().to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Experiment stages (yield loci with their probes and branch files, stiffness probes, modulus
+/// reduction and damping) on 2 ranks: the whole state is gathered on every rank, which runs the
+/// experiment alike, and rank 0 writes every file one process writes, byte for byte.
+#[test]
+fn experiment_stages_on_ranks_write_the_files_of_one_process() {
+    let tmp = tempfile::tempdir().unwrap();
+    for name in ["loci-small", "dynamic-small"] {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("tests/{name}.toml"));
+        let text = std::fs::read_to_string(&file).unwrap();
+        let sc = parse_scenario(&text, name, file.parent().unwrap()).unwrap();
+        let dir = |r: usize| tmp.path().join(format!("{name}-{r}"));
+        for ranks in [1, 2] {
+            on_ranks(ranks, || {
+                run_scenario(&sc, &text, Some(dir(ranks)), 1, true, true, None, false).map(|_| ())
+            });
+        }
+        let (a, b) = (files(&dir(1)), files(&dir(2)));
+        assert!(a.len() > 5, "{name}: {a:?}");
+        assert_eq!(a, b, "{name}: the same files");
+        for f in &a {
+            assert!(
+                bytes(dir(1).join(f)) == bytes(dir(2).join(f)),
+                "{name}: {} differs",
+                f.display()
+            );
+        }
+    }
+}

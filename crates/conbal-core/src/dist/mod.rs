@@ -111,6 +111,14 @@ impl Part {
         crate::reduce::root(&all, n, f)
     }
 
+    /// Whether `mine` holds on any rank. Collective.
+    pub(crate) fn any(&self, mine: bool) -> bool {
+        self.comm
+            .all_gather(&[mine as u8])
+            .iter()
+            .any(|b| b.first() == Some(&1))
+    }
+
     /// The smallest of every rank's `x` (exact, whatever the order). Collective.
     pub(crate) fn min(&self, x: f64) -> f64 {
         self.comm

@@ -397,6 +397,29 @@ impl Run {
         self.control_for_stage();
     }
 
+    /// Runs experiment stage `idx` (dynamic properties, stiffness, yield loci) on copies of this
+    /// run's state, and gives its result to the observer.
+    fn experiment_stage(&self, idx: usize, obs: &mut dyn Observer) -> Result<(), RunError> {
+        match &self.stages[idx].kind {
+            StageKind::DynamicProperties(_) => {
+                let e = Experiment::Dynamic(dynamic::run_stage(self, idx)?);
+                obs.experiment(self, idx, &e).map_err(RunError::Observer)
+            }
+            StageKind::Stiffness(spec) => {
+                let e = Experiment::Stiffness(stiffness::measure(&self.world, spec)?);
+                obs.experiment(self, idx, &e).map_err(RunError::Observer)
+            }
+            _ => {
+                let first = self.first_locus_id(idx);
+                let loci = match obs.branches() {
+                    Some(sink) => locus::run_stage(self, idx, first, sink)?,
+                    None => locus::run_stage(self, idx, first, &locus::NoBranches)?,
+                };
+                obs.loci(self, idx, &loci).map_err(RunError::Observer)
+            }
+        }
+    }
+
     /// Runs the program to its end (or until the observer stops it).
     pub fn run(&mut self, pipe: &mut Pipeline, obs: &mut dyn Observer) -> Result<(), RunError> {
         if !self.progress.started {
@@ -406,26 +429,36 @@ impl Run {
         }
         while !self.finished() {
             let idx = self.progress.stage;
-            let experiment = match &self.stages[idx].kind {
-                StageKind::DynamicProperties(_) => {
-                    Some(Experiment::Dynamic(dynamic::run_stage(self, idx)?))
-                }
-                StageKind::Stiffness(spec) => Some(Experiment::Stiffness(stiffness::measure(
-                    &self.world,
-                    spec,
-                )?)),
+            let experimental = matches!(
+                self.stages[idx].kind,
+                StageKind::DynamicProperties(_)
+                    | StageKind::Stiffness(_)
+                    | StageKind::YieldLocus(_)
+            );
+            // An experiment runs on copies of the whole state: a part of a world spread over
+            // ranks gathers it on every rank first, and every rank runs the experiment alike.
+            let whole = match (&self.world.part, experimental) {
+                (Some(_), true) => Some(Run {
+                    world: crate::dist::gather_to(&self.world, None)
+                        .expect("gathered on every rank"),
+                    stages: self.stages.clone(),
+                    progress: self.progress.clone(),
+                }),
                 _ => None,
             };
-            let ended = if let Some(e) = experiment {
-                obs.experiment(self, idx, &e).map_err(RunError::Observer)?;
-                Some(EndReason::Experiment)
-            } else if matches!(self.stages[idx].kind, StageKind::YieldLocus(_)) {
-                let first = self.first_locus_id(idx);
-                let loci = match obs.branches() {
-                    Some(sink) => locus::run_stage(self, idx, first, sink)?,
-                    None => locus::run_stage(self, idx, first, &locus::NoBranches)?,
-                };
-                obs.loci(self, idx, &loci).map_err(RunError::Observer)?;
+            let on = whole.as_ref().unwrap_or(self);
+            let ended = if experimental {
+                let r = on.experiment_stage(idx, obs);
+                // Every rank goes on or stops alike (only rank 0 writes, and may fail to).
+                if let Some(part) = &self.world.part {
+                    let failed = part.any(r.is_err());
+                    if failed && r.is_ok() {
+                        return Err(RunError::Observer(
+                            "another rank failed in the experiment stage".into(),
+                        ));
+                    }
+                }
+                r?;
                 Some(EndReason::Experiment)
             } else {
                 pipe.step(&mut self.world)?;

@@ -12,6 +12,24 @@ use conbal_core::state::TimeStep;
 use conbal_core::step::Pipeline;
 
 /// Options of `conbal bench`.
+/// `println!` on the rank that reports (rank 0 under mpirun, else the only process).
+macro_rules! say {
+    ($($t:tt)*) => {
+        if crate::ranks::is_root() {
+            println!($($t)*)
+        }
+    };
+}
+
+/// `eprintln!` on the rank that reports.
+macro_rules! note {
+    ($($t:tt)*) => {
+        if crate::ranks::is_root() {
+            eprintln!($($t)*)
+        }
+    };
+}
+
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// Particles in the 3D reference problem. Above 8000 the compacted packing is a smaller one
@@ -82,7 +100,7 @@ fn scenario_time(path: &std::path::Path, args: &BenchArgs) -> Result<()> {
         }
         times.push(t.elapsed().as_secs_f64());
     }
-    println!(
+    say!(
         "{}: {:.1} s wall time on {threads} thread(s) (median of {}; all: {})",
         path.display(),
         median(times.clone()),
@@ -149,6 +167,26 @@ strain = "5 %"
 
 /// Runs `run` until its current stage ends (the compaction), with a pool of `threads`.
 fn prepare(text: &str, cache: &std::path::Path) -> Result<Run> {
+    let Some(c) = crate::ranks::comm() else {
+        return prepare_here(text, cache, false);
+    };
+    // Rank 0 compacts and writes the cache; the others read it once it is there.
+    let mine = match c.rank() {
+        0 => prepare_here(text, cache, true).map(Some),
+        _ => Ok(None),
+    };
+    match crate::ranks::agree_ok(&*c, mine)? {
+        Some(run) => Ok(run),
+        None => postcard::from_bytes::<Run>(
+            &std::fs::read(cache).with_context(|| format!("reading {}", cache.display()))?,
+        )
+        .with_context(|| format!("decoding {}", cache.display())),
+    }
+}
+
+/// [`prepare`] in this process; `must_cache`: a cache that cannot be written is an error (the
+/// other ranks read it).
+fn prepare_here(text: &str, cache: &std::path::Path, must_cache: bool) -> Result<Run> {
     if let Ok(bytes) = std::fs::read(cache) {
         // A cache that does not decode or fails the state's checks is made again.
         if let Ok(run) = postcard::from_bytes::<Run>(&bytes) {
@@ -160,14 +198,17 @@ fn prepare(text: &str, cache: &std::path::Path) -> Result<Run> {
     let sc = conbal_scenario::parse(text, "bench.toml", std::path::Path::new("."))
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut run = sc.build().map_err(|e| anyhow::anyhow!("{e}"))?;
-    eprintln!(
+    note!(
         "bench: compacting {} particles (cached in {})",
         run.world.particles.len(),
         cache.display()
     );
     run.run(&mut Pipeline::new(), &mut StopEarly { after_step: false })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    std::fs::write(cache, postcard::to_stdvec(&run)?).ok();
+    let written = crate::io::write_atomic(cache, &postcard::to_stdvec(&run)?);
+    if must_cache {
+        written?;
+    }
     Ok(run)
 }
 
@@ -204,6 +245,11 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
         .build()
         .context("thread pool")?;
     let mut r = run.clone();
+    let particles = r.world.particles.len();
+    // Under mpirun the ranks step the parts of the state; every rank times the same steps.
+    if let Some(c) = crate::ranks::comm() {
+        r.world = conbal_core::dist::split(&r.world, c);
+    }
     let mut pipe = Pipeline::new();
     pool.install(|| -> Result<(f64, f64, usize)> {
         // Warm-up: a few steps so the first rebuild and buffer growth are not timed.
@@ -222,7 +268,7 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
         if std::env::var_os("CONBAL_BENCH_VERBOSE").is_some() {
             let f = pipe.profile;
             let per = |x: f64| x * 1e6 / contact_steps;
-            eprintln!(
+            note!(
                 "bench: µs/contact-step by stage: forces {:.4}, integrate {:.4}, rebuild {:.4}, \
                  retune {:.4}, prepare {:.4}, finish {:.4} (total {:.4} of {:.4} timed)",
                 per(f.forces),
@@ -234,7 +280,7 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
                 per(f.total()),
                 per(s)
             );
-            eprintln!(
+            note!(
                 "bench: {} neighbour rebuilds in {steps} steps",
                 r.world.nb.rebuilds - rebuilds
             );
@@ -245,7 +291,7 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
                     .map(|x| x.line.len())
                     .collect();
                 let grid = h.iter().filter(|x| x.on_grid).count();
-                eprintln!(
+                note!(
                     "bench: {grid} histories on the grid, {} on a line ({:.1} pieces on average)",
                     line.len(),
                     line.iter().sum::<usize>() as f64 / line.len().max(1) as f64
@@ -254,7 +300,7 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
         }
         Ok((
             s * 1e6 / contact_steps,
-            s * 1e6 / (steps as f64 * r.world.particles.len() as f64),
+            s * 1e6 / (steps as f64 * particles as f64),
             r.world.measures.contacts,
         ))
     })
@@ -273,7 +319,7 @@ fn enter(label: &str, run: &mut Run) -> Result<Run> {
         .run(&mut Pipeline::new(), &mut StopEarly { after_step: true })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let w = &probe.world;
-    println!(
+    say!(
         "{label}: {} particles, {} contacts ({} listed pairs), porosity {:.4}, dt {:.3e} s, memory ≈ {:.0} B/particle",
         w.particles.len(),
         w.measures.contacts,
@@ -314,9 +360,9 @@ fn report(label: &str, run: &mut Run, small: Option<&mut Run>, args: &BenchArgs)
         if base.is_none() {
             base = Some(c);
         }
-        println!("  {t} thread(s): {c:.4} µs/contact-step, {p:.4} µs/particle-step (median of {}), speed-up {speedup:.2}×", args.repeat);
+        say!("  {t} thread(s): {c:.4} µs/contact-step, {p:.4} µs/particle-step (median of {}), speed-up {speedup:.2}×", args.repeat);
         if !ratio.is_empty() {
-            println!(
+            say!(
                 "    against the packing it was tiled from, timed just before each: {:.3}× (median; all: {})",
                 median(ratio.clone()),
                 ratio.iter().map(|r| format!("{r:.3}")).collect::<Vec<_>>().join(", ")
@@ -404,6 +450,14 @@ fn base_and_tile(args: &BenchArgs) -> Result<(usize, usize)> {
 /// Runs the benchmark.
 pub fn run(args: BenchArgs) -> Result<()> {
     check(&args)?;
+    if let (Some(c), Some(_)) = (crate::ranks::comm(), &args.scenario) {
+        return Err(crate::InputError(format!(
+            "bench --scenario times `conbal run` in one process; under mpirun ({} ranks) time \
+             `mpirun conbal run` itself",
+            c.size()
+        ))
+        .into());
+    }
     if let Some(path) = &args.scenario {
         return scenario_time(path, &args);
     }
@@ -432,7 +486,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             .world
             .tiled([k, k, k])
             .map_err(|e| crate::InputError(format!("bench: --tile {k}: {e}")))?;
-        println!(
+        say!(
             "bench: {base} compacted particles tiled {k} × {k} × {k} = {} particles in {:.1} s",
             tiled.world.particles.len(),
             t.elapsed().as_secs_f64()

@@ -86,7 +86,6 @@ fn execute(
     let t0 = std::time::Instant::now();
     let comm = crate::ranks::comm();
     if let Some(c) = &comm {
-        crate::ranks::refuse_experiments(&run)?;
         let start = match writer.as_mut() {
             Some(w) if run.world.step == 0 => initial_outputs(w, &run),
             _ => Ok(()),
