@@ -54,7 +54,7 @@ pub struct Partition {
 impl Partition {
     /// Cuts `work.len()` particles into `ranks` ranges of whole chunks of `align` particles, the
     /// work of each (the sum of its particles' `work`, e.g. one plus their listed pairs) as near
-    /// the mean as whole chunks allow: boundary k is the first chunk boundary at which the work
+    /// the mean as whole chunks allow: boundary k is the chunk boundary nearest to where the work
     /// before it reaches k/ranks of the total. Integer arithmetic only, so every rank finds the
     /// same cut. A rank may get no particles when there are fewer chunks than ranks.
     pub fn balanced(work: &[u64], ranks: usize, align: usize) -> Partition {
@@ -67,9 +67,16 @@ impl Partition {
         let (mut at, mut done) = (0usize, 0u128);
         for k in 1..ranks {
             let target = total * k as u128 / ranks as u128;
+            let floor = at;
             while at < n && done < target {
                 let end = (at + align).min(n);
-                done += work[at..end].iter().map(|&w| w as u128).sum::<u128>();
+                let w = work[at..end].iter().map(|&w| w as u128).sum::<u128>();
+                // The boundary before the chunk that crosses the target when it is the nearer,
+                // unless that leaves this rank nothing.
+                if done + w > target && target - done < done + w - target && at > floor {
+                    break;
+                }
+                done += w;
                 at = end;
             }
             starts.push(at);

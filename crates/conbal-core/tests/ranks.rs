@@ -221,3 +221,78 @@ fn parts_follow_a_lattice_reduction_and_ranks_may_own_nothing() {
         skew,
     );
 }
+
+/// An uneven packing: dense below the mid-plane of the third axis, a quarter of the spheres kept
+/// above. The first rebuild cuts the parts by particle count (the list before it is empty); the
+/// work of the new list (one plus the listed pairs of each particle) makes the parts be cut
+/// again, so that no rank's work exceeds the best cut's by more than 5 %; and the runs still
+/// step bit for bit like the whole world.
+#[test]
+fn uneven_packings_are_balanced_by_work() {
+    let law = LawSpec::Spring(hertz_mindlin(&Material::GLASS_BEADS, 0.3, 0.0));
+    let mut dense = program(world(Dim::Three, 8000, law), 6000, 1000.0);
+    dense.stages.truncate(1);
+    dense.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+    let d = dense.world;
+    let top = d.cell.h.col(2).z * 0.5;
+    let keep: Vec<usize> = (0..d.particles.len())
+        .filter(|&i| d.particles.pos[i].z < top || i % 4 == 0)
+        .collect();
+    let parts = Particles::at_rest(
+        keep.iter().map(|&i| d.particles.pos[i]).collect(),
+        keep.iter().map(|&i| d.particles.radius[i]).collect(),
+    );
+    let w = World::new(
+        d.cell.clone(),
+        parts,
+        Material::GLASS_BEADS,
+        law,
+        d.dynamics.clone(),
+    );
+    let mut whole = program(w.clone(), 100, 50.0);
+    whole.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+    // The best cut of the whole world's list, by chunks of 512 particles.
+    let mut degree = vec![1u64; whole.world.particles.len()];
+    for p in &whole.world.nb.pairs {
+        degree[p.i as usize] += 1;
+        degree[p.j as usize] += 1;
+    }
+    let chunk_work: Vec<u64> = degree.chunks(512).map(|c| c.iter().sum()).collect();
+    let n = degree.len();
+    let cut = conbal_core::domain::Partition::from_chunk_work(&chunk_work, 2, 512, n);
+    let best = (0..2)
+        .map(|r| degree[cut.range(r)].iter().sum::<u64>())
+        .max()
+        .unwrap();
+    let by_count = (0..2)
+        .map(|r| {
+            degree[r * n.div_ceil(1024) * 512..((r + 1) * n.div_ceil(1024) * 512).min(n)]
+                .iter()
+                .sum::<u64>()
+        })
+        .max()
+        .unwrap();
+    assert!(
+        by_count as f64 > 1.08 * best as f64,
+        "the packing is uneven: {by_count} vs {best}"
+    );
+    let got = Threads::run(2, |comm| {
+        let mut run = program(dist::split(&w, comm), 100, 50.0);
+        run.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+        let part = run.world.part.clone().unwrap();
+        let mut deg = vec![1u64; run.world.particles.len()];
+        for p in &run.world.nb.pairs {
+            deg[p.i as usize] += 1;
+            deg[p.j as usize] += 1;
+        }
+        let work: u64 = deg[part.own.clone()].iter().sum();
+        (dist::gather_to(&run.world, Some(0)), work)
+    });
+    let most = got.iter().map(|g| g.1).max().unwrap();
+    assert!(
+        most as f64 <= 1.05 * best as f64,
+        "work {most} against the best cut's {best}"
+    );
+    let gathered = got.into_iter().next().unwrap().0.unwrap();
+    assert_same(&whole.world, &gathered, "uneven, 2 ranks");
+}

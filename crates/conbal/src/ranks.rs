@@ -52,6 +52,58 @@ pub fn agree_ok<T>(comm: &dyn Comm, r: Result<T>) -> Result<T> {
     }
 }
 
+/// What one rank held at the end of a spread run and what its steps cost: the load balance
+/// (`summary.json` `rank_load`).
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Load {
+    /// Particles owned.
+    pub particles: usize,
+    /// Ghosts held.
+    pub ghosts: usize,
+    /// Listed pairs (those with an owned end).
+    pub pairs: usize,
+    /// Pairs whose first particle is owned (the rank's share of the pair sums).
+    pub own_pairs: usize,
+    /// Wall time of the steps (s), waiting for the other ranks included.
+    pub seconds: f64,
+    /// Of it, the force stage (s), its reduction included.
+    pub forces: f64,
+    /// Of it, the exchanges with the other ranks (s), waiting for them included: the time this
+    /// rank had no work while the others finished theirs, and the messages.
+    pub exchange: f64,
+}
+
+/// Every rank's [`Load`], in rank order (on every rank). Collective.
+pub fn loads(
+    comm: &dyn Comm,
+    w: &conbal_core::state::World,
+    profile: &conbal_core::step::Profile,
+) -> Vec<Load> {
+    let own = w
+        .part
+        .as_ref()
+        .map_or(0..w.particles.len(), |p| p.own.clone());
+    let mine = Load {
+        particles: own.len(),
+        ghosts: w.particles.len() - own.len(),
+        pairs: w.nb.pairs.len(),
+        own_pairs: w
+            .nb
+            .pairs
+            .iter()
+            .filter(|p| own.contains(&(p.i as usize)))
+            .count(),
+        seconds: profile.total(),
+        forces: profile.forces,
+        exchange: w.part.as_ref().map_or(0.0, |p| p.exchange_seconds()),
+    };
+    let bytes = postcard::to_allocvec(&mine).expect("encoding to memory");
+    comm.all_gather(&bytes)
+        .iter()
+        .map(|b| postcard::from_bytes(b).expect("a load from the same build"))
+        .collect()
+}
+
 /// The run `run` with the whole world `world` in place of its part.
 fn view(run: &Run, world: conbal_core::state::World) -> Run {
     Run {

@@ -37,6 +37,9 @@ pub struct Part {
     pub total: u64,
     /// Sums and extremes over the whole world's particles.
     pub whole: crate::state::Whole,
+    /// Wall time spent in the steps' exchanges with other ranks, waiting for them included
+    /// (ns; shared by the copies of this part).
+    waited: Arc<std::sync::atomic::AtomicU64>,
     /// Per rank that holds ghosts of ours: the local indices of the owned particles it holds, in
     /// the order they are sent.
     send: Vec<(usize, Vec<u32>)>,
@@ -82,6 +85,22 @@ impl Part {
         &self.comm
     }
 
+    /// Wall time spent in the steps' exchanges with other ranks so far (s), waiting for them
+    /// included: what the other ranks' extra work and the network cost this one.
+    pub fn exchange_seconds(&self) -> f64 {
+        self.waited.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9
+    }
+
+    /// Runs `f` (an exchange) and counts its wall time.
+    fn timed<T>(&self, f: impl FnOnce() -> T) -> T {
+        let t = std::time::Instant::now();
+        let r = f();
+        let ns = t.elapsed().as_nanos() as u64;
+        self.waited
+            .fetch_add(ns, std::sync::atomic::Ordering::Relaxed);
+        r
+    }
+
     /// Index of the first chunk this rank owns.
     fn first_chunk(&self) -> u64 {
         self.global
@@ -103,8 +122,7 @@ impl Part {
             crate::reduce::nodes(own, self.first_chunk(), n, f)
         };
         let all: Vec<crate::reduce::Node<T>> = self
-            .comm
-            .all_gather(&encode(&nodes))
+            .timed(|| self.comm.all_gather(&encode(&nodes)))
             .iter()
             .flat_map(|b| decode::<Vec<crate::reduce::Node<T>>>(b))
             .collect();
@@ -113,16 +131,14 @@ impl Part {
 
     /// Whether `mine` holds on any rank. Collective.
     pub(crate) fn any(&self, mine: bool) -> bool {
-        self.comm
-            .all_gather(&[mine as u8])
+        self.timed(|| self.comm.all_gather(&[mine as u8]))
             .iter()
             .any(|b| b.first() == Some(&1))
     }
 
     /// The smallest of every rank's `x` (exact, whatever the order). Collective.
     pub(crate) fn min(&self, x: f64) -> f64 {
-        self.comm
-            .all_gather(&x.to_le_bytes())
+        self.timed(|| self.comm.all_gather(&x.to_le_bytes()))
             .iter()
             .map(|b| f64::from_le_bytes(b[..8].try_into().expect("8 bytes")))
             .fold(f64::INFINITY, f64::min)
@@ -148,7 +164,7 @@ impl Part {
             })
             .collect();
         let from: Vec<usize> = self.recv.iter().map(|(r, _)| *r).collect();
-        let got = self.comm.exchange(out, &from);
+        let got = self.timed(|| self.comm.exchange(out, &from));
         for ((_, list), b) in self.recv.iter().zip(got) {
             let mut words = b
                 .chunks_exact(8)
@@ -352,6 +368,7 @@ pub fn split(w: &World, comm: Arc<dyn Comm>) -> World {
         global,
         total: n as u64,
         whole: w.whole(),
+        waited: Default::default(),
         send,
         recv,
     });

@@ -321,4 +321,52 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         recv,
         ..part
     });
+    rebalance(w);
+}
+
+/// Work of a rank above this factor of the best cut's makes the parts be cut again.
+const IMBALANCE: f64 = 1.05;
+
+/// Cuts the world again where the work of the new list (one plus the listed pairs of each
+/// particle) is spread worse than a new cut would spread it: the cut of a rebuild comes from the
+/// pairs of the list before it, which may be empty (a packing just read) or stale (a band
+/// forming). The order and the lists stay as they are, so results do not change. Collective.
+fn rebalance(w: &mut World) {
+    let Some(part) = &w.part else { return };
+    let comm = part.comm.clone();
+    let size = comm.size();
+    let mut degree = vec![0u64; w.particles.len()];
+    for p in &w.nb.pairs {
+        degree[p.i as usize] += 1;
+        degree[p.j as usize] += 1;
+    }
+    let first = part.global.get(part.own.start).copied().unwrap_or(0) / CHUNK as u64;
+    let mine: Vec<u64> = degree[part.own.clone()]
+        .chunks(CHUNK)
+        .map(|c| c.iter().map(|d| 1 + d).sum())
+        .collect();
+    let mut chunk_work = vec![0u64; part.total.div_ceil(CHUNK as u64) as usize];
+    let mut rank_work = vec![0u64; size];
+    for (r, b) in comm.all_gather(&encode(&(first, mine))).iter().enumerate() {
+        let (c0, works): (u64, Vec<u64>) = decode(b);
+        for (k, wk) in works.iter().enumerate() {
+            chunk_work[c0 as usize + k] = *wk;
+            rank_work[r] += wk;
+        }
+    }
+    let cut = Partition::from_chunk_work(&chunk_work, size, CHUNK, part.total as usize);
+    let best = (0..size)
+        .map(|r| {
+            let c = cut.range(r);
+            chunk_work[c.start / CHUNK..c.end.div_ceil(CHUNK)]
+                .iter()
+                .sum::<u64>()
+        })
+        .max()
+        .unwrap_or(0);
+    let now = rank_work.iter().copied().max().unwrap_or(0);
+    if (now as f64) > IMBALANCE * best as f64 {
+        let whole = super::gather_to(w, None).expect("gathered on every rank");
+        *w = super::split(&whole, comm);
+    }
 }

@@ -108,7 +108,11 @@ fn execute(
         }
     };
     let wall = t0.elapsed().as_secs_f64();
-    if comm.is_some() {
+    if let Some(c) = &comm {
+        let loads = crate::ranks::loads(&**c, &run.world, &pipe.profile);
+        if let Some(w) = writer.as_mut() {
+            w.rank_load = Some(loads);
+        }
         // The whole world on rank 0, for the closing outputs; the other ranks are done.
         match conbal_core::dist::gather_to(&run.world, Some(0)) {
             Some(world) => run.world = world,

@@ -34,6 +34,8 @@ pub struct Writer {
     /// Stop after this step (tests of resume).
     pub stop_at: Option<u64>,
     loci: LociSink,
+    /// Under mpirun: what each rank held and spent at the end (`summary.json` `rank_load`).
+    pub rank_load: Option<Vec<crate::ranks::Load>>,
     /// Whether the next step's wall-time checkpoint is due, decided ahead by
     /// [`Writer::wants_world`] (a run spread over ranks gathers the world for it); `None`: by
     /// the clock at the step.
@@ -97,6 +99,7 @@ impl Writer {
             stop_at: None,
             loci,
             autosave_due: None,
+            rank_load: None,
         })
     }
 
@@ -256,6 +259,7 @@ impl Writer {
                 "contact_steps": profile.contact_steps,
                 "us_per_contact_step": profile.us_per_contact_step(),
             },
+            "rank_load": self.rank_load,
             "thickness": if dim == Dim::Two { Some(w.cell.thickness) } else { None },
             "stress_volume": w.cell.volume(),
             "finished": run.finished(),
