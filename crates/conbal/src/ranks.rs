@@ -119,12 +119,22 @@ fn view(run: &Run, world: conbal_core::state::World) -> Run {
 pub struct Spread<'a> {
     comm: Arc<dyn Comm>,
     writer: Option<&'a mut Writer>,
+    probes: Option<crate::io::loci::ProbesOnly>,
 }
 
 impl<'a> Spread<'a> {
-    /// The observer of rank `comm.rank()`; `writer` on rank 0 only.
-    pub fn new(comm: Arc<dyn Comm>, writer: Option<&'a mut Writer>) -> Spread<'a> {
-        Spread { comm, writer }
+    /// The observer of rank `comm.rank()`: `writer` on rank 0; on the others, `probes` writes the
+    /// branches of the yield-locus probes they run.
+    pub fn new(
+        comm: Arc<dyn Comm>,
+        writer: Option<&'a mut Writer>,
+        probes: Option<crate::io::loci::ProbesOnly>,
+    ) -> Spread<'a> {
+        Spread {
+            comm,
+            writer,
+            probes,
+        }
     }
 
     /// Calls `f` with the whole run when `whole` (gathered) or the part, on rank 0; then every
@@ -189,7 +199,13 @@ impl Spread<'_> {
 
 impl Observer for Spread<'_> {
     fn branches(&self) -> Option<&dyn conbal_core::program::locus::LocusObserver> {
-        self.writer.as_deref().and_then(|w| w.branches())
+        match self.writer.as_deref() {
+            Some(w) => w.branches(),
+            None => self
+                .probes
+                .as_ref()
+                .map(|p| p as &dyn conbal_core::program::locus::LocusObserver),
+        }
     }
 
     fn experiment(

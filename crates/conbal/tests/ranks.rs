@@ -123,8 +123,9 @@ fn files(dir: &Path) -> Vec<PathBuf> {
 }
 
 /// Experiment stages (yield loci with their probes and branch files, stiffness probes, modulus
-/// reduction and damping) on 2 ranks: the whole state is gathered on every rank, which runs the
-/// experiment alike, and rank 0 writes every file one process writes, byte for byte.
+/// reduction and damping) on 2 and 3 ranks: the whole state is gathered on every rank, the probes
+/// of the yield loci are spread over the ranks (each writes the branches of its own), the rest
+/// runs alike on every rank, and the folder holds every file one process writes, byte for byte.
 #[test]
 fn experiment_stages_on_ranks_write_the_files_of_one_process() {
     let tmp = tempfile::tempdir().unwrap();
@@ -133,20 +134,26 @@ fn experiment_stages_on_ranks_write_the_files_of_one_process() {
         let text = std::fs::read_to_string(&file).unwrap();
         let sc = parse_scenario(&text, name, file.parent().unwrap()).unwrap();
         let dir = |r: usize| tmp.path().join(format!("{name}-{r}"));
-        for ranks in [1, 2] {
+        for ranks in [1, 2, 3] {
             on_ranks(ranks, || {
                 run_scenario(&sc, &text, Some(dir(ranks)), 1, true, true, None, false).map(|_| ())
             });
         }
-        let (a, b) = (files(&dir(1)), files(&dir(2)));
+        let a = files(&dir(1));
         assert!(a.len() > 5, "{name}: {a:?}");
-        assert_eq!(a, b, "{name}: the same files");
-        for f in &a {
-            assert!(
-                bytes(dir(1).join(f)) == bytes(dir(2).join(f)),
-                "{name}: {} differs",
-                f.display()
+        for ranks in [2, 3] {
+            assert_eq!(
+                a,
+                files(&dir(ranks)),
+                "{name}, {ranks} ranks: the same files"
             );
+            for f in &a {
+                assert!(
+                    bytes(dir(1).join(f)) == bytes(dir(ranks).join(f)),
+                    "{name}, {ranks} ranks: {} differs",
+                    f.display()
+                );
+            }
         }
     }
 }

@@ -22,6 +22,7 @@
 //! prestrain level was a separate specimen prestrained monotonically from the isotropic state (the
 //! prestrain path here is one monotonic path passing through every level, which is the same thing).
 
+use crate::comm::Comm;
 use crate::math::{ddot, deviator, Dim};
 use crate::program::{
     normalize_direction, strain_along, EndRule, Flow, Observer, Progress, Run, RunError, Shear,
@@ -264,17 +265,21 @@ fn go(run: &mut Run, obs: &mut dyn Observer) -> Result<(), RunError> {
     run.run(&mut Pipeline::new(), obs)
 }
 
-/// Runs the K probes from `start` for locus `id`.
+/// Runs the K probes from `start` for locus `id`; spread over `ranks` (probe k on rank
+/// k mod ranks, every rank given every result) when there are several.
 fn probes(
     start: &World,
     stage: &Stage,
     spec: &LocusSpec,
     id: usize,
     sink: &dyn LocusObserver,
+    ranks: Option<&dyn Comm>,
 ) -> Result<Vec<YieldPoint>, RunError> {
     let dim = start.dim();
-    (0..spec.probes)
+    let mine = |k: &usize| ranks.is_none_or(|c| k % c.size() == c.rank());
+    let local: Result<Vec<YieldPoint>, RunError> = (0..spec.probes)
         .into_par_iter()
+        .filter(mine)
         .map(|k| {
             let name = format!("probe-{}", k + 1);
             let d = spec.probe_direction(k);
@@ -311,7 +316,25 @@ fn probes(
                 p: lerp(p0, p1),
             })
         })
-        .collect()
+        .collect();
+    let Some(c) = ranks else { return local };
+    // Every rank's points (or that it failed), so that every rank goes on alike.
+    let bytes = postcard::to_allocvec(&local.as_ref().ok()).expect("encoding to memory");
+    let mut all = Vec::with_capacity(spec.probes);
+    for b in c.all_gather(&bytes) {
+        let theirs: Option<Vec<YieldPoint>> =
+            postcard::from_bytes(&b).expect("points from the same build");
+        match theirs {
+            Some(points) => all.extend(points),
+            None => {
+                local?;
+                return Err(RunError::Observer("a probe failed on another rank".into()));
+            }
+        }
+    }
+    local?;
+    all.sort_by_key(|p| p.probe);
+    Ok(all)
 }
 
 /// Runs the yield-locus stage `index` of `run` (which is not changed); `first_id` numbers its
@@ -322,6 +345,19 @@ pub fn run_stage(
     first_id: usize,
     sink: &dyn LocusObserver,
 ) -> Result<Vec<Locus>, RunError> {
+    run_stage_on(run, index, first_id, sink, None)
+}
+
+/// [`run_stage`] with the probes spread over `ranks` (each rank holds the whole `run`, runs the
+/// legs to the probes' start as every other rank does, and its share of the probes, through
+/// `sink`); every rank returns every locus.
+pub fn run_stage_on(
+    run: &Run,
+    index: usize,
+    first_id: usize,
+    sink: &dyn LocusObserver,
+    ranks: Option<&dyn Comm>,
+) -> Result<Vec<Locus>, RunError> {
     let stage = &run.stages[index];
     let StageKind::YieldLocus(spec) = &stage.kind else {
         return Ok(Vec::new());
@@ -329,7 +365,7 @@ pub fn run_stage(
     let dim = run.world.dim();
     let Some(pre) = &spec.prestrain else {
         sink.point(first_id, "O", run).map_err(RunError::Observer)?;
-        let points = probes(&run.world, stage, spec, first_id, sink)?;
+        let points = probes(&run.world, stage, spec, first_id, sink, ranks)?;
         return Ok(vec![Locus {
             id: first_id,
             level: None,
@@ -379,7 +415,7 @@ pub fn run_stage(
         );
         go(&mut o, sink.branch(id, "reload").as_mut())?;
         sink.point(id, "O", &o).map_err(RunError::Observer)?;
-        let points = probes(&o.world, stage, spec, id, sink)?;
+        let points = probes(&o.world, stage, spec, id, sink, ranks)?;
         loci.push(Locus {
             id,
             level: Some(level),

@@ -398,8 +398,14 @@ impl Run {
     }
 
     /// Runs experiment stage `idx` (dynamic properties, stiffness, yield loci) on copies of this
-    /// run's state, and gives its result to the observer.
-    fn experiment_stage(&self, idx: usize, obs: &mut dyn Observer) -> Result<(), RunError> {
+    /// run's state, and gives its result to the observer; the probes of yield loci spread over
+    /// `ranks` when given.
+    fn experiment_stage(
+        &self,
+        idx: usize,
+        obs: &mut dyn Observer,
+        ranks: Option<&dyn crate::comm::Comm>,
+    ) -> Result<(), RunError> {
         match &self.stages[idx].kind {
             StageKind::DynamicProperties(_) => {
                 let e = Experiment::Dynamic(dynamic::run_stage(self, idx)?);
@@ -412,8 +418,8 @@ impl Run {
             _ => {
                 let first = self.first_locus_id(idx);
                 let loci = match obs.branches() {
-                    Some(sink) => locus::run_stage(self, idx, first, sink)?,
-                    None => locus::run_stage(self, idx, first, &locus::NoBranches)?,
+                    Some(sink) => locus::run_stage_on(self, idx, first, sink, ranks)?,
+                    None => locus::run_stage_on(self, idx, first, &locus::NoBranches, ranks)?,
                 };
                 obs.loci(self, idx, &loci).map_err(RunError::Observer)
             }
@@ -448,7 +454,8 @@ impl Run {
             };
             let on = whole.as_ref().unwrap_or(self);
             let ended = if experimental {
-                let r = on.experiment_stage(idx, obs);
+                let ranks = self.world.part.as_ref().map(|p| p.comm().clone());
+                let r = on.experiment_stage(idx, obs, ranks.as_deref());
                 // Every rank goes on or stops alike (only rank 0 writes, and may fail to).
                 if let Some(part) = &self.world.part {
                     let failed = part.any(r.is_err());

@@ -80,6 +80,7 @@ fn write_packing(path: &Path, run: &conbal_core::program::Run) -> Result<()> {
 fn execute(
     mut run: conbal_core::program::Run,
     mut writer: Option<Writer>,
+    probes: Option<crate::io::loci::ProbesOnly>,
     threads: usize,
     announce: bool,
 ) -> Result<()> {
@@ -99,7 +100,7 @@ fn execute(
     crate::interrupt::install();
     let res = match &comm {
         Some(c) => {
-            let mut obs = crate::ranks::Spread::new(c.clone(), writer.as_mut());
+            let mut obs = crate::ranks::Spread::new(c.clone(), writer.as_mut(), probes);
             run.run(&mut pipe, &mut obs)
         }
         None => {
@@ -270,7 +271,12 @@ pub fn run_scenario(
             crate::ranks::agree_ok(&*c, w)?
         }
     };
-    execute(run, w, threads, announce)?;
+    let probes = w.is_none().then(|| {
+        crate::io::loci::ProbesOnly(crate::io::loci::LociSink::new(
+            &dir, &sc.output, &sc.name, text,
+        ))
+    });
+    execute(run, w, probes, threads, announce)?;
     Ok(dir)
 }
 
@@ -336,5 +342,13 @@ pub fn resume(
             crate::ranks::agree_ok(&*c, w.transpose())?
         }
     };
-    execute(ck.run, w, n, true)
+    let probes = w.is_none().then(|| {
+        crate::io::loci::ProbesOnly(crate::io::loci::LociSink::new(
+            &dir,
+            &ck.output,
+            &ck.name,
+            &ck.scenario,
+        ))
+    });
+    execute(ck.run, w, probes, n, true)
 }

@@ -27,6 +27,48 @@ pub struct LociSink {
     pub(super) scenario: String,
 }
 
+impl LociSink {
+    /// The sink of the run folder `dir` (its `loci/`), with the run's output settings, name and
+    /// scenario text.
+    pub fn new(dir: &Path, cfg: &OutputConfig, name: &str, scenario: &str) -> LociSink {
+        LociSink {
+            dir: dir.join("loci"),
+            every: cfg.every.clamp(1, 10),
+            stats: cfg.stats,
+            name: name.to_string(),
+            output: cfg.clone(),
+            scenario: scenario.to_string(),
+        }
+    }
+}
+
+/// The sink of a rank other than 0 in a run spread over ranks: the branches and yield points of
+/// the probes it runs (into the same folder: it must be one every rank sees), nothing else (rank 0
+/// writes the legs every rank runs alike).
+pub struct ProbesOnly(pub LociSink);
+
+impl LocusObserver for ProbesOnly {
+    fn branch(&self, locus: usize, name: &str) -> Box<dyn Observer + Send> {
+        if name.starts_with("probe-") {
+            self.0.branch(locus, name)
+        } else {
+            Box::new(conbal_core::program::locus::NoBranches)
+        }
+    }
+    fn point(
+        &self,
+        locus: usize,
+        label: &str,
+        run: &Run,
+    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        if label.starts_with("probe-") {
+            self.0.point(locus, label, run)
+        } else {
+            Ok(())
+        }
+    }
+}
+
 struct BranchWriter {
     path: PathBuf,
     every: u64,

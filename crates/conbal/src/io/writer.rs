@@ -79,14 +79,7 @@ impl Writer {
             .open(&path)
             .with_context(|| format!("cannot write {}", path.display()))?;
         let history = std::io::BufWriter::new(f);
-        let loci = LociSink {
-            dir: dir.join("loci"),
-            every: cfg.every.clamp(1, 10),
-            stats: cfg.stats,
-            name: name.clone(),
-            output: cfg.clone(),
-            scenario: scenario.clone(),
-        };
+        let loci = LociSink::new(dir, &cfg, &name, &scenario);
         Ok(Writer {
             dir: dir.to_path_buf(),
             cfg,
