@@ -42,6 +42,19 @@ pub struct Neighbours {
     pub rebuilds: u64,
 }
 
+impl Neighbours {
+    /// Takes `pairs` as the list of a rebuild made in cell `h` for `n` particles: displacements
+    /// since the rebuild zero, no rebuild pending, one more counted.
+    pub(crate) fn install(&mut self, pairs: Vec<Pair>, n: usize, h: DMat3) {
+        self.pairs = pairs;
+        self.disp.clear();
+        self.disp.resize(n, DVec3::ZERO);
+        self.h_ref = h;
+        self.pending = false;
+        self.rebuilds += 1;
+    }
+}
+
 /// Whether image `k` of a particle's own copy is the canonical one of the pair (k, −k): the
 /// lexicographically positive one.
 pub(crate) fn canonical_self_image(k: IVec3) -> bool {

@@ -23,7 +23,6 @@ use crate::domain::{morton_key, Ghosts, Partition};
 use crate::law::{with_law, Law};
 use crate::state::World;
 use crate::CHUNK;
-use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -306,13 +305,7 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
             })
             .collect();
     });
-    let n = w.particles.len();
-    w.nb.pairs = pairs;
-    w.nb.disp.clear();
-    w.nb.disp.resize(n, DVec3::ZERO);
-    w.nb.h_ref = w.cell.h;
-    w.nb.pending = false;
-    w.nb.rebuilds += 1;
+    w.nb.install(pairs, w.particles.len(), w.cell.h);
     w.part = Some(Part {
         own,
         global,

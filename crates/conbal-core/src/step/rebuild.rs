@@ -8,7 +8,7 @@
 use crate::contact::{carry, search};
 use crate::law::with_law;
 use crate::state::World;
-use glam::{DVec3, IVec3};
+use glam::IVec3;
 
 /// Reusable buffers of a rebuild.
 #[derive(Default)]
@@ -46,12 +46,7 @@ impl Rebuild {
         );
         with_law!(&mut w.law, |law, hist| *hist =
             carry::carry_over(law, &old, hist, &pairs));
-        w.nb.pairs = pairs;
-        w.nb.disp.clear();
-        w.nb.disp.resize(n, DVec3::ZERO);
-        w.nb.h_ref = w.cell.h;
-        w.nb.pending = false;
-        w.nb.rebuilds += 1;
+        w.nb.install(pairs, n, w.cell.h);
     }
 }
 

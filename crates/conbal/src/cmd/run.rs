@@ -263,21 +263,32 @@ pub fn run_scenario(
         w.stop_at = stop_at;
         Ok(w)
     };
+    let (w, probes) = outputs_on_root(setup, &dir, &sc.output, &sc.name, text)?;
+    execute(run, w, probes, threads, announce)?;
+    Ok(dir)
+}
+
+/// The writer of the run folder `dir`, made by `setup` on the rank that writes (every rank
+/// learns whether it could); on the other ranks of a spread run, the sink of the yield-locus
+/// probes they run.
+fn outputs_on_root(
+    setup: impl FnOnce() -> Result<Writer>,
+    dir: &Path,
+    output: &conbal_scenario::OutputConfig,
+    name: &str,
+    scenario: &str,
+) -> Result<(Option<Writer>, Option<crate::io::loci::ProbesOnly>)> {
     let w = match crate::ranks::comm() {
         None => Some(setup()?),
         Some(c) => {
-            let w = if c.rank() == 0 { Some(setup()) } else { None };
-            let w = w.transpose();
+            let w = (c.rank() == 0).then(setup).transpose();
             crate::ranks::agree_ok(&*c, w)?
         }
     };
     let probes = w.is_none().then(|| {
-        crate::io::loci::ProbesOnly(crate::io::loci::LociSink::new(
-            &dir, &sc.output, &sc.name, text,
-        ))
+        crate::io::loci::ProbesOnly(crate::io::loci::LociSink::new(dir, output, name, scenario))
     });
-    execute(run, w, probes, threads, announce)?;
-    Ok(dir)
+    Ok((w, probes))
 }
 
 /// `conbal resume`: the run of `checkpoint` continued into `out` (default: its folder), up to
@@ -335,20 +346,6 @@ pub fn resume(
         w.stop_at = stop_at;
         Ok(w)
     };
-    let w = match crate::ranks::comm() {
-        None => Some(setup()?),
-        Some(c) => {
-            let w = if c.rank() == 0 { Some(setup()) } else { None };
-            crate::ranks::agree_ok(&*c, w.transpose())?
-        }
-    };
-    let probes = w.is_none().then(|| {
-        crate::io::loci::ProbesOnly(crate::io::loci::LociSink::new(
-            &dir,
-            &ck.output,
-            &ck.name,
-            &ck.scenario,
-        ))
-    });
+    let (w, probes) = outputs_on_root(setup, &dir, &ck.output, &ck.name, &ck.scenario)?;
     execute(ck.run, w, probes, n, true)
 }
