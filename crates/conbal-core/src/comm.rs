@@ -29,6 +29,71 @@ pub trait Comm: Send + Sync {
         let mut got = self.all_to_all(all);
         from.iter().map(|&r| std::mem::take(&mut got[r])).collect()
     }
+    /// Every rank's `mine` combined by `merge` (associative and commutative on what it is
+    /// given), on every rank. The default gathers every rank's bytes and merges them in rank
+    /// order; [`butterfly`] needs ⌈log2 size⌉ neighbour exchanges instead.
+    fn all_reduce(&self, mine: Vec<u8>, merge: &dyn Fn(Vec<u8>, Vec<u8>) -> Vec<u8>) -> Vec<u8> {
+        self.all_gather(&mine)
+            .into_iter()
+            .reduce(merge)
+            .unwrap_or_default()
+    }
+}
+
+/// [`Comm::all_reduce`] by recursive doubling over [`Comm::exchange`]: in round s each of the
+/// first 2^m ranks (2^m ≤ size) swaps its value with rank r XOR 2^s and merges; the ranks past
+/// 2^m hand theirs to rank r − 2^m first and get the result back last. ⌈log2 size⌉ + 2 rounds of
+/// one message each, whatever the number of ranks.
+pub fn butterfly(
+    c: &dyn Comm,
+    mine: Vec<u8>,
+    merge: &dyn Fn(Vec<u8>, Vec<u8>) -> Vec<u8>,
+) -> Vec<u8> {
+    let (rank, size) = (c.rank(), c.size());
+    let pow = 1usize << (usize::BITS - 1 - size.leading_zeros());
+    let extra = size - pow;
+    let mut v = mine;
+    // Ranks past the power of two fold into a partner below it.
+    // Every rank calls exchange in every round (empty where it has nothing to do): a Comm whose
+    // exchange is collective, as the default one is, needs it.
+    let rounds = pow.trailing_zeros();
+    if rank >= pow {
+        c.exchange(vec![(rank - pow, v)], &[]);
+        for _ in 0..rounds {
+            c.exchange(Vec::new(), &[]);
+        }
+        return c
+            .exchange(Vec::new(), &[rank - pow])
+            .pop()
+            .expect("one buffer from the partner");
+    }
+    if extra > 0 {
+        let from: Vec<usize> = (rank < extra).then_some(rank + pow).into_iter().collect();
+        if let Some(b) = c.exchange(Vec::new(), &from).pop() {
+            v = merge(v, b);
+        }
+    }
+    let mut s = 1;
+    while s < pow {
+        let peer = rank ^ s;
+        let got = c
+            .exchange(vec![(peer, v.clone())], &[peer])
+            .pop()
+            .expect("one buffer from the peer");
+        // The lower rank's value first: both peers merge the same two values in the same order.
+        v = if rank < peer {
+            merge(v, got)
+        } else {
+            merge(got, v)
+        };
+        s *= 2;
+    }
+    if rank < extra {
+        c.exchange(vec![(rank + pow, v.clone())], &[]);
+    } else if extra > 0 {
+        c.exchange(Vec::new(), &[]);
+    }
+    v
 }
 
 /// Ranks as threads of one process (tests and checks): [`Threads::run`] runs a closure on each.
@@ -118,6 +183,29 @@ mod tests {
             assert_eq!(got, (0..4u8).map(|s| vec![s, r8]).collect::<Vec<_>>());
             assert_eq!(gathered, vec![vec![0], vec![10], vec![20], vec![30]]);
             assert_eq!(ring, vec![vec![((r + 3) % 4) as u8]]);
+        }
+    }
+
+    #[test]
+    fn butterfly_merges_every_rank_once_on_every_rank() {
+        // Merging sorted lists of ranks: every rank must see each rank exactly once.
+        let merge = |a: Vec<u8>, b: Vec<u8>| {
+            let mut v = a;
+            v.extend(b);
+            v.sort_unstable();
+            v
+        };
+        for size in 1..=7 {
+            let out = Threads::run(size, |c| {
+                let fast = butterfly(&*c, vec![c.rank() as u8], &merge);
+                let slow = c.all_reduce(vec![c.rank() as u8], &merge);
+                (fast, slow)
+            });
+            let all: Vec<u8> = (0..size as u8).collect();
+            for (fast, slow) in out {
+                assert_eq!(fast, all, "{size} ranks");
+                assert_eq!(slow, all, "{size} ranks");
+            }
         }
     }
 }

@@ -70,6 +70,42 @@ pub fn nodes<T: Copy>(v: &[T], first: u64, n: u64, f: impl Fn(T, T) -> T + Copy)
     out
 }
 
+/// The nodes of two sets of runs together (each set from [`nodes`] or [`merge`], their chunks
+/// disjoint), with every pair of siblings both present combined into their parent (and a left
+/// child without a right sibling raised to its parent): the largest nodes of the union, so that a
+/// merged set stays at most two nodes per level and contiguous run. [`root`] of the result is
+/// [`root`] of the two sets together; the order of `a` and `b` does not matter.
+pub fn merge<T: Copy>(
+    a: Vec<Node<T>>,
+    b: Vec<Node<T>>,
+    n: u64,
+    f: impl Fn(T, T) -> T + Copy,
+) -> Vec<Node<T>> {
+    let mut all = a;
+    all.extend(b);
+    all.sort_by_key(|(l, k, _)| (*k << *l, *l));
+    let top = levels(n);
+    let mut out: Vec<Node<T>> = Vec::with_capacity(all.len());
+    for node in all {
+        out.push(node);
+        while let Some(&(l, k, v)) = out.last() {
+            if l < top && k % 2 == 0 && ((k + 1) << l) >= n {
+                // No right sibling: the parent's value is this node's.
+                *out.last_mut().expect("a node") = (l + 1, k / 2, v);
+                continue;
+            }
+            match out.len().checked_sub(2).map(|q| out[q]) {
+                Some((l0, k0, v0)) if l0 == l && k % 2 == 1 && k0 + 1 == k => {
+                    out.pop();
+                    *out.last_mut().expect("a node") = (l + 1, k / 2, f(v0, v));
+                }
+                _ => break,
+            }
+        }
+    }
+    out
+}
+
 /// The root of the tree over `n` chunks from the nodes of every run (any order; together they
 /// must cover the chunks exactly): the same value as [`fold`] over all chunk values. `None` for
 /// no chunks or nodes that do not cover them.
@@ -186,5 +222,52 @@ mod tests {
         let v = [1.0, 2.0, 3.0, 4.0];
         let ns = nodes(&v[..2], 0, 4, add);
         assert_eq!(root(&ns, 4, add), None);
+    }
+
+    #[test]
+    fn merged_runs_give_the_same_bits_and_stay_small() {
+        let mut seed = 5u64;
+        for n in 1..80usize {
+            let v: Vec<f64> = (0..n)
+                .map(|_| lcg(&mut seed) * 10f64.powi((lcg(&mut seed) * 30.0) as i32))
+                .collect();
+            let whole = fold(&v, add).unwrap().to_bits();
+            for parts in 1..=7usize.min(n) {
+                let mut cuts: Vec<usize> = (1..parts)
+                    .map(|_| ((lcg(&mut seed) + 0.5) * n as f64) as usize % n)
+                    .collect();
+                cuts.push(0);
+                cuts.push(n);
+                cuts.sort();
+                let sets: Vec<Vec<Node<f64>>> = cuts
+                    .windows(2)
+                    .map(|w| nodes(&v[w[0]..w[1]], w[0] as u64, n as u64, add))
+                    .collect();
+                // Merged in a scrambled order, as a butterfly over ranks pairs them.
+                let mut order: Vec<usize> = (0..sets.len()).collect();
+                order.sort_by_key(|&q| (q * 7 + n) % sets.len());
+                let mut acc = Vec::new();
+                for &q in &order {
+                    acc = merge(acc, sets[q].clone(), n as u64, add);
+                }
+                assert_eq!(root(&acc, n as u64, add).map(f64::to_bits), Some(whole));
+                // Every run merged: the root alone is left.
+                assert_eq!(acc.len(), 1, "n {n}, cuts {cuts:?}: {acc:?}");
+                // Two adjacent runs merged stay at most two nodes per level.
+                if sets.len() >= 2 {
+                    let two = merge(sets[0].clone(), sets[1].clone(), n as u64, add);
+                    assert!(two.len() <= 2 * (levels(n as u64) as usize + 1));
+                    assert_eq!(
+                        root(
+                            &merge(two, sets[2..].concat(), n as u64, add),
+                            n as u64,
+                            add
+                        )
+                        .map(f64::to_bits),
+                        Some(whole)
+                    );
+                }
+            }
+        }
     }
 }

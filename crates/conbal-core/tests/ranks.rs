@@ -156,11 +156,24 @@ fn check_with(w: World, steps: u64, what: &str, ranks: &[usize], change: impl Fn
     );
     for &ranks in ranks {
         let got = Threads::run(ranks, |comm| {
-            let mut run = program(dist::split(&w, comm), steps, 50.0);
+            // Parts as a run makes them (rank 0 alone holds the whole and sends them) on even
+            // rank counts, as every rank cuts them from the whole on odd ones: the same parts.
+            let part = if ranks % 2 == 0 {
+                let whole = (comm.rank() == 0).then_some((&w, &ranks));
+                let (part, x) = dist::scatter(whole, comm);
+                assert_eq!(x, ranks, "rank 0's extra");
+                part
+            } else {
+                dist::split(&w, comm)
+            };
+            let start = dist::gather_to(&part, Some(0));
+            let mut run = program(part, steps, 50.0);
             run.run(&mut Pipeline::new(), &mut Quiet).unwrap();
-            dist::gather_to(&run.world, Some(0))
+            (start, dist::gather_to(&run.world, Some(0)))
         });
-        let gathered = got.into_iter().next().unwrap().unwrap();
+        let (start, gathered) = got.into_iter().next().unwrap();
+        assert_same(&w, &start.unwrap(), &format!("{what}, {ranks} ranks, cut"));
+        let gathered = gathered.unwrap();
         eprintln!("{what}: {ranks} ranks {:?}", t.elapsed());
         assert_same(&whole.world, &gathered, &format!("{what}, {ranks} ranks"));
     }

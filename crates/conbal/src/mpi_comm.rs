@@ -1,7 +1,9 @@
 //! The ranks of an MPI run (`cargo build --features mpi`, then `mpirun -np N conbal run ...`):
-//! [`conbal_core::comm::Comm`] on MPI's collectives.
+//! [`conbal_core::comm::Comm`] on MPI: the ghost exchange of every step as point-to-point
+//! messages between neighbours only, the reductions of every step by recursive doubling
+//! ([`conbal_core::comm::butterfly`]), the rebuild's and the outputs' traffic on MPI's collectives.
 
-use conbal_core::comm::Comm;
+use conbal_core::comm::{butterfly, Comm};
 use mpi::datatype::{Partition, PartitionMut};
 use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
@@ -98,5 +100,33 @@ impl Comm for MpiComm {
                 .all_gather_varcount_into(&send[..mine.len()], &mut r);
         }
         split(recv, &counts)
+    }
+
+    /// Point-to-point: every send posted at once (non-blocking), then one receive per
+    /// neighbour, sized by a probe. MPI keeps the messages between two ranks in order, and every
+    /// rank makes its exchanges in the same order, so each receive gets the matching round's.
+    fn exchange(&self, out: Vec<(usize, Vec<u8>)>, from: &[usize]) -> Vec<Vec<u8>> {
+        mpi::request::scope(|scope| {
+            let sends: Vec<_> = out
+                .iter()
+                .map(|(r, b)| {
+                    self.world
+                        .process_at_rank(*r as i32)
+                        .immediate_send(scope, &b[..])
+                })
+                .collect();
+            let got = from
+                .iter()
+                .map(|&r| self.world.process_at_rank(r as i32).receive_vec::<u8>().0)
+                .collect();
+            for s in sends {
+                s.wait();
+            }
+            got
+        })
+    }
+
+    fn all_reduce(&self, mine: Vec<u8>, merge: &dyn Fn(Vec<u8>, Vec<u8>) -> Vec<u8>) -> Vec<u8> {
+        butterfly(self, mine, merge)
     }
 }

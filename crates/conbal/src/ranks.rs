@@ -1,6 +1,6 @@
-//! Runs spread over several ranks (docs/parallel.md): every rank builds the same run, keeps its
-//! part of the world ([`conbal_core::dist::split`]) and steps it; rank 0 alone writes the run
-//! folder, from the whole world gathered whenever an output needs it, so that every file is the
+//! Runs spread over several ranks (docs/parallel.md): rank 0 builds the run (or reads its
+//! checkpoint) and sends every rank its part of the world ([`spread`]), which it steps; rank 0
+//! alone writes the run folder, from the whole world gathered whenever an output needs it, so that every file is the
 //! one a single process writes.
 
 use crate::io::writer::Writer;
@@ -42,13 +42,45 @@ fn agree(comm: &dyn Comm, mine: u8) -> u8 {
 }
 
 /// Whether every rank succeeded at a step that only some of them may fail (rank 0's set-up):
-/// `Err` on every rank if one failed, with that rank's message where it is this one.
+/// `Err` on every rank if one failed, with that rank's message where it is this one; an
+/// [`InputError`](crate::InputError) on one rank is one on every rank (the exit status agrees).
 pub fn agree_ok<T>(comm: &dyn Comm, r: Result<T>) -> Result<T> {
-    let bad = agree(comm, r.is_err() as u8);
-    match r {
-        Err(e) => Err(e),
-        Ok(_) if bad > 0 => Err(anyhow::anyhow!("another rank failed (rank 0 says why)")),
-        Ok(v) => Ok(v),
+    let mine = match &r {
+        Ok(_) => 0,
+        Err(e) if e.downcast_ref::<crate::InputError>().is_some() => 2,
+        Err(_) => 1,
+    };
+    match (agree(comm, mine), r) {
+        (_, Err(e)) => Err(e),
+        (0, Ok(v)) => Ok(v),
+        (2, Ok(_)) => Err(crate::InputError("another rank failed (rank 0 says why)".into()).into()),
+        (_, Ok(_)) => Err(anyhow::anyhow!("another rank failed (rank 0 says why)")),
+    }
+}
+
+/// Rank 0's `v` on every rank (rank 0 passes `Some`, the others `None`). Collective.
+pub fn from_root<T: serde::Serialize + serde::de::DeserializeOwned>(
+    comm: &dyn Comm,
+    v: Option<&T>,
+) -> T {
+    let out = match v {
+        Some(v) => vec![postcard::to_allocvec(v).expect("encoding to memory"); comm.size()],
+        None => vec![Vec::new(); comm.size()],
+    };
+    postcard::from_bytes(&comm.all_to_all(out)[0]).expect("rank 0's value, from the same build")
+}
+
+/// The run rank 0 built or read (`Some` there, `None` on the other ranks), spread over the
+/// ranks: each gets its part of the world and the program, and only rank 0 ever holds the whole
+/// world. Collective.
+pub fn spread(comm: Arc<dyn Comm>, run: Option<Run>) -> Run {
+    let program = run.as_ref().map(|r| (r.stages.clone(), r.progress.clone()));
+    let whole = run.as_ref().map(|r| &r.world).zip(program.as_ref());
+    let (world, (stages, progress)) = dist::scatter(whole, comm);
+    Run {
+        world,
+        stages,
+        progress,
     }
 }
 

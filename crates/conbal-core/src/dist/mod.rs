@@ -121,27 +121,30 @@ impl Part {
         } else {
             crate::reduce::nodes(own, self.first_chunk(), n, f)
         };
-        let all: Vec<crate::reduce::Node<T>> = self
-            .timed(|| self.comm.all_gather(&encode(&nodes)))
-            .iter()
-            .flat_map(|b| decode::<Vec<crate::reduce::Node<T>>>(b))
-            .collect();
+        let merge = |a: Vec<u8>, b: Vec<u8>| {
+            encode(&crate::reduce::merge(
+                decode::<Vec<crate::reduce::Node<T>>>(&a),
+                decode(&b),
+                n,
+                f,
+            ))
+        };
+        let all: Vec<crate::reduce::Node<T>> =
+            decode(&self.timed(|| self.comm.all_reduce(encode(&nodes), &merge)));
         crate::reduce::root(&all, n, f)
     }
 
     /// Whether `mine` holds on any rank. Collective.
     pub(crate) fn any(&self, mine: bool) -> bool {
-        self.timed(|| self.comm.all_gather(&[mine as u8]))
-            .iter()
-            .any(|b| b.first() == Some(&1))
+        let or = |a: Vec<u8>, b: Vec<u8>| vec![a[0] | b[0]];
+        self.timed(|| self.comm.all_reduce(vec![mine as u8], &or))[0] == 1
     }
 
     /// The smallest of every rank's `x` (exact, whatever the order). Collective.
     pub(crate) fn min(&self, x: f64) -> f64 {
-        self.timed(|| self.comm.all_gather(&x.to_le_bytes()))
-            .iter()
-            .map(|b| f64::from_le_bytes(b[..8].try_into().expect("8 bytes")))
-            .fold(f64::INFINITY, f64::min)
+        let word = |b: &[u8]| f64::from_le_bytes(b[..8].try_into().expect("8 bytes"));
+        let min = |a: Vec<u8>, b: Vec<u8>| word(&a).min(word(&b)).to_le_bytes().to_vec();
+        word(&self.timed(|| self.comm.all_reduce(x.to_le_bytes().to_vec(), &min)))
     }
 
     /// Sends the positions, velocities and spins of the owned particles to the ranks that hold
@@ -271,108 +274,186 @@ fn work(w: &World) -> Vec<u64> {
     work
 }
 
-/// The part of the whole world `w` (the same on every rank) that this rank of `comm` owns: its
-/// stretch of the current order, balanced by work, with the ghosts its listed pairs reach and
-/// the histories of those pairs (a list due to be rebuilt is carried over by the next step, as in
-/// one process). Collective.
-pub fn split(w: &World, comm: Arc<dyn Comm>) -> World {
-    let n = w.particles.len();
-    let (rank, size) = (comm.rank(), comm.size());
-    let work = work(w);
-    let chunk_work: Vec<u64> = work.chunks(CHUNK).map(|c| c.iter().sum()).collect();
-    let cut = Partition::from_chunk_work(&chunk_work, size, CHUNK, n);
-    let own = cut.range(rank);
-    let mine = |i: u32| own.contains(&(i as usize));
-    let mut local: Vec<usize> = own.clone().collect();
-    for p in &w.nb.pairs {
-        if mine(p.i) && !mine(p.j) {
-            local.push(p.j as usize);
+/// A rank's part without the communicator: the part's world and what it knows of the whole, as
+/// [`scatter`] sends it.
+#[derive(Serialize, Deserialize)]
+struct Piece {
+    world: World,
+    own: Range<usize>,
+    global: Vec<u64>,
+    total: u64,
+    whole: crate::state::Whole,
+    send: Vec<(usize, Vec<u32>)>,
+    recv: Vec<(usize, Vec<u32>)>,
+}
+
+impl Piece {
+    /// The part's world, on the ranks of `comm`.
+    fn attach(self, comm: Arc<dyn Comm>) -> World {
+        let mut w = self.world;
+        w.part = Some(Part {
+            comm,
+            own: self.own,
+            global: self.global,
+            total: self.total,
+            whole: self.whole,
+            waited: Default::default(),
+            send: self.send,
+            recv: self.recv,
+        });
+        w
+    }
+}
+
+/// The cut of a whole world over the ranks: each rank's stretch of the current order, balanced
+/// by work, the ghosts its listed pairs reach and those pairs (a list due to be rebuilt is carried
+/// over by the next step, as in one process).
+struct Cut<'a> {
+    w: &'a World,
+    cut: Partition,
+    /// Per rank, the global indices of its ghosts, ascending.
+    ghosts: Vec<Vec<u64>>,
+    /// Per rank, the pairs with an end it owns, ascending.
+    keep: Vec<Vec<usize>>,
+}
+
+impl<'a> Cut<'a> {
+    fn new(w: &'a World, size: usize) -> Cut<'a> {
+        let n = w.particles.len();
+        let chunk_work: Vec<u64> = work(w).chunks(CHUNK).map(|c| c.iter().sum()).collect();
+        let cut = Partition::from_chunk_work(&chunk_work, size, CHUNK, n);
+        let mut ghosts = vec![Vec::new(); size];
+        let mut keep = vec![Vec::new(); size];
+        for (q, p) in w.nb.pairs.iter().enumerate() {
+            let (a, b) = (cut.owner(p.i as usize), cut.owner(p.j as usize));
+            keep[a].push(q);
+            if a != b {
+                keep[b].push(q);
+                ghosts[a].push(p.j as u64);
+                ghosts[b].push(p.i as u64);
+            }
         }
-        if mine(p.j) && !mine(p.i) {
-            local.push(p.i as usize);
+        for g in &mut ghosts {
+            g.sort_unstable();
+            g.dedup();
+        }
+        Cut {
+            w,
+            cut,
+            ghosts,
+            keep,
         }
     }
-    local.sort_unstable();
-    local.dedup();
-    let mut part = shell(w);
-    let bodies: Vec<Body> = local.iter().map(|&i| Body::of(w, i, i as u64)).collect();
-    set_bodies(&mut part, &bodies);
-    let at = |g: u32| {
-        local
-            .binary_search(&(g as usize))
-            .expect("a listed partner is local") as u32
-    };
-    let keep: Vec<usize> = (0..w.nb.pairs.len())
-        .filter(|&q| mine(w.nb.pairs[q].i) || mine(w.nb.pairs[q].j))
-        .collect();
-    part.nb.pairs = keep
-        .iter()
-        .map(|&q| {
-            let p = w.nb.pairs[q];
-            Pair {
-                i: at(p.i),
-                j: at(p.j),
-                k: p.k,
+
+    /// Rank r's part: its owned particles and ghosts in global order, its pairs and their
+    /// histories, and the ghost routing (each neighbour's list in ascending global order, on
+    /// both sides).
+    fn piece(&self, r: usize) -> Piece {
+        let w = self.w;
+        let own = self.cut.range(r);
+        let (lo, hi) = (own.start as u64, own.end as u64);
+        let gh = &self.ghosts[r];
+        let below = gh.partition_point(|&g| g < lo);
+        let global: Vec<u64> = gh[..below]
+            .iter()
+            .copied()
+            .chain(lo..hi)
+            .chain(gh[below..].iter().copied())
+            .collect();
+        let mut recv: Vec<(usize, Vec<u32>)> = Vec::new();
+        for (l, &g) in global.iter().enumerate() {
+            if (lo..hi).contains(&g) {
+                continue;
             }
-        })
-        .collect();
-    part.law = w.law.clone();
-    with_law!(&mut part.law, |_l, hist| {
-        *hist = keep.iter().map(|&q| std::mem::take(&mut hist[q])).collect();
-    });
-    let global: Vec<u64> = local.iter().map(|&i| i as u64).collect();
-    let owner: Vec<usize> = local.iter().map(|&i| cut.owner(i)).collect();
-    let start = local.partition_point(|&i| i < own.start);
-    // Ghost routing: ask each owner for the ghosts we hold of it, in ascending order.
-    let mut recv: Vec<(usize, Vec<u32>)> = Vec::new();
-    let mut asks = vec![Vec::<u64>::new(); size];
-    for (l, &g) in global.iter().enumerate() {
-        let o = owner[l];
-        if o != rank {
+            // Owners are ascending stretches of the order: each owner's ghosts come together.
+            let o = self.cut.owner(g as usize);
             match recv.last_mut() {
-                Some((r, list)) if *r == o => list.push(l as u32),
+                Some((q, list)) if *q == o => list.push(l as u32),
                 _ => recv.push((o, vec![l as u32])),
             }
-            asks[o].push(g);
+        }
+        let send = (0..self.ghosts.len())
+            .filter(|&q| q != r)
+            .filter_map(|q| {
+                let gq = &self.ghosts[q];
+                let (a, b) = (
+                    gq.partition_point(|&g| g < lo),
+                    gq.partition_point(|&g| g < hi),
+                );
+                (a < b).then(|| {
+                    let list = gq[a..b]
+                        .iter()
+                        .map(|&g| (below as u64 + g - lo) as u32)
+                        .collect();
+                    (q, list)
+                })
+            })
+            .collect();
+        let mut world = shell(w);
+        let bodies: Vec<Body> = global.iter().map(|&g| Body::of(w, g as usize, g)).collect();
+        set_bodies(&mut world, &bodies);
+        let at = |g: u32| {
+            global
+                .binary_search(&(g as u64))
+                .expect("a listed partner is local") as u32
+        };
+        let keep = &self.keep[r];
+        world.nb.pairs = keep
+            .iter()
+            .map(|&q| {
+                let p = w.nb.pairs[q];
+                Pair {
+                    i: at(p.i),
+                    j: at(p.j),
+                    k: p.k,
+                }
+            })
+            .collect();
+        world.law = w.law.pick(keep);
+        Piece {
+            world,
+            own: below..below + own.len(),
+            global,
+            total: w.particles.len() as u64,
+            whole: w.whole(),
+            send,
+            recv,
         }
     }
-    recv.sort_by_key(|(r, _)| *r);
-    for (r, list) in recv.iter_mut() {
-        list.sort_by_key(|&l| global[l as usize]);
-        debug_assert!(asks[*r].len() == list.len());
+}
+
+/// The part of the whole world `w` (the same on every rank) that this rank of `comm` owns, as
+/// [`scatter`] would send it. Not collective: for a whole world every rank holds anyway.
+pub fn split(w: &World, comm: Arc<dyn Comm>) -> World {
+    Cut::new(w, comm.size()).piece(comm.rank()).attach(comm)
+}
+
+/// Spreads the whole world rank 0 holds over the ranks of `comm`, with `extra` (what else the
+/// ranks need of rank 0): rank 0 passes `Some((world, extra))`, the others `None`; each rank
+/// gets its part (as [`split`] makes it) and rank 0's `extra`. Rank 0 makes and sends one part
+/// after the other, so that no other rank ever holds the whole world. Collective.
+pub fn scatter<X: Serialize + DeserializeOwned + Clone>(
+    whole: Option<(&World, &X)>,
+    comm: Arc<dyn Comm>,
+) -> (World, X) {
+    let (rank, size) = (comm.rank(), comm.size());
+    let cut = whole.map(|(w, x)| (Cut::new(w, size), x));
+    let mut mine = None;
+    if let Some((c, x)) = &cut {
+        mine = Some((c.piece(rank), (*x).clone()));
     }
-    let got = comm.all_to_all(asks.iter().map(encode).collect());
-    let send = got
-        .iter()
-        .enumerate()
-        .filter_map(|(r, b)| {
-            let want: Vec<u64> = decode(b);
-            (!want.is_empty()).then(|| {
-                (
-                    r,
-                    want.iter()
-                        .map(|g| {
-                            global
-                                .binary_search(g)
-                                .expect("a ghost asked for is owned here")
-                                as u32
-                        })
-                        .collect(),
-                )
-            })
-        })
-        .collect();
-    part.part = Some(Part {
-        comm,
-        own: start..start + own.len(),
-        global,
-        total: n as u64,
-        whole: w.whole(),
-        waited: Default::default(),
-        send,
-        recv,
-    });
-    part
+    for r in (0..size).filter(|&r| r != 0) {
+        let out: Vec<(usize, Vec<u8>)> = match &cut {
+            Some((c, x)) => vec![(r, encode(&(c.piece(r), x)))],
+            None => Vec::new(),
+        };
+        let from: Vec<usize> = if rank == r { vec![0] } else { Vec::new() };
+        if let Some(b) = comm.exchange(out, &from).pop() {
+            mine = Some(decode(&b));
+        }
+    }
+    let (piece, x): (Piece, X) = mine.expect("rank 0 holds the whole world and sends every part");
+    (piece.attach(comm), x)
 }
 
 /// One pair as it travels to the rank that gathers: global indices, image, history.

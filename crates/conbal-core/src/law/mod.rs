@@ -457,6 +457,21 @@ impl ContactLaw {
         }
     }
 
+    /// The law with copies of the histories at `keep` (in that order): the histories of a part
+    /// of the pair list.
+    pub fn pick(&self, keep: &[usize]) -> ContactLaw {
+        match self {
+            ContactLaw::Spring { law, hist } => ContactLaw::Spring {
+                law: *law,
+                hist: keep.iter().map(|&q| hist[q]).collect(),
+            },
+            ContactLaw::Md { law, hist } => ContactLaw::Md {
+                law: *law,
+                hist: keep.iter().map(|&q| hist[q].clone()).collect(),
+            },
+        }
+    }
+
     /// Number of histories (one per listed pair).
     pub fn len(&self) -> usize {
         with_law!(self, |_l, hist| hist.len())

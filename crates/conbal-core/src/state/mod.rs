@@ -116,7 +116,7 @@ pub struct World {
 }
 
 /// Sums and extremes over every particle of a world (of the whole world, for a part of one).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Whole {
     /// Particles.
     pub count: u64,

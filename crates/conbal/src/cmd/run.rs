@@ -78,7 +78,7 @@ fn write_packing(path: &Path, run: &conbal_core::program::Run) -> Result<()> {
 /// checkpoints; `announce` prints the closing line. Spread over the ranks of
 /// [`crate::ranks::comm`] when there are several (`writer` on rank 0 only).
 fn execute(
-    mut run: conbal_core::program::Run,
+    run: Option<conbal_core::program::Run>,
     mut writer: Option<Writer>,
     probes: Option<crate::io::loci::ProbesOnly>,
     threads: usize,
@@ -86,16 +86,23 @@ fn execute(
 ) -> Result<()> {
     let t0 = std::time::Instant::now();
     let comm = crate::ranks::comm();
-    if let Some(c) = &comm {
-        let start = match writer.as_mut() {
-            Some(w) if run.world.step == 0 => initial_outputs(w, &run),
-            _ => Ok(()),
-        };
-        crate::ranks::agree_ok(&**c, start)?;
-        run.world = conbal_core::dist::split(&run.world, c.clone());
-    } else if let Some(w) = writer.as_mut().filter(|_| run.world.step == 0) {
-        initial_outputs(w, &run)?;
-    }
+    let mut run = match &comm {
+        Some(c) => {
+            let start = match (writer.as_mut(), &run) {
+                (Some(w), Some(r)) if r.world.step == 0 => initial_outputs(w, r),
+                _ => Ok(()),
+            };
+            crate::ranks::agree_ok(&**c, start)?;
+            crate::ranks::spread(c.clone(), run)
+        }
+        None => {
+            let run = run.expect("one process builds its run");
+            if let Some(w) = writer.as_mut().filter(|_| run.world.step == 0) {
+                initial_outputs(w, &run)?;
+            }
+            run
+        }
+    };
     let mut pipe = Pipeline::new();
     crate::interrupt::install();
     let res = match &comm {
@@ -247,7 +254,14 @@ pub fn run_scenario(
     announce: bool,
 ) -> Result<PathBuf> {
     let dir = out.unwrap_or_else(|| PathBuf::from(&sc.name));
-    let run = sc.build().map_err(|e| InputError(e.to_string()))?;
+    // Rank 0 alone builds the packing (the others get their parts of it).
+    let build = || -> Result<conbal_core::program::Run> {
+        Ok(sc.build().map_err(|e| InputError(e.to_string()))?)
+    };
+    let run = match crate::ranks::comm() {
+        None => Some(build()?),
+        Some(c) => crate::ranks::agree_ok(&*c, (c.rank() == 0).then(build).transpose())?,
+    };
     // Rank 0 alone owns the folder; every rank learns whether it could.
     let setup = || -> Result<Writer> {
         take_folder(&dir, force)?;
@@ -291,6 +305,26 @@ fn outputs_on_root(
     Ok((w, probes))
 }
 
+/// What every rank of a resumed run needs of its checkpoint besides the state.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Meta {
+    name: String,
+    output: conbal_scenario::OutputConfig,
+    scenario: String,
+    step: u64,
+}
+
+impl Meta {
+    fn of(ck: &crate::io::checkpoint::Checkpoint) -> Meta {
+        Meta {
+            name: ck.name.clone(),
+            output: ck.output.clone(),
+            scenario: ck.scenario.clone(),
+            step: ck.run.world.step,
+        }
+    }
+}
+
 /// `conbal resume`: the run of `checkpoint` continued into `out` (default: its folder), up to
 /// step `stop_at` if given.
 pub fn resume(
@@ -300,7 +334,22 @@ pub fn resume(
     quiet: bool,
     stop_at: Option<u64>,
 ) -> Result<()> {
-    let ck = read_checkpoint(checkpoint).map_err(|e| InputError(format!("{e:#}")))?;
+    let read = || -> Result<crate::io::checkpoint::Checkpoint> {
+        Ok(read_checkpoint(checkpoint).map_err(|e| InputError(format!("{e:#}")))?)
+    };
+    // Rank 0 alone reads the state; every rank learns the run's name, outputs and scenario.
+    let (ck, meta) = match crate::ranks::comm() {
+        None => {
+            let ck = read()?;
+            let meta = Meta::of(&ck);
+            (Some(ck), meta)
+        }
+        Some(c) => {
+            let ck = crate::ranks::agree_ok(&*c, (c.rank() == 0).then(read).transpose())?;
+            let meta = crate::ranks::from_root(&*c, ck.as_ref().map(Meta::of).as_ref());
+            (ck, meta)
+        }
+    };
     let n = threads(t)?;
     let home = checkpoint
         .parent()
@@ -320,7 +369,7 @@ pub fn resume(
     let at_home = canon(&dir).is_some() && canon(&dir) == canon(&home);
     if !at_home
         && !folder::earlier_run(&dir).is_empty()
-        && own.as_deref() != Some(ck.scenario.as_str())
+        && own.as_deref() != Some(meta.scenario.as_str())
     {
         return Err(InputError(format!(
             "{}: holds another run (its scenario.toml is not the one of {}); resume into the \
@@ -333,19 +382,19 @@ pub fn resume(
     let setup = || -> Result<Writer> {
         let w = Writer::new(
             &dir,
-            ck.output.clone(),
-            ck.name.clone(),
-            ck.scenario.clone(),
-            Some(ck.run.world.step),
+            meta.output.clone(),
+            meta.name.clone(),
+            meta.scenario.clone(),
+            Some(meta.step),
             quiet,
         )?;
         if own.is_none() {
-            write_atomic(&dir.join("scenario.toml"), ck.scenario.as_bytes())?;
+            write_atomic(&dir.join("scenario.toml"), meta.scenario.as_bytes())?;
         }
         let mut w = w;
         w.stop_at = stop_at;
         Ok(w)
     };
-    let (w, probes) = outputs_on_root(setup, &dir, &ck.output, &ck.name, &ck.scenario)?;
-    execute(ck.run, w, probes, n, true)
+    let (w, probes) = outputs_on_root(setup, &dir, &meta.output, &meta.name, &meta.scenario)?;
+    execute(ck.map(|c| c.run), w, probes, n, true)
 }
