@@ -181,6 +181,9 @@ pub struct Ghosts {
     boxes: Vec<(DVec3, DVec3)>,
     /// The images to try: every shift of −1, 0, 1 along the periodic axes.
     images: Vec<IVec3>,
+    /// The box around every widened box: a point outside it is outside them all (the quick
+    /// test that lets a rank try its particles against far ranks cheaply).
+    bound: (DVec3, DVec3),
 }
 
 impl Ghosts {
@@ -212,7 +215,11 @@ impl Ghosts {
                 }
                 (lo, hi)
             })
-            .collect();
+            .collect::<Vec<(DVec3, DVec3)>>();
+        let bound = boxes.iter().fold(
+            (DVec3::INFINITY, DVec3::NEG_INFINITY),
+            |(lo, hi), (a, b)| (lo.min(*a), hi.max(*b)),
+        );
         let r = |a: usize| if a < nd { -1..=1 } else { 0..=0 };
         let mut images = Vec::new();
         for z in r(2) {
@@ -222,7 +229,11 @@ impl Ghosts {
                 }
             }
         }
-        Ghosts { boxes, images }
+        Ghosts {
+            boxes,
+            images,
+            bound,
+        }
     }
 
     /// The images m (of −1, 0, 1 per periodic axis) under which a particle at wrapped fractional
@@ -230,9 +241,13 @@ impl Ghosts {
     pub fn images_of(&self, s: DVec3) -> impl Iterator<Item = IVec3> + '_ {
         self.images.iter().copied().filter(move |m| {
             let p = s + m.as_dvec3();
-            self.boxes
-                .iter()
-                .any(|(lo, hi)| p.cmpge(*lo).all() && p.cmplt(*hi).all())
+            let (lo, hi) = self.bound;
+            p.cmpge(lo).all()
+                && p.cmplt(hi).all()
+                && self
+                    .boxes
+                    .iter()
+                    .any(|(lo, hi)| p.cmpge(*lo).all() && p.cmplt(*hi).all())
         })
     }
 }

@@ -315,6 +315,8 @@ struct Cut<'a> {
     ghosts: Vec<Vec<u64>>,
     /// Per rank, the pairs with an end it owns, ascending.
     keep: Vec<Vec<usize>>,
+    /// The whole world's sums and extremes (once: a sum over every particle).
+    whole: crate::state::Whole,
 }
 
 impl<'a> Cut<'a> {
@@ -342,6 +344,7 @@ impl<'a> Cut<'a> {
             cut,
             ghosts,
             keep,
+            whole: w.whole(),
         }
     }
 
@@ -415,7 +418,7 @@ impl<'a> Cut<'a> {
             own: below..below + own.len(),
             global,
             total: w.particles.len() as u64,
-            whole: w.whole(),
+            whole: self.whole,
             send,
             recv,
         }
