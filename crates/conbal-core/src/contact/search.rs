@@ -48,6 +48,27 @@ pub fn search_within(
     r_max: f64,
     s: &mut Scratch,
 ) -> Vec<Pair> {
+    search_binned(cell, h_inv, pos, rad, skin, r_max, s, None)
+}
+
+/// Bins of the cell per particle searched above which the occupied bins are kept sparse: a part
+/// of a world spread over many ranks fills a small share of the cell's bins, whose dense table
+/// would cost memory and time in proportion to the whole cell on every rank.
+const SPARSE_BINS_PER_PARTICLE: usize = 16;
+
+/// [`search_within`], with the occupied bins kept sparse as `sparse` says, or by default when the
+/// cell has more than [`SPARSE_BINS_PER_PARTICLE`] bins per particle: the same pairs either way.
+#[allow(clippy::too_many_arguments)]
+fn search_binned(
+    cell: &Cell,
+    h_inv: &DMat3,
+    pos: &[DVec3],
+    rad: &[f64],
+    skin: f64,
+    r_max: f64,
+    s: &mut Scratch,
+    sparse: Option<bool>,
+) -> Vec<Pair> {
     let cut = 2.0 * r_max + skin;
     let widths = cell.widths();
     let dim = cell.dim;
@@ -102,9 +123,9 @@ pub fn search_within(
         pairs.sort_unstable();
         return pairs;
     }
-    // Bin particles by fractional coordinate (counting sort).
+    // Bin particles by fractional coordinate.
     let total = nbin[0] * nbin[1] * nbin[2];
-    s.bin_of.clear();
+    let index = |c: [usize; 3]| c[0] + nbin[0] * (c[1] + nbin[1] * c[2]);
     let mut coords = Vec::with_capacity(n);
     for x in pos {
         let f = *h_inv * *x;
@@ -113,23 +134,45 @@ pub fn search_within(
             b[a] = ((f[a] * nbin[a] as f64).floor().max(0.0) as usize).min(nbin[a] - 1);
         }
         coords.push(b);
-        s.bin_of
-            .push((b[0] + nbin[0] * (b[1] + nbin[1] * b[2])) as u32);
     }
+    let sparse = sparse.unwrap_or(total > SPARSE_BINS_PER_PARTICLE * n.max(1));
+    // Dense: the start of every bin of the cell (counting sort). Sparse: the occupied bins,
+    // sorted, each with its start, found by binary search. Either way a bin's particles are in
+    // ascending order.
+    let mut occupied: Vec<u64> = Vec::new();
     s.bin_start.clear();
-    s.bin_start.resize(total + 1, 0);
-    for &b in &s.bin_of {
-        s.bin_start[b as usize + 1] += 1;
-    }
-    for b in 0..total {
-        s.bin_start[b + 1] += s.bin_start[b];
-    }
-    let mut fill = s.bin_start.clone();
     s.order.clear();
-    s.order.resize(n, 0);
-    for (i, &b) in s.bin_of.iter().enumerate() {
-        s.order[fill[b as usize] as usize] = i as u32;
-        fill[b as usize] += 1;
+    if sparse {
+        let mut keyed: Vec<(u64, u32)> = coords
+            .iter()
+            .enumerate()
+            .map(|(i, &b)| (index(b) as u64, i as u32))
+            .collect();
+        keyed.par_sort_unstable();
+        for (q, &(b, i)) in keyed.iter().enumerate() {
+            if occupied.last() != Some(&b) {
+                occupied.push(b);
+                s.bin_start.push(q as u32);
+            }
+            s.order.push(i);
+        }
+        s.bin_start.push(n as u32);
+    } else {
+        s.bin_of.clear();
+        s.bin_of.extend(coords.iter().map(|&b| index(b) as u32));
+        s.bin_start.resize(total + 1, 0);
+        for &b in &s.bin_of {
+            s.bin_start[b as usize + 1] += 1;
+        }
+        for b in 0..total {
+            s.bin_start[b + 1] += s.bin_start[b];
+        }
+        let mut fill = s.bin_start.clone();
+        s.order.resize(n, 0);
+        for (i, &b) in s.bin_of.iter().enumerate() {
+            s.order[fill[b as usize] as usize] = i as u32;
+            fill[b as usize] += 1;
+        }
     }
     let zr: i32 = if dim == Dim::Three { 1 } else { 0 };
     let (order, bin_start) = (&s.order, &s.bin_start);
@@ -153,9 +196,17 @@ pub fn search_within(
                                 k[a] = v.div_euclid(nb);
                                 c[a] = v.rem_euclid(nb) as usize;
                             }
-                            let bin = c[0] + nbin[0] * (c[1] + nbin[1] * c[2]);
+                            let bin = index(c);
+                            let q = if sparse {
+                                match occupied.binary_search(&(bin as u64)) {
+                                    Ok(q) => q,
+                                    Err(_) => continue,
+                                }
+                            } else {
+                                bin
+                            };
                             let shift = cell.shift(k);
-                            let (lo, hi) = (bin_start[bin] as usize, bin_start[bin + 1] as usize);
+                            let (lo, hi) = (bin_start[q] as usize, bin_start[q + 1] as usize);
                             for &j in &order[lo..hi] {
                                 let j = j as usize;
                                 if j > i && close(i, j, shift) {
@@ -176,4 +227,86 @@ pub fn search_within(
     }
     pairs.par_sort_unstable();
     pairs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::lcg;
+    use glam::DMat3;
+
+    /// A cluster of particles in a corner of a large sheared cell, as a rank's part fills a
+    /// small share of the whole cell: the sparse bins find the same pairs as the dense ones, and
+    /// as every pair tried.
+    #[test]
+    fn sparse_bins_find_the_pairs_of_dense_bins() {
+        for dim in [Dim::Three, Dim::Two] {
+            let mut seed = 9u64;
+            let l = 0.05;
+            let h = DMat3::from_cols(
+                DVec3::new(l, 0.0, 0.0),
+                DVec3::new(0.3 * l, 1.1 * l, 0.0),
+                DVec3::new(0.1 * l, -0.2 * l, 0.9 * l),
+            );
+            let h = if dim == Dim::Two {
+                DMat3::from_cols(h.x_axis, h.y_axis, DVec3::new(0.0, 0.0, 1e-3))
+            } else {
+                h
+            };
+            let cell = Cell {
+                dim,
+                h,
+                l: DMat3::ZERO,
+                thickness: 1e-3,
+            };
+            let h_inv = cell.h.inverse();
+            let nd = dim.n();
+            let mut pos = Vec::new();
+            let mut rad = Vec::new();
+            for _ in 0..1000 {
+                // Fractional coordinates near the corner, across the periodic faces.
+                let mut f = DVec3::ZERO;
+                for a in 0..nd {
+                    f[a] = ((lcg(&mut seed) + 0.5) * 0.16 + 0.92) % 1.0;
+                }
+                pos.push(cell.h * f);
+                rad.push(2e-4 + 1e-4 * (lcg(&mut seed) + 0.5));
+            }
+            let r_max = rad.iter().cloned().fold(0.0, f64::max);
+            let skin = 5e-5;
+            let mut s = Scratch::default();
+            let dense = search_binned(&cell, &h_inv, &pos, &rad, skin, r_max, &mut s, Some(false));
+            let sparse = search_binned(&cell, &h_inv, &pos, &rad, skin, r_max, &mut s, Some(true));
+            assert!(dense.len() > 300, "{dim:?}: {} pairs", dense.len());
+            assert!(dense == sparse, "{dim:?}");
+            // Every pair tried over the images in range.
+            let mut all = Vec::new();
+            for i in 0..pos.len() {
+                for j in i + 1..pos.len() {
+                    let (zr, c) = (if nd == 3 { 1 } else { 0 }, rad[i] + rad[j] + skin);
+                    for kz in -zr..=zr {
+                        for ky in -1..=1 {
+                            for kx in -1..=1 {
+                                let k = IVec3::new(kx, ky, kz);
+                                if (pos[j] + cell.shift(k) - pos[i]).length_squared() < c * c {
+                                    all.push(Pair {
+                                        i: i as u32,
+                                        j: j as u32,
+                                        k: [kx as i8, ky as i8, kz as i8],
+                                    });
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            all.sort_unstable();
+            assert!(
+                all == sparse,
+                "{dim:?}: {} against {}",
+                all.len(),
+                sparse.len()
+            );
+        }
+    }
 }
