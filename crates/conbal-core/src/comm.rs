@@ -53,10 +53,10 @@ pub fn butterfly(
     let pow = 1usize << (usize::BITS - 1 - size.leading_zeros());
     let extra = size - pow;
     let mut v = mine;
-    // Ranks past the power of two fold into a partner below it.
     // Every rank calls exchange in every round (empty where it has nothing to do): a Comm whose
     // exchange is collective, as the default one is, needs it.
     let rounds = pow.trailing_zeros();
+    // Ranks past the power of two fold into a partner below it, wait, and get the result.
     if rank >= pow {
         c.exchange(vec![(rank - pow, v)], &[]);
         for _ in 0..rounds {

@@ -148,6 +148,24 @@ mod tests {
         a + b
     }
 
+    /// n values of very different magnitudes, so that a different order changes the bits.
+    fn spread_values(n: usize, seed: &mut u64) -> Vec<f64> {
+        (0..n)
+            .map(|_| lcg(seed) * 10f64.powi((lcg(seed) * 30.0) as i32))
+            .collect()
+    }
+
+    /// The bounds of `parts` runs of 0..n at random cut points (some runs empty), ascending.
+    fn random_cuts(n: usize, parts: usize, seed: &mut u64) -> Vec<usize> {
+        let mut cuts: Vec<usize> = (1..parts)
+            .map(|_| ((lcg(seed) + 0.5) * n as f64) as usize % n)
+            .collect();
+        cuts.push(0);
+        cuts.push(n);
+        cuts.sort();
+        cuts
+    }
+
     #[test]
     fn fold_is_the_dyadic_tree() {
         let v = [1.0, 2.0, 3.0, 4.0, 5.0];
@@ -164,19 +182,10 @@ mod tests {
     fn any_split_into_runs_gives_the_same_bits() {
         let mut seed = 11u64;
         for n in 1..70usize {
-            // Values of very different magnitudes, so that a different order changes the bits.
-            let v: Vec<f64> = (0..n)
-                .map(|_| lcg(&mut seed) * 10f64.powi((lcg(&mut seed) * 30.0) as i32))
-                .collect();
+            let v = spread_values(n, &mut seed);
             let whole = fold(&v, add).unwrap();
             for parts in 1..=6usize.min(n) {
-                // Random cut points.
-                let mut cuts: Vec<usize> = (1..parts)
-                    .map(|_| ((lcg(&mut seed) + 0.5) * n as f64) as usize % n)
-                    .collect();
-                cuts.push(0);
-                cuts.push(n);
-                cuts.sort();
+                let cuts = random_cuts(n, parts, &mut seed);
                 let mut all = Vec::new();
                 for w in cuts.windows(2) {
                     // Every split, including empty runs and runs at either end.
@@ -228,17 +237,10 @@ mod tests {
     fn merged_runs_give_the_same_bits_and_stay_small() {
         let mut seed = 5u64;
         for n in 1..80usize {
-            let v: Vec<f64> = (0..n)
-                .map(|_| lcg(&mut seed) * 10f64.powi((lcg(&mut seed) * 30.0) as i32))
-                .collect();
+            let v = spread_values(n, &mut seed);
             let whole = fold(&v, add).unwrap().to_bits();
             for parts in 1..=7usize.min(n) {
-                let mut cuts: Vec<usize> = (1..parts)
-                    .map(|_| ((lcg(&mut seed) + 0.5) * n as f64) as usize % n)
-                    .collect();
-                cuts.push(0);
-                cuts.push(n);
-                cuts.sort();
+                let cuts = random_cuts(n, parts, &mut seed);
                 let sets: Vec<Vec<Node<f64>>> = cuts
                     .windows(2)
                     .map(|w| nodes(&v[w[0]..w[1]], w[0] as u64, n as u64, add))

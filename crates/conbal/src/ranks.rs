@@ -1,7 +1,7 @@
 //! Runs spread over several ranks (docs/parallel.md): rank 0 builds the run (or reads its
 //! checkpoint) and sends every rank its part of the world ([`spread`]), which it steps; rank 0
-//! alone writes the run folder, from the whole world gathered whenever an output needs it, so that every file is the
-//! one a single process writes.
+//! alone writes the run folder, from the whole world gathered whenever an output needs it, so
+//! that every file is the one a single process writes.
 
 use crate::io::writer::Writer;
 use anyhow::Result;

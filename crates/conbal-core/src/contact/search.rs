@@ -21,7 +21,15 @@ pub struct Scratch {
     bin_of: Vec<u32>,
     bin_start: Vec<u32>,
     order: Vec<u32>,
+    /// Whether the occupied bins are kept sparse; `None` (always, outside the tests): when the
+    /// cell has more than [`SPARSE_BINS_PER_PARTICLE`] bins per particle searched.
+    sparse: Option<bool>,
 }
+
+/// Bins of the cell per particle searched above which the occupied bins are kept sparse: a part
+/// of a world spread over many ranks fills a small share of the cell's bins, whose dense table
+/// would cost memory and time in proportion to the whole cell on every rank.
+const SPARSE_BINS_PER_PARTICLE: usize = 16;
 
 /// Every pair closer than the sum of its radii plus `skin` (m), sorted and canonical, for
 /// particles at `pos` (wrapped into the cell, `h_inv` = H⁻¹) with radii `rad`.
@@ -38,7 +46,8 @@ pub fn search(
 }
 
 /// [`search`] with the bins made for radii up to `r_max` (m; at least the largest of `rad`): a
-/// rank searching its part of a world bins it as the whole world would be binned.
+/// rank searching its part of a world bins it as the whole world would be binned. The occupied
+/// bins are kept sparse when the cell has many bins per particle: the same pairs either way.
 pub fn search_within(
     cell: &Cell,
     h_inv: &DMat3,
@@ -47,27 +56,6 @@ pub fn search_within(
     skin: f64,
     r_max: f64,
     s: &mut Scratch,
-) -> Vec<Pair> {
-    search_binned(cell, h_inv, pos, rad, skin, r_max, s, None)
-}
-
-/// Bins of the cell per particle searched above which the occupied bins are kept sparse: a part
-/// of a world spread over many ranks fills a small share of the cell's bins, whose dense table
-/// would cost memory and time in proportion to the whole cell on every rank.
-const SPARSE_BINS_PER_PARTICLE: usize = 16;
-
-/// [`search_within`], with the occupied bins kept sparse as `sparse` says, or by default when the
-/// cell has more than [`SPARSE_BINS_PER_PARTICLE`] bins per particle: the same pairs either way.
-#[allow(clippy::too_many_arguments)]
-fn search_binned(
-    cell: &Cell,
-    h_inv: &DMat3,
-    pos: &[DVec3],
-    rad: &[f64],
-    skin: f64,
-    r_max: f64,
-    s: &mut Scratch,
-    sparse: Option<bool>,
 ) -> Vec<Pair> {
     let cut = 2.0 * r_max + skin;
     let widths = cell.widths();
@@ -135,7 +123,9 @@ fn search_binned(
         }
         coords.push(b);
     }
-    let sparse = sparse.unwrap_or(total > SPARSE_BINS_PER_PARTICLE * n.max(1));
+    let sparse = s
+        .sparse
+        .unwrap_or(total > SPARSE_BINS_PER_PARTICLE * n.max(1));
     // Dense: the start of every bin of the cell (counting sort). Sparse: the occupied bins,
     // sorted, each with its start, found by binary search. Either way a bin's particles are in
     // ascending order.
@@ -274,9 +264,14 @@ mod tests {
             }
             let r_max = rad.iter().cloned().fold(0.0, f64::max);
             let skin = 5e-5;
-            let mut s = Scratch::default();
-            let dense = search_binned(&cell, &h_inv, &pos, &rad, skin, r_max, &mut s, Some(false));
-            let sparse = search_binned(&cell, &h_inv, &pos, &rad, skin, r_max, &mut s, Some(true));
+            let pairs_with = |sparse| {
+                let mut s = Scratch {
+                    sparse: Some(sparse),
+                    ..Scratch::default()
+                };
+                search_within(&cell, &h_inv, &pos, &rad, skin, r_max, &mut s)
+            };
+            let (dense, sparse) = (pairs_with(false), pairs_with(true));
             assert!(dense.len() > 300, "{dim:?}: {} pairs", dense.len());
             assert!(dense == sparse, "{dim:?}");
             // Every pair tried over the images in range.

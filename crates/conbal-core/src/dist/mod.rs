@@ -441,10 +441,7 @@ pub fn scatter<X: Serialize + DeserializeOwned + Clone>(
 ) -> (World, X) {
     let (rank, size) = (comm.rank(), comm.size());
     let cut = whole.map(|(w, x)| (Cut::new(w, size), x));
-    let mut mine = None;
-    if let Some((c, x)) = &cut {
-        mine = Some((c.piece(rank), (*x).clone()));
-    }
+    let mut mine = cut.as_ref().map(|(c, x)| (c.piece(rank), (*x).clone()));
     for r in (0..size).filter(|&r| r != 0) {
         let out: Vec<(usize, Vec<u8>)> = match &cut {
             Some((c, x)) => vec![(r, encode(&(c.piece(r), x)))],
