@@ -417,6 +417,9 @@ impl Observer for Until {
             .push((index, serde_json::to_string(result)?));
         Ok(())
     }
+    fn stop(&self) -> conbal_core::program::Stop {
+        conbal::interrupt::STOP
+    }
     fn step(&mut self, _: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         self.left = self.left.saturating_sub(1);
         if conbal::interrupt::received().is_some() {
@@ -463,7 +466,9 @@ impl Simulation {
         let (run, pipe) = (&mut self.run, &mut self.pipe);
         let res = engine(py, self.threads, || {
             let r = run.run(pipe, &mut until);
-            (r, until.interrupted)
+            // Inside an experiment stage, which stays current, to be redone.
+            let stopped = conbal::interrupt::received().is_some();
+            (r, until.interrupted || stopped)
         })?;
         conbal::interrupt::clear();
         let (r, interrupted) = res;
@@ -471,7 +476,8 @@ impl Simulation {
         r.map_err(|e| RunError::new_err(e.to_string()))?;
         if interrupted {
             return Err(PyKeyboardInterrupt::new_err(
-                "interrupted after a whole step; the simulation can go on",
+                "interrupted after a whole step (inside an experiment stage: at its start, where \
+                 it is redone); the simulation can go on",
             ));
         }
         Ok(())
@@ -604,13 +610,18 @@ impl Simulation {
     }
 
     /// The results of the experiment stages (dynamic-properties, stiffness) run so far in this
-    /// object, as (stage number from 1, dict) pairs: {"Dynamic": {...}} with the points of every
+    /// object, as (stage number, as in the file, dict) pairs: {"Dynamic": {...}} with the points of every
     /// amplitude, or {"Stiffness": {...}} with the matrix and the isotropic moduli (SI units).
     fn experiments(&self, py: Python<'_>) -> PyResult<Vec<(usize, PyObject)>> {
         let json = PyModule::import(py, "json")?;
         self.experiments
             .iter()
-            .map(|(k, text)| Ok((k + 1, json.call_method1("loads", (text,))?.unbind())))
+            .map(|(k, text)| {
+                Ok((
+                    self.run.number(*k),
+                    json.call_method1("loads", (text,))?.unbind(),
+                ))
+            })
             .collect()
     }
 
@@ -620,11 +631,12 @@ impl Simulation {
         self.run.end_stage()
     }
 
-    /// The current stage's number as in the outputs (from 1; a generated packing's compaction is
-    /// stage 1); past the last stage when the programme has ended.
+    /// The current stage's number as in the scenario file and every output (from 1; the
+    /// preparation of a generated packing is stage 0); past the last stage when the programme
+    /// has ended.
     #[getter]
     fn stage(&self) -> usize {
-        self.run.progress.stage + 1
+        self.run.number(self.run.progress.stage)
     }
 
     /// The current stage's name (None when the programme has ended).
@@ -779,8 +791,8 @@ impl Simulation {
         format!(
             "Simulation({:?}, stage {} of {}, {} steps)",
             self.name,
-            self.stage().min(self.run.stages.len()),
-            self.run.stages.len(),
+            self.stage().min(self.run.number(self.run.stages.len() - 1)),
+            self.run.number(self.run.stages.len() - 1),
             self.run.world.step
         )
     }

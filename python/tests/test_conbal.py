@@ -195,9 +195,9 @@ def test_experiment_stages_report_to_python(tmp_path, cli, repo):
     sim = conbal.Simulation(path, threads=1)
     sim.run()
     got = dict(sim.experiments())
-    assert set(got) == {3, 4}
-    stiff = got[3]["Stiffness"]
-    dyn = got[4]["Dynamic"]
+    assert set(got) == {2, 3}, "numbered as the file's [[stage]]s"
+    stiff = got[2]["Stiffness"]
+    dyn = got[3]["Dynamic"]
     assert len(dyn["points"]) == 3
     subprocess.run([str(cli), "run", str(path), "--out", str(tmp_path / "a"), "--quiet",
                     "--threads", "1"], check=True)

@@ -118,8 +118,10 @@ impl ControlSpec {
                     *acc += e;
                 }
                 r.clamp(-self.max_rate, self.max_rate)
-            } else {
+            } else if e != 0.0 {
                 e.signum() * self.max_rate
+            } else {
+                0.0
             }
         };
         let normals: &[usize] = match dim {

@@ -33,6 +33,12 @@ pub mod step;
 
 pub use glam;
 
-/// Fixed chunk length of every parallel loop: reductions are summed per chunk, then over chunks
-/// along a fixed tree ([`reduce`]), which makes them independent of the thread and process count.
+/// Fixed chunk length of the work split over processes: a rank owns whole chunks of particles,
+/// and the servo stiffness is summed per chunk, then over chunks along a fixed tree ([`reduce`]).
 pub const CHUNK: usize = 512;
+
+/// Fixed leaf length of the parallel loops of every step (forces, integration): their sums are
+/// taken per leaf of particles, then over leaves along the fixed tree of [`reduce`], which makes
+/// them independent of the thread and process count. Eight leaves make a [`CHUNK`], so a rank's
+/// chunks are whole subtrees; 64 particles keep a few hundred particles on every thread.
+pub const LEAF: usize = 64;

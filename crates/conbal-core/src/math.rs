@@ -141,6 +141,30 @@ pub fn sym_eigenvalues(m: &DMat3) -> [f64; 3] {
     [lo, 3.0 * q - hi - lo, hi]
 }
 
+/// The principal stress ratio σ3 / σ1 of a stress (compression positive): its smallest
+/// principal stress over its largest, of the in-plane tensor in 2D. After one-dimensional
+/// compression it is K0, the lateral over the axial stress. 0 for a stress with no positive
+/// principal value.
+pub fn principal_ratio(s: &DMat3, dim: Dim) -> f64 {
+    let (lo, hi) = match dim {
+        Dim::Two => {
+            let (a, b, c) = (get(s, 0, 0), get(s, 1, 1), get(s, 0, 1));
+            let mid = 0.5 * (a + b);
+            let r = (0.25 * (a - b) * (a - b) + c * c).sqrt();
+            (mid - r, mid + r)
+        }
+        Dim::Three => {
+            let e = sym_eigenvalues(s);
+            (e[0], e[2])
+        }
+    };
+    if hi > 0.0 {
+        lo / hi
+    } else {
+        0.0
+    }
+}
+
 /// Scales a direction's deviatoric part so that its largest shear strain, the diameter of its
 /// Mohr circle ε_max − ε_min (in the plane in 2D), is 1: the strain along it is then the
 /// engineering shear strain of soil dynamics (γ12 for simple shear, ε1 − ε3 for triaxial

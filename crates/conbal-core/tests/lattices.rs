@@ -413,7 +413,7 @@ fn stiffness_stage_on_the_hexagonal_monolayer() {
         unbalanced: 1e-4,
         max_relax: 5000,
     };
-    let s = measure(&w, &spec).unwrap();
+    let s = measure(&w, &spec, conbal_core::program::Stop::NEVER).unwrap();
     let (a11, a12, a66) = hexagonal_moduli(delta);
     let m = &s.matrix;
     close(m[0][0], a11, 3e-3, "C11");
@@ -503,7 +503,10 @@ fn dynamic_properties_of_a_square_monolayer_against_mindlin() {
             stages: vec![stage],
             progress: Progress::default(),
         };
-        (run_stage(&run, 0).unwrap(), sigma0)
+        (
+            run_stage(&run, 0, conbal_core::program::Stop::NEVER).unwrap(),
+            sigma0,
+        )
     };
     let (n, kn, kt) = hertz(delta);
     let (_, _, c66) = analytic(&[DVec3::X, DVec3::Y], a, a * a * t, n, kn, kt, Dim::Two);
@@ -525,4 +528,104 @@ fn dynamic_properties_of_a_square_monolayer_against_mindlin() {
         close(p.damping_ratio, mindlin_damping(r), 0.05, "Mindlin D");
         assert!(p.damping_ratio_friction > 0.95 * p.damping_ratio);
     }
+}
+
+/// A run of one consolidation stage `kind` from `w`, to equilibrium (unbalanced ratio 1e-6,
+/// stresses within 1e-5 of their targets).
+fn consolidate(w: &World, kind: conbal_core::program::StageKind) -> World {
+    use conbal_core::program::{EndRule, Progress, Run, Stage};
+    let mut run = Run {
+        world: w.clone(),
+        stages: vec![Stage {
+            name: "consolidation".into(),
+            kind,
+            end: EndRule {
+                stress_tolerance: 1e-5,
+                unbalanced: 1e-6,
+                max_steps: Some(200_000),
+            },
+            max_rate: 1.0,
+            gain: DEFAULT_GAIN,
+            integral_gain: default_integral_gain(DEFAULT_GAIN),
+        }],
+        progress: Progress::default(),
+    };
+    let mut quiet = conbal_core::program::locus::NoBranches;
+    run.run(&mut Pipeline::new(), &mut quiet).unwrap();
+    assert_eq!(
+        run.progress.ended[0].reason,
+        conbal_core::program::EndReason::StressTarget,
+        "the consolidation met its targets"
+    );
+    run.world
+}
+
+/// K0 consolidation of the hexagonal monolayer from its isotropic state: σ22 raised by 2 % with
+/// ε11 = 0 and no shear. The lateral stress follows the lattice's incremental moduli, dσ11 =
+/// (C12 / C22) dσ22 (the lattice sums above, geometric terms included); over a 2 % stress step
+/// the Hertz stiffnesses change by 0.7 %, kn/kt not at all, so the ratio holds within 2 %.
+/// ε11 stays exactly zero; σ12 ends within 1e-3 of p.
+#[test]
+fn oedometer_on_the_hexagonal_monolayer_follows_its_moduli() {
+    use conbal_core::program::{Oedometer, StageKind};
+    let delta = 4e-7;
+    let mut w0 = hexagonal(delta);
+    Pipeline::new().step(&mut w0).unwrap();
+    let s0 = w0.measures.stress;
+    let target = 1.02 * get(&s0, 1, 1);
+    let w = consolidate(
+        &w0,
+        StageKind::Oedometer(Oedometer {
+            stress: target,
+            axis: 1,
+        }),
+    );
+    let s = w.measures.stress;
+    let (c11, c12, _) = hexagonal_moduli(delta);
+    let d22 = get(&s, 1, 1) - get(&s0, 1, 1);
+    let d11 = get(&s, 0, 0) - get(&s0, 0, 0);
+    close(d11 / d22, c12 / c11, 2e-2, "dσ11/dσ22");
+    assert_eq!(get(&(w.strain - w0.strain), 0, 0), 0.0, "no lateral strain");
+    let p = 0.5 * (get(&s, 0, 0) + get(&s, 1, 1));
+    assert!(get(&s, 0, 1).abs() <= 1e-3 * p, "σ12 = {}", get(&s, 0, 1));
+    // K0 = σ3/σ1 of the end state.
+    let k0 = conbal_core::math::principal_ratio(&s, Dim::Two);
+    close(k0, get(&s, 0, 0) / get(&s, 1, 1), 1e-6, "K0");
+}
+
+/// Anisotropic consolidation of the hexagonal monolayer to σ11 = 1.01 σ0, σ22 = 0.99 σ0: the
+/// strain reached is the lattice's compliance times the stress step, ε = C⁻¹ Δσ with C =
+/// [[C11, C12], [C12, C11]] (within 2 %, as above), and no shear strain or stress.
+#[test]
+fn anisotropic_consolidation_strains_as_the_lattice_compliance() {
+    use conbal_core::program::{Anisotropic, StageKind};
+    let delta = 4e-7;
+    let mut w0 = hexagonal(delta);
+    Pipeline::new().step(&mut w0).unwrap();
+    let s0 = w0.measures.stress;
+    let sigma0 = get(&s0, 0, 0);
+    let w = consolidate(
+        &w0,
+        StageKind::Anisotropic(Anisotropic {
+            stresses: [1.01 * sigma0, 0.99 * sigma0, 0.0],
+        }),
+    );
+    let s = w.measures.stress;
+    let (c11, c12, _) = hexagonal_moduli(delta);
+    let (d1, d2) = (get(&s, 0, 0) - sigma0, get(&s, 1, 1) - get(&s0, 1, 1));
+    let det = c11 * c11 - c12 * c12;
+    let (e1, e2) = ((c11 * d1 - c12 * d2) / det, (c11 * d2 - c12 * d1) / det);
+    let de = w.strain - w0.strain;
+    close(get(&de, 0, 0), e1, 2e-2, "ε11");
+    close(get(&de, 1, 1), e2, 2e-2, "ε22");
+    assert!(
+        get(&s, 0, 1).abs() <= 1e-3 * sigma0,
+        "σ12 = {}",
+        get(&s, 0, 1)
+    );
+    assert!(
+        get(&de, 0, 1).abs() <= 1e-3 * e1.abs(),
+        "ε12 = {}",
+        get(&de, 0, 1)
+    );
 }

@@ -199,35 +199,30 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
     if raw.stage.is_empty() {
         return Err(cx.bad("stage", "(none)", "at least one [[stage]]"));
     }
-    // Stages are numbered as in the output files: after the compaction of a generated packing.
-    let (first, mut p_current) = match &packing {
+    // The compaction of a generated packing sets the first mean stress.
+    let mut p_current = match &packing {
         PackingSource::Generate {
             compaction_pressure,
             ..
-        } => (2, Some(*compaction_pressure)),
-        PackingSource::File(_) => (1, None),
+        } => Some(*compaction_pressure),
+        PackingSource::File(_) => None,
     };
     let mut stages = Vec::new();
+    let mut p_scale = p_current;
     for (idx, t) in raw.stage.iter().enumerate() {
         let mut chain = stage::Chain {
             cx: &cx,
             control,
             dim,
             p_current,
+            p_scale,
             max_stress: 0.01 * material.shear_modulus,
         };
-        let n = first + idx;
-        let spec = chain.stage(t, idx, n).map_err(|e| {
-            if first == 1 {
-                e
-            } else {
-                e.noted(&format!(
-                    "stage {n} is the file's [[stage]] number {}, after the automatic compaction",
-                    idx + 1
-                ))
-            }
-        })?;
+        // Stages are numbered as in the file, from 1 (the preparation of a generated packing is
+        // stage 0).
+        let spec = chain.stage(t, idx + 1)?;
         p_current = chain.p_current;
+        p_scale = chain.p_scale;
         stages.push(spec);
     }
     Ok(Scenario {
@@ -246,37 +241,6 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
     })
 }
 
-impl ScenarioError {
-    /// The error with a note appended (where a stage number comes from).
-    fn noted(self, note: &str) -> ScenarioError {
-        match self {
-            ScenarioError::Invalid {
-                file,
-                key,
-                value,
-                allowed,
-            } => ScenarioError::Invalid {
-                file,
-                key,
-                value,
-                allowed: format!("{allowed} ({note})"),
-            },
-            ScenarioError::ForeignKey {
-                file,
-                key,
-                kind,
-                keys,
-            } => ScenarioError::ForeignKey {
-                file,
-                key,
-                kind,
-                keys: format!("{keys}; {note}"),
-            },
-            e => e,
-        }
-    }
-}
-
 impl Scenario {
     /// The engine's stages: the compaction of a generated packing, then the file's; rates from
     /// inertial numbers need the packing's mean diameter `mean_diameter` (m).
@@ -293,7 +257,7 @@ impl Scenario {
         } = &self.packing
         {
             out.push(Stage {
-                name: "compaction".into(),
+                name: "preparation".into(),
                 kind: StageKind::Compact(Compact {
                     pressure: *compaction_pressure,
                     friction: *compaction_friction,

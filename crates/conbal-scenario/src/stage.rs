@@ -13,18 +13,32 @@ use conbal_core::program::dynamic::DynamicSpec;
 use conbal_core::program::locus::{self, LocusSpec, Prestrain};
 use conbal_core::program::stiffness::StiffnessSpec;
 use conbal_core::program::{
-    normalize_direction, Cyclic, CyclicAmplitude, EndRule, Isotropic, Shear, Stage, StageKind,
-    StrainPath, Triaxial,
+    normalize_direction, Anisotropic, Cyclic, CyclicAmplitude, EndRule, Isotropic, Oedometer,
+    Shear, Stage, StageKind, StrainPath, Triaxial,
 };
 
 /// Keys every stage type takes.
 const COMMON: [&str; 4] = ["type", "name", "rate", "inertial_number"];
 
 /// The stage types users write, with their own keys (beyond [`COMMON`]).
-const TYPES: [(&str, &[&str]); 8] = [
+const TYPES: [(&str, &[&str]); 10] = [
     (
         "isotropic",
         &["stress", "max_steps", "stress_tolerance", "unbalanced"],
+    ),
+    (
+        "anisotropic",
+        &["stress", "max_steps", "stress_tolerance", "unbalanced"],
+    ),
+    (
+        "oedometer",
+        &[
+            "stress",
+            "axis",
+            "max_steps",
+            "stress_tolerance",
+            "unbalanced",
+        ],
     ),
     (
         "shear",
@@ -55,6 +69,7 @@ const TYPES: [(&str, &[&str]); 8] = [
             "amplitude",
             "stress_amplitude",
             "cyclic_stress_ratio",
+            "mean_stress_ratio",
             "cycles",
             "mean_stress",
             "drainage",
@@ -110,6 +125,18 @@ pub enum StageType {
     Isotropic {
         /// Target stress (Pa).
         stress: f64,
+    },
+    /// `anisotropic`: servo each normal stress to its target (Pa), every shear stress to zero.
+    Anisotropic {
+        /// Targets σ11, σ22, σ33 (Pa; σ33 unused in 2D).
+        stresses: [f64; 3],
+    },
+    /// `oedometer`: K0 consolidation, the axial stress to `stress` (Pa), no lateral strain.
+    Oedometer {
+        /// Target axial stress (Pa).
+        stress: f64,
+        /// The axis (0, 1, 2).
+        axis: usize,
     },
     /// `shear`: constant-p shear along a deviatoric direction by `strain`.
     Shear {
@@ -211,6 +238,19 @@ impl StageSpec {
             StageType::Isotropic { stress } => {
                 (StageKind::Isotropic(Isotropic { stress: *stress }), r)
             }
+            StageType::Anisotropic { stresses } => (
+                StageKind::Anisotropic(Anisotropic {
+                    stresses: *stresses,
+                }),
+                r,
+            ),
+            StageType::Oedometer { stress, axis } => (
+                StageKind::Oedometer(Oedometer {
+                    stress: *stress,
+                    axis: *axis,
+                }),
+                r,
+            ),
             StageType::Shear {
                 direction,
                 mean_stress,
@@ -374,21 +414,20 @@ pub(crate) struct Chain<'a> {
     pub(crate) cx: &'a Ctx<'a>,
     pub(crate) control: Control,
     pub(crate) dim: Dim,
-    /// Mean stress set so far (Pa): the compaction pressure, then each isotropic stage's.
+    /// Mean stress set so far (Pa): the compaction pressure, then each consolidation stage's
+    /// (none after an oedometer stage, whose p follows from the packing's K0).
     pub(crate) p_current: Option<f64>,
+    /// The stress scale the stages start from (Pa), for rates from inertial numbers: p where it
+    /// is known, an oedometer stage's axial stress after it.
+    pub(crate) p_scale: Option<f64>,
     /// The largest stress target allowed (Pa).
     pub(crate) max_stress: f64,
 }
 
 impl Chain<'_> {
-    /// Validates the `[[stage]]` table `t`, the `idx`-th of the file (from 0), which is stage `n`
-    /// of the run (the numbering of the output files).
-    pub(crate) fn stage(
-        &mut self,
-        t: &toml::Table,
-        idx: usize,
-        n: usize,
-    ) -> Result<StageSpec, ScenarioError> {
+    /// Validates the `[[stage]]` table `t`, the file's stage `n` (from 1, the numbering of every
+    /// output).
+    pub(crate) fn stage(&mut self, t: &toml::Table, n: usize) -> Result<StageSpec, ScenarioError> {
         let cx = self.cx;
         let s = Keys { cx, t, n };
         let types: Vec<&str> = TYPES.iter().map(|(name, _)| *name).collect();
@@ -442,7 +481,12 @@ impl Chain<'_> {
                     s.bad(
                         "mean_stress",
                         "(missing)",
-                        "a mean stress; no earlier stage sets one",
+                        if self.p_scale.is_some() {
+                            "a mean stress: the oedometer stage before sets none (its p follows \
+                             from K0)"
+                        } else {
+                            "a mean stress; no earlier stage sets one"
+                        },
                     )
                 }),
             }
@@ -474,7 +518,7 @@ impl Chain<'_> {
                 t,
                 1e-6,
                 0.5,
-                "a relative tolerance in (0, 0.5]",
+                "a relative tolerance in [1e-6, 0.5]",
             )?,
             None => c.tol,
         };
@@ -484,7 +528,7 @@ impl Chain<'_> {
                 u,
                 1e-7,
                 1.0,
-                "an unbalanced-force ratio in (0, 1]",
+                "an unbalanced-force ratio in [1e-7, 1]",
             )?,
             None => c.unbalanced,
         };
@@ -518,7 +562,40 @@ impl Chain<'_> {
                     Some(v) => return Err(s.bad("stress", v, &Kind::Pressure.allowed())),
                 };
                 self.p_current = Some(st);
+                self.p_scale = Some(st);
                 (StageType::Isotropic { stress: st }, st)
+            }
+            "anisotropic" => {
+                let stresses = principal_stresses(&s, dim, self.max_stress)?;
+                let p = stresses[..dim.n()].iter().sum::<f64>() / dim.n() as f64;
+                self.p_current = Some(p);
+                self.p_scale = Some(p);
+                (StageType::Anisotropic { stresses }, p)
+            }
+            "oedometer" => {
+                let st = match s.quantity("stress")? {
+                    None => {
+                        return Err(s.bad(
+                            "stress",
+                            "(missing)",
+                            "a target axial stress, e.g. \"100 kPa\"",
+                        ))
+                    }
+                    Some(q) => cx.stress(&s.key("stress"), &q, self.max_stress)?,
+                };
+                let axes = if dim == Dim::Two {
+                    "1 or 2"
+                } else {
+                    "1, 2 or 3"
+                };
+                let axis = match s.int("axis", axes)? {
+                    None => 1,
+                    Some(a) if a >= 1 && a <= dim.n() as i64 => (a - 1) as usize,
+                    Some(a) => return Err(s.bad("axis", a, axes)),
+                };
+                self.p_current = None;
+                self.p_scale = Some(st);
+                (StageType::Oedometer { stress: st, axis }, st)
             }
             "shear" => {
                 let p = mean(self.p_current)?;
@@ -581,14 +658,18 @@ impl Chain<'_> {
                 )
             }
             "cyclic" => {
-                let p = mean(self.p_current)?;
+                let undrained = drainage(&s)?;
+                // Undrained stages hold the volume, not p: only the rate needs a stress scale.
+                let p = match (undrained, self.p_current.or(self.p_scale)) {
+                    (true, Some(scale)) if s.value("mean_stress").is_none() => scale,
+                    _ => mean(self.p_current)?,
+                };
                 let cycles = s
                     .int("cycles", "a number of cycles ≥ 1")?
                     .ok_or_else(|| s.bad("cycles", "(missing)", "a number of cycles ≥ 1"))?;
                 if !(1..=1_000_000).contains(&cycles) {
                     return Err(s.bad("cycles", cycles, "a number of cycles in [1, 1e6]"));
                 }
-                let undrained = drainage(&s)?;
                 let (until_ru, mut until_double_amplitude) = cyclic_until(&s)?;
                 let amplitude = cyclic_amplitude(&s, self.max_stress)?;
                 if !matches!(amplitude, CyclicAmplitude::Strain(_)) {
@@ -677,7 +758,7 @@ impl Chain<'_> {
         Ok(StageSpec {
             name: match s.string("name", "a name")? {
                 Some(name) => name.to_string(),
-                None => format!("{}-{}", idx + 1, kind_name(&kind)),
+                None => kind_name(&kind).to_string(),
             },
             kind,
             rate,
@@ -799,14 +880,27 @@ fn cyclic_until(s: &Keys) -> Result<(Option<f64>, Option<f64>), ScenarioError> {
 /// A cyclic stage's reversal: exactly one of `amplitude` (a strain), `stress_amplitude` (a
 /// stress) and `cyclic_stress_ratio` (τa / p0).
 fn cyclic_amplitude(s: &Keys, max_stress: f64) -> Result<CyclicAmplitude, ScenarioError> {
-    let keys = ["amplitude", "stress_amplitude", "cyclic_stress_ratio"];
+    let keys = [
+        "amplitude",
+        "stress_amplitude",
+        "cyclic_stress_ratio",
+        "mean_stress_ratio",
+    ];
     let given: Vec<&str> = keys
         .iter()
         .copied()
         .filter(|k| s.value(k).is_some())
         .collect();
-    let allowed = "exactly one of amplitude (a strain), stress_amplitude (a stress) and \
-                   cyclic_stress_ratio (τa / p at the stage start)";
+    let allowed = "exactly one of amplitude (a strain), stress_amplitude (a stress), \
+                   cyclic_stress_ratio (τa / σ22 at the stage start) and mean_stress_ratio \
+                   (τa / p at the stage start)";
+    let ratio = |k: &str| -> Result<f64, ScenarioError> {
+        let r = s.float(k, "a number in (0, 2]")?.expect("present");
+        if !(r > 0.0 && r <= 2.0) {
+            return Err(s.bad(k, r, "a number in (0, 2]"));
+        }
+        Ok(r)
+    };
     match given.as_slice() {
         [] => Err(s.bad("amplitude", "(missing)", allowed)),
         ["amplitude"] => {
@@ -823,14 +917,31 @@ fn cyclic_amplitude(s: &Keys, max_stress: f64) -> Result<CyclicAmplitude, Scenar
             Ok(CyclicAmplitude::Stress(v))
         }
         ["cyclic_stress_ratio"] => {
-            let r = s
-                .float("cyclic_stress_ratio", "a number in (0, 2]")?
-                .expect("present");
-            if !(r > 0.0 && r <= 2.0) {
-                return Err(s.bad("cyclic_stress_ratio", r, "a number in (0, 2]"));
+            let r = ratio("cyclic_stress_ratio")?;
+            // The laboratory's ratio: over σ′v0 = σ22 in simple shear (x2 vertical), over the
+            // lateral σ′3c = σ22 in cyclic triaxial or biaxial tests.
+            match s.value("direction") {
+                None => {}
+                Some(toml::Value::String(d))
+                    if ["shear", "compression", "extension"].contains(&d.as_str()) => {}
+                Some(v) => {
+                    return Err(s.bad(
+                        "cyclic_stress_ratio",
+                        format!("{r} with direction = {v}"),
+                        "a direction \"shear\" (τ / σ′v0, σ′v0 = σ22) or \"compression\" / \
+                         \"extension\" (σd / 2σ′3c, σ′3c = σ22); for another direction give \
+                         mean_stress_ratio (τa / p0) or stress_amplitude",
+                    ))
+                }
             }
-            Ok(CyclicAmplitude::StressRatio(r))
+            Ok(CyclicAmplitude::StressRatio {
+                ratio: r,
+                normal: 1,
+            })
         }
+        ["mean_stress_ratio"] => Ok(CyclicAmplitude::MeanStressRatio(ratio(
+            "mean_stress_ratio",
+        )?)),
         more => Err(s.bad(more[1], "(given with ".to_string() + more[0] + ")", allowed)),
     }
 }
@@ -839,6 +950,8 @@ fn cyclic_amplitude(s: &Keys, max_stress: f64) -> Result<CyclicAmplitude, Scenar
 fn kind_name(k: &StageType) -> &'static str {
     match k {
         StageType::Isotropic { .. } => "isotropic",
+        StageType::Anisotropic { .. } => "anisotropic",
+        StageType::Oedometer { .. } => "oedometer",
         StageType::Shear { .. } => "shear",
         StageType::Triaxial { .. } => "triaxial",
         StageType::Strain { .. } => "strain",
@@ -847,6 +960,44 @@ fn kind_name(k: &StageType) -> &'static str {
         StageType::DynamicProperties(_) => "dynamic-properties",
         StageType::Stiffness(_) => "stiffness",
     }
+}
+
+/// The `stress` table of an `anisotropic` stage: every normal component of `dim`
+/// (`{ s11 = "200 kPa", s22 = "100 kPa", s33 = "100 kPa" }`), each a compressive stress.
+fn principal_stresses(s: &Keys, dim: Dim, max_stress: f64) -> Result<[f64; 3], ScenarioError> {
+    let names: &[&str] = match dim {
+        Dim::Two => &["s11", "s22"],
+        Dim::Three => &["s11", "s22", "s33"],
+    };
+    let allowed = format!(
+        "a table of the principal stresses {} along the cell's axes, e.g. {{ {} }}",
+        names.join(", "),
+        names
+            .iter()
+            .map(|n| format!("{n} = \"100 kPa\""))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let t = match s.value("stress") {
+        Some(toml::Value::Table(t)) => t,
+        None => return Err(s.bad("stress", "(missing)", &allowed)),
+        Some(v) => return Err(s.bad("stress", v, &allowed)),
+    };
+    for k in t.keys() {
+        if !names.contains(&k.as_str()) {
+            return Err(s.bad(&format!("stress.{k}"), &t[k], &allowed));
+        }
+    }
+    let mut out = [0.0; 3];
+    for (a, n) in names.iter().enumerate() {
+        let key = format!("stress.{n}");
+        let v = t
+            .get(*n)
+            .ok_or_else(|| s.bad(&key, "(missing)", &allowed))?;
+        out[a] =
+            s.cx.stress(&s.key(&key), &quantity(s.cx, &s.key(&key), v)?, max_stress)?;
+    }
+    Ok(out)
 }
 
 /// The `increments` and `stress` tables of a `strain` stage.

@@ -9,7 +9,8 @@ use conbal_core::program::Run;
 /// One column of `history.csv`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Column {
-    /// Stage number (from 1, the compaction of a generated packing first).
+    /// Stage number as in the scenario file (from 1; the preparation of a generated packing is
+    /// stage 0).
     Stage,
     /// Steps done.
     Step,
@@ -92,11 +93,19 @@ pub enum Column {
     /// Pore pressure ratio ru = 1 − p / p0, p0 the mean stress at the stage start (the excess
     /// pore pressure of an undrained stage over p0; about 0 on a drained one).
     Ru,
+    /// Principal stress ratio σ3/σ1 (in the plane in 2D): K0 after one-dimensional compression.
+    K0,
+    /// The strain along the row's stage's own direction since its start (shear and cyclic
+    /// stages: along their direction, the engineering γ of cyclic ones; triaxial: ε11; strain
+    /// paths: the leading component), else the shear invariant of the stage's strain.
+    StageGamma,
+    /// Cycles done in the row's stage (cyclic stages; 0 for the others).
+    Cycles,
 }
 
 impl Column {
     /// Every column, in file order.
-    pub const ALL: [Column; 41] = [
+    pub const ALL: [Column; 44] = [
         Column::Stage,
         Column::Step,
         Column::Time,
@@ -138,6 +147,9 @@ impl Column {
         Column::StageEv,
         Column::Q,
         Column::Ru,
+        Column::K0,
+        Column::StageGamma,
+        Column::Cycles,
     ];
 
     /// The column's name in the header.
@@ -184,6 +196,9 @@ impl Column {
             Column::StageEv => "stage_ev",
             Column::Q => "q",
             Column::Ru => "ru",
+            Column::K0 => "k0",
+            Column::StageGamma => "stage_gamma",
+            Column::Cycles => "cycles",
         }
     }
 }
@@ -224,12 +239,15 @@ enum Cell {
 /// One row of `history.csv` for the current state of `run`, with its newline, labelled with the
 /// current stage.
 pub fn row(run: &Run) -> String {
-    row_of_stage(run, (run.progress.stage + 1).min(run.stages.len()) as u64)
+    row_of_stage(
+        run,
+        run.progress.stage.min(run.stages.len().saturating_sub(1)),
+    )
 }
 
-/// One row of `history.csv` for the current state of `run` labelled with stage `stage` (from 1):
-/// the final state of a stage that has just ended carries that stage's number.
-pub fn row_of_stage(run: &Run, stage: u64) -> String {
+/// One row of `history.csv` for the current state of `run` labelled with the stage of index
+/// `index` (from 0): the final state of a stage that has just ended carries that stage's number.
+pub fn row_of_stage(run: &Run, index: usize) -> String {
     let w = &run.world;
     let dim = w.dim();
     let e = &w.strain;
@@ -237,7 +255,7 @@ pub fn row_of_stage(run: &Run, stage: u64) -> String {
     let (cn, cn_mech) = coordination(w);
     let contacts = w.measures.contacts;
     let en = &w.energy;
-    let (e0, p0) = run.stage_start(stage as usize);
+    let (e0, p0) = run.stage_start(index + 1);
     let de = *e - e0;
     let p = mean_normal(s, dim);
     let trace = |m: &conbal_core::glam::DMat3| match dim {
@@ -250,7 +268,7 @@ pub fn row_of_stage(run: &Run, stage: u64) -> String {
             Cell::Real(get(m, a, b))
         };
         match c {
-            Column::Stage => Cell::Count(stage),
+            Column::Stage => Cell::Count(run.number(index) as u64),
             Column::Step => Cell::Count(w.step),
             Column::Time => Cell::Real(w.time),
             Column::E11 => voigt(0, e),
@@ -298,6 +316,9 @@ pub fn row_of_stage(run: &Run, stage: u64) -> String {
                 Dim::Two => get(s, 0, 0) - get(s, 1, 1),
             }),
             Column::Ru => Cell::Real(if p0 > 0.0 { 1.0 - p / p0 } else { 0.0 }),
+            Column::K0 => Cell::Real(conbal_core::math::principal_ratio(s, dim)),
+            Column::StageGamma => Cell::Real(run.stage_along(index)),
+            Column::Cycles => Cell::Real(run.stage_cycles(index)),
         }
     };
     let mut out = String::with_capacity(512);

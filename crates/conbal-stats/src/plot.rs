@@ -336,6 +336,8 @@ fn xy(x: &[f64], y: &[f64], sx: f64, sy: f64) -> Vec<(f64, f64)> {
 /// What the plots know of a stage, from `summary.json`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StageInfo {
+    /// Its number as in `history.csv`'s `stage` column (0 the preparation).
+    pub number: usize,
     /// Its name.
     pub name: String,
     /// Its `type` ("" when unknown).
@@ -353,14 +355,17 @@ pub enum Reversal {
     Strain(f64),
     /// A shear stress along it (Pa).
     Stress(f64),
-    /// τa / p0.
+    /// τa / σ22 at the stage start (the laboratory's cyclic stress ratio).
     StressRatio(f64),
+    /// τa / p0.
+    MeanStressRatio(f64),
 }
 
 impl StageInfo {
-    /// A stage known by its name only.
-    pub fn named(name: &str) -> StageInfo {
+    /// A stage known by its number and name only.
+    pub fn named(number: usize, name: &str) -> StageInfo {
         StageInfo {
+            number,
             name: name.to_string(),
             kind: String::new(),
             direction: None,
@@ -418,14 +423,9 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
     };
     let strain = |r: usize| tensor(&e, r);
     let stress = |r: usize| tensor(&sig, r);
-    let skip = usize::from(
-        stages
-            .first()
-            .map(|s| s.name == "compaction")
-            .unwrap_or(false),
-    );
+    // The preparation of a generated packing (stage 0) is left out; strains from its end.
     let reference = (0..t.rows())
-        .rfind(|&r| (stage[r] as usize) <= skip)
+        .rfind(|&r| stage[r] == 0.0)
         .map(strain)
         .unwrap_or(DMat3::ZERO);
     let (tau, p, cn, cnm) = (
@@ -436,14 +436,19 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
     );
     let n_stages = stage.iter().fold(0.0f64, |a, b| a.max(*b)) as usize;
     let info = |k: usize| {
-        stages
-            .get(k - 1)
+        let mut i = stages
+            .iter()
+            .find(|s| s.number == k)
             .cloned()
-            .unwrap_or_else(|| StageInfo::named(&format!("stage {k}")))
+            .unwrap_or_else(|| StageInfo::named(k, "stage"));
+        // Legends name a stage by its number and name, as the files do.
+        i.name = format!("{k} {}", i.name);
+        i
     };
-    // Rows of each stage after compaction, each led by the row before it (the stage's start).
+    // Rows of each stage after the preparation, each led by the row before it (the stage's
+    // start).
     let mut per: Vec<(StageInfo, Vec<usize>)> = Vec::new();
-    for k in (skip + 1)..=n_stages {
+    for k in 1..=n_stages {
         let rows: Vec<usize> = (0..t.rows()).filter(|&r| stage[r] as usize == k).collect();
         if let Some(&first) = rows.first() {
             let lead = (first > 0).then(|| first - 1);
@@ -603,7 +608,8 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
                     let (stress_ctl, amp) = match i.reversal {
                         Some(Reversal::Strain(a)) => (false, a),
                         Some(Reversal::Stress(t)) => (true, t),
-                        Some(Reversal::StressRatio(c)) => (true, c * p0),
+                        Some(Reversal::StressRatio(c)) => (true, c * sig[1][rows[0]]),
+                        Some(Reversal::MeanStressRatio(c)) => (true, c * p0),
                         None => (false, 0.0),
                     };
                     let mut n = 0.0;

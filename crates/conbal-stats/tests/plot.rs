@@ -1,4 +1,4 @@
-//! Plots: CSV parsing with named errors, strains measured from the end of compaction, files
+//! Plots: CSV parsing with named errors, strains measured from the end of the preparation, files
 //! written in both formats.
 
 use conbal_core::math::Dim;
@@ -8,11 +8,11 @@ fn history() -> String {
     let cols = "stage,step,e11,e22,e33,e12,e13,e23,s11,s22,s33,s12,s13,s23,p,tau_oct,gamma_oct,ev,cn,cn_mech";
     let mut s = format!("{cols}\n");
     // Compaction: a large volumetric strain; then shear: e11 = −e22 = x from there.
-    s.push_str("1,100,0.05,0.05,0,0,0,0,1e5,1e5,0,0,0,0,1e5,0,0,0.1,3,3.5\n");
+    s.push_str("0,100,0.05,0.05,0,0,0,0,1e5,1e5,0,0,0,0,1e5,0,0,0.1,3,3.5\n");
     for k in 1..=10 {
         let x = 1e-4 * k as f64;
         s.push_str(&format!(
-            "2,{},{},{},0,0,0,0,1.2e5,0.8e5,0,0,0,0,1e5,2e4,0,0.1,3,3.5\n",
+            "1,{},{},{},0,0,0,0,1.2e5,0.8e5,0,0,0,0,1e5,2e4,0,0.1,3,3.5\n",
             100 + k,
             0.05 + x,
             0.05 - x
@@ -22,17 +22,20 @@ fn history() -> String {
 }
 
 #[test]
-fn strains_are_measured_from_the_end_of_compaction() {
+fn strains_are_measured_from_the_end_of_the_preparation() {
     let t = Table::parse(&history(), "h.csv").unwrap();
     let figs = run_figures(
         &t,
         Dim::Two,
-        &[StageInfo::named("compaction"), StageInfo::named("shear")],
+        &[
+            StageInfo::named(0, "preparation"),
+            StageInfo::named(1, "shear"),
+        ],
     )
     .unwrap();
     let tg = figs.iter().find(|f| f.name == "tau_gamma").unwrap();
-    assert_eq!(tg.series.len(), 1, "compaction left out");
-    assert_eq!(tg.series[0].label, "shear");
+    assert_eq!(tg.series.len(), 1, "the preparation left out");
+    assert_eq!(tg.series[0].label, "1 shear");
     // The stage's curve starts where compaction ended (γ = 0, τ = 0 there).
     assert_eq!(tg.series[0].points[0], (0.0, 0.0));
     // 2D γ = √((Δe11 − Δe22)² + (2Δe12)²) = 2x, in %.
@@ -56,7 +59,10 @@ fn strains_are_measured_from_the_end_of_compaction() {
     let f3 = run_figures(
         &t,
         Dim::Three,
-        &[StageInfo::named("compaction"), StageInfo::named("shear")],
+        &[
+            StageInfo::named(0, "preparation"),
+            StageInfo::named(1, "shear"),
+        ],
     )
     .unwrap();
     assert!(f3.iter().all(|f| f
@@ -136,11 +142,11 @@ fn cyclic_plots_follow_the_stage_direction() {
         }
     }
     let t = Table::parse(&s, "h.csv").unwrap();
-    let mut cyc = StageInfo::named("cycles");
+    let mut cyc = StageInfo::named(2, "cycles");
     cyc.kind = "cyclic".into();
     cyc.direction = Some([0.0, 0.0, 0.0, 0.5, 0.0, 0.0]);
     cyc.reversal = Some(Reversal::Strain(1e-3));
-    let figs = run_figures(&t, Dim::Two, &[StageInfo::named("iso"), cyc]).unwrap();
+    let figs = run_figures(&t, Dim::Two, &[StageInfo::named(1, "iso"), cyc]).unwrap();
     let loops = figs.iter().find(|f| f.name == "cyclic_loops").unwrap();
     for p in &loops.series[0].points {
         assert!(

@@ -59,6 +59,14 @@ pub fn clear() {
     SIGNAL.store(0, Ordering::SeqCst);
 }
 
+/// The check that experiment stages poll on their copies: a signal received (or the host's
+/// interrupt).
+pub const STOP: conbal_core::program::Stop = conbal_core::program::Stop(Some(stop_now));
+
+fn stop_now() -> bool {
+    received().is_some()
+}
+
 /// The signal received since [`install`] (or reported by the host's poll), if any.
 pub fn received() -> Option<i32> {
     if let s @ 1.. = SIGNAL.load(Ordering::SeqCst) {

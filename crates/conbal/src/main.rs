@@ -231,11 +231,18 @@ fn main() -> ExitCode {
             if let Some(interrupt::Interrupted(sig)) = e.downcast_ref::<interrupt::Interrupted>() {
                 return ExitCode::from((128 + sig.clamp(&0, &127)) as u8);
             }
-            // Every rank fails alike; rank 0 says why.
+            let input = e.downcast_ref::<InputError>().is_some();
+            // Bad input is refused alike on every rank, and rank 0 says why; any other failure
+            // may be one rank's alone, while the others wait for it: it says why and ends them.
+            #[cfg(feature = "mpi")]
+            if let (Some(c), false) = (conbal::ranks::comm(), input) {
+                eprintln!("conbal: error: rank {}: {e:#}", c.rank());
+                conbal::mpi_comm::abort(1);
+            }
             if conbal::ranks::is_root() {
                 eprintln!("conbal: error: {e:#}");
             }
-            if e.downcast_ref::<InputError>().is_some() {
+            if input {
                 ExitCode::from(2)
             } else {
                 ExitCode::from(1)

@@ -4,10 +4,8 @@
 //! ([`conbal_core::comm::butterfly`]), the rebuild's and the outputs' traffic on MPI's collectives.
 
 use conbal_core::comm::{butterfly, Comm};
-use mpi::datatype::{Partition, PartitionMut};
 use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
-use mpi::Count;
 
 /// MPI's world communicator as a [`Comm`].
 pub struct MpiComm {
@@ -24,37 +22,96 @@ unsafe impl Send for MpiComm {}
 unsafe impl Sync for MpiComm {}
 
 /// Starts MPI: the universe (MPI ends when it is dropped) and this process's communicator.
-/// `None` when MPI cannot start.
+/// `None` when MPI cannot start. A panic on any rank of several then ends every rank
+/// ([`abort`]): the others would otherwise wait for it forever in their next collective.
 pub fn start() -> Option<(mpi::environment::Universe, MpiComm)> {
     let (universe, _) = mpi::initialize_with_threading(mpi::Threading::Funneled)?;
     let world = universe.world();
+    if world.size() > 1 {
+        let rank = world.rank();
+        let default = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            default(info);
+            eprintln!("conbal: rank {rank} failed");
+            abort(101);
+        }));
+    }
     Some((universe, MpiComm { world }))
 }
 
-fn count(n: usize) -> Count {
-    Count::try_from(n).expect("a message under 2 GiB (MPI counts are 32-bit)")
+/// Ends every rank of the run now with exit code `code` (MPI_Abort): what a rank does when it
+/// fails alone, so that no other rank waits for it.
+pub fn abort(code: i32) -> ! {
+    eprintln!("conbal: ending every rank (exit code {code})");
+    SimpleCommunicator::world().abort(code)
 }
 
-fn displacements(counts: &[Count]) -> Vec<Count> {
-    counts
-        .iter()
-        .scan(0, |at, &c| {
-            let d = *at;
-            *at += c;
-            Some(d)
-        })
-        .collect()
+/// Tag of the pieces of [`Comm::all_to_all`] and [`Comm::all_gather`].
+const TAG_COLLECTIVE: i32 = 1;
+/// Tag of the lengths and pieces of [`Comm::exchange`].
+const TAG_EXCHANGE: i32 = 2;
+
+/// Default largest piece of one MPI message (bytes, 64 MiB): counts in MPI are 32-bit, so a
+/// transfer of any length (lengths are 64-bit here) goes in pieces of at most this.
+const PIECE: usize = 64 << 20;
+
+/// The largest piece of a message: [`PIECE`], or `CONBAL_MPI_PIECE` bytes when set (tests send
+/// everything in small pieces to exercise the path).
+fn piece() -> usize {
+    static P: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *P.get_or_init(|| {
+        std::env::var("CONBAL_MPI_PIECE")
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            .map_or(PIECE, |p| p.clamp(1, PIECE))
+    })
 }
 
-fn split(buf: Vec<u8>, counts: &[Count]) -> Vec<Vec<u8>> {
-    let mut out = Vec::with_capacity(counts.len());
-    let mut at = 0usize;
-    for &c in counts {
-        let c = c as usize;
-        out.push(buf[at..at + c].to_vec());
-        at += c;
+impl MpiComm {
+    /// Sends `out[r]` to every rank r (but this one) and receives `lengths[r]` bytes from each,
+    /// in pieces of at most [`piece`] bytes, all sends posted at once (non-blocking); MPI keeps
+    /// the pieces between two ranks in order. The entry of this rank is `mine`.
+    fn transfer(&self, out: &[&[u8]], lengths: &[u64], mine: Vec<u8>) -> Vec<Vec<u8>> {
+        let me = self.rank();
+        let step = piece();
+        let mut recv: Vec<Vec<u8>> = lengths
+            .iter()
+            .enumerate()
+            .map(|(r, &l)| {
+                if r == me {
+                    Vec::new()
+                } else {
+                    vec![0u8; usize::try_from(l).expect("a message that fits in memory")]
+                }
+            })
+            .collect();
+        mpi::request::scope(|scope| {
+            let mut sends = Vec::new();
+            for (r, b) in out.iter().enumerate() {
+                if r == me {
+                    continue;
+                }
+                let dest = self.world.process_at_rank(r as i32);
+                for chunk in b.chunks(step) {
+                    sends.push(dest.immediate_send_with_tag(scope, chunk, TAG_COLLECTIVE));
+                }
+            }
+            for (r, buf) in recv.iter_mut().enumerate() {
+                if r == me {
+                    continue;
+                }
+                let src = self.world.process_at_rank(r as i32);
+                for chunk in buf.chunks_mut(step) {
+                    src.receive_into_with_tag(chunk, TAG_COLLECTIVE);
+                }
+            }
+            for q in sends {
+                q.wait();
+            }
+        });
+        recv[me] = mine;
+        recv
     }
-    out
 }
 
 impl Comm for MpiComm {
@@ -66,61 +123,56 @@ impl Comm for MpiComm {
         self.world.size() as usize
     }
 
-    fn all_to_all(&self, out: Vec<Vec<u8>>) -> Vec<Vec<u8>> {
-        let send_counts: Vec<Count> = out.iter().map(|b| count(b.len())).collect();
-        let mut recv_counts = vec![0 as Count; self.size()];
-        self.world
-            .all_to_all_into(&send_counts[..], &mut recv_counts[..]);
-        // One byte more than the counts in each buffer: two empty buffers would share Rust's
-        // dangling pointer, which MPI takes for an aliased send and receive buffer.
-        let mut send: Vec<u8> = out.concat();
-        send.push(0);
-        let mut recv = vec![0u8; recv_counts.iter().map(|&c| c as usize).sum::<usize>() + 1];
-        let sd = displacements(&send_counts);
-        let rd = displacements(&recv_counts);
-        {
-            let s = Partition::new(&send[..], &send_counts[..], &sd[..]);
-            let mut r = PartitionMut::new(&mut recv[..], &recv_counts[..], &rd[..]);
-            self.world.all_to_all_varcount_into(&s, &mut r);
-        }
-        split(recv, &recv_counts)
+    /// Lengths (64-bit) by MPI's all-to-all, then the buffers point to point in pieces: a
+    /// gather of the whole state to one rank can exceed MPI's 32-bit counts.
+    fn all_to_all(&self, mut out: Vec<Vec<u8>>) -> Vec<Vec<u8>> {
+        let send_len: Vec<u64> = out.iter().map(|b| b.len() as u64).collect();
+        let mut recv_len = vec![0u64; self.size()];
+        self.world.all_to_all_into(&send_len[..], &mut recv_len[..]);
+        let mine = std::mem::take(&mut out[self.rank()]);
+        let views: Vec<&[u8]> = out.iter().map(|b| &b[..]).collect();
+        self.transfer(&views, &recv_len, mine)
     }
 
     fn all_gather(&self, mine: &[u8]) -> Vec<Vec<u8>> {
-        let mut counts = vec![0 as Count; self.size()];
+        let mut lengths = vec![0u64; self.size()];
         self.world
-            .all_gather_into(&count(mine.len()), &mut counts[..]);
-        let mut recv = vec![0u8; counts.iter().map(|&c| c as usize).sum::<usize>() + 1];
-        let d = displacements(&counts);
-        let mut send = mine.to_vec();
-        send.push(0);
-        {
-            let mut r = PartitionMut::new(&mut recv[..], &counts[..], &d[..]);
-            self.world
-                .all_gather_varcount_into(&send[..mine.len()], &mut r);
-        }
-        split(recv, &counts)
+            .all_gather_into(&(mine.len() as u64), &mut lengths[..]);
+        let views = vec![mine; self.size()];
+        self.transfer(&views, &lengths, mine.to_vec())
     }
 
-    /// Point-to-point: every send posted at once (non-blocking), then one receive per
-    /// neighbour, sized by a probe. MPI keeps the messages between two ranks in order, and every
-    /// rank makes its exchanges in the same order, so each receive gets the matching round's.
+    /// Point-to-point: to each neighbour its length (64-bit) and then its pieces, every send
+    /// posted at once (non-blocking), then the receives in the same order. MPI keeps the
+    /// messages between two ranks in order, and every rank makes its exchanges in the same
+    /// order, so each receive gets the matching round's.
     fn exchange(&self, out: Vec<(usize, Vec<u8>)>, from: &[usize]) -> Vec<Vec<u8>> {
+        let step = piece();
+        let lengths: Vec<u64> = out.iter().map(|(_, b)| b.len() as u64).collect();
         mpi::request::scope(|scope| {
-            let sends: Vec<_> = out
-                .iter()
-                .map(|(r, b)| {
-                    self.world
-                        .process_at_rank(*r as i32)
-                        .immediate_send(scope, &b[..])
-                })
-                .collect();
+            let mut sends = Vec::new();
+            for ((r, b), len) in out.iter().zip(&lengths) {
+                let dest = self.world.process_at_rank(*r as i32);
+                sends.push(dest.immediate_send_with_tag(scope, len, TAG_EXCHANGE));
+                for chunk in b.chunks(step) {
+                    sends.push(dest.immediate_send_with_tag(scope, chunk, TAG_EXCHANGE));
+                }
+            }
             let got = from
                 .iter()
-                .map(|&r| self.world.process_at_rank(r as i32).receive_vec::<u8>().0)
+                .map(|&r| {
+                    let src = self.world.process_at_rank(r as i32);
+                    let (len, _) = src.receive_with_tag::<u64>(TAG_EXCHANGE);
+                    let mut buf =
+                        vec![0u8; usize::try_from(len).expect("a message that fits in memory")];
+                    for chunk in buf.chunks_mut(step) {
+                        src.receive_into_with_tag(chunk, TAG_EXCHANGE);
+                    }
+                    buf
+                })
                 .collect();
-            for s in sends {
-                s.wait();
+            for q in sends {
+                q.wait();
             }
             got
         })

@@ -2,7 +2,7 @@
 //! the closeness of p to the target (stress-target stages), and the state in brief.
 
 use conbal_core::math::{gamma_invariant, mean_normal};
-use conbal_core::program::{Compact, Isotropic, Run, StageKind};
+use conbal_core::program::Run;
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// A progress bar on the terminal, or nothing when quiet.
@@ -44,7 +44,7 @@ impl Bar {
                 .progress_chars("=> "),
             );
             let st = &run.stages[run.progress.stage];
-            b.set_prefix(format!("{} {}", run.progress.stage + 1, st.name));
+            b.set_prefix(format!("{} {}", run.number(run.progress.stage), st.name));
             self.bar = Some(b);
             self.stage = run.progress.stage;
             self.start = (run.world.step, std::time::Instant::now());
@@ -53,16 +53,7 @@ impl Bar {
             let w = &run.world;
             let dim = w.dim();
             let p = mean_normal(&w.measures.stress, dim);
-            let frac = run.stage_fraction().unwrap_or_else(|| {
-                // Stress-target stages: closeness of p to the target.
-                match &run.stages[run.progress.stage].kind {
-                    StageKind::Isotropic(Isotropic { stress })
-                    | StageKind::Compact(Compact {
-                        pressure: stress, ..
-                    }) => (p / stress).clamp(0.0, 1.0),
-                    _ => 0.0,
-                }
-            });
+            let frac = run.stage_fraction().unwrap_or(0.0);
             b.set_position((frac * 1000.0) as u64);
             let secs = self.start.1.elapsed().as_secs_f64();
             let rate = if secs > 0.0 {

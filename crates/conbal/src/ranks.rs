@@ -230,6 +230,10 @@ impl Spread<'_> {
 }
 
 impl Observer for Spread<'_> {
+    fn stop(&self) -> conbal_core::program::Stop {
+        crate::interrupt::STOP
+    }
+
     fn branches(&self) -> Option<&dyn conbal_core::program::locus::LocusObserver> {
         match self.writer.as_deref() {
             Some(w) => w.branches(),

@@ -166,8 +166,8 @@ fn determinism_and_resume() {
     assert_eq!(ha, hb, "history differs between 1 and 2 threads");
     for f in [
         "summary.json",
-        "stage-2-1-isotropic.ckpt",
-        "stage-3-2-shear.ckpt",
+        "stage-1-isotropic.ckpt",
+        "stage-2-shear.ckpt",
     ] {
         assert!(a.join(f).exists(), "{f} missing");
     }
@@ -175,7 +175,7 @@ fn determinism_and_resume() {
     let st = tmp.path().join("st");
     ok(conbal()
         .arg("stats")
-        .arg(a.join("stage-3-2-shear.ckpt"))
+        .arg(a.join("stage-2-shear.ckpt"))
         .arg("--out")
         .arg(&st));
     let sj: serde_json::Value =
@@ -203,14 +203,14 @@ fn determinism_and_resume() {
     for name in ["chains.svg", "chains.png"] {
         ok(conbal()
             .arg("picture")
-            .arg(a.join("stage-3-2-shear.ckpt"))
+            .arg(a.join("stage-2-shear.ckpt"))
             .arg("--out")
             .arg(st.join(name)));
         assert!(std::fs::metadata(st.join(name)).unwrap().len() > 1000);
     }
     let out = conbal()
         .arg("picture")
-        .arg(a.join("stage-3-2-shear.ckpt"))
+        .arg(a.join("stage-2-shear.ckpt"))
         .arg("--out")
         .arg(st.join("chains.jpg"))
         .output()
@@ -246,7 +246,7 @@ fn determinism_and_resume() {
         html.matches("<svg").count() >= 5 + 2 * 3,
         "plots, pictures and statistics"
     );
-    for s in ["End of stage 1", "End of stage 3", "Summary", "Scenario"] {
+    for s in ["End of stage 0", "End of stage 2", "Summary", "Scenario"] {
         assert!(html.contains(s), "report lacks {s}");
     }
     assert!(
@@ -288,13 +288,14 @@ fn determinism_and_resume() {
         .args(["resume", "--quiet", "--threads", "1", "--out"])
         .arg(&d)
         .arg(&ck));
-    let later = rows_after(&ha, 3000);
+    // The new folder holds the whole history: the rows before the checkpoint from its own
+    // folder, then the resumed ones, which equal the uninterrupted run's.
     let hd = std::fs::read_to_string(d.join("history.csv")).unwrap();
-    let resumed: Vec<String> = hd.lines().skip(1).map(String::from).collect();
     assert_eq!(
-        resumed, later,
-        "resumed rows differ from the uninterrupted run"
+        hd, ha,
+        "the resumed folder's history differs from the uninterrupted run's"
     );
+    assert!(!rows_after(&ha, 3000).is_empty());
 
     // Resume in place: the folder's history is kept up to the checkpoint and continued.
     ok(conbal().args(["resume", "--quiet"]).arg(&ck));
@@ -400,9 +401,9 @@ fn statistics_at_every_stage_end() {
     let a = tmp.path().join("a");
     run_file(&a, "2", &[], &file);
     for d in [
-        "stats-stage-1-compaction",
-        "stats-stage-2-1-isotropic",
-        "stats-stage-3-2-shear",
+        "stats-stage-0-preparation",
+        "stats-stage-1-isotropic",
+        "stats-stage-2-shear",
     ] {
         for f in ["stats.json", "stats.png", "contact_angle.csv"] {
             assert!(a.join(d).join(f).exists(), "{d}/{f}");
@@ -414,7 +415,7 @@ fn statistics_at_every_stage_end() {
         6,
         "three states, two parts each"
     );
-    assert!(a.join("vtk/stage-3-2-shear-contacts.vtp").exists());
+    assert!(a.join("vtk/stage-2-shear-contacts.vtp").exists());
 }
 
 /// A damaged checkpoint is refused with exit code 2 and a message, never a panic, never a run:
@@ -428,7 +429,7 @@ fn damaged_checkpoints_are_refused() {
         .args(["run", "--quiet", "--threads", "1", "--out"])
         .arg(&a)
         .arg(here("tiny.toml")));
-    let good = std::fs::read(a.join("stage-2-1-isotropic.ckpt")).unwrap();
+    let good = std::fs::read(a.join("stage-1-isotropic.ckpt")).unwrap();
     let bad = tmp.path().join("bad.ckpt");
     let mut seed = 17u64;
     let mut offsets: Vec<usize> = (0..24).collect();
@@ -552,7 +553,7 @@ fn history_stage_columns() {
         col("s22"),
         col("p"),
     );
-    for stage in [2.0, 3.0] {
+    for stage in [1.0, 2.0] {
         let first = rows.iter().position(|r| r[st] == stage).unwrap();
         let start = &rows[first - 1]; // the row that closed the stage before: this stage's start
         for r in rows.iter().filter(|r| r[st] == stage) {
@@ -573,7 +574,7 @@ fn history_stage_columns() {
                 "ru {} vs {ru}",
                 r[col("ru")]
             );
-            if stage == 3.0 {
+            if stage == 2.0 {
                 assert!(
                     r[col("ru")].abs() < 0.01,
                     "a drained shear holds p: ru = {}",
@@ -637,7 +638,7 @@ fn interrupted_run(dir: &Path, signal: i32) -> Option<i32> {
     let t0 = std::time::Instant::now();
     loop {
         let h = std::fs::read_to_string(dir.join("history.csv")).unwrap_or_default();
-        if h.lines().filter(|l| l.starts_with("3,")).count() > 20 {
+        if h.lines().filter(|l| l.starts_with("2,")).count() > 20 {
             break;
         }
         assert!(
@@ -709,9 +710,9 @@ fn conventional_triaxial_holds_the_cell_pressure() {
     run_file(&a, "1", &[], &here("triaxial-conventional.toml"));
     let (names, rows) = history(&a);
     let col = |n: &str| names.iter().position(|c| c == n).unwrap();
-    let first = rows.iter().position(|r| r[col("stage")] == 3.0).unwrap();
+    let first = rows.iter().position(|r| r[col("stage")] == 2.0).unwrap();
     let start = rows[first - 1].clone();
-    let stage: Vec<&Vec<f64>> = rows.iter().filter(|r| r[col("stage")] == 3.0).collect();
+    let stage: Vec<&Vec<f64>> = rows.iter().filter(|r| r[col("stage")] == 2.0).collect();
     for r in &stage {
         for s in ["s22", "s33"] {
             let rel = r[col(s)] / start[col(s)] - 1.0;
@@ -786,7 +787,7 @@ fn dynamic_properties_and_stiffness_outputs() {
     assert!(rel.abs() < 0.05, "Gmax {} against C66 {c66}", rows[0][1]);
     let (hn, hr) = history(&a);
     let col = |n: &str| hn.iter().position(|c| c == n).unwrap();
-    let iso = hr.iter().rfind(|r| r[col("stage")] == 2.0).unwrap();
+    let iso = hr.iter().rfind(|r| r[col("stage")] == 1.0).unwrap();
     let last = hr.last().unwrap();
     for c in ["e11", "e22", "e12"] {
         assert_eq!(

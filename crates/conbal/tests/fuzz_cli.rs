@@ -128,7 +128,7 @@ fn mutated_checkpoints_through_the_cli() {
     let tmp = tempfile::tempdir().unwrap();
     let a = tmp.path().join("a");
     run_file(&a, "1", &[], &here("tiny.toml"));
-    let good = std::fs::read(a.join("stage-2-1-isotropic.ckpt")).unwrap();
+    let good = std::fs::read(a.join("stage-1-isotropic.ckpt")).unwrap();
     let mut runner = TestRunner::new(Config::with_cases(cases()));
     let strategy = (
         proptest::collection::vec((0usize..1 << 30, any::<u8>()), 1..6),

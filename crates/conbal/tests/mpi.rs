@@ -2,7 +2,8 @@
 //! MPI or MPICH): `conbal run` on 1, 2 and 4 ranks writes the `history.csv` and checkpoint of one
 //! process byte for byte (3D `hertz-mindlin`, 2D `mindlin-deresiewicz`), a 4-rank checkpoint
 //! resumes on 1 and on 2 ranks to the bytes of the run that never stopped, `bench` runs on 2
-//! ranks, and the subcommands that do not run the engine refuse to run on several ranks.
+//! ranks, and the subcommands that do not run the engine refuse to run on several ranks. Every
+//! message under mpirun goes in pieces of 997 bytes, as transfers past 2 GiB go in 64 MiB ones.
 #![cfg(feature = "mpi")]
 
 use std::path::{Path, PathBuf};
@@ -17,10 +18,14 @@ fn conbal(np: Option<usize>, args: &[&str]) -> std::process::Output {
     let mut c = match np {
         None => Command::new(exe()),
         Some(n) => {
+            // Every message in pieces of 997 bytes: the path that carries transfers past
+            // MPI's 32-bit counts (pieces of 64 MiB by default) is the one every run takes.
             let mut c = Command::new("mpirun");
-            c.args([
+            c.env("CONBAL_MPI_PIECE", "997").args([
                 "--allow-run-as-root",
                 "--oversubscribe",
+                "-x",
+                "CONBAL_MPI_PIECE",
                 "-np",
                 &n.to_string(),
                 exe(),

@@ -11,7 +11,7 @@
 use super::{canonical_self_image, Pair};
 use crate::math::Dim;
 use crate::state::Cell;
-use crate::CHUNK;
+use crate::LEAF;
 use glam::{DMat3, DVec3, IVec3};
 use rayon::prelude::*;
 
@@ -168,12 +168,12 @@ pub fn search_within(
     let (order, bin_start) = (&s.order, &s.bin_start);
     // Particles in parallel blocks; the list is the same set whatever the blocks, and sorted.
     let found: Vec<Vec<Pair>> = coords
-        .par_chunks(CHUNK)
+        .par_chunks(LEAF)
         .enumerate()
         .map(|(ci, block)| {
             let mut pairs = Vec::new();
             for (k0, &b) in block.iter().enumerate() {
-                let i = ci * CHUNK + k0;
+                let i = ci * LEAF + k0;
                 for dz in -zr..=zr {
                     for dy in -1i32..=1 {
                         for dx in -1i32..=1 {

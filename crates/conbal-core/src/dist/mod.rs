@@ -102,24 +102,25 @@ impl Part {
     }
 
     /// Index of the first chunk this rank owns.
-    fn first_chunk(&self) -> u64 {
+    /// The global index of the first owned piece of `len` particles (a divisor of [`CHUNK`]).
+    fn first_piece(&self, len: usize) -> u64 {
         self.global
             .get(self.own.start)
-            .map_or(0, |g| g / CHUNK as u64)
+            .map_or(0, |g| g / len as u64)
     }
 
-    /// Folds the values of the owned chunks (in order) with those of every other rank along the
-    /// tree of [`crate::reduce`]: the value [`crate::reduce::fold`] gives over every chunk of the
-    /// whole world. Collective.
-    pub(crate) fn fold<T>(&self, own: &[T], f: impl Fn(T, T) -> T + Copy) -> Option<T>
+    /// Folds the values of the owned pieces of `len` particles ([`CHUNK`] or [`crate::LEAF`]),
+    /// in order, with those of every other rank along the tree of [`crate::reduce`]: the value
+    /// [`crate::reduce::fold`] gives over every piece of the whole world. Collective.
+    pub(crate) fn fold<T>(&self, own: &[T], len: usize, f: impl Fn(T, T) -> T + Copy) -> Option<T>
     where
         T: Copy + Serialize + DeserializeOwned,
     {
-        let n = self.total.div_ceil(CHUNK as u64);
+        let n = self.total.div_ceil(len as u64);
         let nodes = if own.is_empty() {
             Vec::new()
         } else {
-            crate::reduce::nodes(own, self.first_chunk(), n, f)
+            crate::reduce::nodes(own, self.first_piece(len), n, f)
         };
         let merge = |a: Vec<u8>, b: Vec<u8>| {
             encode(&crate::reduce::merge(

@@ -16,9 +16,9 @@
 
 use super::{
     shear_stress_along, strain_along, Cyclic, CyclicAmplitude, EndRule, Flow, Observer, Progress,
-    Run, RunError, Stage, StageKind,
+    Run, RunError, Stage, StageKind, Stop,
 };
-use crate::math::{mean_normal, Dim};
+use crate::math::mean_normal;
 use crate::step::Pipeline;
 use glam::DMat3;
 use rayon::prelude::*;
@@ -144,8 +144,9 @@ impl Observer for Recorder {
     }
 }
 
-/// Runs the dynamic-properties stage `index` of `run` (which is not changed).
-pub fn run_stage(run: &Run, index: usize) -> Result<DynamicResult, RunError> {
+/// Runs the dynamic-properties stage `index` of `run` (which is not changed);
+/// [`RunError::Stopped`] when `stop` asks for it during the cycles.
+pub fn run_stage(run: &Run, index: usize, stop: Stop) -> Result<DynamicResult, RunError> {
     let stage = &run.stages[index];
     let StageKind::DynamicProperties(spec) = &stage.kind else {
         return Err(RunError::Observer("not a dynamic-properties stage".into()));
@@ -163,7 +164,7 @@ pub fn run_stage(run: &Run, index: usize) -> Result<DynamicResult, RunError> {
                 a,
                 a / REFERENCE_AMPLITUDE * spec.rate,
                 p0,
-                dim,
+                stop,
             )
         })
         .collect::<Result<Vec<_>, RunError>>()?;
@@ -220,8 +221,9 @@ fn one_amplitude(
     a: f64,
     rate: f64,
     p0: f64,
-    dim: Dim,
+    stop: Stop,
 ) -> Result<DynamicPoint, RunError> {
+    let dim = run.world.dim();
     let n = spec.cycles.max(2);
     let mut world = run.world.clone();
     if let Some(a) = spec.local_damping {
@@ -260,7 +262,7 @@ fn one_amplitude(
         samples: Vec::new(),
         first_leg: 2 * n as usize - 2,
     };
-    copy.run(&mut Pipeline::new(), &mut rec)?;
+    super::run_copy(&mut copy, &mut Pipeline::new(), &mut rec, stop)?;
     let last = 2 * n as usize;
     // Up to and with the first sample of the last leg (all of them if it never came).
     let end = rec

@@ -26,7 +26,7 @@ use crate::comm::Comm;
 use crate::math::{ddot, deviator, Dim};
 use crate::program::{
     normalize_direction, strain_along, EndRule, Flow, Observer, Progress, Run, RunError, Shear,
-    Stage, StageKind,
+    Stage, StageKind, Stop,
 };
 use crate::state::World;
 use crate::step::Pipeline;
@@ -261,8 +261,8 @@ fn leg(
     }
 }
 
-fn go(run: &mut Run, obs: &mut dyn Observer) -> Result<(), RunError> {
-    run.run(&mut Pipeline::new(), obs)
+fn go(run: &mut Run, obs: &mut dyn Observer, stop: Stop) -> Result<(), RunError> {
+    super::run_copy(run, &mut Pipeline::new(), obs, stop)
 }
 
 /// Runs the K probes from `start` for locus `id`; spread over `ranks` (probe k on rank
@@ -274,6 +274,7 @@ fn probes(
     id: usize,
     sink: &dyn LocusObserver,
     ranks: Option<&dyn Comm>,
+    stop: Stop,
 ) -> Result<Vec<YieldPoint>, RunError> {
     let dim = start.dim();
     let mine = |k: &usize| ranks.is_none_or(|c| k % c.size() == c.rank());
@@ -295,7 +296,7 @@ fn probes(
                 start: start.strain,
                 dim,
             };
-            go(&mut run, &mut t)?;
+            go(&mut run, &mut t, stop)?;
             let [(x0, y0, p0), (x1, y1, p1)] = t.samples;
             // Linear interpolation to exactly Δγ between the two bracketing steps.
             let f = if x1 > x0 {
@@ -318,7 +319,7 @@ fn probes(
         })
         .collect();
     let Some(c) = ranks else { return local };
-    // Every rank's points (or that it failed), so that every rank goes on alike.
+    // Every rank's points (or that it failed or stopped), so that every rank goes on alike.
     let bytes = postcard::to_allocvec(&local.as_ref().ok()).expect("encoding to memory");
     let mut all = Vec::with_capacity(spec.probes);
     for b in c.all_gather(&bytes) {
@@ -345,18 +346,19 @@ pub fn run_stage(
     first_id: usize,
     sink: &dyn LocusObserver,
 ) -> Result<Vec<Locus>, RunError> {
-    run_stage_on(run, index, first_id, sink, None)
+    run_stage_on(run, index, first_id, sink, None, Stop::NEVER)
 }
 
 /// [`run_stage`] with the probes spread over `ranks` (each rank holds the whole `run`, runs the
 /// legs to the probes' start as every other rank does, and its share of the probes, through
-/// `sink`); every rank returns every locus.
+/// `sink`); every rank returns every locus. [`RunError::Stopped`] when `stop` asks for it.
 pub fn run_stage_on(
     run: &Run,
     index: usize,
     first_id: usize,
     sink: &dyn LocusObserver,
     ranks: Option<&dyn Comm>,
+    stop: Stop,
 ) -> Result<Vec<Locus>, RunError> {
     let stage = &run.stages[index];
     let StageKind::YieldLocus(spec) = &stage.kind else {
@@ -365,7 +367,7 @@ pub fn run_stage_on(
     let dim = run.world.dim();
     let Some(pre) = &spec.prestrain else {
         sink.point(first_id, "O", run).map_err(RunError::Observer)?;
-        let points = probes(&run.world, stage, spec, first_id, sink, ranks)?;
+        let points = probes(&run.world, stage, spec, first_id, sink, ranks, stop)?;
         return Ok(vec![Locus {
             id: first_id,
             level: None,
@@ -389,7 +391,7 @@ pub fn run_stage_on(
         let id = first_id + li;
         // Prestrain from the last level to this one (point 1).
         let mut r = leg(&path, stage, spec, "prestrain", pre.direction, level - done);
-        go(&mut r, sink.branch(id, "prestrain").as_mut())?;
+        go(&mut r, sink.branch(id, "prestrain").as_mut(), stop)?;
         sink.point(id, "1", &r).map_err(RunError::Observer)?;
         path = r.world;
         done = level;
@@ -402,7 +404,7 @@ pub fn run_stage_on(
             -pre.direction,
             2.0 * spec.increment,
         );
-        go(&mut u, sink.branch(id, "unload").as_mut())?;
+        go(&mut u, sink.branch(id, "unload").as_mut(), stop)?;
         sink.point(id, "2", &u).map_err(RunError::Observer)?;
         let p2 = spec.coords(&u.world.measures.stress, dim);
         let mut o = leg(
@@ -413,9 +415,9 @@ pub fn run_stage_on(
             pre.direction,
             spec.increment,
         );
-        go(&mut o, sink.branch(id, "reload").as_mut())?;
+        go(&mut o, sink.branch(id, "reload").as_mut(), stop)?;
         sink.point(id, "O", &o).map_err(RunError::Observer)?;
-        let points = probes(&o.world, stage, spec, id, sink, ranks)?;
+        let points = probes(&o.world, stage, spec, id, sink, ranks, stop)?;
         loci.push(Locus {
             id,
             level: Some(level),

@@ -6,7 +6,10 @@ pub mod locus;
 pub mod stages;
 pub mod stiffness;
 
-pub use stages::{Compact, Cyclic, CyclicAmplitude, Isotropic, Shear, StrainPath, Triaxial};
+pub use stages::{
+    Anisotropic, Compact, Cyclic, CyclicAmplitude, Isotropic, Liquefaction, Oedometer, Shear,
+    StrainPath, Triaxial,
+};
 use stages::{Kind, Outcome};
 
 use crate::control::{Component, ControlSpec, ServoMemory};
@@ -24,6 +27,10 @@ pub enum StageKind {
     Compact(Compact),
     /// Isotropic compression (or unloading) to a stress, and hold.
     Isotropic(Isotropic),
+    /// Anisotropic consolidation to principal stresses, no shear.
+    Anisotropic(Anisotropic),
+    /// One-dimensional (K0) consolidation: the axial stress to a target, no lateral strain.
+    Oedometer(Oedometer),
     /// Shear at constant mean stress along a direction.
     Shear(Shear),
     /// Triaxial compression or extension at constant p (3D).
@@ -49,6 +56,8 @@ impl StageKind {
         match self {
             StageKind::Compact(k) => Some(k),
             StageKind::Isotropic(k) => Some(k),
+            StageKind::Anisotropic(k) => Some(k),
+            StageKind::Oedometer(k) => Some(k),
             StageKind::Shear(k) => Some(k),
             StageKind::Triaxial(k) => Some(k),
             StageKind::Strain(k) => Some(k),
@@ -107,6 +116,23 @@ pub enum EndReason {
     DoubleAmplitudeStrain,
 }
 
+/// How a finished stage ended, and what it measured on the way.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Ended {
+    /// The stage's name.
+    pub name: String,
+    /// Why it ended.
+    pub reason: EndReason,
+    /// Its steps.
+    pub steps: u64,
+    /// The stress at its end (Pa).
+    pub stress: DMat3,
+    /// Cycles to the liquefaction criteria (cyclic stages).
+    pub liquefaction: Option<Liquefaction>,
+    /// Cycles done at its end (cyclic stages).
+    pub cycles: Option<f64>,
+}
+
 /// Progress through the program.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Progress {
@@ -132,8 +158,10 @@ pub struct Progress {
     pub reversal_strain: f64,
     /// The law's own friction, saved while a compaction stage changes it.
     pub saved_friction: Option<f64>,
-    /// How each finished stage ended, with its step count.
-    pub ended: Vec<(String, EndReason, u64)>,
+    /// How each finished stage ended.
+    pub ended: Vec<Ended>,
+    /// Cycles to the liquefaction criteria met so far in the current stage (cyclic stages).
+    pub liquefaction: Liquefaction,
     /// The current stage has been set up (its start strain and friction recorded).
     pub started: bool,
 }
@@ -151,6 +179,7 @@ impl Default for Progress {
             reversal_strain: 0.0,
             saved_friction: None,
             ended: Vec::new(),
+            liquefaction: Liquefaction::default(),
             started: false,
         }
     }
@@ -175,6 +204,62 @@ pub enum Flow {
     Stop,
 }
 
+/// A check that experiment stages poll at every step of the copies they run (a signal's flag):
+/// `true` asks the stage to stop; it is then redone from its start when the run goes on.
+#[derive(Clone, Copy, Default)]
+pub struct Stop(pub Option<fn() -> bool>);
+
+impl Stop {
+    /// Never asks to stop.
+    pub const NEVER: Stop = Stop(None);
+
+    /// Whether a stop is asked for now.
+    pub fn now(&self) -> bool {
+        self.0.is_some_and(|f| f())
+    }
+}
+
+/// Runs `copy` (a leg of an experiment on a copy of the state) to its end through `obs`, polling
+/// `stop` after each step: [`RunError::Stopped`] when it asked to stop.
+pub fn run_copy(
+    copy: &mut Run,
+    pipe: &mut Pipeline,
+    obs: &mut dyn Observer,
+    stop: Stop,
+) -> Result<(), RunError> {
+    struct Polled<'a> {
+        inner: &'a mut dyn Observer,
+        stop: Stop,
+        stopped: bool,
+    }
+    impl Observer for Polled<'_> {
+        fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+            if self.stop.now() {
+                self.stopped = true;
+                return Ok(Flow::Stop);
+            }
+            self.inner.step(run)
+        }
+        fn stage_end(
+            &mut self,
+            run: &Run,
+            index: usize,
+        ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+            self.inner.stage_end(run, index)
+        }
+    }
+    let mut polled = Polled {
+        inner: obs,
+        stop,
+        stopped: false,
+    };
+    copy.run(pipe, &mut polled)?;
+    if polled.stopped {
+        return Err(RunError::Stopped);
+    }
+    Ok(())
+}
+
 /// Receives the run after each step and at each stage end (outputs, progress bars, checkpoints).
 pub trait Observer {
     /// Called after every step.
@@ -187,6 +272,11 @@ pub trait Observer {
         _index: usize,
     ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         Ok(Flow::Continue)
+    }
+    /// What experiment stages (yield loci, dynamic properties, stiffness), which do not step the
+    /// run itself, poll at each step of their copies; the default never stops.
+    fn stop(&self) -> Stop {
+        Stop::NEVER
     }
     /// Where the branches of a yield-locus stage report (None: they are not recorded).
     fn branches(&self) -> Option<&dyn locus::LocusObserver> {
@@ -231,6 +321,10 @@ pub enum RunError {
     /// An observer failed (I/O).
     #[error("{0}")]
     Observer(Box<dyn std::error::Error + Send + Sync>),
+    /// An experiment stage was asked to stop ([`Observer::stop`]); [`Run::run`] returns with the
+    /// stage still current, to be redone from its start.
+    #[error("the experiment stage was asked to stop")]
+    Stopped,
 }
 
 /// Normalizes a direction so that its deviatoric part has shear invariant 1.
@@ -257,6 +351,51 @@ pub fn shear_stress_along(stress: &DMat3, dir: &DMat3, dim: Dim) -> f64 {
 }
 
 impl Run {
+    /// The number users see for stage `index` (from 0), in messages, files, legends and
+    /// `history.csv`: its place in the scenario file, from 1; the preparation of a generated
+    /// packing (a leading compaction) is stage 0.
+    pub fn number(&self, index: usize) -> usize {
+        match self.stages.first().map(|s| &s.kind) {
+            Some(StageKind::Compact(_)) => index,
+            _ => index + 1,
+        }
+    }
+
+    /// The strain along stage `index`'s own direction since its start (shear, cyclic,
+    /// triaxial: ε11, strain paths: the leading component), when it is the current stage or the
+    /// one that ended last; the shear invariant of the stage's strain (γ in 2D, γoct in 3D) for
+    /// stages without a direction.
+    pub fn stage_along(&self, index: usize) -> f64 {
+        let (e0, _) = self.stage_start(index + 1);
+        let d = self.world.strain - e0;
+        let dim = self.world.dim();
+        self.stages
+            .get(index)
+            .and_then(|s| s.kind.stepped())
+            .and_then(|k| k.along(dim, &d))
+            .unwrap_or_else(|| gamma_invariant(&d, dim))
+    }
+
+    /// Cycles done in stage `index` (a cyclic stage, current or the one that ended last; 0
+    /// otherwise).
+    pub fn stage_cycles(&self, index: usize) -> f64 {
+        if index == self.progress.stage {
+            self.stages
+                .get(index)
+                .and_then(|s| s.kind.stepped())
+                .and_then(|k| k.cycles(&self.world, &self.progress, &self.stage_strain()))
+                .unwrap_or(0.0)
+        } else if index + 1 == self.progress.stage {
+            self.progress
+                .ended
+                .get(index)
+                .and_then(|e| e.cycles)
+                .unwrap_or(0.0)
+        } else {
+            0.0
+        }
+    }
+
     /// Number of the first locus of stage `index`: one more than the loci of the stages before.
     pub fn first_locus_id(&self, index: usize) -> usize {
         1 + self.stages[..index]
@@ -342,11 +481,19 @@ impl Run {
         if let Some(mu) = self.progress.saved_friction.take() {
             self.world.law.set_friction(mu);
         }
-        self.progress.ended.push((
-            self.stages[idx].name.clone(),
+        let cyclic = matches!(self.stages[idx].kind, StageKind::Cyclic(_));
+        let cycles = self.stages[idx]
+            .kind
+            .stepped()
+            .and_then(|k| k.cycles(&self.world, &self.progress, &self.stage_strain()));
+        self.progress.ended.push(Ended {
+            name: self.stages[idx].name.clone(),
             reason,
-            self.progress.stage_steps,
-        ));
+            steps: self.progress.stage_steps,
+            stress: self.world.measures.stress,
+            liquefaction: cyclic.then_some(self.progress.liquefaction),
+            cycles,
+        });
         self.progress.ended_start = Some((self.progress.start_strain, self.progress.start_p));
         self.progress.stage += 1;
         self.begin_stage();
@@ -383,6 +530,7 @@ impl Run {
         self.progress.stage_steps = 0;
         self.progress.leg = 0;
         self.progress.reversal_strain = 0.0;
+        self.progress.liquefaction = Liquefaction::default();
         self.progress.start_strain = self.world.strain;
         self.progress.start_p =
             crate::math::mean_normal(&self.world.measures.stress, self.world.dim());
@@ -406,27 +554,27 @@ impl Run {
         obs: &mut dyn Observer,
         ranks: Option<&dyn crate::comm::Comm>,
     ) -> Result<(), RunError> {
+        let stop = obs.stop();
         match &self.stages[idx].kind {
             StageKind::DynamicProperties(_) => {
-                let e = Experiment::Dynamic(dynamic::run_stage(self, idx)?);
+                let e = Experiment::Dynamic(dynamic::run_stage(self, idx, stop)?);
                 obs.experiment(self, idx, &e).map_err(RunError::Observer)
             }
             StageKind::Stiffness(spec) => {
-                let e = Experiment::Stiffness(stiffness::measure(&self.world, spec)?);
+                let e = Experiment::Stiffness(stiffness::measure(&self.world, spec, stop)?);
                 obs.experiment(self, idx, &e).map_err(RunError::Observer)
             }
             _ => {
                 let first = self.first_locus_id(idx);
-                let loci = match obs.branches() {
-                    Some(sink) => locus::run_stage_on(self, idx, first, sink, ranks)?,
-                    None => locus::run_stage_on(self, idx, first, &locus::NoBranches, ranks)?,
-                };
+                let sink = obs.branches().unwrap_or(&locus::NoBranches);
+                let loci = locus::run_stage_on(self, idx, first, sink, ranks, stop)?;
                 obs.loci(self, idx, &loci).map_err(RunError::Observer)
             }
         }
     }
 
-    /// Runs the program to its end (or until the observer stops it).
+    /// Runs the program to its end (or until the observer stops it: after a step, or inside an
+    /// experiment stage, which then stays the current stage and is redone from its start).
     pub fn run(&mut self, pipe: &mut Pipeline, obs: &mut dyn Observer) -> Result<(), RunError> {
         if !self.progress.started {
             self.begin_stage();
@@ -456,6 +604,15 @@ impl Run {
             let ended = if experimental {
                 let ranks = self.world.part.as_ref().map(|p| p.comm().clone());
                 let r = on.experiment_stage(idx, obs, ranks.as_deref());
+                // Asked to stop (on any rank): the stage stays current, to be redone.
+                let stopped = matches!(r, Err(RunError::Stopped));
+                let stopped = match &self.world.part {
+                    Some(part) => part.any(stopped),
+                    None => stopped,
+                };
+                if stopped {
+                    return Ok(());
+                }
                 // Every rank goes on or stops alike (only rank 0 writes, and may fail to).
                 if let Some(part) = &self.world.part {
                     let failed = part.any(r.is_err());

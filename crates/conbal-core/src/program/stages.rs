@@ -20,6 +20,16 @@ pub(super) trait Kind {
     fn fraction(&self, _w: &World, _p: &Progress, _d: &DMat3) -> Option<f64> {
         None
     }
+    /// The strain along the stage's own direction since its start, the measure its end rule
+    /// uses (shear and cyclic stages: along their direction; triaxial: ε11; strain paths: the
+    /// leading component); `None` for stages without a direction.
+    fn along(&self, _dim: Dim, _d: &DMat3) -> Option<f64> {
+        None
+    }
+    /// Cycles done since the stage start (cyclic stages).
+    fn cycles(&self, _w: &World, _p: &Progress, _d: &DMat3) -> Option<f64> {
+        None
+    }
 }
 
 /// What [`Kind::end`] found.
@@ -38,25 +48,55 @@ impl From<Option<EndReason>> for Outcome {
     }
 }
 
-/// Every normal stress servo-controlled to `target` (Pa).
+/// Largest shear stress a consolidation stage ends with, relative to its mean stress (1e-3: a
+/// stress ratio τ/p of 0.1 %, a fiftieth of the smallest cyclic stress ratio a laboratory
+/// applies), unless the stage's stress tolerance is tighter.
+pub const SHEAR_TOLERANCE: f64 = 1e-3;
+
+/// Every normal stress servo-controlled to `target` (Pa), every shear stress to zero.
 fn isotropic_servo(dim: Dim, target: f64, c: &mut ControlSpec) {
-    for i in 0..dim.n() {
-        c.components[i] = Component::Stress(target);
+    principal_servo(dim, [target; 3], c);
+}
+
+/// Normal stress a servo-controlled to `targets[a]` (Pa), every shear stress to zero: a
+/// consolidation to principal stresses along the cell's axes.
+fn principal_servo(dim: Dim, targets: [f64; 3], c: &mut ControlSpec) {
+    for (i, &(a, b)) in VOIGT.iter().enumerate() {
+        if dim.has_component(i) {
+            c.components[i] = Component::Stress(if a == b { targets[a] } else { 0.0 });
+        }
     }
 }
 
-/// Whether every normal stress is within `tol` of `target` (relative).
-fn stress_met(w: &World, target: f64, tol: f64) -> bool {
+/// Whether every normal stress a is within `tol` of `targets[a]` (relative), and every shear
+/// stress within [`SHEAR_TOLERANCE`] (or `tol` if tighter) of zero, relative to the mean target.
+fn principal_met(w: &World, targets: [f64; 3], tol: f64) -> bool {
     let s = &w.measures.stress;
-    (0..w.dim().n()).all(|a| (get(s, a, a) - target).abs() <= tol * target.abs())
+    let dim = w.dim();
+    let n = dim.n();
+    let mean = targets[..n].iter().sum::<f64>() / n as f64;
+    let shear_tol = tol.min(SHEAR_TOLERANCE) * mean.abs();
+    VOIGT.iter().enumerate().all(|(i, &(a, b))| {
+        !dim.has_component(i)
+            || if a == b {
+                (get(s, a, a) - targets[a]).abs() <= tol * targets[a].abs()
+            } else {
+                get(s, a, b).abs() <= shear_tol
+            }
+    })
 }
 
-/// The equilibrium end of the stress-target stages: more than 10 steps, the unbalanced-force
-/// ratio below the rule's, every normal stress at `target`.
-fn at_stress_target(w: &World, p: &Progress, rule: &EndRule, target: f64) -> bool {
+/// The equilibrium end of the consolidation stages: more than 10 steps, the unbalanced-force
+/// ratio below the rule's, every normal stress at its target and no shear stress.
+fn at_principal_target(w: &World, p: &Progress, rule: &EndRule, targets: [f64; 3]) -> bool {
     p.stage_steps > 10
         && w.measures.unbalanced <= rule.unbalanced
-        && stress_met(w, target, rule.stress_tolerance)
+        && principal_met(w, targets, rule.stress_tolerance)
+}
+
+/// [`at_principal_target`] with every normal stress at `target`.
+fn at_stress_target(w: &World, p: &Progress, rule: &EndRule, target: f64) -> bool {
+    at_principal_target(w, p, rule, [target; 3])
 }
 
 /// Rate components of a direction of unit shear invariant at `rate` (1/s).
@@ -81,9 +121,17 @@ pub struct Compact {
     pub target_porosity: Option<f64>,
 }
 
+/// How close the mean stress is to a consolidation's target `p`, in [0, 1].
+fn closeness(w: &World, p: f64) -> Option<f64> {
+    (p > 0.0).then(|| crate::math::mean_normal(&w.measures.stress, w.dim()) / p)
+}
+
 impl Kind for Compact {
     fn control(&self, dim: Dim, _: &DMat3, _: &Progress, c: &mut ControlSpec) {
         isotropic_servo(dim, self.pressure, c);
+    }
+    fn fraction(&self, w: &World, _: &Progress, _: &DMat3) -> Option<f64> {
+        closeness(w, self.pressure)
     }
     fn end(&self, w: &mut World, p: &mut Progress, rule: &EndRule, _: &DMat3) -> Outcome {
         if !at_stress_target(w, p, rule, self.pressure) {
@@ -113,8 +161,77 @@ impl Kind for Isotropic {
     fn control(&self, dim: Dim, _: &DMat3, _: &Progress, c: &mut ControlSpec) {
         isotropic_servo(dim, self.stress, c);
     }
+    fn fraction(&self, w: &World, _: &Progress, _: &DMat3) -> Option<f64> {
+        closeness(w, self.stress)
+    }
     fn end(&self, w: &mut World, p: &mut Progress, rule: &EndRule, _: &DMat3) -> Outcome {
         at_stress_target(w, p, rule, self.stress)
+            .then_some(EndReason::StressTarget)
+            .into()
+    }
+}
+
+/// Anisotropic consolidation to principal stresses along the cell's axes: servo on each normal
+/// stress to its target, every shear stress to zero; ends in equilibrium at the targets.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Anisotropic {
+    /// Targets σ11, σ22, σ33 (Pa; σ33 unused in 2D).
+    pub stresses: [f64; 3],
+}
+
+impl Kind for Anisotropic {
+    fn control(&self, dim: Dim, _: &DMat3, _: &Progress, c: &mut ControlSpec) {
+        principal_servo(dim, self.stresses, c);
+    }
+    fn fraction(&self, w: &World, _: &Progress, _: &DMat3) -> Option<f64> {
+        let n = w.dim().n();
+        closeness(w, self.stresses[..n].iter().sum::<f64>() / n as f64)
+    }
+    fn end(&self, w: &mut World, p: &mut Progress, rule: &EndRule, _: &DMat3) -> Outcome {
+        at_principal_target(w, p, rule, self.stresses)
+            .then_some(EndReason::StressTarget)
+            .into()
+    }
+}
+
+/// One-dimensional (K0) consolidation, as in an oedometer: the axial stress σaa servo-controlled
+/// to `stress`, the lateral normal strains held at zero, every shear stress servo-controlled to
+/// zero; ends in equilibrium with σaa at its target. The lateral stresses follow: σ3/σ1 at the
+/// end is the packing's K0.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Oedometer {
+    /// Target axial stress (Pa).
+    pub stress: f64,
+    /// The axis a (0, 1, 2 for x1, x2, x3): the vertical.
+    pub axis: usize,
+}
+
+impl Kind for Oedometer {
+    fn control(&self, dim: Dim, _: &DMat3, _: &Progress, c: &mut ControlSpec) {
+        principal_servo(dim, [0.0; 3], c);
+        for a in 0..dim.n() {
+            c.components[a] = if a == self.axis {
+                Component::Stress(self.stress)
+            } else {
+                Component::Rate(0.0)
+            };
+        }
+    }
+    fn fraction(&self, w: &World, _: &Progress, _: &DMat3) -> Option<f64> {
+        let axial = get(&w.measures.stress, self.axis, self.axis);
+        (self.stress > 0.0).then(|| axial / self.stress)
+    }
+    fn end(&self, w: &mut World, p: &mut Progress, rule: &EndRule, _: &DMat3) -> Outcome {
+        let s = &w.measures.stress;
+        let dim = w.dim();
+        let tol = rule.stress_tolerance;
+        let axial = (get(s, self.axis, self.axis) - self.stress).abs() <= tol * self.stress;
+        let shear_tol = tol.min(SHEAR_TOLERANCE) * crate::math::mean_normal(s, dim).abs();
+        let no_shear = VOIGT
+            .iter()
+            .enumerate()
+            .all(|(i, &(a, b))| a == b || !dim.has_component(i) || get(s, a, b).abs() <= shear_tol);
+        (p.stage_steps > 10 && w.measures.unbalanced <= rule.unbalanced && axial && no_shear)
             .then_some(EndReason::StressTarget)
             .into()
     }
@@ -150,6 +267,9 @@ impl Kind for Shear {
     }
     fn fraction(&self, w: &World, _: &Progress, d: &DMat3) -> Option<f64> {
         Some(strain_along(d, &self.direction, w.dim()) / self.strain)
+    }
+    fn along(&self, dim: Dim, d: &DMat3) -> Option<f64> {
+        Some(strain_along(d, &self.direction, dim))
     }
 }
 
@@ -205,6 +325,9 @@ impl Kind for Triaxial {
     fn fraction(&self, w: &World, _: &Progress, d: &DMat3) -> Option<f64> {
         Some(self.done(w, d) / self.strain)
     }
+    fn along(&self, _: Dim, d: &DMat3) -> Option<f64> {
+        Some(get(d, 0, 0))
+    }
 }
 
 /// Strain-controlled: each listed component changes by its increment at a common pace, the
@@ -259,6 +382,16 @@ impl Kind for StrainPath {
     fn fraction(&self, _: &World, _: &Progress, d: &DMat3) -> Option<f64> {
         Some(self.lead_fraction(d))
     }
+    fn along(&self, _: Dim, d: &DMat3) -> Option<f64> {
+        let lead = (0..6).max_by(|&a, &b| {
+            self.increments[a]
+                .abs()
+                .total_cmp(&self.increments[b].abs())
+                .then(b.cmp(&a))
+        })?;
+        let (a, b) = VOIGT[lead];
+        Some(get(d, a, b))
+    }
 }
 
 /// How a cyclic stage sets its reversals: at a strain along the direction, or at a shear stress
@@ -270,8 +403,39 @@ pub enum CyclicAmplitude {
     Strain(f64),
     /// Shear stress amplitude τa (Pa).
     Stress(f64),
-    /// Cyclic stress ratio τa / p0, p0 the mean stress at the stage start.
-    StressRatio(f64),
+    /// Mean-stress ratio τa / p0, p0 the mean stress at the stage start.
+    MeanStressRatio(f64),
+    /// The laboratory's cyclic stress ratio τa / σ′n0, σ′n0 the normal stress σaa (a = `normal`,
+    /// 0 to 2) at the stage start: σ′v0 of cyclic simple shear (the vertical x2), σ′3c of cyclic
+    /// triaxial (the lateral stress σ22).
+    StressRatio {
+        /// τa / σ′n0.
+        ratio: f64,
+        /// The axis a of σ′n0.
+        normal: usize,
+    },
+}
+
+/// The pore pressure ratio of the liquefaction criterion (Idriss & Boulanger 2008: ru ≥ 0.9 to 1).
+pub const LIQUEFACTION_RU: f64 = 0.9;
+/// The double-amplitude strain of the liquefaction criterion (5 %, the usual laboratory one).
+pub const LIQUEFACTION_DOUBLE_AMPLITUDE: f64 = 0.05;
+/// The single-amplitude strain of the liquefaction criterion (3 %).
+pub const LIQUEFACTION_SINGLE_AMPLITUDE: f64 = 0.03;
+
+/// The cycles a cyclic stage took to meet each liquefaction criterion (cycles since its start,
+/// counted from the controlled quantity's progress through the legs; `None` until met): what a
+/// CSR–N curve is drawn from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Liquefaction {
+    /// Cycles to ru ≥ [`LIQUEFACTION_RU`].
+    pub ru: Option<f64>,
+    /// Cycles to a double-amplitude strain ≥ [`LIQUEFACTION_DOUBLE_AMPLITUDE`] (between the last
+    /// reversal and now).
+    pub double_amplitude: Option<f64>,
+    /// Cycles to a single-amplitude strain ≥ [`LIQUEFACTION_SINGLE_AMPLITUDE`] (from the stage
+    /// start).
+    pub single_amplitude: Option<f64>,
 }
 
 /// Cyclic shear along a direction: n cycles between +A and −A, then back to zero. Leg k of the
@@ -329,10 +493,52 @@ impl Cyclic {
                 super::shear_stress_along(&w.measures.stress, &self.direction, dim),
                 t,
             ),
-            CyclicAmplitude::StressRatio(r) => (
+            CyclicAmplitude::MeanStressRatio(r) => (
                 super::shear_stress_along(&w.measures.stress, &self.direction, dim),
                 r * p.start_p,
             ),
+            CyclicAmplitude::StressRatio { ratio, normal } => (
+                super::shear_stress_along(&w.measures.stress, &self.direction, dim),
+                ratio * get(&p.start_stress, normal, normal),
+            ),
+        }
+    }
+
+    /// Cycles done since the stage start: a quarter for the first leg (0 to +A), a half for
+    /// each leg between the amplitudes, a quarter for the last (−A to 0), each leg counted by the
+    /// fraction of its way the controlled quantity `x` has gone (amplitude `a`).
+    fn cycles_done(&self, leg: usize, x: f64, a: f64) -> f64 {
+        let last = 2 * self.cycles as usize;
+        let part = |f: f64| {
+            if f.is_finite() {
+                f.clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        };
+        if leg == 0 {
+            0.25 * part(x / a)
+        } else if leg >= last {
+            self.cycles as f64 - 0.25 + 0.25 * part((x + a) / a)
+        } else {
+            let s = self.side(leg);
+            0.25 + 0.5 * (leg - 1) as f64 + 0.5 * part((x + s * a) / (2.0 * s * a))
+        }
+    }
+
+    /// Records the cycles at which each liquefaction criterion is first met.
+    fn track_liquefaction(&self, w: &World, p: &mut Progress, xi: f64, x: f64, a: f64) {
+        let n = self.cycles_done(p.leg, x, a);
+        let pm = crate::math::mean_normal(&w.measures.stress, w.dim());
+        let l = &mut p.liquefaction;
+        if p.start_p > 0.0 && 1.0 - pm / p.start_p >= LIQUEFACTION_RU {
+            l.ru.get_or_insert(n);
+        }
+        if (xi - p.reversal_strain).abs() >= LIQUEFACTION_DOUBLE_AMPLITUDE {
+            l.double_amplitude.get_or_insert(n);
+        }
+        if xi.abs() >= LIQUEFACTION_SINGLE_AMPLITUDE {
+            l.single_amplitude.get_or_insert(n);
         }
     }
 }
@@ -347,19 +553,20 @@ impl Kind for Cyclic {
         c.simple_shear = self.simple;
     }
     fn end(&self, w: &mut World, p: &mut Progress, _: &EndRule, d: &DMat3) -> Outcome {
+        let xi = strain_along(d, &self.direction, w.dim());
+        let (x, a) = self.measure(w, p, d);
+        self.track_liquefaction(w, p, xi, x, a);
         if let Some(limit) = self.until_ru {
             let pm = crate::math::mean_normal(&w.measures.stress, w.dim());
             if p.start_p > 0.0 && 1.0 - pm / p.start_p >= limit {
                 return Outcome::Ended(EndReason::PorePressureRatio);
             }
         }
-        let xi = strain_along(d, &self.direction, w.dim());
         if let Some(limit) = self.until_double_amplitude {
             if (xi - p.reversal_strain).abs() >= limit {
                 return Outcome::Ended(EndReason::DoubleAmplitudeStrain);
             }
         }
-        let (x, a) = self.measure(w, p, d);
         let target = self.side(p.leg) * a;
         let last = 2 * self.cycles as usize;
         let leg = p.leg;
@@ -384,5 +591,57 @@ impl Kind for Cyclic {
     }
     fn fraction(&self, _: &World, p: &Progress, _: &DMat3) -> Option<f64> {
         Some(p.leg as f64 / (2.0 * self.cycles as f64 + 1.0))
+    }
+    fn along(&self, dim: Dim, d: &DMat3) -> Option<f64> {
+        Some(strain_along(d, &self.direction, dim))
+    }
+    fn cycles(&self, w: &World, p: &Progress, d: &DMat3) -> Option<f64> {
+        let (x, a) = self.measure(w, p, d);
+        Some(self.cycles_done(p.leg, x, a))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cyclic(cycles: u32) -> Cyclic {
+        Cyclic {
+            direction: DMat3::ZERO,
+            mean_stress: 0.0,
+            undrained: true,
+            until_ru: None,
+            until_double_amplitude: None,
+            amplitude: CyclicAmplitude::Strain(0.01),
+            cycles,
+            rate: 1.0,
+            simple: false,
+        }
+    }
+
+    /// Cycles counted along the legs, by hand: a quarter to +A, a half from +A to −A and back,
+    /// a quarter from −A to 0, each leg by the share of its way done.
+    #[test]
+    fn cycles_are_counted_along_the_legs() {
+        let c = cyclic(3);
+        let a = 0.01;
+        let close = |x: f64, y: f64| assert!((x - y).abs() < 1e-12, "{x} vs {y}");
+        close(c.cycles_done(0, 0.0, a), 0.0);
+        close(c.cycles_done(0, 0.5 * a, a), 0.125);
+        close(c.cycles_done(0, a, a), 0.25);
+        // Leg 1, +A to −A: at 0 half-way, 0.5 cycles.
+        close(c.cycles_done(1, a, a), 0.25);
+        close(c.cycles_done(1, 0.0, a), 0.5);
+        close(c.cycles_done(1, -a, a), 0.75);
+        // Leg 2, −A to +A.
+        close(c.cycles_done(2, -a, a), 0.75);
+        close(c.cycles_done(2, 0.5 * a, a), 0.75 + 0.5 * 0.75);
+        // Leg 5 (the third cycle's second half) and the last leg, −A to 0.
+        close(c.cycles_done(5, 0.0, a), 2.5);
+        close(c.cycles_done(6, -a, a), 2.75);
+        close(c.cycles_done(6, 0.0, a), 3.0);
+        // A leg cut short or overshot counts no more than its share.
+        close(c.cycles_done(1, -2.0 * a, a), 0.75);
+        close(c.cycles_done(0, -a, a), 0.0);
     }
 }

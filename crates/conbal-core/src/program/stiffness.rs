@@ -6,7 +6,7 @@
 //! (γ12 = 2ε12 = δ), so C is the usual Voigt matrix (3D: 11, 22, 33, 12, 13, 23; 2D: 11, 22, 12)
 //! and an isotropic medium has C44 = G. The probes run in parallel and deterministically.
 
-use super::RunError;
+use super::{RunError, Stop};
 use crate::control::{Component, ControlSpec};
 use crate::math::{get, Dim, VOIGT};
 use crate::state::{TimeStep, World};
@@ -61,6 +61,7 @@ fn probe(
     spec: &StiffnessSpec,
     c: usize,
     e: f64,
+    stop: Stop,
 ) -> Result<(glam::DMat3, f64), RunError> {
     let mut w = w0.clone();
     let mut pipe = Pipeline::new();
@@ -74,11 +75,17 @@ fn probe(
     w.control = ctl;
     for _ in 0..spec.steps {
         pipe.step(&mut w)?;
+        if stop.now() {
+            return Err(RunError::Stopped);
+        }
     }
     w.control = ControlSpec::fixed();
     let mut k = 0;
     loop {
         pipe.step(&mut w)?;
+        if stop.now() {
+            return Err(RunError::Stopped);
+        }
         k += 1;
         if (k > 10 && w.measures.unbalanced <= spec.unbalanced) || k >= spec.max_relax {
             break;
@@ -87,8 +94,9 @@ fn probe(
     Ok((w.measures.stress, w.measures.unbalanced))
 }
 
-/// Measures the tangent stiffness of `world` (which is not changed).
-pub fn measure(world: &World, spec: &StiffnessSpec) -> Result<Stiffness, RunError> {
+/// Measures the tangent stiffness of `world` (which is not changed); [`RunError::Stopped`] when
+/// `stop` asks for it during a probe.
+pub fn measure(world: &World, spec: &StiffnessSpec, stop: Stop) -> Result<Stiffness, RunError> {
     let dim = world.dim();
     let comps = components(dim);
     let jobs: Vec<(usize, f64)> = comps
@@ -97,7 +105,7 @@ pub fn measure(world: &World, spec: &StiffnessSpec) -> Result<Stiffness, RunErro
         .collect();
     let results = jobs
         .par_iter()
-        .map(|&(c, e)| probe(world, spec, c, e))
+        .map(|&(c, e)| probe(world, spec, c, e, stop))
         .collect::<Result<Vec<_>, RunError>>()?;
     let n = comps.len();
     let mut m = vec![vec![0.0; n]; n];

@@ -218,7 +218,7 @@ impl Run {
                     _ => true,
                 };
             if !ok {
-                return fail(format!("stage {}: invalid parameters", k + 1));
+                return fail(format!("stage {}: invalid parameters", self.number(k)));
             }
         }
         if let Some(StageKind::Cyclic(c)) = self.stages.get(pr.stage).map(|s| &s.kind) {

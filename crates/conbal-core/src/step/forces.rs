@@ -3,14 +3,18 @@
 //! others reset), kinematics, the law, and the forces — with the touching contacts held lane by
 //! lane (structures of arrays), so that the kinematics, the lane laws and the forces work on
 //! several contacts per instruction. Forces go into a pair-indexed array; the Love–Weber stress
-//! and the counts are summed per chunk of particles (into a per-chunk array the caller folds along
-//! the fixed tree of [`crate::reduce`]), so nothing depends on the number of threads or processes.
+//! and the counts are summed per leaf of particles ([`crate::LEAF`]; into a per-leaf array the
+//! caller folds along the fixed tree of [`crate::reduce`]), so nothing depends on the number of
+//! threads or processes.
 
 use crate::contact::Pair;
 use crate::law::{LaneOut, Lanes, Law, BLOCK};
 use crate::math::outer;
 use crate::state::{Cell, Particles};
 use glam::{DMat3, DVec3};
+
+/// Most leaves of particles one task of the force stage computes (eight: 512 particles).
+const TASK_LEAVES: usize = 8;
 
 /// Pairs ahead whose partner j's position, velocity, spin, radius (and mass) are prefetched.
 const AHEAD: usize = 24;
@@ -283,10 +287,10 @@ impl Gather {
 /// Contact forces of all listed pairs into `out`, in blocks of [`BLOCK`] pairs (module docs); laws
 /// that override [`Law::force_lanes`] work on several contacts per instruction. Each contact sees
 /// the same operations in the same order as in a single loop, and the sums run in pair order
-/// within each chunk of particles (the pairs `bounds[c]..bounds[c + 1]`, whose i is in chunk c)
+/// within each leaf of particles (the pairs `bounds[c]..bounds[c + 1]`, whose i is in leaf c)
 /// into `sums[c]`, for the caller to fold along the tree of [`crate::reduce`]: so the results
-/// depend neither on the blocking nor on the threads, and a process that owns whole chunks can
-/// take the same sums (docs/parallel.md).
+/// depend neither on the blocking nor on the threads, and a process that owns whole chunks (whole
+/// subtrees of leaves) can take the same sums (docs/parallel.md).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn pair_forces<L: Law>(
     sums: &mut Vec<PairSums>,
@@ -422,10 +426,11 @@ pub(super) fn pair_forces<L: Law>(
     by_chunks(bounds, pairs, hist, out, touched, sums, &chunk);
 }
 
-/// Runs `f` on the pairs of each chunk of particles (pairs `bounds[c]..bounds[c + 1]`, offsets
-/// from `bounds[0]` into the slices), each chunk's sums into `sums[c]`: in parallel by halves, at
-/// most four chunks per task, so that a thread that runs out of work can take over part of what
-/// is left (docs/performance.md).
+/// Runs `f` on the pairs of each leaf of particles (pairs `bounds[c]..bounds[c + 1]`, offsets
+/// from `bounds[0]` into the slices), each leaf's sums into `sums[c]`: in parallel by halves, at
+/// most [`TASK_LEAVES`] leaves per task, so that a thread that runs out of work can take over
+/// part of what is left, and a few hundred particles already keep two threads busy
+/// (docs/performance.md).
 fn by_chunks<H: Send, F>(
     bounds: &[usize],
     pairs: &[Pair],
@@ -438,7 +443,7 @@ fn by_chunks<H: Send, F>(
     F: Fn(&[Pair], &mut [H], &mut [PairOut], &mut [bool]) -> PairSums + Sync,
 {
     let k = sums.len();
-    if k <= 4 {
+    if k <= TASK_LEAVES {
         let base = bounds[0];
         for (c, s) in sums.iter_mut().enumerate() {
             let (a, b) = (bounds[c] - base, bounds[c + 1] - base);

@@ -5,7 +5,7 @@ use super::accumulate::Csr;
 use super::forces::PairOut;
 use crate::math::Dim;
 use crate::state::World;
-use crate::CHUNK;
+use crate::LEAF;
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -77,15 +77,15 @@ impl Integrator {
         let id = &p.id;
         let disp = &mut w.nb.disp[own.clone()];
         p.pos[own.clone()]
-            .par_chunks_mut(CHUNK)
-            .zip(p.vel[own.clone()].par_chunks_mut(CHUNK))
-            .zip(p.spin[own.clone()].par_chunks_mut(CHUNK))
-            .zip(disp.par_chunks_mut(CHUNK))
+            .par_chunks_mut(LEAF)
+            .zip(p.vel[own.clone()].par_chunks_mut(LEAF))
+            .zip(p.spin[own.clone()].par_chunks_mut(LEAF))
+            .zip(disp.par_chunks_mut(LEAF))
             .enumerate()
             .map(|(ci, (((pos, vel), spin), disp))| {
                 let mut s = BodySums::default();
                 for k in 0..pos.len() {
-                    let i = first + ci * CHUNK + k;
+                    let i = first + ci * LEAF + k;
                     // The outputs of the pairs where a particle further on is j lie elsewhere in
                     // the list: ask for the first two of them ahead (a hint only).
                     if let Some(&s0) = j_start.get(i + AHEAD) {
@@ -155,7 +155,7 @@ impl Integrator {
             })
             .collect_into_vec(&mut self.sums);
         match &w.part {
-            Some(part) => part.fold(&self.sums, BodySums::add),
+            Some(part) => part.fold(&self.sums, LEAF, BodySums::add),
             None => crate::reduce::fold(&self.sums, BodySums::add),
         }
         .unwrap_or_default()

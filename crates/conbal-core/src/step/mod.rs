@@ -260,7 +260,7 @@ impl Pipeline {
         let key = (w.nb.rebuilds, pairs);
         if self.built_for != Some(key) {
             self.csr.build(w);
-            // The pairs of each owned chunk of particles, between those whose first particle is
+            // The pairs of each owned leaf of particles, between those whose first particle is
             // a ghost before and after the owned ones (a part's; none in a whole world).
             let own = w
                 .part
@@ -271,8 +271,8 @@ impl Pipeline {
             b.clear();
             b.push(0);
             b.extend(
-                (0..own.len().div_ceil(crate::CHUNK) + 1)
-                    .map(|c| starts[(own.start + c * crate::CHUNK).min(own.end)] as usize),
+                (0..own.len().div_ceil(crate::LEAF) + 1)
+                    .map(|c| starts[(own.start + c * crate::LEAF).min(own.end)] as usize),
             );
             b.push(pairs);
             self.built_for = Some(key);
@@ -304,7 +304,7 @@ impl Pipeline {
         let own = &chunks[1..chunks.len() - 1];
         let add = |a: PairSums, b: PairSums| a.add(&b);
         let sums = match &w.part {
-            Some(p) => p.fold(own, add),
+            Some(p) => p.fold(own, crate::LEAF, add),
             None => crate::reduce::fold(own, add),
         }
         .unwrap_or_default();

@@ -111,7 +111,7 @@ impl World {
             }
         }
         let mut stiff = match &self.part {
-            Some(p) => p.fold(parts, add6),
+            Some(p) => p.fold(parts, CHUNK, add6),
             None => crate::reduce::fold(parts, add6),
         }
         .unwrap_or([0.0; 6]);

@@ -64,14 +64,14 @@ pub(crate) fn parse(cx: &Ctx, rcn: &RawControl) -> Result<Control, ScenarioError
             rcn.stress_tolerance.unwrap_or(0.002),
             1e-6,
             0.5,
-            "a relative tolerance in (0, 0.5]",
+            "a relative tolerance in [1e-6, 0.5]",
         )?,
         unbalanced: cx.range(
             "control.unbalanced",
             rcn.unbalanced.unwrap_or(0.005),
             1e-7,
             1.0,
-            "an unbalanced-force ratio in (0, 1]",
+            "an unbalanced-force ratio in [1e-7, 1]",
         )?,
     })
 }

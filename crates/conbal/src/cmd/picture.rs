@@ -97,10 +97,14 @@ pub fn caption(run: &conbal_core::program::Run) -> String {
     let dim = w.dim();
     let at = match run.stages.get(run.progress.stage) {
         Some(st) if run.progress.stage_steps > 0 => {
-            format!("stage {} ({})", run.progress.stage + 1, st.name)
+            format!("stage {} ({})", run.number(run.progress.stage), st.name)
         }
         _ => match run.progress.ended.last() {
-            Some((name, _, _)) => format!("end of stage {} ({name})", run.progress.ended.len()),
+            Some(e) => format!(
+                "end of stage {} ({})",
+                run.number(run.progress.ended.len() - 1),
+                e.name
+            ),
             None => "start".to_string(),
         },
     };

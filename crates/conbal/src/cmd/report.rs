@@ -129,14 +129,21 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
     html.push_str("</table>");
     if let Some(st) = summary["stages"].as_array() {
         html.push_str(
-            "<h3>Stages</h3><table><tr><th>stage</th><th>type</th><th>steps</th><th>ended by</th></tr>",
+            "<h3>Stages</h3><table><tr><th>stage</th><th>name</th><th>type</th><th>steps</th><th>ended by</th></tr>",
         );
         for s in st {
+            // An experiment runs on copies of the state: the run itself takes no step in it.
+            let steps = if s["ended_by"] == "Experiment" {
+                "on copies of the state".to_string()
+            } else {
+                s["steps"].to_string()
+            };
             html.push_str(&format!(
-                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                s["number"],
                 escape(s["name"].as_str().unwrap_or("")),
                 escape(s["type"].as_str().unwrap_or("")),
-                s["steps"],
+                steps,
                 escape(s["ended_by"].as_str().unwrap_or(""))
             ));
         }

@@ -132,9 +132,17 @@ fn execute(
         // After a whole step (or, inside a yield-locus stage, at its start): resumable.
         let path = writer.checkpoint(&run, "interrupted.ckpt")?;
         writer.summary(&run, wall, threads, &pipe.profile, true)?;
+        let at = match run.stages.get(run.progress.stage) {
+            Some(st) if run.progress.stage_steps == 0 && is_experiment(st) => format!(
+                "in stage {} ({}), an experiment on copies of the state, which `conbal resume` \
+                 redoes from its start",
+                run.number(run.progress.stage),
+                st.name
+            ),
+            _ => format!("at step {}", run.world.step),
+        };
         eprintln!(
-            "conbal: interrupted at step {} (signal {sig}); the state is in {}; continue with `conbal resume {}`",
-            run.world.step,
+            "conbal: interrupted {at} (signal {sig}); the state is in {}; continue with `conbal resume {}`",
             path.display(),
             path.display()
         );
@@ -159,6 +167,12 @@ fn execute(
     } else {
         writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
     }
+    // A state this run went past (it was resumed from there, or continued beyond it).
+    let stale = writer.dir.join("interrupted.ckpt");
+    if stale.exists() {
+        std::fs::remove_file(&stale)
+            .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
+    }
     writer.summary(&run, wall, threads, &pipe.profile, false)?;
     if announce && !writer_quiet() {
         let ranks = comm
@@ -172,6 +186,15 @@ fn execute(
         );
     }
     Ok(())
+}
+
+/// Whether a stage is an experiment on copies of the state (it takes no steps of the run).
+fn is_experiment(st: &conbal_core::program::Stage) -> bool {
+    use conbal_core::program::StageKind;
+    matches!(
+        st.kind,
+        StageKind::YieldLocus(_) | StageKind::DynamicProperties(_) | StageKind::Stiffness(_)
+    )
 }
 
 /// The first history row and `packing-initial.csv` of a run that starts at step 0.
@@ -210,9 +233,10 @@ fn take_folder(dir: &Path, force: bool) -> Result<()> {
             .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
             .collect();
         let more = if earlier.len() > 4 { ", ..." } else { "" };
-        let resume = match folder::latest_checkpoint(&earlier) {
-            Some(c) => format!("`conbal resume {}` continues it", c.display()),
-            None => "it has no checkpoint to resume from".into(),
+        let resume = match (folder::finished(dir), folder::latest_checkpoint(&earlier)) {
+            (true, _) => "the run is finished (nothing to resume)".into(),
+            (false, Some(c)) => format!("`conbal resume {}` continues it", c.display()),
+            (false, None) => "it has no checkpoint to resume from".into(),
         };
         return Err(InputError(format!(
             "{}: holds an earlier run ({}{more}); `--force` removes that run's files first, {resume}, \
@@ -312,6 +336,7 @@ struct Meta {
     output: conbal_scenario::OutputConfig,
     scenario: String,
     step: u64,
+    finished: bool,
 }
 
 impl Meta {
@@ -321,6 +346,7 @@ impl Meta {
             output: ck.output.clone(),
             scenario: ck.scenario.clone(),
             step: ck.run.world.step,
+            finished: ck.run.finished(),
         }
     }
 }
@@ -379,13 +405,30 @@ pub fn resume(
         ))
         .into());
     }
+    if meta.finished {
+        // Nothing to run: the folder stays as it is.
+        eprintln!(
+            "conbal: {} is the end of a finished run (step {}, every stage done); nothing to \
+             resume. `conbal run SCENARIO --force` runs it again",
+            checkpoint.display(),
+            meta.step
+        );
+        return Ok(());
+    }
+    // The rows before the checkpoint: the folder's own history, or, in a new folder, the one
+    // beside the checkpoint.
+    let history = if dir.join("history.csv").exists() {
+        dir.join("history.csv")
+    } else {
+        home.join("history.csv")
+    };
     let setup = || -> Result<Writer> {
         let w = Writer::new(
             &dir,
             meta.output.clone(),
             meta.name.clone(),
             meta.scenario.clone(),
-            Some(meta.step),
+            Some((meta.step, history.clone())),
             quiet,
         )?;
         if own.is_none() {

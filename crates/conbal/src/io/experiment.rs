@@ -21,7 +21,7 @@ fn stem(run: &Run, index: usize, base: &str) -> String {
     if first == Some(index) {
         base.to_string()
     } else {
-        format!("{base}-stage-{}", index + 1)
+        format!("{base}-stage-{}", run.number(index))
     }
 }
 
@@ -66,7 +66,7 @@ fn dynamic(dir: &Path, run: &Run, index: usize, d: &DynamicResult) -> Result<()>
         return Ok(());
     };
     let j = serde_json::json!({
-        "stage": index + 1,
+        "stage": run.number(index),
         "name": run.stages[index].name,
         "drainage": if spec.undrained { "undrained" } else { "drained" },
         "p0": d.p0,
@@ -108,7 +108,7 @@ fn stiffness(dir: &Path, run: &Run, index: usize, s: &Stiffness) -> Result<()> {
     }
     write_atomic(&dir.join(format!("{name}.csv")), csv.as_bytes())?;
     let j = serde_json::json!({
-        "stage": index + 1,
+        "stage": run.number(index),
         "name": run.stages[index].name,
         "components": s.components,
         "matrix": s.matrix,

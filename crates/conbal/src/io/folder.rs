@@ -56,6 +56,14 @@ pub fn earlier_run(dir: &Path) -> Vec<PathBuf> {
     v
 }
 
+/// Whether the run in `dir` is finished, as its `summary.json` says.
+pub fn finished(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_some_and(|j| j["finished"] == true)
+}
+
 /// The most recent checkpoint among `entries` (by modification time), to resume from.
 pub fn latest_checkpoint(entries: &[PathBuf]) -> Option<&PathBuf> {
     entries

@@ -96,10 +96,6 @@ impl BranchWriter {
 
 impl Observer for BranchWriter {
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        if crate::interrupt::received().is_some() {
-            // The stage is redone from its start on resume: its legs stop here, unfinished.
-            return Err(Box::new(crate::interrupt::Interrupted(0)));
-        }
         if self.out.is_none() || run.progress.stage_steps.is_multiple_of(self.every) {
             self.write(run)?;
         }

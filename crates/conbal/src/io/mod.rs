@@ -73,9 +73,12 @@ pub fn run_meta(dir: &Path, t: &plot::Table) -> (Dim, Vec<plot::StageInfo>) {
         .and_then(|s| s["stages"].as_array().cloned())
         .unwrap_or_default()
         .iter()
-        .filter_map(|st| {
+        .enumerate()
+        .filter_map(|(i, st)| {
             let name = st["name"].as_str()?.to_string();
-            let mut info = plot::StageInfo::named(&name);
+            // Summaries before stages were numbered as in the file: the preparation first.
+            let number = st["number"].as_u64().map_or(i, |n| n as usize);
+            let mut info = plot::StageInfo::named(number, &name);
             info.kind = st["type"].as_str().unwrap_or("").to_string();
             if let Some(d) = st["direction"].as_array() {
                 let v: Vec<f64> = d.iter().filter_map(|x| x.as_f64()).collect();
@@ -87,10 +90,12 @@ pub fn run_meta(dir: &Path, t: &plot::Table) -> (Dim, Vec<plot::StageInfo>) {
                 Some(plot::Reversal::Strain(a))
             } else if let Some(t) = st["stress_amplitude"].as_f64() {
                 Some(plot::Reversal::Stress(t))
+            } else if let Some(c) = st["cyclic_stress_ratio"].as_f64() {
+                Some(plot::Reversal::StressRatio(c))
             } else {
-                st["cyclic_stress_ratio"]
+                st["mean_stress_ratio"]
                     .as_f64()
-                    .map(plot::Reversal::StressRatio)
+                    .map(plot::Reversal::MeanStressRatio)
             };
             Some(info)
         })

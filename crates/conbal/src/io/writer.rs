@@ -43,21 +43,23 @@ pub struct Writer {
 }
 
 impl Writer {
-    /// Opens the history (appending after `keep_until` rows when resuming).
+    /// Opens the history; when resuming at step `s` with `(s, from)`, it starts with the rows of
+    /// the history file `from` up to that step (the folder's own, or the checkpoint's folder's
+    /// when resuming into a new one).
     pub fn new(
         dir: &Path,
         cfg: OutputConfig,
         name: String,
         scenario: String,
-        resume_step: Option<u64>,
+        resume: Option<(u64, PathBuf)>,
         quiet: bool,
     ) -> Result<Writer> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create output folder {}", dir.display()))?;
         let path = dir.join("history.csv");
         let mut kept = String::new();
-        if let Some(step) = resume_step {
-            if let Ok(old) = std::fs::read_to_string(&path) {
+        if let Some((step, from)) = resume {
+            if let Ok(old) = std::fs::read_to_string(&from) {
                 for (i, line) in old.lines().enumerate() {
                     if i == 0 {
                         continue;
@@ -210,17 +212,20 @@ impl Writer {
             .ended
             .iter()
             .enumerate()
-            .map(|(i, (n, r, s))| {
+            .map(|(i, e)| {
                 let mut j = stage_info(&run.stages[i]);
-                j["name"] = serde_json::json!(n);
-                j["ended_by"] = serde_json::json!(format!("{r:?}"));
-                j["steps"] = serde_json::json!(s);
+                j["number"] = serde_json::json!(run.number(i));
+                j["name"] = serde_json::json!(e.name);
+                j["ended_by"] = serde_json::json!(format!("{:?}", e.reason));
+                j["steps"] = serde_json::json!(e.steps);
+                stage_results(&run.stages[i], e, dim, &mut j);
                 j
             })
             .collect();
         if interrupted {
             if let Some(st) = run.stages.get(run.progress.stage) {
                 let mut j = stage_info(st);
+                j["number"] = serde_json::json!(run.number(run.progress.stage));
                 j["name"] = serde_json::json!(st.name);
                 j["ended_by"] = serde_json::json!("Interrupted");
                 j["steps"] = serde_json::json!(run.progress.stage_steps);
@@ -271,6 +276,40 @@ impl Writer {
     }
 }
 
+/// What summary.json says of what a finished stage measured: `k0` (σ3/σ1 at its end) for a
+/// consolidation stage, `cycles_to_liquefaction` for an undrained cyclic stage.
+fn stage_results(
+    st: &conbal_core::program::Stage,
+    e: &conbal_core::program::Ended,
+    dim: Dim,
+    j: &mut serde_json::Value,
+) {
+    use conbal_core::program::StageKind;
+    if matches!(
+        st.kind,
+        StageKind::Oedometer(_) | StageKind::Anisotropic(_) | StageKind::Isotropic(_)
+    ) {
+        j["k0"] = serde_json::json!(conbal_core::math::principal_ratio(&e.stress, dim));
+    }
+    if let (StageKind::Cyclic(c), Some(l)) = (&st.kind, &e.liquefaction) {
+        if c.undrained {
+            use conbal_core::program::stages::{
+                LIQUEFACTION_DOUBLE_AMPLITUDE, LIQUEFACTION_RU, LIQUEFACTION_SINGLE_AMPLITUDE,
+            };
+            j["cycles_to_liquefaction"] = serde_json::json!({
+                "ru": l.ru,
+                "double_amplitude": l.double_amplitude,
+                "single_amplitude": l.single_amplitude,
+                "criteria": {
+                    "ru": LIQUEFACTION_RU,
+                    "double_amplitude": LIQUEFACTION_DOUBLE_AMPLITUDE,
+                    "single_amplitude": LIQUEFACTION_SINGLE_AMPLITUDE,
+                },
+            });
+        }
+    }
+}
+
 /// What summary.json says of a stage beside its end: its `type`, and for a cyclic stage its
 /// direction (Voigt components of the unit direction) and what its legs reverse at, which the
 /// plots read.
@@ -279,6 +318,8 @@ fn stage_info(st: &conbal_core::program::Stage) -> serde_json::Value {
     let kind = match &st.kind {
         StageKind::Compact(_) => "compaction",
         StageKind::Isotropic(_) => "isotropic",
+        StageKind::Anisotropic(_) => "anisotropic",
+        StageKind::Oedometer(_) => "oedometer",
         StageKind::Shear(_) => "shear",
         StageKind::Triaxial(_) => "triaxial",
         StageKind::Strain(_) => "strain",
@@ -298,7 +339,8 @@ fn stage_info(st: &conbal_core::program::Stage) -> serde_json::Value {
         let (control, key, v) = match c.amplitude {
             CyclicAmplitude::Strain(a) => ("strain", "amplitude", a),
             CyclicAmplitude::Stress(t) => ("stress", "stress_amplitude", t),
-            CyclicAmplitude::StressRatio(r) => ("stress", "cyclic_stress_ratio", r),
+            CyclicAmplitude::StressRatio { ratio, .. } => ("stress", "cyclic_stress_ratio", ratio),
+            CyclicAmplitude::MeanStressRatio(r) => ("stress", "mean_stress_ratio", r),
         };
         j["control"] = serde_json::json!(control);
         j[key] = serde_json::json!(v);
@@ -323,6 +365,10 @@ impl Observer for Writer {
         }
         self.autosave(run)?;
         Ok(Flow::Continue)
+    }
+
+    fn stop(&self) -> conbal_core::program::Stop {
+        crate::interrupt::STOP
     }
 
     fn branches(&self) -> Option<&dyn LocusObserver> {
@@ -355,17 +401,18 @@ impl Observer for Writer {
         index: usize,
     ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         // The row of a stage's final state is labelled with that stage.
-        let row = history::row_of_stage(run, index as u64 + 1);
+        let row = history::row_of_stage(run, index);
         self.history.write_all(row.as_bytes())?;
         let name = run.stages[index].name.replace(
             |c: char| !c.is_ascii_alphanumeric() && c != '-' && c != '_',
             "_",
         );
-        self.checkpoint(run, &format!("stage-{}-{}.ckpt", index + 1, name))?;
+        let number = run.number(index);
+        self.checkpoint(run, &format!("stage-{number}-{name}.ckpt"))?;
         if self.cfg.stats {
             write_stats(
                 &run.world,
-                &self.dir.join(format!("stats-stage-{}-{}", index + 1, name)),
+                &self.dir.join(format!("stats-stage-{number}-{name}")),
             )?;
         }
         if self.stop_at.is_some_and(|s| run.world.step >= s)
