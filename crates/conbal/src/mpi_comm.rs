@@ -148,12 +148,15 @@ impl Comm for MpiComm {
     /// order, so each receive gets the matching round's.
     fn exchange(&self, out: Vec<(usize, Vec<u8>)>, from: &[usize]) -> Vec<Vec<u8>> {
         let step = piece();
-        let lengths: Vec<u64> = out.iter().map(|(_, b)| b.len() as u64).collect();
+        let heads: Vec<[u8; 8]> = out
+            .iter()
+            .map(|(_, b)| (b.len() as u64).to_le_bytes())
+            .collect();
         mpi::request::scope(|scope| {
             let mut sends = Vec::new();
-            for ((r, b), len) in out.iter().zip(&lengths) {
+            for ((r, b), head) in out.iter().zip(&heads) {
                 let dest = self.world.process_at_rank(*r as i32);
-                sends.push(dest.immediate_send_with_tag(scope, len, TAG_EXCHANGE));
+                sends.push(dest.immediate_send_with_tag(scope, &head[..], TAG_EXCHANGE));
                 for chunk in b.chunks(step) {
                     sends.push(dest.immediate_send_with_tag(scope, chunk, TAG_EXCHANGE));
                 }
@@ -162,7 +165,9 @@ impl Comm for MpiComm {
                 .iter()
                 .map(|&r| {
                     let src = self.world.process_at_rank(r as i32);
-                    let (len, _) = src.receive_with_tag::<u64>(TAG_EXCHANGE);
+                    let mut head = [0u8; 8];
+                    src.receive_into_with_tag(&mut head[..], TAG_EXCHANGE);
+                    let len = u64::from_le_bytes(head);
                     let mut buf =
                         vec![0u8; usize::try_from(len).expect("a message that fits in memory")];
                     for chunk in buf.chunks_mut(step) {

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-mod common;
+use crate::common;
 use common::{conbal, here, ok, read, run_file};
 
 /// The message a bad file must produce: its first line, `# expect: ...`.

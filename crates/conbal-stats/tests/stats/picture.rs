@@ -1,6 +1,6 @@
 //! Force-chain pictures: width classes, bars across the periodic boundary, an SVG snapshot.
 
-mod common;
+use crate::common;
 
 use conbal_core::glam::DVec3;
 use conbal_core::math::Dim;

@@ -4,12 +4,10 @@
 //! must exit with 130 / 143 within two seconds, leave `interrupted.ckpt`, and resuming from it
 //! must give the outputs of the run that was never stopped, byte for byte.
 
-#![cfg(unix)]
-
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-mod common;
+use crate::common;
 use common::{conbal, ok, read, run_file};
 
 /// The 2D packing of 120 spheres at 100 kPa every case starts from, then `stage`.

@@ -4,13 +4,13 @@
 
 /// The shipped scenarios and laboratory file, the seeds of the mutations.
 pub const SCENARIOS: [&str; 5] = [
-    include_str!("../../../../scenarios/quickstart.toml"),
-    include_str!("../../../../scenarios/triaxial3d.toml"),
-    include_str!("../../../../scenarios/report/fig9.toml"),
-    include_str!("../../../../scenarios/report/fig11.toml"),
-    include_str!("../../../../scenarios/report/fig7.toml"),
+    include_str!("../../../../../scenarios/quickstart.toml"),
+    include_str!("../../../../../scenarios/triaxial3d.toml"),
+    include_str!("../../../../../scenarios/report/fig9.toml"),
+    include_str!("../../../../../scenarios/report/fig11.toml"),
+    include_str!("../../../../../scenarios/report/fig7.toml"),
 ];
-pub const LAB: &str = include_str!("../../../../scenarios/contact-cycle.toml");
+pub const LAB: &str = include_str!("../../../../../scenarios/contact-cycle.toml");
 
 /// Values put in place of a value of the file.
 pub const EXTREMES: [&str; 17] = [

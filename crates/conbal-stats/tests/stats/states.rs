@@ -1,6 +1,6 @@
 //! Statistics of hand-built states whose answers are known on paper, and of a loaded packing.
 
-mod common;
+use crate::common;
 
 use common::{world as world_r, MU};
 use conbal_core::glam::DVec3;

@@ -4,7 +4,7 @@
 //! with exit 0 (a valid file) or exit 2 and a message; never a panic, a signal or a hang.
 //! `PROPTEST_CASES` sets the number of cases per property (default 24; the slow suite 1000).
 
-mod common;
+use crate::common;
 use common::*;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
@@ -12,7 +12,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-#[path = "../../conbal-scenario/tests/common/mutate.rs"]
+#[path = "../../../conbal-scenario/tests/scenario/common/mutate.rs"]
 mod mutate;
 use mutate::{replace_value, EXTREMES, LAB, SCENARIOS};
 

@@ -1,6 +1,6 @@
 //! VTK files read back with the crate hold what was written.
 
-mod common;
+use crate::common;
 
 use conbal_core::glam::DVec3;
 use vtkio::model::{Attribute, DataSet, IOBuffer, Piece, Vtk};

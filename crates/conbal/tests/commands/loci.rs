@@ -1,7 +1,7 @@
 //! Yield-locus stages through the `conbal` command: a reduced Fig. 9 (150 spheres, 8 probes,
 //! compression prestrain to 0.5 % and 2 %).
 
-mod common;
+use crate::common;
 use common::{conbal, here, ok, read, run_file};
 use std::path::Path;
 
