@@ -144,6 +144,24 @@ fn toml_value(v: &Bound<'_, PyAny>) -> PyResult<toml_edit::Value> {
     if v.is_instance_of::<PyString>() {
         return Ok(v.extract::<String>()?.into());
     }
+    // numpy's scalars and 0-d arrays: an integer type has __index__, a float one __float__ (a
+    // numpy.bool_ has neither as an int, and is taken as a bool).
+    if v.hasattr("dtype")? {
+        let kind: String = v.getattr("dtype")?.getattr("kind")?.extract()?;
+        match kind.as_str() {
+            "b" => return Ok(v.call_method0("__bool__")?.extract::<bool>()?.into()),
+            "i" | "u" => return Ok(v.call_method0("__index__")?.extract::<i64>()?.into()),
+            "f" => return Ok(v.call_method0("__float__")?.extract::<f64>()?.into()),
+            _ => {}
+        }
+    }
+    if let Ok(t) = v.downcast::<pyo3::types::PyTuple>() {
+        let mut a = toml_edit::Array::new();
+        for x in t.iter() {
+            a.push(toml_value(&x)?);
+        }
+        return Ok(toml_edit::Value::Array(a));
+    }
     if let Ok(l) = v.downcast::<PyList>() {
         let mut a = toml_edit::Array::new();
         for x in l.iter() {
@@ -159,7 +177,8 @@ fn toml_value(v: &Bound<'_, PyAny>) -> PyResult<toml_edit::Value> {
         return Ok(toml_edit::Value::InlineTable(t));
     }
     Err(PyTypeError::new_err(format!(
-        "a scenario value is a bool, int, float, str, list or dict, not {}",
+        "a scenario value is a bool, int, float, str, list, tuple or dict (numpy scalars \
+         included), not {}",
         v.get_type().name()?
     )))
 }
@@ -300,7 +319,7 @@ impl Scenario {
     #[staticmethod]
     #[pyo3(signature = (text, base = None))]
     fn from_toml(text: &str, base: Option<PathBuf>) -> PyResult<Scenario> {
-        let file = "scenario.toml".to_string();
+        let file = "Scenario.from_toml()".to_string();
         Ok(Scenario {
             doc: document(text, &file)?,
             file,
@@ -312,8 +331,8 @@ impl Scenario {
     #[staticmethod]
     fn quickstart() -> PyResult<Scenario> {
         Ok(Scenario {
-            doc: document(conbal::cmd::run::QUICKSTART, "quickstart.toml")?,
-            file: "quickstart.toml".into(),
+            doc: document(conbal::cmd::run::QUICKSTART, "Scenario.quickstart()")?,
+            file: "Scenario.quickstart()".into(),
             base: PathBuf::from("."),
         })
     }
@@ -386,7 +405,45 @@ fn run_folder(
     engine(py, threads, || {
         run_scenario(&sc, &text, out, n, !progress, force, None, progress)
     })?
-    .map_err(to_py)
+    .map_err(|e| in_python_terms(to_py(e), py))
+}
+
+/// Continues a run from a checkpoint as `conbal resume` does, into `out` (default: the
+/// checkpoint's folder); returns the output folder.
+#[pyfunction]
+#[pyo3(signature = (checkpoint, out = None, threads = None, progress = false))]
+fn resume_folder(
+    py: Python<'_>,
+    checkpoint: PathBuf,
+    out: Option<PathBuf>,
+    threads: Option<usize>,
+    progress: bool,
+) -> PyResult<PathBuf> {
+    let n = thread_count(threads).map_err(to_py)?;
+    engine(py, threads, || {
+        conbal::cmd::run::resume_into(&checkpoint, out, n, !progress, None, progress)
+    })?
+    .map_err(|e| in_python_terms(to_py(e), py))
+}
+
+/// An error of the command line's code said in Python's terms: the options of `conbal run` and
+/// `conbal resume` as this module's arguments and functions.
+fn in_python_terms(e: PyErr, py: Python<'_>) -> PyErr {
+    let msg = e.value(py).to_string();
+    let said = msg
+        .replace("`--force`", "`force=True`")
+        .replace("with `--out`", "with `out=`")
+        .replace("`--out`", "`out=`")
+        .replace("`conbal resume ", "`conbal.resume(\"")
+        .replace(".ckpt` continues it", ".ckpt\")` continues it");
+    if said == msg {
+        return e;
+    }
+    if e.is_instance_of::<ScenarioError>(py) {
+        ScenarioError::new_err(said)
+    } else {
+        RunError::new_err(said)
+    }
 }
 
 /// The single-contact laboratory on the text of a laboratory file: `contact.csv` as text.
@@ -805,6 +862,7 @@ fn _conbal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scenario>()?;
     m.add_class::<Simulation>()?;
     m.add_function(wrap_pyfunction!(run_folder, m)?)?;
+    m.add_function(wrap_pyfunction!(resume_folder, m)?)?;
     m.add_function(wrap_pyfunction!(contact_lab_csv, m)?)?;
     Ok(())
 }

@@ -20,18 +20,65 @@ def test_run_gives_the_cli_history_bit_for_bit(tmp_path, cli, tiny):
     r = conbal.run(str(tiny), out=tmp_path / "py")
     assert (tmp_path / "py" / "history.csv").read_bytes() == (tmp_path / "cli" / "history.csv").read_bytes()
     expected = pd.read_csv(tmp_path / "cli" / "history.csv")
-    assert list(r.history.columns) == list(expected.columns)
+    assert list(r.history.columns) == list(expected.columns) + ["stage_name"]
     assert r.summary["finished"] is True
     assert r.out == tmp_path / "py"
     again = conbal.read_run(tmp_path / "py")
-    pd.testing.assert_frame_equal(again.history, expected)
+    pd.testing.assert_frame_equal(again.history.drop(columns="stage_name"), expected)
+    # Each row's stage by name, as summary.json numbers and names the stages.
+    names = {st["number"]: st["name"] for st in r.summary["stages"]}
+    assert set(r.history["stage"]) <= set(names)
+    assert (r.history["stage_name"] == r.history["stage"].map(names)).all()
+    assert r.history["stage_name"].iloc[0] == "preparation"
+    last = r.history["stage"].max()
+    part = r.stage(last)
+    assert (part["stage"].iloc[1:] == last).all() and part["stage"].iloc[0] == last - 1
 
 
 def test_an_earlier_run_is_kept_unless_forced(tmp_path, tiny):
     conbal.run(tiny, out=tmp_path / "a")
-    with pytest.raises(conbal.ScenarioError, match="holds an earlier run"):
+    with pytest.raises(conbal.ScenarioError, match="holds an earlier run") as e:
         conbal.run(tiny, out=tmp_path / "a")
+    # Said in Python's terms, and true of a finished run.
+    msg = str(e.value)
+    assert "force=True" in msg and "out=" in msg and "--force" not in msg, msg
+    assert "finished" in msg, msg
     conbal.run(tiny, out=tmp_path / "a", force=True)
+
+
+def test_resume_continues_a_run_into_a_new_folder(tmp_path, cli, tiny):
+    """conbal.resume from a mid-run checkpoint into a new folder gives the whole history of the
+    run that never stopped; the checkpoint of a finished run changes nothing."""
+    whole = conbal.run(tiny, out=tmp_path / "whole")
+    subprocess.run([str(cli), "run", "--quiet", "--stop-at", "600", "--out", str(tmp_path / "a"),
+                    str(tiny)], check=True)
+    r = conbal.resume(tmp_path / "a" / "step-600.ckpt", out=tmp_path / "b")
+    assert (tmp_path / "b" / "history.csv").read_bytes() == (whole.out / "history.csv").read_bytes()
+    assert r.summary["finished"] is True
+    last = sorted(whole.out.glob("stage-*.ckpt"))[-1]
+    before = (whole.out / "history.csv").read_bytes()
+    again = conbal.resume(last)
+    assert again.out == whole.out and (whole.out / "history.csv").read_bytes() == before
+
+
+def test_the_module_namespace_and_numpy_values(tiny):
+    assert isinstance(conbal.__version__, str) and conbal.__version__[0].isdigit()
+    public = {n for n in dir(conbal) if not n.startswith("_")}
+    for leaked in ["Any", "json", "os", "pd", "Path", "io", "Optional"]:
+        assert leaked not in public, leaked
+    assert {"Scenario", "Simulation", "run", "resume", "read_run", "contact_lab"} <= public
+    sc = conbal.Scenario.from_file(tiny)
+    sc.set("packing.count", np.int64(100))
+    sc.set("material.friction", np.float64(0.4))
+    sc.set("packing.radii", ("0.5 mm", "0.75 mm"))
+    assert sc.get("packing.count") == 100 and sc.get("material.friction") == 0.4
+    sc.check()
+    # A scenario made in memory is named as such in its errors, not after a file.
+    q = conbal.Scenario.quickstart()
+    q.set("stage.1.stress", "-5 kPa")
+    with pytest.raises(conbal.ScenarioError, match=r"Scenario\.quickstart\(\)") as e:
+        q.check()
+    assert "quickstart.toml" not in str(e.value)
 
 
 def test_stepping_in_chunks_equals_one_run(tiny):

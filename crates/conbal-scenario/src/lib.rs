@@ -103,6 +103,9 @@ pub enum PackingSource {
 pub struct OutputConfig {
     /// A history row every this many steps.
     pub every: u64,
+    /// Besides, in a cyclic stage, a row whenever its cycle count has grown by 1 / this since
+    /// the last row (0: none).
+    pub rows_per_cycle: u32,
     /// A checkpoint every this many steps (0: only at stage ends).
     pub checkpoint_every: u64,
     /// Statistics of the final state of every stage (`stats-stage-K-NAME/`).

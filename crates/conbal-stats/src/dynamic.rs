@@ -128,8 +128,11 @@ fn paint<DB: DrawingBackend>(
     let all = || runs.iter().flat_map(|m| m.rows.iter());
     let lo = all().map(|r| r.0).fold(1e-6, f64::min) * 100.0 * 0.7;
     let hi = all().map(|r| r.0).fold(1e-2, f64::max) * 100.0 * 1.4;
+    // The reference curves inside the frame: their dashes and line caps reach a few pixels
+    // past the last point.
+    let (glo, ghi) = (lo * 1.03, hi / 1.03);
     let grid: Vec<f64> = (0..=60)
-        .map(|k| (lo.ln() + (hi / lo).ln() * k as f64 / 60.0).exp())
+        .map(|k| (glo.ln() + (ghi / glo).ln() * k as f64 / 60.0).exp())
         .collect();
     let colours = [
         RGBColor(31, 90, 180),
@@ -198,7 +201,11 @@ fn paint<DB: DrawingBackend>(
             .map_err(e)?
             .label("Darendeli 2001, PI = 0, at p")
             .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2))
+                // Dashed, as the curve it names.
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (5, 0)], green.stroke_width(2))
+                    + PathElement::new(vec![(8, 0), (13, 0)], green.stroke_width(2))
+                    + PathElement::new(vec![(16, 0), (20, 0)], green.stroke_width(2))
             });
         for (j, m) in runs.iter().enumerate() {
             let c = colours[j % colours.len()];
@@ -309,17 +316,25 @@ fn paint_log<DB: DrawingBackend>(
         .map_err(e)?
         .label("Vucetic & Dobry 1991, PI = 0")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2)));
+    let (glo, ghi) = (lo * 1.03, hi / 1.03);
     let dr: Vec<(f64, f64)> = (0..=60)
         .map(|k| {
-            let g = (lo.ln() + (hi / lo).ln() * k as f64 / 60.0).exp();
+            let g = (glo.ln() + (ghi / glo).ln() * k as f64 / 60.0).exp();
             (g, 100.0 * darendeli(0.01 * g, p0).1)
         })
+        .filter(|p| p.1 > dlo && p.1 < dhi)
         .collect();
     chart
         .draw_series(DashedLineSeries::new(dr, 6, 4, green.stroke_width(2)))
         .map_err(e)?
         .label("Darendeli 2001, PI = 0, at p")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2)));
+        .legend(move |(x, y)| {
+            // Dashed, as the curve it names.
+            EmptyElement::at((x, y))
+                + PathElement::new(vec![(0, 0), (5, 0)], green.stroke_width(2))
+                + PathElement::new(vec![(8, 0), (13, 0)], green.stroke_width(2))
+                + PathElement::new(vec![(16, 0), (20, 0)], green.stroke_width(2))
+        });
     let colours = [RGBColor(31, 90, 180), RGBColor(200, 60, 30)];
     for (j, m) in runs.iter().enumerate() {
         let c = colours[j % colours.len()];

@@ -55,6 +55,31 @@ pub struct Series {
     pub label: String,
     /// Points (x, y) in plot units.
     pub points: Vec<(f64, f64)>,
+    /// Its colour (RGB), when not the palette's next one (the cycles of a cyclic stage, from
+    /// the first to the last).
+    pub colour: Option<[u8; 3]>,
+}
+
+impl Series {
+    /// A curve in the palette's next colour.
+    pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>) -> Series {
+        Series {
+            label: label.into(),
+            points,
+            colour: None,
+        }
+    }
+}
+
+/// The colour of cycle `k` of `n`: from blue (the first) through purple to red (the last).
+fn cycle_colour(k: usize, n: usize) -> [u8; 3] {
+    let t = if n > 1 {
+        k as f64 / (n - 1) as f64
+    } else {
+        0.0
+    };
+    let mix = |a: f64, b: f64| (a + t * (b - a)).round() as u8;
+    [mix(31.0, 210.0), mix(90.0, 40.0), mix(200.0, 40.0)]
 }
 
 /// A figure: title, axis labels and curves.
@@ -72,6 +97,9 @@ pub struct Figure {
     pub series: Vec<Series>,
     /// Same scale on both axes (stress paths and loci, where a circle must look round).
     pub equal: bool,
+    /// Horizontal reference lines (y in plot units) with their legend, drawn dashed in grey:
+    /// a stress-controlled cyclic stage's ±τa.
+    pub levels: Vec<(f64, String)>,
 }
 
 const COLOURS: [RGBColor; 8] = [
@@ -208,7 +236,12 @@ fn paint<DB: DrawingBackend>(
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| StatsError::Draw(x.to_string());
     root.fill(&WHITE).map_err(e)?;
     let xs = range(f.series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
-    let ys = range(f.series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let ys = range(
+        f.series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1))
+            .chain(f.levels.iter().map(|l| l.0)),
+    );
     let (xs, ys) = if f.equal { equalize(xs, ys) } else { (xs, ys) };
     let mut chart = ChartBuilder::on(&root)
         .caption(&f.title, ("sans-serif", 22))
@@ -227,8 +260,33 @@ fn paint<DB: DrawingBackend>(
         .axis_desc_style(("sans-serif", 17))
         .draw()
         .map_err(e)?;
-    for (k, s) in f.series.iter().enumerate() {
-        let c = COLOURS[k % COLOURS.len()];
+    let grey = RGBColor(110, 110, 110);
+    let mut labelled = std::collections::HashSet::new();
+    for (y, label) in &f.levels {
+        let drawn = chart
+            .draw_series(DashedLineSeries::new(
+                [(xs.0, *y), (xs.1, *y)],
+                8,
+                5,
+                grey.stroke_width(1),
+            ))
+            .map_err(e)?;
+        // One legend entry for a pair of levels of the same name (±τa).
+        if !label.is_empty() && labelled.insert(label.clone()) {
+            drawn.label(label.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 8, y)], grey.stroke_width(1))
+            });
+        }
+    }
+    let mut palette = 0;
+    for s in &f.series {
+        let c = match s.colour {
+            Some([r, g, b]) => RGBColor(r, g, b),
+            None => {
+                palette += 1;
+                COLOURS[(palette - 1) % COLOURS.len()]
+            }
+        };
         let pieces = pieces(&s.points, |p| chart.as_coord_spec().translate(p));
         let style = c.stroke_width(2);
         let drawn = chart
@@ -240,7 +298,7 @@ fn paint<DB: DrawingBackend>(
             });
         }
     }
-    if f.series.iter().any(|s| !s.label.is_empty()) {
+    if f.series.iter().any(|s| !s.label.is_empty()) || !f.levels.is_empty() {
         chart
             .configure_series_labels()
             .position(legend_corner(f, xs, ys))
@@ -383,6 +441,7 @@ type StagePoint<'a> = dyn Fn(&StageInfo, &[usize], usize) -> (f64, f64) + 'a;
 fn figure(name: &str, title: &str, x: &str, y: &str, series: Vec<Series>) -> Figure {
     Figure {
         equal: false,
+        levels: Vec::new(),
         name: name.into(),
         title: title.into(),
         x: x.into(),
@@ -462,22 +521,33 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
         per.iter()
             .filter(|(i, _)| sel(i))
             .map(|(i, rows)| Series {
+                colour: None,
                 label: i.name.clone(),
                 points: rows.iter().map(|&r| f(rows, r)).collect(),
             })
             .collect::<Vec<_>>()
     };
     let all = |_: &StageInfo| true;
+    // The plots against the accumulated γ show the stages that shear one way: a consolidation
+    // stage hardly moves γ (a vertical line that would set the ranges), and a cyclic stage's
+    // invariant γ and τ fold its loops (it has its own plots, signed along its direction).
+    let monotonic = |i: &StageInfo| {
+        !matches!(
+            i.kind.as_str(),
+            "isotropic" | "anisotropic" | "oedometer" | "compaction" | "cyclic"
+        )
+    };
     let (tn, gn) = match dim {
         Dim::Two => ("τ (kPa)", "γ (%)"),
         Dim::Three => ("τoct (kPa)", "γoct (%)"),
     };
-    let mut cn_series = series_of(&all, &|_, r| (100.0 * gamma(r), cn[r]));
+    let mut cn_series = series_of(&monotonic, &|_, r| (100.0 * gamma(r), cn[r]));
     for s in cn_series.iter_mut() {
         s.label = format!("{} (cn)", s.label);
     }
-    for (i, rows) in &per {
+    for (i, rows) in per.iter().filter(|(i, _)| monotonic(i)) {
         cn_series.push(Series {
+            colour: None,
             label: format!("{} (cn_mech)", i.name),
             points: rows.iter().map(|&r| (100.0 * gamma(r), cnm[r])).collect(),
         });
@@ -489,14 +559,14 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
             "Shear stress against shear strain",
             gn,
             tn,
-            series_of(&all, &|_, r| (100.0 * gamma(r), 1e-3 * tau[r])),
+            series_of(&monotonic, &|_, r| (100.0 * gamma(r), 1e-3 * tau[r])),
         ),
         figure(
             "ev_gamma",
             "Volumetric strain (contraction positive)",
             gn,
             "εv (%)",
-            series_of(&all, &|_, r| (100.0 * gamma(r), 100.0 * ev(r))),
+            series_of(&monotonic, &|_, r| (100.0 * gamma(r), 100.0 * ev(r))),
         ),
         figure(
             "stress_path",
@@ -510,7 +580,7 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
             "Mean stress",
             gn,
             "p (kPa)",
-            series_of(&all, &|_, r| (100.0 * gamma(r), 1e-3 * p[r])),
+            series_of(&monotonic, &|_, r| (100.0 * gamma(r), 1e-3 * p[r])),
         ),
         figure(
             "cn_gamma",
@@ -571,32 +641,118 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
             )
         };
         let sel: Vec<&(StageInfo, Vec<usize>)> = per.iter().filter(|(i, _)| cyclic(i)).collect();
-        let pick = |f: &StagePoint<'_>| -> Vec<Series> {
-            sel.iter()
-                .map(|(i, rows)| Series {
-                    label: i.name.clone(),
-                    points: rows.iter().map(|&r| f(i, rows, r)).collect(),
+        // What a stage's legs reverse at: (stress-controlled, amplitude).
+        let reversal = |i: &StageInfo, rows: &[usize]| match i.reversal {
+            Some(Reversal::Strain(a)) => (false, a),
+            Some(Reversal::Stress(t)) => (true, t),
+            Some(Reversal::StressRatio(c)) => (true, c * sig[1][rows[0]]),
+            Some(Reversal::MeanStressRatio(c)) => (true, c * p[rows[0]]),
+            None => (false, 0.0),
+        };
+        // Cycles at each row: the engine's count (`cycles`), or for a history without it the
+        // controlled quantity's travel over four amplitudes a cycle.
+        let cycles_col = t.history(Column::Cycles).ok();
+        let counts = |i: &StageInfo, rows: &[usize]| -> Vec<f64> {
+            if let Some(c) = cycles_col {
+                return rows
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &r)| if k == 0 { 0.0 } else { c[r] })
+                    .collect();
+            }
+            let (stress_ctl, amp) = reversal(i, rows);
+            let mut n = 0.0;
+            let mut last = along(i, rows, rows[0]);
+            rows.iter()
+                .map(|&r| {
+                    let now = along(i, rows, r);
+                    let d = if stress_ctl {
+                        (now.1 - last.1).abs()
+                    } else {
+                        (now.0 - last.0).abs()
+                    };
+                    if amp > 0.0 {
+                        n += d / (4.0 * amp);
+                    }
+                    last = now;
+                    n
                 })
                 .collect()
         };
-        figs.push(figure(
+        // One curve per cycle, from blue (the first) to red (the last), each joined to the
+        // next; the first and the last named in the legend.
+        let by_cycle = |f: &StagePoint<'_>| -> Vec<Series> {
+            let mut out = Vec::new();
+            for (i, rows) in &sel {
+                let n = counts(i, rows);
+                let total = n.last().map_or(1, |x| (x.ceil() as usize).max(1));
+                let mut cur: Vec<(f64, f64)> = Vec::new();
+                let mut k = 0usize;
+                let mut parts: Vec<(usize, Vec<(f64, f64)>)> = Vec::new();
+                for (j, &r) in rows.iter().enumerate() {
+                    let pt = f(i, rows, r);
+                    let cycle = ((n[j] - 1e-9).max(0.0).floor() as usize).min(total - 1);
+                    if cycle != k && !cur.is_empty() {
+                        let last = *cur.last().expect("a point");
+                        parts.push((k, std::mem::replace(&mut cur, vec![last])));
+                        k = cycle;
+                    }
+                    cur.push(pt);
+                }
+                parts.push((k, cur));
+                let count = parts.len();
+                for (m, (c, pts)) in parts.into_iter().enumerate() {
+                    let label = if m == 0 {
+                        format!("{}, cycle {}", i.name, c + 1)
+                    } else if m + 1 == count {
+                        format!("cycle {}", c + 1)
+                    } else {
+                        String::new()
+                    };
+                    out.push(Series {
+                        colour: Some(cycle_colour(c, total)),
+                        label,
+                        points: pts,
+                    });
+                }
+            }
+            out
+        };
+        // ±τa of the stress-controlled stages.
+        let levels: Vec<(f64, String)> = sel
+            .iter()
+            .filter_map(|(i, rows)| match reversal(i, rows) {
+                (true, t) if t > 0.0 => Some(t),
+                _ => None,
+            })
+            .flat_map(|t| {
+                [
+                    (1e-3 * t, "±τa".to_string()),
+                    (-1e-3 * t, "±τa".to_string()),
+                ]
+            })
+            .collect();
+        let mut loops = figure(
             "cyclic_loops",
             "Cyclic stages: stress–strain loops along the stage's direction",
             "γ along the direction, from the stage start (%)",
             "τ along the direction (kPa)",
-            pick(&|i, rows, r| {
+            by_cycle(&|i, rows, r| {
                 let (x, t) = along(i, rows, r);
                 (100.0 * x, 1e-3 * t)
             }),
-        ));
-        figs.push(figure(
+        );
+        loops.levels = levels.clone();
+        figs.push(loops);
+        let mut path = figure(
             "cyclic_path",
             "Cyclic stages: stress path (the undrained \"butterfly\")",
             "p (kPa)",
             "τ along the direction (kPa)",
-            pick(&|i, rows, r| (1e-3 * p[r], 1e-3 * along(i, rows, r).1)),
-        ));
-        // Cycles: the controlled quantity travels 4 amplitudes a cycle.
+            by_cycle(&|i, rows, r| (1e-3 * p[r], 1e-3 * along(i, rows, r).1)),
+        );
+        path.levels = levels;
+        figs.push(path);
         figs.push(figure(
             "cyclic_ru",
             "Cyclic stages: pore pressure ratio against cycles",
@@ -605,39 +761,19 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
             sel.iter()
                 .map(|(i, rows)| {
                     let p0 = p[rows[0]];
-                    let (stress_ctl, amp) = match i.reversal {
-                        Some(Reversal::Strain(a)) => (false, a),
-                        Some(Reversal::Stress(t)) => (true, t),
-                        Some(Reversal::StressRatio(c)) => (true, c * sig[1][rows[0]]),
-                        Some(Reversal::MeanStressRatio(c)) => (true, c * p0),
-                        None => (false, 0.0),
-                    };
-                    let mut n = 0.0;
-                    let mut last = along(i, rows, rows[0]);
+                    let n = counts(i, rows);
                     let points = rows
                         .iter()
-                        .map(|&r| {
-                            let now = along(i, rows, r);
-                            let d = if stress_ctl {
-                                (now.1 - last.1).abs()
-                            } else {
-                                (now.0 - last.0).abs()
-                            };
-                            if amp > 0.0 {
-                                n += d / (4.0 * amp);
-                            }
-                            last = now;
-                            (n, if p0 > 0.0 { 1.0 - p[r] / p0 } else { 0.0 })
-                        })
+                        .zip(&n)
+                        .map(|(&r, &c)| (c, if p0 > 0.0 { 1.0 - p[r] / p0 } else { 0.0 }))
                         .collect();
-                    Series {
-                        label: i.name.clone(),
-                        points,
-                    }
+                    Series::new(i.name.clone(), points)
                 })
                 .collect(),
         ));
     }
+    // A figure none of whose stages has a curve is left out.
+    figs.retain(|f| !f.series.is_empty());
     Ok(figs)
 }
 
@@ -647,11 +783,13 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
     let (u1, f1, fnn) = (t.col(c::DISP_T1)?, t.col(c::FT1)?, t.col(c::FN)?);
     let (u2, f2) = (t.col(c::DISP_T2)?, t.col(c::FT2)?);
     let mut loop_series = vec![Series {
+        colour: None,
         label: "t1".into(),
         points: xy(u1, f1, 1e6, 1e3),
     }];
     if f2.iter().any(|v| *v != 0.0) || u2.iter().any(|v| *v != 0.0) {
         loop_series.push(Series {
+            colour: None,
             label: "t2".into(),
             points: xy(u2, f2, 1e6, 1e3),
         });
@@ -659,6 +797,7 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
     let two = loop_series.len() > 1;
     Ok(vec![
         Figure {
+            levels: Vec::new(),
             name: "t_delta".into(),
             title: "Tangential load against displacement".into(),
             x: "δt (µm)".into(),
@@ -667,6 +806,7 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
             equal: false,
         },
         Figure {
+            levels: Vec::new(),
             name: "t_n".into(),
             title: "Tangential against normal force".into(),
             x: "N (mN)".into(),
@@ -674,6 +814,7 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
             y: if two { "|T| (mN)" } else { "T (mN)" }.into(),
             equal: false,
             series: vec![Series {
+                colour: None,
                 label: String::new(),
                 points: fnn
                     .iter()
@@ -718,6 +859,7 @@ pub fn loci_figure(t: &Table, dim: Dim) -> Result<Figure, StatsError> {
                 format!("locus {}: initial", id[k])
             };
             series.push(Series {
+                colour: None,
                 label: what,
                 points: Vec::new(),
             });
@@ -736,6 +878,7 @@ pub fn loci_figure(t: &Table, dim: Dim) -> Result<Figure, StatsError> {
         Dim::Three => ("first plane axis, 2τ (kPa)", "second plane axis, 2τ (kPa)"),
     };
     Ok(Figure {
+        levels: Vec::new(),
         name: "loci".into(),
         title: "Yield loci (Phillips probes)".into(),
         x: x.into(),

@@ -266,7 +266,7 @@ impl Observer for Spread<'_> {
         let wants = self
             .writer
             .as_deref_mut()
-            .is_some_and(|w| w.wants_world(run.world.step));
+            .is_some_and(|w| w.wants_world(run));
         let whole = agree(&*self.comm, wants as u8) > 0;
         self.call(run, whole, |w, r| w.step(r))
     }

@@ -6,17 +6,24 @@ command line); this package adds the pandas and numpy views. See docs/python.md.
 
 from __future__ import annotations
 
-import io
-import json
-import os
-from pathlib import Path
-from typing import Any, Dict, Optional, Union
+import io as _io
+import json as _json
+import os as _os
+from importlib import metadata as _metadata
+from pathlib import Path as _Path
+from typing import Any as _Any, Dict as _Dict, Optional as _Optional, Union as _Union
 
-import pandas as pd
+import pandas as _pd
 
 from ._conbal import RunError, Scenario, ScenarioError, Simulation
 from ._conbal import contact_lab_csv as _contact_lab_csv
+from ._conbal import resume_folder as _resume_folder
 from ._conbal import run_folder as _run_folder
+
+try:
+    __version__ = _metadata.version("conbal")
+except _metadata.PackageNotFoundError:  # run from a source tree without installing
+    __version__ = "0.1.0"
 
 __all__ = [
     "Run",
@@ -24,38 +31,57 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "Simulation",
+    "__version__",
     "contact_lab",
     "read_run",
+    "resume",
     "run",
 ]
 
-PathLike = Union[str, "os.PathLike[str]"]
+_PathLike = _Union[str, "_os.PathLike[str]"]
 
 
 class Run:
     """A run folder: its history (a DataFrame with exactly history.csv's columns), its summary
     (the dict of summary.json) and the folder itself."""
 
-    def __init__(self, out: PathLike):
-        self.out = Path(out)
+    def __init__(self, out: _PathLike):
+        self.out = _Path(out)
         if not (self.out / "history.csv").exists():
             raise FileNotFoundError(f"{self.out}: not a run folder (no history.csv)")
-        self._history: Optional[pd.DataFrame] = None
-        self._summary: Optional[Dict[str, Any]] = None
+        self._history: _Optional[_pd.DataFrame] = None
+        self._summary: _Optional[_Dict[str, _Any]] = None
 
     @property
-    def history(self) -> pd.DataFrame:
-        """history.csv as a DataFrame (read once)."""
+    def history(self) -> _pd.DataFrame:
+        """history.csv as a DataFrame (read once): its columns, then `stage_name`, the name of
+        each row's stage (from summary.json; "" when the run has none)."""
         if self._history is None:
-            self._history = pd.read_csv(self.out / "history.csv")
+            h = _pd.read_csv(self.out / "history.csv")
+            names = {
+                st.get("number", k): st.get("name", "")
+                for k, st in enumerate(self.summary.get("stages", []))
+            }
+            h["stage_name"] = h["stage"].map(lambda n: names.get(int(n), ""))
+            self._history = h
         return self._history
 
+    def stage(self, number: int) -> _pd.DataFrame:
+        """The rows of stage `number` (as in the scenario file; 0 the preparation), led by the
+        row that closed the stage before (its start), as the plots draw it."""
+        h = self.history
+        rows = h.index[h["stage"] == number]
+        if len(rows) == 0:
+            raise KeyError(f"{self.out}: no rows of stage {number}")
+        first = rows[0]
+        return h.loc[([first - 1] if first > 0 else []) + list(rows)]
+
     @property
-    def summary(self) -> Dict[str, Any]:
+    def summary(self) -> _Dict[str, _Any]:
         """summary.json as a dict (read once; empty when the run has none)."""
         if self._summary is None:
             p = self.out / "summary.json"
-            self._summary = json.loads(p.read_text()) if p.exists() else {}
+            self._summary = _json.loads(p.read_text()) if p.exists() else {}
         return self._summary
 
     @property
@@ -63,7 +89,7 @@ class Run:
         """The run's checkpoint files, sorted by name."""
         return sorted(self.out.glob("*.ckpt"))
 
-    def simulation(self, checkpoint: Optional[PathLike] = None) -> Simulation:
+    def simulation(self, checkpoint: _Optional[_PathLike] = None) -> Simulation:
         """A Simulation from one of the run's checkpoints (default: the last stage's)."""
         if checkpoint is None:
             stages = sorted(self.out.glob("stage-*.ckpt"), key=lambda p: int(p.name.split("-")[1]))
@@ -76,16 +102,16 @@ class Run:
         return f"Run({str(self.out)!r})"
 
 
-def _scenario(scenario_or_path: Union[Scenario, PathLike]) -> Scenario:
+def _scenario(scenario_or_path: _Union[Scenario, _PathLike]) -> Scenario:
     if isinstance(scenario_or_path, Scenario):
         return scenario_or_path
-    return Scenario.from_file(os.fspath(scenario_or_path))
+    return Scenario.from_file(_os.fspath(scenario_or_path))
 
 
 def run(
-    scenario_or_path: Union[Scenario, PathLike],
-    out: Optional[PathLike] = None,
-    threads: Optional[int] = None,
+    scenario_or_path: _Union[Scenario, _PathLike],
+    out: _Optional[_PathLike] = None,
+    threads: _Optional[int] = None,
     progress: bool = False,
     force: bool = False,
 ) -> Run:
@@ -93,25 +119,43 @@ def run(
     the scenario); `force` replaces an earlier run there. Returns the Run of that folder."""
     sc = _scenario(scenario_or_path)
     folder = _run_folder(
-        sc, None if out is None else os.fspath(out), threads=threads, progress=progress, force=force
+        sc, None if out is None else _os.fspath(out), threads=threads, progress=progress, force=force
     )
     return Run(folder)
 
 
-def read_run(folder: PathLike) -> Run:
+def resume(
+    checkpoint: _PathLike,
+    out: _Optional[_PathLike] = None,
+    threads: _Optional[int] = None,
+    progress: bool = False,
+) -> Run:
+    """Continues a run from one of its checkpoints exactly as `conbal resume` does, into `out`
+    (default: the checkpoint's folder, whose history is kept up to the checkpoint). The
+    checkpoint of a finished run has nothing to resume: its folder is returned unchanged."""
+    folder = _resume_folder(
+        _os.fspath(checkpoint),
+        None if out is None else _os.fspath(out),
+        threads=threads,
+        progress=progress,
+    )
+    return Run(folder)
+
+
+def read_run(folder: _PathLike) -> Run:
     """The Run of a finished (or interrupted) run folder."""
     return Run(folder)
 
 
-def contact_lab(path_or_toml_text: Union[str, "os.PathLike[str]"]) -> pd.DataFrame:
+def contact_lab(path_or_toml_text: _Union[str, "_os.PathLike[str]"]) -> _pd.DataFrame:
     """The single-contact laboratory: a laboratory file (a path, or its TOML text) driven along
     its path; a DataFrame with exactly contact.csv's columns."""
-    if isinstance(path_or_toml_text, os.PathLike) or (
+    if isinstance(path_or_toml_text, _os.PathLike) or (
         isinstance(path_or_toml_text, str)
         and "\n" not in path_or_toml_text
-        and Path(path_or_toml_text).exists()
+        and _Path(path_or_toml_text).exists()
     ):
-        p = Path(path_or_toml_text)
+        p = _Path(path_or_toml_text)
         try:
             text = p.read_text()
         except OSError as e:
@@ -119,4 +163,4 @@ def contact_lab(path_or_toml_text: Union[str, "os.PathLike[str]"]) -> pd.DataFra
         name = str(p)
     else:
         text, name = str(path_or_toml_text), "contact.toml"
-    return pd.read_csv(io.StringIO(_contact_lab_csv(text, name)))
+    return _pd.read_csv(_io.StringIO(_contact_lab_csv(text, name)))

@@ -83,4 +83,10 @@ def run_folder(
     progress: bool = False,
     force: bool = False,
 ) -> str: ...
+def resume_folder(
+    checkpoint: Union[str, PathLike[str]],
+    out: Optional[Union[str, PathLike[str]]] = None,
+    threads: Optional[int] = None,
+    progress: bool = False,
+) -> str: ...
 def contact_lab_csv(text: str, file: str) -> str: ...

@@ -162,6 +162,9 @@ pub struct Progress {
     pub ended: Vec<Ended>,
     /// Cycles to the liquefaction criteria met so far in the current stage (cyclic stages).
     pub liquefaction: Liquefaction,
+    /// Cycles done in the current (cyclic) stage at the step before and at this step: the
+    /// outputs write a row whenever a fraction of a cycle has been crossed.
+    pub cycles: (f64, f64),
     /// The current stage has been set up (its start strain and friction recorded).
     pub started: bool,
 }
@@ -180,6 +183,7 @@ impl Default for Progress {
             saved_friction: None,
             ended: Vec::new(),
             liquefaction: Liquefaction::default(),
+            cycles: (0.0, 0.0),
             started: false,
         }
     }
@@ -531,6 +535,7 @@ impl Run {
         self.progress.leg = 0;
         self.progress.reversal_strain = 0.0;
         self.progress.liquefaction = Liquefaction::default();
+        self.progress.cycles = (0.0, 0.0);
         self.progress.start_strain = self.world.strain;
         self.progress.start_p =
             crate::math::mean_normal(&self.world.measures.stress, self.world.dim());

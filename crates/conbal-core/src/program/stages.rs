@@ -526,9 +526,11 @@ impl Cyclic {
         }
     }
 
-    /// Records the cycles at which each liquefaction criterion is first met.
+    /// Records the cycles done at this step, and those at which each liquefaction criterion is
+    /// first met.
     fn track_liquefaction(&self, w: &World, p: &mut Progress, xi: f64, x: f64, a: f64) {
         let n = self.cycles_done(p.leg, x, a);
+        p.cycles = (p.cycles.1, n);
         let pm = crate::math::mean_normal(&w.measures.stress, w.dim());
         let l = &mut p.liquefaction;
         if p.start_p > 0.0 && 1.0 - pm / p.start_p >= LIQUEFACTION_RU {

@@ -106,6 +106,7 @@ pub(crate) struct RawOutput {
     pub(crate) every: Option<i64>,
     pub(crate) checkpoint_every: Option<i64>,
     pub(crate) checkpoint_minutes: Option<f64>,
+    pub(crate) rows_per_cycle: Option<i64>,
     pub(crate) stats: Option<bool>,
     pub(crate) vtk: Option<bool>,
 }

@@ -114,8 +114,9 @@ fn bad_tables_name_the_problem() {
 
 /// A cyclic stage's plots from a hand-made history: two cycles of ±1e-3 γ12 (e12 = ±5e-4) with
 /// σ12 = G γ12, G = 10 MPa, and p falling linearly: the loops' points are (γ in %, τ in kPa) =
-/// (100 γ, 1e-3 G γ), the path's x is p in kPa, and the cycle count reaches 2 at the end (the
-/// strain travels 4 amplitudes a cycle).
+/// (100 γ, 1e-3 G γ) in one curve per cycle, the path's x is p in kPa, and the cycle count
+/// reaches 2 at the end (the history has no `cycles` column: the strain's travel over 4
+/// amplitudes a cycle).
 #[test]
 fn cyclic_plots_follow_the_stage_direction() {
     use conbal_stats::plot::Reversal;
@@ -148,19 +149,26 @@ fn cyclic_plots_follow_the_stage_direction() {
     cyc.reversal = Some(Reversal::Strain(1e-3));
     let figs = run_figures(&t, Dim::Two, &[StageInfo::named(1, "iso"), cyc]).unwrap();
     let loops = figs.iter().find(|f| f.name == "cyclic_loops").unwrap();
-    for p in &loops.series[0].points {
+    // One curve per cycle, each in its own colour, joined end to start.
+    assert_eq!(loops.series.len(), 2, "two cycles");
+    assert_ne!(loops.series[0].colour, loops.series[1].colour);
+    assert_eq!(
+        loops.series[0].points.last(),
+        loops.series[1].points.first()
+    );
+    let all = || loops.series.iter().flat_map(|s| s.points.iter());
+    for p in all() {
         assert!(
             (p.1 - 1e-3 * 1e7 * p.0 / 100.0).abs() < 1e-9,
             "τ = G γ: {p:?}"
         );
     }
-    let peak = loops.series[0]
-        .points
-        .iter()
-        .fold(0.0f64, |m, p| m.max(p.0));
+    let peak = all().fold(0.0f64, |m, p| m.max(p.0));
     assert!((peak - 0.1).abs() < 1e-12, "γa = 0.1 %: {peak}");
+    assert!(loops.levels.is_empty(), "no ±τa for strain control");
     let path = figs.iter().find(|f| f.name == "cyclic_path").unwrap();
-    assert!((path.series[0].points.last().unwrap().0 - (100.0 - 0.1 * k as f64)).abs() < 1e-9);
+    let last = path.series.last().unwrap().points.last().unwrap();
+    assert!((last.0 - (100.0 - 0.1 * k as f64)).abs() < 1e-9);
     let ru = figs.iter().find(|f| f.name == "cyclic_ru").unwrap();
     let (n_end, ru_end) = *ru.series[0].points.last().unwrap();
     assert!((n_end - 2.0).abs() < 1e-9, "two cycles: {n_end}");

@@ -89,32 +89,42 @@ pub fn run(
     Ok(())
 }
 
-/// What a picture shows: the stage of the state, the run's total shear strain γ (2D) or γoct
-/// (3D) since the packing was generated, p and the step.
+/// What a picture shows: the stage of the state, its strain since that stage started (along
+/// the stage's direction where it has one, as `history.csv`'s `stage_gamma`; else γ in 2D, γoct
+/// in 3D), p and the step.
 pub fn caption(run: &conbal_core::program::Run) -> String {
-    use conbal_core::math::{gamma_invariant, mean_normal};
+    use conbal_core::math::mean_normal;
     let w = &run.world;
     let dim = w.dim();
-    let at = match run.stages.get(run.progress.stage) {
-        Some(st) if run.progress.stage_steps > 0 => {
-            format!("stage {} ({})", run.number(run.progress.stage), st.name)
-        }
+    let (at, index) = match run.stages.get(run.progress.stage) {
+        Some(st) if run.progress.stage_steps > 0 => (
+            format!("stage {} ({})", run.number(run.progress.stage), st.name),
+            Some(run.progress.stage),
+        ),
         _ => match run.progress.ended.last() {
-            Some(e) => format!(
-                "end of stage {} ({})",
-                run.number(run.progress.ended.len() - 1),
-                e.name
-            ),
-            None => "start".to_string(),
+            Some(e) => {
+                let i = run.progress.ended.len() - 1;
+                (
+                    format!("end of stage {} ({})", run.number(i), e.name),
+                    Some(i),
+                )
+            }
+            None => ("start".to_string(), None),
         },
     };
     let g = match dim {
         conbal_core::math::Dim::Two => "γ",
         conbal_core::math::Dim::Three => "γoct",
     };
+    let strain = match index {
+        Some(i) => format!("strain of the stage {:.3} %", 100.0 * run.stage_along(i)),
+        None => format!(
+            "{g} = {:.3} %",
+            100.0 * conbal_core::math::gamma_invariant(&w.strain, dim)
+        ),
+    };
     format!(
-        "{at}: {g} = {:.3} %, p = {:.1} kPa, step {}",
-        100.0 * gamma_invariant(&w.strain, dim),
+        "{at}: {strain}, p = {:.1} kPa, step {}",
         1e-3 * mean_normal(&w.measures.stress, dim),
         w.step
     )

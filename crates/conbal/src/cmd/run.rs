@@ -233,18 +233,27 @@ fn take_folder(dir: &Path, force: bool) -> Result<()> {
             .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
             .collect();
         let more = if earlier.len() > 4 { ", ..." } else { "" };
-        let resume = match (folder::finished(dir), folder::latest_checkpoint(&earlier)) {
-            (true, _) => "the run is finished (nothing to resume)".into(),
-            (false, Some(c)) => format!("`conbal resume {}` continues it", c.display()),
-            (false, None) => "it has no checkpoint to resume from".into(),
+        let listed = format!("{}{more}", names.join(", "));
+        let msg = match (folder::finished(dir), folder::latest_checkpoint(&earlier)) {
+            (true, _) => format!(
+                "{}: holds an earlier run, finished ({listed}); `--force` removes its files \
+                 first to run again, or choose another folder with `--out`",
+                dir.display()
+            ),
+            (false, Some(c)) => format!(
+                "{}: holds an earlier run, not finished ({listed}); `conbal resume {}` \
+                 continues it, `--force` removes its files first, or choose another folder \
+                 with `--out`",
+                dir.display(),
+                c.display()
+            ),
+            (false, None) => format!(
+                "{}: holds an earlier run ({listed}) with no checkpoint to resume from; \
+                 `--force` removes its files first, or choose another folder with `--out`",
+                dir.display()
+            ),
         };
-        return Err(InputError(format!(
-            "{}: holds an earlier run ({}{more}); `--force` removes that run's files first, {resume}, \
-             or choose another folder with `--out`",
-            dir.display(),
-            names.join(", ")
-        ))
-        .into());
+        return Err(InputError(msg).into());
     }
     folder::remove(&earlier)
 }
@@ -360,6 +369,21 @@ pub fn resume(
     quiet: bool,
     stop_at: Option<u64>,
 ) -> Result<()> {
+    let n = threads(t)?;
+    resume_into(checkpoint, out, n, quiet, stop_at, true).map(|_| ())
+}
+
+/// Continues the run of `checkpoint` into `out` (default: its folder) on `threads` threads of
+/// the current pool, as `conbal resume` does (`announce`: the closing line); returns the output
+/// folder.
+pub fn resume_into(
+    checkpoint: &Path,
+    out: Option<PathBuf>,
+    n: usize,
+    quiet: bool,
+    stop_at: Option<u64>,
+    announce: bool,
+) -> Result<PathBuf> {
     let read = || -> Result<crate::io::checkpoint::Checkpoint> {
         Ok(read_checkpoint(checkpoint).map_err(|e| InputError(format!("{e:#}")))?)
     };
@@ -376,7 +400,6 @@ pub fn resume(
             (ck, meta)
         }
     };
-    let n = threads(t)?;
     let home = checkpoint
         .parent()
         .map(Path::to_path_buf)
@@ -407,13 +430,15 @@ pub fn resume(
     }
     if meta.finished {
         // Nothing to run: the folder stays as it is.
-        eprintln!(
-            "conbal: {} is the end of a finished run (step {}, every stage done); nothing to \
-             resume. `conbal run SCENARIO --force` runs it again",
-            checkpoint.display(),
-            meta.step
-        );
-        return Ok(());
+        if announce {
+            eprintln!(
+                "conbal: {} is the end of a finished run (step {}, every stage done); nothing \
+                 to resume. `conbal run SCENARIO --force` runs it again",
+                checkpoint.display(),
+                meta.step
+            );
+        }
+        return Ok(dir);
     }
     // The rows before the checkpoint: the folder's own history, or, in a new folder, the one
     // beside the checkpoint.
@@ -439,5 +464,6 @@ pub fn resume(
         Ok(w)
     };
     let (w, probes) = outputs_on_root(setup, &dir, &meta.output, &meta.name, &meta.scenario)?;
-    execute(ck.map(|c| c.run), w, probes, n, true)
+    execute(ck.map(|c| c.run), w, probes, n, announce)?;
+    Ok(dir)
 }

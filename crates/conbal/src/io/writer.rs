@@ -98,14 +98,33 @@ impl Writer {
         })
     }
 
-    /// Whether the outputs of step `step` read the whole state (a history row, a checkpoint, a
-    /// wall-time checkpoint now due); the wall-time decision is kept for the step's call.
-    pub fn wants_world(&mut self, step: u64) -> bool {
+    /// Whether the outputs after this step of `run` read the whole state (a history row, a
+    /// checkpoint, a wall-time checkpoint now due); the wall-time decision is kept for the
+    /// step's call.
+    pub fn wants_world(&mut self, run: &Run) -> bool {
+        let step = run.world.step;
         let every = self.cfg.checkpoint_minutes * 60.0;
         let due = every > 0.0 && self.last_autosave.elapsed().as_secs_f64() >= every;
         self.autosave_due = Some(due);
-        due || step.is_multiple_of(self.cfg.every)
+        due || self.row_due(run)
             || (self.cfg.checkpoint_every > 0 && step.is_multiple_of(self.cfg.checkpoint_every))
+    }
+
+    /// Whether this step writes a history row: every `output.every` steps, and in a cyclic
+    /// stage whenever the cycle count crossed a multiple of 1 / `output.rows_per_cycle` (so at
+    /// every reversal too, with a multiple of 4). Decided from the state alone, so that a
+    /// resumed run writes the rows of the run that never stopped.
+    fn row_due(&self, run: &Run) -> bool {
+        if run.world.step.is_multiple_of(self.cfg.every) {
+            return true;
+        }
+        let per = self.cfg.rows_per_cycle as f64;
+        let cyclic = matches!(
+            run.stages.get(run.progress.stage).map(|s| &s.kind),
+            Some(conbal_core::program::StageKind::Cyclic(_))
+        );
+        let (before, now) = run.progress.cycles;
+        per > 0.0 && cyclic && (now * per).floor() > (before * per).floor()
     }
 
     /// Writes a history row now.
@@ -351,7 +370,7 @@ fn stage_info(st: &conbal_core::program::Stage) -> serde_json::Value {
 impl Observer for Writer {
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
         let step = run.world.step;
-        if step.is_multiple_of(self.cfg.every) {
+        if self.row_due(run) {
             self.row(run)?;
         }
         if self.cfg.checkpoint_every > 0 && step.is_multiple_of(self.cfg.checkpoint_every) {
