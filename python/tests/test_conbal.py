@@ -32,7 +32,7 @@ def test_run_gives_the_cli_history_bit_for_bit(tmp_path, cli, tiny):
     assert r.history["stage_name"].iloc[0] == "preparation"
     last = r.history["stage"].max()
     part = r.stage(last)
-    assert (part["stage"].iloc[1:] == last).all() and part["stage"].iloc[0] == last - 1
+    assert (part["stage"] == last).all() and len(part) == (r.history["stage"] == last).sum()
 
 
 def test_an_earlier_run_is_kept_unless_forced(tmp_path, tiny):
@@ -214,6 +214,22 @@ def test_ctrl_c_interrupts_promptly_and_the_simulation_goes_on():
     assert before > 0
     sim.step(10)
     assert sim.steps == before + 10
+
+
+def test_the_notebook_example_runs_and_plots(tmp_path, repo, monkeypatch):
+    """examples/python/liquefaction.ipynb, executed as Jupyter would (reduced): it runs a K0 +
+    undrained cyclic test, reads K0 and the cycles to liquefaction, and draws the figure."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    monkeypatch.setenv("CONBAL_EXAMPLE_SMALL", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(repo / "examples" / "python" / "liquefaction.ipynb", as_version=4)
+    NotebookClient(nb, timeout=600, kernel_name="python3",
+                   resources={"metadata": {"path": str(tmp_path)}}).execute()
+    printed = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
+    assert "K0 = " in printed and "cycles to liquefaction" in printed, printed
+    assert (tmp_path / "csr-test.png").stat().st_size > 10_000
 
 
 def test_examples_run_reduced(tmp_path, repo):

@@ -187,18 +187,19 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
     // The default compaction pressure: the first stage's stress; a tenth of it when that stage
     // is an oedometer, whose one-dimensional loading must start from below its target (from the
     // target itself it would not load at all, and K0 would read 1).
-    let first_stress = raw.stage.iter().find_map(|s| match s.get("stress") {
-        Some(toml::Value::String(t)) => to_si(&Quantity::Text(t.clone()), Kind::Pressure)
-            .ok()
-            .map(|p| {
-                if s.get("type").and_then(|v| v.as_str()) == Some("oedometer") {
-                    0.1 * p
-                } else {
-                    p
-                }
-            }),
-        _ => None,
-    });
+    let first_stress =
+        raw.stage.iter().find_map(|s| match s.get("stress") {
+            Some(toml::Value::String(t)) => to_si(&Quantity::Text(t.clone()), Kind::Pressure)
+                .ok()
+                .map(|p| {
+                    if s.get("type").and_then(|v| v.as_str()) == Some("oedometer") {
+                        0.1 * p
+                    } else {
+                        p
+                    }
+                }),
+            _ => None,
+        });
     let (packing, thickness) = sections::packing::parse(
         &cx,
         &raw.packing,

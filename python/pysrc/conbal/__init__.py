@@ -67,14 +67,13 @@ class Run:
         return self._history
 
     def stage(self, number: int) -> _pd.DataFrame:
-        """The rows of stage `number` (as in the scenario file; 0 the preparation), led by the
-        row that closed the stage before (its start), as the plots draw it."""
+        """The rows of stage `number` (as in the scenario file; 0 the preparation); its
+        `stage_*`, `cycles` and `ru` columns are measured from the stage's start."""
         h = self.history
-        rows = h.index[h["stage"] == number]
+        rows = h[h["stage"] == number]
         if len(rows) == 0:
             raise KeyError(f"{self.out}: no rows of stage {number}")
-        first = rows[0]
-        return h.loc[([first - 1] if first > 0 else []) + list(rows)]
+        return rows
 
     @property
     def summary(self) -> _Dict[str, _Any]:

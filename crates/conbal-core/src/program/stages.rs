@@ -506,7 +506,8 @@ impl Cyclic {
 
     /// Cycles done since the stage start: a quarter for the first leg (0 to +A), a half for
     /// each leg between the amplitudes, a quarter for the last (−A to 0), each leg counted by the
-    /// fraction of its way the controlled quantity `x` has gone (amplitude `a`).
+    /// fraction of its way the controlled quantity `x` has gone (amplitude `a`); the stage
+    /// counts the furthest it has gone ([`Progress::cycles`]).
     fn cycles_done(&self, leg: usize, x: f64, a: f64) -> f64 {
         let last = 2 * self.cycles as usize;
         let part = |f: f64| {
@@ -529,7 +530,9 @@ impl Cyclic {
     /// Records the cycles done at this step, and those at which each liquefaction criterion is
     /// first met.
     fn track_liquefaction(&self, w: &World, p: &mut Progress, xi: f64, x: f64, a: f64) {
-        let n = self.cycles_done(p.leg, x, a);
+        // The furthest the legs have gone: a stress-controlled leg whose τ falls back before
+        // the amplitude (flow liquefaction) does not count backwards.
+        let n = self.cycles_done(p.leg, x, a).max(p.cycles.1);
         p.cycles = (p.cycles.1, n);
         let pm = crate::math::mean_normal(&w.measures.stress, w.dim());
         let l = &mut p.liquefaction;
@@ -597,9 +600,8 @@ impl Kind for Cyclic {
     fn along(&self, dim: Dim, d: &DMat3) -> Option<f64> {
         Some(strain_along(d, &self.direction, dim))
     }
-    fn cycles(&self, w: &World, p: &Progress, d: &DMat3) -> Option<f64> {
-        let (x, a) = self.measure(w, p, d);
-        Some(self.cycles_done(p.leg, x, a))
+    fn cycles(&self, _: &World, p: &Progress, _: &DMat3) -> Option<f64> {
+        Some(p.cycles.1)
     }
 }
 
