@@ -50,7 +50,8 @@ fn histogram_panel<DB: DrawingBackend>(
 }
 
 /// The rose of a 2D contact-angle histogram: a wedge per bin (and its mirror at +180°) whose
-/// radius is the density (1 = isotropic, the dashed circle); the mean force by direction in red.
+/// radius is the density (1 = isotropic, the darker ring; rings every 0.5, labelled, give the
+/// scale); the mean force by direction, over the mean force, in red, one closed curve.
 fn rose_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     h: &Histogram,
@@ -72,20 +73,37 @@ fn rose_panel<DB: DrawingBackend>(
     };
     let mut c = ChartBuilder::on(area)
         .caption(
-            "Contact normals (density; red: mean force)",
+            "Contact normals (density; red: mean fn / ⟨fn⟩)",
             ("sans-serif", 18),
         )
         .margin(8)
         .build_cartesian_2d(-rx..rx, -ry..ry)
         .map_err(err)?;
-    let circle: Vec<(f64, f64)> = (0..=72)
-        .map(|k| {
-            let t = k as f64 * std::f64::consts::PI / 36.0;
-            (t.cos(), t.sin())
-        })
-        .collect();
-    c.draw_series(std::iter::once(PathElement::new(circle, BLACK.mix(0.4))))
+    let ring = |r: f64| -> Vec<(f64, f64)> {
+        (0..=72)
+            .map(|k| {
+                let t = k as f64 * std::f64::consts::PI / 36.0;
+                (r * t.cos(), r * t.sin())
+            })
+            .collect()
+    };
+    // The scale: rings every 0.5 up to the largest radius, the isotropic density 1 darker, each
+    // labelled where it crosses the upper left diagonal.
+    let step = if rmax > 4.0 { 1.0 } else { 0.5 };
+    let mut r = step;
+    while r < rmax {
+        let shade = if (r - 1.0).abs() < 1e-9 { 0.55 } else { 0.18 };
+        c.draw_series(std::iter::once(PathElement::new(ring(r), BLACK.mix(shade))))
+            .map_err(err)?;
+        let t = 0.75 * std::f64::consts::PI;
+        c.draw_series(std::iter::once(Text::new(
+            format!("{r}"),
+            (r * t.cos(), r * t.sin()),
+            ("sans-serif", 12).into_font().color(&BLACK.mix(0.7)),
+        )))
         .map_err(err)?;
+        r += step;
+    }
     for mirror in [0.0, 180.0] {
         c.draw_series(h.density.iter().enumerate().map(|(k, d)| {
             let (a, b) = (
@@ -100,21 +118,26 @@ fn rose_panel<DB: DrawingBackend>(
             Polygon::new(pts, BAR.mix(0.6).filled())
         }))
         .map_err(err)?;
-        let force: Vec<(f64, f64)> = h
-            .mean_force
-            .iter()
-            .enumerate()
-            .map(|(k, f)| {
+    }
+    // The mean force by direction, once round the whole circle (the half-turn and its mirror)
+    // and closed, so that it is one curve about the rose.
+    let mut force: Vec<(f64, f64)> = [0.0, 180.0]
+        .iter()
+        .flat_map(|mirror| {
+            h.mean_force.iter().enumerate().map(move |(k, f)| {
                 let t = (0.5 * (h.edges[k] + h.edges[k + 1]) + mirror).to_radians();
                 (f * t.cos(), f * t.sin())
             })
-            .collect();
-        c.draw_series(std::iter::once(PathElement::new(
-            force,
-            FORCE.stroke_width(2),
-        )))
-        .map_err(err)?;
+        })
+        .collect();
+    if let Some(&first) = force.first() {
+        force.push(first);
     }
+    c.draw_series(std::iter::once(PathElement::new(
+        force,
+        FORCE.stroke_width(2),
+    )))
+    .map_err(err)?;
     Ok(())
 }
 
