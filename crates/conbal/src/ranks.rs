@@ -229,6 +229,24 @@ impl Spread<'_> {
     }
 }
 
+/// The test suite's fault on one rank alone: with `CONBAL_TEST_FAIL_RANK=R` (the MPI tests
+/// only), rank R panics after step 100, so that a failure the other ranks do not share can be
+/// checked to end every rank instead of leaving them waiting.
+fn fail_point(comm: &dyn Comm, step: u64) {
+    static RANK: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
+    let fail = RANK.get_or_init(|| {
+        std::env::var("CONBAL_TEST_FAIL_RANK")
+            .ok()
+            .and_then(|v| v.parse().ok())
+    });
+    if *fail == Some(comm.rank()) && step > 100 {
+        panic!(
+            "CONBAL_TEST_FAIL_RANK: a failure on rank {} alone",
+            comm.rank()
+        );
+    }
+}
+
 impl Observer for Spread<'_> {
     fn stop(&self) -> conbal_core::program::Stop {
         crate::interrupt::STOP
@@ -263,6 +281,7 @@ impl Observer for Spread<'_> {
     }
 
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+        fail_point(&*self.comm, run.world.step);
         let wants = self
             .writer
             .as_deref_mut()

@@ -162,3 +162,54 @@ fn mpirun_gives_the_bytes_of_one_process_and_resumes_on_any_rank_count() {
         "{err}"
     );
 }
+
+/// A failure on one rank alone (a panic after step 100 on rank 1, `CONBAL_TEST_FAIL_RANK`) ends
+/// every rank promptly with a non-zero exit and the failed rank's message, where the others would
+/// otherwise wait for it in their next exchange.
+#[test]
+fn a_failure_on_one_rank_ends_every_rank() {
+    let t = tempfile::tempdir().unwrap();
+    let sc = scenario(t.path(), 3, "hertz-mindlin");
+    let mut child = Command::new("mpirun")
+        .args([
+            "--allow-run-as-root",
+            "--oversubscribe",
+            "-x",
+            "CONBAL_TEST_FAIL_RANK",
+            "-np",
+            "2",
+            exe(),
+            "run",
+            "--quiet",
+            "--threads",
+            "1",
+            "--out",
+        ])
+        .arg(t.path().join("failed"))
+        .arg(&sc)
+        .env("CONBAL_TEST_FAIL_RANK", "1")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("mpirun starts");
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed().as_secs() > 120 {
+            child.kill().ok();
+            panic!("the other rank still waits 120 s after rank 1 failed");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(
+        !status.success(),
+        "mpirun exited 0 after a rank failed\n{err}"
+    );
+    assert!(
+        err.contains("a failure on rank 1 alone") && err.contains("rank 1 failed"),
+        "{err}"
+    );
+}
