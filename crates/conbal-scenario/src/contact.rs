@@ -102,7 +102,7 @@ impl Cx<'_> {
 pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError> {
     let raw: Raw = toml::from_str(text).map_err(|e| ScenarioError::Syntax {
         file: file.to_string(),
-        msg: e.to_string(),
+        msg: crate::explain(&e.to_string()),
     })?;
     let cx = Cx { file };
     if raw.version != 1 {

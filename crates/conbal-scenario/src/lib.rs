@@ -147,11 +147,57 @@ pub struct Scenario {
     pub file: String,
 }
 
+/// A TOML reader's message said for a person: an unknown key gets the nearest allowed one
+/// ("did you mean"), and Rust's type names become what the value must be.
+pub(crate) fn explain(msg: &str) -> String {
+    let mut out = msg
+        .replace("expected i64", "expected a whole number")
+        .replace("expected u64", "expected a whole number ≥ 0")
+        .replace("expected f64", "expected a number")
+        .replace("expected a boolean", "expected true or false");
+    if let Some(rest) = msg.split("unknown field `").nth(1) {
+        let key = rest.split('`').next().unwrap_or("");
+        let allowed: Vec<&str> = rest
+            .split("expected one of ")
+            .nth(1)
+            .unwrap_or("")
+            .split(", ")
+            .map(|k| k.trim().trim_matches('`'))
+            .filter(|k| !k.is_empty())
+            .collect();
+        let near = allowed
+            .iter()
+            .map(|k| (edit_distance(key, k), *k))
+            .min()
+            .filter(|(d, k)| *d <= (k.len().max(key.len()) / 3).max(2));
+        if let Some((_, k)) = near {
+            out.push_str(&format!("\ndid you mean `{k}`?"));
+        }
+    }
+    out
+}
+
+/// The Levenshtein distance between two keys (characters).
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
 /// Parses and validates scenario text. `file` names it in errors; `base` resolves relative paths.
 pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioError> {
     let raw: sections::Raw = toml::from_str(text).map_err(|e| ScenarioError::Syntax {
         file: file.to_string(),
-        msg: format!("\n{}", e.to_string().trim_end()),
+        msg: format!("\n{}", explain(e.to_string().trim_end())),
     })?;
     let cx = Ctx { file };
     if raw.version != 1 {
