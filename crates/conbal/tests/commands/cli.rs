@@ -664,19 +664,7 @@ fn interrupts_leave_a_resumable_state() {
     for (signal, code) in [(libc::SIGINT, 130), (libc::SIGTERM, 143)] {
         let dir = tmp.path().join(format!("sig{signal}"));
         assert_eq!(interrupted_run(&dir, signal), Some(code));
-        let ck = dir.join("interrupted.ckpt");
-        assert!(ck.exists(), "signal {signal}: no interrupted.ckpt");
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
-                .unwrap();
-        assert_eq!(summary["finished"], false);
-        let last = summary["stages"]
-            .as_array()
-            .unwrap()
-            .last()
-            .unwrap()
-            .clone();
-        assert_eq!(last["ended_by"], "Interrupted", "{summary}");
+        let ck = common::assert_interrupted(&dir, &format!("signal {signal}"));
         ok(conbal()
             .args(["resume", "--quiet", "--threads", "1"])
             .arg(&ck));

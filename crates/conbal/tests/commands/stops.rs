@@ -93,17 +93,7 @@ fn stops_and_resumes(name: &str, stage: &str, signal: i32, files: &[&str]) {
         took < Duration::from_secs(2),
         "{name}: {took:?} from the signal to the exit"
     );
-    let ck = dir.join("interrupted.ckpt");
-    assert!(ck.exists(), "{name}: no interrupted.ckpt");
-    let summary: serde_json::Value = serde_json::from_str(&read(dir.join("summary.json"))).unwrap();
-    assert_eq!(summary["finished"], false, "{name}");
-    let last = summary["stages"]
-        .as_array()
-        .unwrap()
-        .last()
-        .unwrap()
-        .clone();
-    assert_eq!(last["ended_by"], "Interrupted", "{name}: {summary}");
+    let ck = common::assert_interrupted(&dir, name);
     ok(conbal()
         .args(["resume", "--quiet", "--threads", "2"])
         .arg(&ck));

@@ -38,3 +38,16 @@ pub fn run_file(dir: &Path, threads: &str, extra: &[&str], file: &Path) {
 pub fn read(p: PathBuf) -> String {
     std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
+
+/// Checks that the run in `dir` was stopped by a signal as documented: `interrupted.ckpt` is
+/// there, `summary.json` says the run is not finished and its last stage ended `Interrupted`.
+/// Returns the checkpoint.
+pub fn assert_interrupted(dir: &Path, what: &str) -> PathBuf {
+    let ck = dir.join("interrupted.ckpt");
+    assert!(ck.exists(), "{what}: no interrupted.ckpt");
+    let summary: serde_json::Value = serde_json::from_str(&read(dir.join("summary.json"))).unwrap();
+    assert_eq!(summary["finished"], false, "{what}");
+    let last = &summary["stages"].as_array().unwrap().last().unwrap()["ended_by"];
+    assert_eq!(last, "Interrupted", "{what}: {summary}");
+    ck
+}
