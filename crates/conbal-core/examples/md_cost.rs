@@ -26,6 +26,7 @@ fn cost(law: &MdLaw, c: &PairConst, d: f64, path: impl Fn(f64) -> [f64; 2]) -> f
                 overlap_rate: 0.0,
                 du_t: DVec3::new(x[0] - last[0], x[1] - last[1], 0.0),
                 normal: DVec3::Z,
+                dw: DVec3::ZERO,
                 dt: 1.0,
             };
             last = x;

@@ -4,10 +4,15 @@
 //! force or by displacement. Force targets are met at every increment by solving for the
 //! displacements (Newton with a finite-difference Jacobian and backtracking).
 //!
+//! Laws with rolling resistance are driven in rotation too: the relative rolling rotation (the
+//! two tangent-plane components) and the twist about the normal move linearly to their targets.
+//!
 //! Conventions: the normal is x3, the tangent plane is (x1, x2). `disp_t` is the displacement of
 //! sphere 2 relative to sphere 1; `ft` is the tangential load transmitted by the contact, with the
 //! sign of the displacement that produced it (T = k δt on first loading; the contact force on
-//! sphere 2 is −T); `fn` is compressive positive.
+//! sphere 2 is −T); `fn` is compressive positive. Likewise `roll` and `twist` are rotations of
+//! sphere 2 relative to sphere 1 (rad) and `mr`, `mt` the moments that resist them, with the sign
+//! of the rotation that loads them (M = k_r θ on first loading; the moment on sphere 2 is −M).
 
 use crate::law::LawSpec;
 use crate::law::{Kinematics, Law, PairConst};
@@ -40,6 +45,10 @@ pub struct Segment {
     pub normal: Normal,
     /// Tangential control and target.
     pub tangential: Tangential,
+    /// Relative rolling rotation target (rad), the two tangent-plane components.
+    pub rolling: [f64; 2],
+    /// Relative twist target about the normal (rad).
+    pub twisting: f64,
 }
 
 /// One output row (one increment).
@@ -57,7 +66,15 @@ pub struct Row {
     pub fn_: f64,
     /// Tangential load (N).
     pub ft: [f64; 2],
-    /// Cumulative frictional dissipation (J).
+    /// Relative rolling rotation (rad).
+    pub roll: [f64; 2],
+    /// Rolling moment (N m).
+    pub mr: [f64; 2],
+    /// Relative twist (rad).
+    pub twist: f64,
+    /// Twisting moment (N m).
+    pub mt: f64,
+    /// Cumulative dissipation by friction and by rolling and twisting slip (J).
     pub dissipated: f64,
 }
 
@@ -81,6 +98,8 @@ pub fn run(law: &LawSpec, c: &PairConst, segments: &[Segment]) -> Result<Vec<Row
     match law {
         LawSpec::Spring(l) => drive(l, c, segments),
         LawSpec::Md(l) => drive(l, c, segments),
+        LawSpec::SpringRolling(l) => drive(l, c, segments),
+        LawSpec::MdRolling(l) => drive(l, c, segments),
     }
 }
 
@@ -89,6 +108,9 @@ struct State<H> {
     disp: [f64; 2],
     n: f64,
     t: [f64; 2],
+    /// Rolling rotation and twist (rad), moments (N m).
+    rot: [f64; 3],
+    moment: [f64; 3],
     hist: H,
     dissipated: f64,
 }
@@ -97,6 +119,7 @@ struct State<H> {
 struct Trial<H> {
     n: f64,
     t: [f64; 2],
+    moment: [f64; 3],
     hist: H,
     work: f64,
 }
@@ -107,12 +130,14 @@ fn trial<L: Law>(
     s: &State<L::History>,
     d: f64,
     u: [f64; 2],
+    rot: [f64; 3],
 ) -> Trial<L::History> {
     let mut hist = s.hist.clone();
     if d <= 0.0 {
         return Trial {
             n: 0.0,
             t: [0.0; 2],
+            moment: [0.0; 3],
             hist: L::History::default(),
             work: 0.0,
         };
@@ -122,14 +147,16 @@ fn trial<L: Law>(
         overlap_rate: d - s.overlap.max(0.0),
         du_t: DVec3::new(u[0] - s.disp[0], u[1] - s.disp[1], 0.0),
         normal: DVec3::Z,
+        dw: DVec3::new(rot[0] - s.rot[0], rot[1] - s.rot[1], rot[2] - s.rot[2]),
         dt: 1.0,
     };
     let o = law.force(c, &k, &mut hist);
     Trial {
         n: o.fn_total,
         t: [-o.ft.x, -o.ft.y],
+        moment: [-o.moment.x, -o.moment.y, -o.moment.z],
         hist,
-        work: o.friction_work,
+        work: o.friction_work + o.rolling_work,
     }
 }
 
@@ -147,7 +174,7 @@ fn solve_normal<L: Law>(
     if target <= 0.0 {
         return Ok(0.0);
     }
-    let f = |d: f64| trial(law, c, s, d, s.disp).n - target;
+    let f = |d: f64| trial(law, c, s, d, s.disp, s.rot).n - target;
     let mut lo = 0.0;
     let mut hi = if s.overlap > 0.0 { s.overlap } else { 1e-9 };
     let mut guard = 0;
@@ -191,7 +218,7 @@ fn solve_tangential<L: Law>(
     d: f64,
     target: [f64; 2],
 ) -> Result<[f64; 2], String> {
-    let here = trial(law, c, s, d, s.disp);
+    let here = trial(law, c, s, d, s.disp, s.rot);
     let (n, cur) = (here.n, here.t);
     let cap = law.friction() * n;
     let tt = norm(target);
@@ -212,7 +239,7 @@ fn solve_tangential<L: Law>(
     let tol = TOLERANCE * tt.max(1e-3 * cap);
     let kt = law.stiffness(c, d, &s.hist).kt.max(1e-300);
     let res = |u: [f64; 2]| {
-        let t = trial(law, c, s, d, u).t;
+        let t = trial(law, c, s, d, u, s.rot).t;
         [t[0] - target[0], t[1] - target[1]]
     };
     let mut u = [
@@ -303,12 +330,14 @@ fn drive<L: Law>(law: &L, c: &PairConst, segments: &[Segment]) -> Result<Vec<Row
         disp: [0.0; 2],
         n: 0.0,
         t: [0.0; 2],
+        rot: [0.0; 3],
+        moment: [0.0; 3],
         hist: L::History::default(),
         dissipated: 0.0,
     };
     let mut rows = Vec::new();
     for (si, seg) in segments.iter().enumerate() {
-        let (d0, u0, n0, t0) = (s.overlap, s.disp, s.n, s.t);
+        let (d0, u0, n0, t0, r0) = (s.overlap, s.disp, s.n, s.t, s.rot);
         let inc = seg.increments.max(1);
         for i in 1..=inc {
             let f = i as f64 / inc as f64;
@@ -331,13 +360,20 @@ fn drive<L: Law>(law: &L, c: &PairConst, segments: &[Segment]) -> Result<Vec<Row
                     solve_tangential(law, c, &s, d, tgt).map_err(err)?
                 }
             };
-            let tr = trial(law, c, &s, d, u);
+            let rot = [
+                lerp(r0[0], seg.rolling[0]),
+                lerp(r0[1], seg.rolling[1]),
+                lerp(r0[2], seg.twisting),
+            ];
+            let tr = trial(law, c, &s, d, u, rot);
             s.dissipated += tr.work;
             s = State {
                 overlap: d,
                 disp: u,
                 n: tr.n,
                 t: tr.t,
+                rot,
+                moment: tr.moment,
                 hist: tr.hist,
                 dissipated: s.dissipated,
             };
@@ -348,6 +384,10 @@ fn drive<L: Law>(law: &L, c: &PairConst, segments: &[Segment]) -> Result<Vec<Row
                 disp_t: u,
                 fn_: s.n,
                 ft: s.t,
+                roll: [rot[0], rot[1]],
+                mr: [s.moment[0], s.moment[1]],
+                twist: rot[2],
+                mt: s.moment[2],
                 dissipated: s.dissipated,
             });
         }

@@ -21,6 +21,10 @@ struct Raw {
     tangential_stiffness: Option<Quantity>,
     reference_force: Option<Quantity>,
     stiffness_ratio: Option<f64>,
+    rolling_resistance: Option<f64>,
+    rolling_stiffness: Option<f64>,
+    twisting_resistance: Option<f64>,
+    twisting_stiffness: Option<f64>,
     sphere1: RawSphere,
     sphere2: Option<RawSphere>,
     #[serde(default)]
@@ -41,6 +45,20 @@ struct RawSegment {
     increments: i64,
     normal: RawNormal,
     tangential: Option<RawTangential>,
+    rolling: Option<RawRolling>,
+    twisting: Option<RawTwisting>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRolling {
+    rotation: [Quantity; 2],
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTwisting {
+    rotation: Quantity,
 }
 
 #[derive(Deserialize)]
@@ -214,11 +232,25 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
             &format!("not used by law {:?}; remove it", raw.law),
         ));
     }
+    let ctx = crate::ctx::Ctx { file };
+    let resistance = crate::sections::law::resistance(
+        &ctx,
+        "",
+        &crate::sections::law::RawResistance {
+            rolling: raw.rolling_resistance,
+            rolling_stiffness: raw.rolling_stiffness,
+            rolling_damping: None,
+            twisting: raw.twisting_resistance,
+            twisting_stiffness: raw.twisting_stiffness,
+        },
+    )?;
+    let law = law.with_resistance(resistance);
     if raw.segment.is_empty() {
         return Err(cx.bad("segment", "(none)", "at least one [[segment]]"));
     }
     let mut segments = Vec::new();
     let mut last_t = Tangential::Displacement([0.0; 2]);
+    let (mut last_roll, mut last_twist) = ([0.0; 2], 0.0);
     for (k, s) in raw.segment.iter().enumerate() {
         let key = |f: &str| format!("segment[{}].{f}", k + 1);
         if !(1..=10_000_000).contains(&s.increments) {
@@ -273,10 +305,31 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
             },
         };
         last_t = tangential;
+        let rotations = |what: &str, on: f64| {
+            if on > 0.0 {
+                Ok(())
+            } else {
+                Err(cx.bad(
+                    &key(what),
+                    "(given)",
+                    &format!("only with a positive `{what}_resistance`"),
+                ))
+            }
+        };
+        if let Some(r) = &s.rolling {
+            rotations("rolling", resistance.map_or(0.0, |r| r.rolling))?;
+            last_roll = vec2("rolling.rotation", &r.rotation, Kind::Angle)?;
+        }
+        if let Some(t) = &s.twisting {
+            rotations("twisting", resistance.map_or(0.0, |r| r.twisting))?;
+            last_twist = cx.si(&key("twisting.rotation"), &t.rotation, Kind::Angle)?;
+        }
         segments.push(Segment {
             increments: s.increments as usize,
             normal,
             tangential,
+            rolling: last_roll,
+            twisting: last_twist,
         });
     }
     Ok(ContactLab {

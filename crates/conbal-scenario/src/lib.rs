@@ -227,7 +227,7 @@ pub fn parse(text: &str, file: &str, base: &Path) -> Result<Scenario, ScenarioEr
     }
     let material = sections::material::parse(&cx, &raw.material)?;
     let (dynamics, mu_contact) = sections::dynamics::parse(&cx, &raw.dynamics, material.friction)?;
-    let law = sections::law::parse(&cx, &raw.contact, &material, mu_contact)?;
+    let law = sections::law::parse(&cx, &raw.contact, &material, mu_contact, dynamics.rotation)?;
     let control = sections::control::parse(&cx, &raw.control)?;
     let output = sections::output::parse(&cx, &raw.output)?;
     // The default compaction pressure: the first stage's stress; a tenth of it when that stage

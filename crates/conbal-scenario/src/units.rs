@@ -31,6 +31,8 @@ pub enum Kind {
     Stiffness,
     /// Dimensionless; "%" allowed.
     Ratio,
+    /// rad.
+    Angle,
 }
 
 impl Kind {
@@ -69,6 +71,14 @@ impl Kind {
             Kind::Rate => &[("/s", 1.0), ("1/s", 1.0), ("s^-1", 1.0)],
             Kind::Stiffness => &[("N/m", 1.0), ("kN/m", 1e3), ("MN/m", 1e6), ("GN/m", 1e9)],
             Kind::Ratio => &[("%", 1e-2), ("", 1.0)],
+            Kind::Angle => &[
+                ("rad", 1.0),
+                ("mrad", 1e-3),
+                ("urad", 1e-6),
+                ("µrad", 1e-6),
+                ("deg", std::f64::consts::PI / 180.0),
+                ("°", std::f64::consts::PI / 180.0),
+            ],
         }
     }
     fn example(self) -> &'static str {
@@ -81,6 +91,7 @@ impl Kind {
             Kind::Rate => "\"0.5 /s\"",
             Kind::Stiffness => "\"1e6 N/m\"",
             Kind::Ratio => "0.01 or \"1 %\"",
+            Kind::Angle => "\"1e-3 rad\"",
         }
     }
     /// Human-readable list of accepted units.

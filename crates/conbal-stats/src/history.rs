@@ -101,11 +101,13 @@ pub enum Column {
     StageGamma,
     /// Cycles done in the row's stage (cyclic stages; 0 for the others).
     Cycles,
+    /// Dissipated by rolling and twisting slip (J); 0 without rolling resistance.
+    DRolling,
 }
 
 impl Column {
     /// Every column, in file order.
-    pub const ALL: [Column; 44] = [
+    pub const ALL: [Column; 45] = [
         Column::Stage,
         Column::Step,
         Column::Time,
@@ -150,6 +152,7 @@ impl Column {
         Column::K0,
         Column::StageGamma,
         Column::Cycles,
+        Column::DRolling,
     ];
 
     /// The column's name in the header.
@@ -199,6 +202,7 @@ impl Column {
             Column::K0 => "k0",
             Column::StageGamma => "stage_gamma",
             Column::Cycles => "cycles",
+            Column::DRolling => "d_rolling",
         }
     }
 }
@@ -319,6 +323,7 @@ pub fn row_of_stage(run: &Run, index: usize) -> String {
             Column::K0 => Cell::Real(conbal_core::math::principal_ratio(s, dim)),
             Column::StageGamma => Cell::Real(run.stage_along(index)),
             Column::Cycles => Cell::Real(run.stage_cycles(index)),
+            Column::DRolling => Cell::Real(en.rolling),
         }
     };
     let mut out = String::with_capacity(512);
@@ -353,11 +358,24 @@ pub mod contact {
     pub const FT1: &str = "ft1";
     /// ... along t2 (N).
     pub const FT2: &str = "ft2";
-    /// Cumulative frictional dissipation (J).
+    /// Cumulative dissipation by friction and by rolling and twisting slip (J).
     pub const DISSIPATED: &str = "dissipated";
+    /// Relative rolling rotation of sphere 2 from sphere 1 about t1 (rad).
+    pub const ROLL1: &str = "roll1";
+    /// ... about t2 (rad).
+    pub const ROLL2: &str = "roll2";
+    /// Rolling moment about t1, with the sign of the rotation that produced it (N m).
+    pub const MR1: &str = "mr1";
+    /// ... about t2 (N m).
+    pub const MR2: &str = "mr2";
+    /// Relative twist of sphere 2 from sphere 1 about the normal (rad).
+    pub const TWIST: &str = "twist";
+    /// Twisting moment, with the sign of the twist that produced it (N m).
+    pub const MT: &str = "mt";
     /// Every column, in file order.
-    pub const ALL: [&str; 9] = [
-        SEGMENT, INCREMENT, OVERLAP, DISP_T1, DISP_T2, FN, FT1, FT2, DISSIPATED,
+    pub const ALL: [&str; 15] = [
+        SEGMENT, INCREMENT, OVERLAP, DISP_T1, DISP_T2, FN, FT1, FT2, DISSIPATED, ROLL1, ROLL2, MR1,
+        MR2, TWIST, MT,
     ];
 }
 

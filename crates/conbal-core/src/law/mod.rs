@@ -1,8 +1,9 @@
 //! Contact laws (step 5 of the flow): pure kernels that map a contact's kinematics and its own
 //! typed history to a force.
 //!
-//! A law is composed of one model per slot — normal, tangential, damping — chosen by enums, so the
-//! enums are the registry (the names users see are in [`LawName`]). Every kernel also reports the
+//! A law is composed of one model per slot — normal, tangential, damping, and the rolling slot of
+//! [`rolling`] — chosen by enums, so the enums are the registry (the names users see are in
+//! [`LawName`]). Every kernel also reports the
 //! energy it stores and dissipates, so runs can check work in = stored + dissipated.
 //!
 //! Sign conventions: `n` is the unit normal from particle i to particle j; the kernel returns the
@@ -13,12 +14,14 @@
 //! dispatches on it.
 
 pub mod mindlin_deresiewicz;
+pub mod rolling;
 pub mod spring;
 mod spring_lanes;
 #[cfg(test)]
 mod tests;
 
 pub use mindlin_deresiewicz::{MdHistory, MdLaw};
+pub use rolling::{Moments, Resistance, Rolled, Rolling};
 pub use spring::{hertz_mindlin, NormalModel, SpringHistory, SpringLaw, TangentialModel};
 
 use crate::material::r_star;
@@ -37,6 +40,9 @@ pub struct PairConst {
     pub m_star: f64,
     /// 1/R* (1/m), to spare laws a division per contact and step.
     pub inv_r_star: f64,
+    /// Rolling inertia I_r = 1 / (1/(I_1 + m_1 r_1²) + 1/(I_2 + m_2 r_2²)) of two solid spheres
+    /// (kg m²), for rolling damping (Ai et al. 2011, eq. 19).
+    pub i_roll: f64,
 }
 
 impl PairConst {
@@ -47,8 +53,17 @@ impl PairConst {
             r_star,
             m_star: m1 * m2 / (m1 + m2),
             inv_r_star: 1.0 / r_star,
+            i_roll: rolling_inertia(r1, r2, m1, m2),
         }
     }
+}
+
+/// Rolling inertia of two solid spheres of radii `r1`, `r2` (m) and masses `m1`, `m2` (kg), each
+/// turning about the contact point: I + m r² = 1.4 m r² (kg m²).
+#[inline(always)]
+pub fn rolling_inertia(r1: f64, r2: f64, m1: f64, m2: f64) -> f64 {
+    let (a, b) = (1.4 * m1 * r1 * r1, 1.4 * m2 * r2 * r2);
+    a * b / (a + b)
 }
 
 /// Kinematics of one contact over one step.
@@ -62,6 +77,9 @@ pub struct Kinematics {
     pub du_t: DVec3,
     /// Unit contact normal from i to j (for laws that keep a frame in the tangent plane).
     pub normal: DVec3,
+    /// Relative rotation of j from i in the step, (ω_j − ω_i) dt (rad); zero unless the law has
+    /// moments ([`Law::MOMENTS`]) and particles rotate.
+    pub dw: DVec3,
     /// Time step (s).
     pub dt: f64,
 }
@@ -77,8 +95,12 @@ pub struct LawOut {
     pub sliding: bool,
     /// Energy dissipated by friction this step (J).
     pub friction_work: f64,
-    /// Energy dissipated by viscous contact damping this step (J).
+    /// Energy dissipated by viscous contact damping this step (J), rolling dashpot included.
     pub viscous_work: f64,
+    /// Moment on j from rolling and twisting resistance (N m); zero for laws without moments.
+    pub moment: DVec3,
+    /// Energy dissipated by rolling and twisting slip this step (J).
+    pub rolling_work: f64,
 }
 
 /// Contacts per block of the force loop: the kinematics and results of a block are held as
@@ -102,6 +124,11 @@ pub struct Lanes {
     pub du: [[f64; BLOCK]; 3],
     /// Rigid twist of the pair about the normal in this step (rad).
     pub twist: [f64; BLOCK],
+    /// Relative rotation of j from i in this step (rad), by component; only for laws with
+    /// moments.
+    pub dw: [[f64; BLOCK]; 3],
+    /// Rolling inertia (kg m², [`rolling_inertia`]); 0 unless the law asks for masses.
+    pub i_roll: [f64; BLOCK],
     /// Effective radius R* = r_i r_j / (r_i + r_j) (m), from the radii the force loop reads
     /// anyway (recomputed each step rather than streamed from a per-pair array).
     pub r_star: [f64; BLOCK],
@@ -119,6 +146,8 @@ impl Default for Lanes {
             vn: [0.0; BLOCK],
             du: [[0.0; BLOCK]; 3],
             twist: [0.0; BLOCK],
+            dw: [[0.0; BLOCK]; 3],
+            i_roll: [0.0; BLOCK],
             r_star: [0.0; BLOCK],
             m_star: [0.0; BLOCK],
         }
@@ -138,6 +167,7 @@ impl Lanes {
             r_star: self.r_star[c],
             m_star: self.m_star[c],
             inv_r_star: 1.0 / self.r_star[c],
+            i_roll: self.i_roll[c],
         }
     }
     /// The [`Kinematics`] of lane `c` with time step `dt` (s).
@@ -148,6 +178,7 @@ impl Lanes {
             overlap_rate: -self.vn[c],
             du_t: DVec3::new(self.du[0][c], self.du[1][c], self.du[2][c]),
             normal: self.normal(c),
+            dw: DVec3::new(self.dw[0][c], self.dw[1][c], self.dw[2][c]),
             dt,
         }
     }
@@ -166,6 +197,10 @@ pub struct LaneOut {
     pub friction_work: [f64; BLOCK],
     /// Energy dissipated by viscous damping this step (J).
     pub viscous_work: [f64; BLOCK],
+    /// Moment on j (N m), by component; written only by laws with moments.
+    pub moment: [[f64; BLOCK]; 3],
+    /// Energy dissipated by rolling and twisting slip this step (J); laws with moments only.
+    pub rolling_work: [f64; BLOCK],
 }
 
 impl Default for LaneOut {
@@ -176,6 +211,8 @@ impl Default for LaneOut {
             sliding: [false; BLOCK],
             friction_work: [0.0; BLOCK],
             viscous_work: [0.0; BLOCK],
+            moment: [[0.0; BLOCK]; 3],
+            rolling_work: [0.0; BLOCK],
         }
     }
 }
@@ -191,6 +228,10 @@ impl LaneOut {
         self.sliding[c] = r.sliding;
         self.friction_work[c] = r.friction_work;
         self.viscous_work[c] = r.viscous_work;
+        self.moment[0][c] = r.moment.x;
+        self.moment[1][c] = r.moment.y;
+        self.moment[2][c] = r.moment.z;
+        self.rolling_work[c] = r.rolling_work;
     }
 }
 
@@ -244,6 +285,9 @@ pub trait Law: Sync + Send {
         + std::fmt::Debug
         + Serialize
         + DeserializeOwned;
+    /// Whether the law puts moments on the spheres (rolling resistance): the force loop then
+    /// gathers the relative rotation and keeps a moment per pair.
+    const MOMENTS: bool = false;
     /// Rotates the stored tangential quantities into the tangent plane of the new normal `n`,
     /// then by `twist` (rad) about `n` (see [`rotate_tangent`]).
     fn rotate(&self, h: &mut Self::History, n: DVec3, twist: f64);
@@ -269,6 +313,11 @@ pub trait Law: Sync + Send {
     fn prefetch(&self, _h: &Self::History) {}
     /// Tangential force on j currently stored (N), for statistics; `n` is the current normal.
     fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3;
+    /// Spring moment on j currently stored (N m), rolling and twisting, for statistics; `n` is
+    /// the current normal. Zero for laws without moments.
+    fn moment(&self, _h: &Self::History, _n: DVec3) -> DVec3 {
+        DVec3::ZERO
+    }
     /// [`Law::rotate`] and [`Law::force`] for the contacts of a block (lane c is the pair
     /// `pair[c]` of `hist`). A law may override it to work on several contacts per
     /// instruction, but must give the numbers of the contact-by-contact default bit for bit.
@@ -363,6 +412,10 @@ pub enum LawSpec {
     Spring(SpringLaw),
     /// `mindlin-deresiewicz`.
     Md(MdLaw),
+    /// A spring law with rolling and twisting resistance.
+    SpringRolling(Rolling<SpringLaw>),
+    /// `mindlin-deresiewicz` with rolling and twisting resistance.
+    MdRolling(Rolling<MdLaw>),
 }
 
 impl LawSpec {
@@ -371,6 +424,8 @@ impl LawSpec {
         match self {
             LawSpec::Spring(l) => l.friction,
             LawSpec::Md(l) => l.friction,
+            LawSpec::SpringRolling(l) => l.base.friction,
+            LawSpec::MdRolling(l) => l.base.friction,
         }
     }
     /// Sets the friction coefficient.
@@ -378,6 +433,33 @@ impl LawSpec {
         match self {
             LawSpec::Spring(l) => l.friction = mu,
             LawSpec::Md(l) => l.friction = mu,
+            LawSpec::SpringRolling(l) => l.base.friction = mu,
+            LawSpec::MdRolling(l) => l.base.friction = mu,
+        }
+    }
+    /// The rolling slot, if the law has one.
+    pub fn resistance(&self) -> Option<Resistance> {
+        match self {
+            LawSpec::Spring(_) | LawSpec::Md(_) => None,
+            LawSpec::SpringRolling(l) => Some(l.resistance),
+            LawSpec::MdRolling(l) => Some(l.resistance),
+        }
+    }
+    /// The same law with rolling slot `r` (`None`, or a slot that is off, removes it).
+    pub fn with_resistance(self, r: Option<Resistance>) -> LawSpec {
+        let base = match self {
+            LawSpec::SpringRolling(l) => LawSpec::Spring(l.base),
+            LawSpec::MdRolling(l) => LawSpec::Md(l.base),
+            other => other,
+        };
+        match (base, r.filter(Resistance::is_on)) {
+            (LawSpec::Spring(base), Some(resistance)) => {
+                LawSpec::SpringRolling(Rolling { base, resistance })
+            }
+            (LawSpec::Md(base), Some(resistance)) => {
+                LawSpec::MdRolling(Rolling { base, resistance })
+            }
+            (base, _) => base,
         }
     }
 }
@@ -400,6 +482,20 @@ pub enum ContactLaw {
         /// One history per listed pair.
         hist: Vec<MdHistory>,
     },
+    /// A spring law with rolling resistance and its histories.
+    SpringRolling {
+        /// The law.
+        law: Rolling<SpringLaw>,
+        /// One history per listed pair.
+        hist: Vec<Rolled<SpringHistory>>,
+    },
+    /// The `mindlin-deresiewicz` law with rolling resistance and its histories.
+    MdRolling {
+        /// The law.
+        law: Rolling<MdLaw>,
+        /// One history per listed pair.
+        hist: Vec<Rolled<MdHistory>>,
+    },
 }
 
 /// Evaluates `$body` with `$law` bound to the law (`&L` or `&mut L`, as `$model` is borrowed) and
@@ -413,6 +509,14 @@ macro_rules! with_law {
                 hist: $hist,
             } => $body,
             $crate::law::ContactLaw::Md {
+                law: $law,
+                hist: $hist,
+            } => $body,
+            $crate::law::ContactLaw::SpringRolling {
+                law: $law,
+                hist: $hist,
+            } => $body,
+            $crate::law::ContactLaw::MdRolling {
                 law: $law,
                 hist: $hist,
             } => $body,
@@ -433,6 +537,14 @@ impl ContactLaw {
                 law,
                 hist: Vec::new(),
             },
+            LawSpec::SpringRolling(law) => ContactLaw::SpringRolling {
+                law,
+                hist: Vec::new(),
+            },
+            LawSpec::MdRolling(law) => ContactLaw::MdRolling {
+                law,
+                hist: Vec::new(),
+            },
         }
     }
 
@@ -441,6 +553,8 @@ impl ContactLaw {
         match self {
             ContactLaw::Spring { law, .. } => LawSpec::Spring(*law),
             ContactLaw::Md { law, .. } => LawSpec::Md(*law),
+            ContactLaw::SpringRolling { law, .. } => LawSpec::SpringRolling(*law),
+            ContactLaw::MdRolling { law, .. } => LawSpec::MdRolling(*law),
         }
     }
 
@@ -454,6 +568,8 @@ impl ContactLaw {
         match self {
             ContactLaw::Spring { law, .. } => law.friction = mu,
             ContactLaw::Md { law, .. } => law.friction = mu,
+            ContactLaw::SpringRolling { law, .. } => law.base.friction = mu,
+            ContactLaw::MdRolling { law, .. } => law.base.friction = mu,
         }
     }
 
@@ -466,6 +582,14 @@ impl ContactLaw {
                 hist: keep.iter().map(|&q| hist[q]).collect(),
             },
             ContactLaw::Md { law, hist } => ContactLaw::Md {
+                law: *law,
+                hist: keep.iter().map(|&q| hist[q].clone()).collect(),
+            },
+            ContactLaw::SpringRolling { law, hist } => ContactLaw::SpringRolling {
+                law: *law,
+                hist: keep.iter().map(|&q| hist[q]).collect(),
+            },
+            ContactLaw::MdRolling { law, hist } => ContactLaw::MdRolling {
                 law: *law,
                 hist: keep.iter().map(|&q| hist[q].clone()).collect(),
             },

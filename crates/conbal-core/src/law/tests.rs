@@ -11,6 +11,7 @@ fn kin(overlap: f64, du: DVec3) -> Kinematics {
         overlap_rate: 0.0,
         du_t: du,
         normal: DVec3::X,
+        dw: DVec3::ZERO,
         dt: 1e-7,
     }
 }

@@ -131,7 +131,7 @@ impl Recorder {
             leg: run.progress.leg,
             xi: strain_along(&run.stage_strain(), &self.direction, w.dim()),
             tau: shear_stress_along(&w.measures.stress, &self.direction, w.dim()),
-            friction: w.energy.friction,
+            friction: w.energy.friction + w.energy.rolling,
             numerical: w.energy.local_damping + w.energy.viscous,
         });
     }

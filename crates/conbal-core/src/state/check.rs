@@ -100,27 +100,52 @@ impl World {
                 pairs.len()
             ));
         }
+        let spring_law_ok = |law: &crate::law::SpringLaw| -> Result<(), InvalidState> {
+            if law.friction >= 0.0 && law.friction.is_finite() {
+                Ok(())
+            } else {
+                fail(format!("friction {}", law.friction))
+            }
+        };
+        let md_law_ok = |law: &crate::law::MdLaw| -> Result<(), InvalidState> {
+            let friction_ok = law.friction >= 0.0 && law.friction.is_finite();
+            if friction_ok && crate::law::mindlin_deresiewicz::cells_allowed(law.cells) {
+                Ok(())
+            } else {
+                fail(format!(
+                    "mindlin-deresiewicz law with friction {} and {} cells",
+                    law.friction(),
+                    law.cells
+                ))
+            }
+        };
+        let bad_history = |k: Option<usize>| match k {
+            Some(k) => fail(format!("contact history {k}: inconsistent or not finite")),
+            None => Ok(()),
+        };
         match &self.law {
             ContactLaw::Spring { law, hist } => {
-                if !(law.friction >= 0.0 && law.friction.is_finite()) {
-                    return fail(format!("friction {}", law.friction));
-                }
-                if let Some(k) = hist.iter().position(|h| !spring_ok(h)) {
-                    return fail(format!("contact history {k}: a non-finite force"));
-                }
+                spring_law_ok(law)?;
+                bad_history(hist.iter().position(|h| !spring_ok(h)))?;
             }
             ContactLaw::Md { law, hist } => {
-                let friction_ok = law.friction >= 0.0 && law.friction.is_finite();
-                if !(friction_ok && crate::law::mindlin_deresiewicz::cells_allowed(law.cells)) {
-                    return fail(format!(
-                        "mindlin-deresiewicz law with friction {} and {} cells",
-                        law.friction(),
-                        law.cells
-                    ));
-                }
-                if let Some(k) = hist.iter().position(|h| !h.is_consistent(law.cells)) {
-                    return fail(format!("contact history {k}: inconsistent"));
-                }
+                md_law_ok(law)?;
+                bad_history(hist.iter().position(|h| !h.is_consistent(law.cells)))?;
+            }
+            ContactLaw::SpringRolling { law, hist } => {
+                spring_law_ok(&law.base)?;
+                resistance_ok(&law.resistance).or_else(fail)?;
+                bad_history(
+                    hist.iter()
+                        .position(|h| !(spring_ok(&h.base) && moments_ok(&h.moments))),
+                )?;
+            }
+            ContactLaw::MdRolling { law, hist } => {
+                md_law_ok(&law.base)?;
+                resistance_ok(&law.resistance).or_else(fail)?;
+                bad_history(hist.iter().position(|h| {
+                    !(h.base.is_consistent(law.base.cells) && moments_ok(&h.moments))
+                }))?;
             }
         }
         for (what, v) in [
@@ -155,6 +180,23 @@ impl World {
             return fail("a non-finite energy".into());
         }
         Ok(())
+    }
+}
+
+fn moments_ok(m: &crate::law::Moments) -> bool {
+    m.rolling.is_finite() && m.twisting.is_finite()
+}
+
+/// Checks the parameters of a rolling slot (finite, non-negative, stiffness factors positive).
+fn resistance_ok(r: &crate::law::Resistance) -> Result<(), String> {
+    let nonneg = [r.rolling, r.rolling_damping, r.twisting];
+    let pos = [r.rolling_stiffness, r.twisting_stiffness];
+    if nonneg.iter().all(|x| *x >= 0.0 && x.is_finite())
+        && pos.iter().all(|x| *x > 0.0 && x.is_finite())
+    {
+        Ok(())
+    } else {
+        Err(format!("rolling resistance {r:?}"))
     }
 }
 

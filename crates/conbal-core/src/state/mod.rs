@@ -64,8 +64,10 @@ pub struct Energy {
     pub friction: f64,
     /// Dissipated by local non-viscous damping.
     pub local_damping: f64,
-    /// Dissipated by viscous contact damping.
+    /// Dissipated by viscous contact damping (the rolling dashpot included).
     pub viscous: f64,
+    /// Dissipated by rolling and twisting slip.
+    pub rolling: f64,
     /// Kinetic energy of the fluctuations (translation + rotation), at the last step.
     pub kinetic: f64,
 }

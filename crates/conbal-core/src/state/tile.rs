@@ -177,6 +177,7 @@ impl World {
         energy.friction *= mf;
         energy.local_damping *= mf;
         energy.viscous *= mf;
+        energy.rolling *= mf;
         energy.kinetic *= mf;
         let mut measures = self.measures;
         measures.contacts *= m;

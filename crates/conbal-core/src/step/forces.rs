@@ -52,6 +52,8 @@ pub(super) struct PairSums {
     pub(super) friction: f64,
     /// Viscous dissipation of the step (J).
     pub(super) viscous: f64,
+    /// Rolling and twisting slip dissipation of the step (J).
+    pub(super) rolling: f64,
     /// The first pair (the labels of its particles) whose force is not finite.
     pub(super) bad: Option<(u32, u32)>,
 }
@@ -66,6 +68,7 @@ impl Default for PairSums {
             sliding: 0,
             friction: 0.0,
             viscous: 0.0,
+            rolling: 0.0,
             bad: None,
         }
     }
@@ -80,6 +83,7 @@ impl PairSums {
         self.sliding += o.sliding;
         self.friction += o.friction;
         self.viscous += o.viscous;
+        self.rolling += o.rolling;
         self.bad = self.bad.or(o.bad);
         self
     }
@@ -208,12 +212,13 @@ impl Gather {
         for c in 0..m {
             let pair = &pairs[self.pair[c]];
             let (i, j) = (pair.i as usize, pair.j as usize);
-            lanes.m_star[c] = match mass {
+            (lanes.m_star[c], lanes.i_roll[c]) = match mass {
                 Some(mass) => {
                     let (mi, mj) = (mass[i], mass[j]);
-                    mi * mj / (mi + mj)
+                    let ir = crate::law::rolling_inertia(self.ri[c], self.rj[c], mi, mj);
+                    (mi * mj / (mi + mj), ir)
                 }
-                None => 0.0,
+                None => (0.0, 0.0),
             };
             let dv = p.vel[j] - p.vel[i];
             self.dv[0][c] = dv.x;
@@ -234,7 +239,12 @@ impl Gather {
     /// Normals, overlaps and relative motion of the first `lanes.len` lanes, several contacts per
     /// instruction; each lane sees the operations of glam's vector code in the same order.
     #[inline(always)]
-    fn kinematics<const ROT: bool>(&mut self, lanes: &mut Lanes, lg: &DMat3, dt: f64) {
+    fn kinematics<const ROT: bool, const ROLL: bool>(
+        &mut self,
+        lanes: &mut Lanes,
+        lg: &DMat3,
+        dt: f64,
+    ) {
         let m = lanes.len.min(BLOCK);
         for c in 0..m {
             self.dist[c] = self.dist[c].sqrt();
@@ -267,6 +277,15 @@ impl Gather {
                 vz -= sx * ny - nx * sy;
                 let spin_n = (wix + wjx) * nx + (wiy + wjy) * ny + (wiz + wjz) * nz;
                 twist = 0.5 * spin_n * dt;
+                if ROLL {
+                    lanes.dw[0][c] = (wjx - wix) * dt;
+                    lanes.dw[1][c] = (wjy - wiy) * dt;
+                    lanes.dw[2][c] = (wjz - wiz) * dt;
+                }
+            } else if ROLL {
+                lanes.dw[0][c] = 0.0;
+                lanes.dw[1][c] = 0.0;
+                lanes.dw[2][c] = 0.0;
             }
             let vn = vx * nx + vy * ny + vz * nz;
             lanes.n[0][c] = nx;
@@ -298,6 +317,7 @@ pub(super) fn pair_forces<L: Law>(
     law: &L,
     hist: &mut [L::History],
     out: &mut [PairOut],
+    moments: &mut [DVec3],
     touched: &mut [bool],
     pairs: &[Pair],
     p: &Particles,
@@ -320,110 +340,122 @@ pub(super) fn pair_forces<L: Law>(
     let mass = law.needs_mass().then_some(mass);
     // The block scratch is made once per thread: every stage writes the lanes it reads, so
     // nothing passes from one block to the next.
-    let chunk =
-        |pairs: &[Pair], hist: &mut [L::History], out: &mut [PairOut], touched: &mut [bool]| {
-            BLOCKS.with_borrow_mut(|b| {
-                let mut s = PairSums::default();
-                let Blocks {
-                    g,
-                    apart,
-                    lanes,
-                    res,
-                    fm,
-                } = &mut **b;
-                for b0 in (0..pairs.len()).step_by(BLOCK) {
-                    let b1 = (b0 + BLOCK).min(pairs.len());
-                    // 1: branch vectors; touching pairs are listed (without branches), those that
-                    // touched at the last step reset. A non-finite distance counts as touching, so
-                    // that it is reported.
-                    let (mut m, mut a) = (0, 0);
-                    for (q, pair) in pairs[b0..b1].iter().enumerate() {
-                        if let Some(ahead) = pairs.get(b0 + q + AHEAD) {
-                            let j = ahead.j as usize;
-                            crate::simd::prefetch_value(&p.pos[j]);
-                            crate::simd::prefetch_value(&p.vel[j]);
-                            crate::simd::prefetch_value(&p.spin[j]);
-                            crate::simd::prefetch_value(&p.radius[j]);
-                            if let Some(mass) = mass {
-                                crate::simd::prefetch_value(&mass[j]);
-                            }
+    let chunk = |pairs: &[Pair],
+                 hist: &mut [L::History],
+                 out: &mut [PairOut],
+                 moments: &mut [DVec3],
+                 touched: &mut [bool]| {
+        BLOCKS.with_borrow_mut(|b| {
+            let mut s = PairSums::default();
+            let Blocks {
+                g,
+                apart,
+                lanes,
+                res,
+                fm,
+            } = &mut **b;
+            for b0 in (0..pairs.len()).step_by(BLOCK) {
+                let b1 = (b0 + BLOCK).min(pairs.len());
+                // 1: branch vectors; touching pairs are listed (without branches), those that
+                // touched at the last step reset. A non-finite distance counts as touching, so
+                // that it is reported.
+                let (mut m, mut a) = (0, 0);
+                for (q, pair) in pairs[b0..b1].iter().enumerate() {
+                    if let Some(ahead) = pairs.get(b0 + q + AHEAD) {
+                        let j = ahead.j as usize;
+                        crate::simd::prefetch_value(&p.pos[j]);
+                        crate::simd::prefetch_value(&p.vel[j]);
+                        crate::simd::prefetch_value(&p.spin[j]);
+                        crate::simd::prefetch_value(&p.radius[j]);
+                        if let Some(mass) = mass {
+                            crate::simd::prefetch_value(&mass[j]);
                         }
-                        let (i, j) = (pair.i as usize, pair.j as usize);
-                        // Most pairs are inside the cell: skip the image shift for them.
-                        let mut l = p.pos[j] - p.pos[i];
-                        if pair.k != [0; 3] {
-                            l += h * pair.image().as_dvec3();
-                        }
-                        let (ri, rj) = (p.radius[i], p.radius[j]);
-                        let rs = ri + rj;
-                        let d2 = l.length_squared();
-                        let sep = d2 >= rs * rs;
-                        g.l[0][m] = l.x;
-                        g.l[1][m] = l.y;
-                        g.l[2][m] = l.z;
-                        g.dist[m] = d2;
-                        g.sum_r[m] = rs;
-                        g.ri[m] = ri;
-                        g.rj[m] = rj;
-                        g.pair[m] = b0 + q;
-                        apart[a] = q as u16;
-                        m += !sep as usize;
-                        a += (sep & touched[b0 + q]) as usize;
-                        touched[b0 + q] = !sep;
                     }
-                    for &q in &apart[..a] {
-                        let q = b0 + q as usize;
-                        hist[q] = L::History::default();
-                        out[q] = PairOut::default();
+                    let (i, j) = (pair.i as usize, pair.j as usize);
+                    // Most pairs are inside the cell: skip the image shift for them.
+                    let mut l = p.pos[j] - p.pos[i];
+                    if pair.k != [0; 3] {
+                        l += h * pair.image().as_dvec3();
                     }
-                    // 2: the normal, overlap and relative motion at the contact point.
-                    g.gather(lanes, m, pairs, p, mass, rotation);
-                    lanes.len = m;
-                    if rotation {
-                        g.kinematics::<true>(lanes, &lg, dt);
+                    let (ri, rj) = (p.radius[i], p.radius[j]);
+                    let rs = ri + rj;
+                    let d2 = l.length_squared();
+                    let sep = d2 >= rs * rs;
+                    g.l[0][m] = l.x;
+                    g.l[1][m] = l.y;
+                    g.l[2][m] = l.z;
+                    g.dist[m] = d2;
+                    g.sum_r[m] = rs;
+                    g.ri[m] = ri;
+                    g.rj[m] = rj;
+                    g.pair[m] = b0 + q;
+                    apart[a] = q as u16;
+                    m += !sep as usize;
+                    a += (sep & touched[b0 + q]) as usize;
+                    touched[b0 + q] = !sep;
+                }
+                for &q in &apart[..a] {
+                    let q = b0 + q as usize;
+                    hist[q] = L::History::default();
+                    out[q] = PairOut::default();
+                    if L::MOMENTS {
+                        moments[q] = DVec3::ZERO;
+                    }
+                }
+                // 2: the normal, overlap and relative motion at the contact point.
+                g.gather(lanes, m, pairs, p, mass, rotation);
+                lanes.len = m;
+                match (rotation, L::MOMENTS) {
+                    (true, true) => g.kinematics::<true, true>(lanes, &lg, dt),
+                    (true, false) => g.kinematics::<true, false>(lanes, &lg, dt),
+                    (false, true) => g.kinematics::<false, true>(lanes, &lg, dt),
+                    (false, false) => g.kinematics::<false, false>(lanes, &lg, dt),
+                }
+                // 3: the law.
+                law.force_lanes(lanes, dt, &g.pair, hist, res);
+                // 4: forces, torque factors and force magnitudes lane by lane; then out, and
+                // the sums in pair order.
+                fm.compute(lanes, res);
+                for c in 0..m {
+                    let q = g.pair[c];
+                    let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
+                    if !fm.finite[c] {
+                        s.bad = s
+                            .bad
+                            .or(Some((p.id[pairs[q].i as usize], p.id[pairs[q].j as usize])));
+                    }
+                    let o = PairOut {
+                        f,
+                        m: DVec3::new(fm.m[0][c], fm.m[1][c], fm.m[2][c]),
+                        half_overlap: 0.5 * lanes.overlap[c],
+                    };
+                    if stream {
+                        crate::simd::stream_line(&mut out[q], o);
                     } else {
-                        g.kinematics::<false>(lanes, &lg, dt);
+                        out[q] = o;
                     }
-                    // 3: the law.
-                    law.force_lanes(lanes, dt, &g.pair, hist, res);
-                    // 4: forces, torque factors and force magnitudes lane by lane; then out, and
-                    // the sums in pair order.
-                    fm.compute(lanes, res);
-                    for c in 0..m {
-                        let q = g.pair[c];
-                        let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
-                        if !fm.finite[c] {
-                            s.bad = s
-                                .bad
-                                .or(Some((p.id[pairs[q].i as usize], p.id[pairs[q].j as usize])));
-                        }
-                        let o = PairOut {
-                            f,
-                            m: DVec3::new(fm.m[0][c], fm.m[1][c], fm.m[2][c]),
-                            half_overlap: 0.5 * lanes.overlap[c],
-                        };
-                        if stream {
-                            crate::simd::stream_line(&mut out[q], o);
-                        } else {
-                            out[q] = o;
-                        }
-                        let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
-                        s.stress += outer(f, l);
-                        s.fsum += fm.len[c];
-                        s.contacts += 1;
-                        s.sliding += res.sliding[c] as usize;
-                        s.friction += res.friction_work[c];
-                        s.viscous += res.viscous_work[c];
+                    let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
+                    s.stress += outer(f, l);
+                    s.fsum += fm.len[c];
+                    s.contacts += 1;
+                    s.sliding += res.sliding[c] as usize;
+                    s.friction += res.friction_work[c];
+                    s.viscous += res.viscous_work[c];
+                    if L::MOMENTS {
+                        moments[q] =
+                            DVec3::new(res.moment[0][c], res.moment[1][c], res.moment[2][c]);
+                        s.rolling += res.rolling_work[c];
                     }
                 }
-                if stream {
-                    crate::simd::store_fence();
-                }
-                s
-            })
-        };
+            }
+            if stream {
+                crate::simd::store_fence();
+            }
+            s
+        })
+    };
     sums.resize(bounds.len().saturating_sub(1), PairSums::default());
-    by_chunks(bounds, pairs, hist, out, touched, sums, &chunk);
+    by_chunks(bounds, pairs, hist, out, moments, touched, sums, &chunk);
 }
 
 /// Runs `f` on the pairs of each leaf of particles (pairs `bounds[c]..bounds[c + 1]`, offsets
@@ -431,26 +463,35 @@ pub(super) fn pair_forces<L: Law>(
 /// most [`TASK_LEAVES`] leaves per task, so that a thread that runs out of work can take over
 /// part of what is left, and a few hundred particles already keep two threads busy
 /// (docs/performance.md).
+#[allow(clippy::too_many_arguments)]
 fn by_chunks<H: Send, F>(
     bounds: &[usize],
     pairs: &[Pair],
     hist: &mut [H],
     out: &mut [PairOut],
+    moments: &mut [DVec3],
     touched: &mut [bool],
     sums: &mut [PairSums],
     f: &F,
 ) where
-    F: Fn(&[Pair], &mut [H], &mut [PairOut], &mut [bool]) -> PairSums + Sync,
+    F: Fn(&[Pair], &mut [H], &mut [PairOut], &mut [DVec3], &mut [bool]) -> PairSums + Sync,
 {
     let k = sums.len();
     if k <= TASK_LEAVES {
         let base = bounds[0];
         for (c, s) in sums.iter_mut().enumerate() {
             let (a, b) = (bounds[c] - base, bounds[c + 1] - base);
+            // Laws without moments keep no moment per pair.
+            let m = if moments.is_empty() {
+                &mut []
+            } else {
+                &mut moments[a..b]
+            };
             *s = f(
                 &pairs[a..b],
                 &mut hist[a..b],
                 &mut out[a..b],
+                m,
                 &mut touched[a..b],
             );
         }
@@ -461,11 +502,16 @@ fn by_chunks<H: Send, F>(
     let (pl, pr) = pairs.split_at(at);
     let (hl, hr) = hist.split_at_mut(at);
     let (ol, or) = out.split_at_mut(at);
+    let (ml, mr) = if moments.is_empty() {
+        (&mut [][..], &mut [][..])
+    } else {
+        moments.split_at_mut(at)
+    };
     let (tl, tr) = touched.split_at_mut(at);
     let (sl, sr) = sums.split_at_mut(mid);
     rayon::join(
-        || by_chunks(&bounds[..=mid], pl, hl, ol, tl, sl, f),
-        || by_chunks(&bounds[mid..], pr, hr, or, tr, sr, f),
+        || by_chunks(&bounds[..=mid], pl, hl, ol, ml, tl, sl, f),
+        || by_chunks(&bounds[mid..], pr, hr, or, mr, tr, sr, f),
     );
 }
 
@@ -509,9 +555,9 @@ mod tests {
             }
             let rot = trial % 2 == 0;
             if rot {
-                g.kinematics::<true>(&mut lanes, &lg, dt);
+                g.kinematics::<true, true>(&mut lanes, &lg, dt);
             } else {
-                g.kinematics::<false>(&mut lanes, &lg, dt);
+                g.kinematics::<false, true>(&mut lanes, &lg, dt);
             }
             for (c, &(l, sum_r, ri, rj, dv, wi, wj)) in input.iter().enumerate() {
                 let d = l.length_squared().sqrt();
@@ -533,6 +579,8 @@ mod tests {
                 assert_eq!(k.overlap.to_bits(), overlap.to_bits());
                 assert_eq!((-k.overlap_rate).to_bits(), vn.to_bits());
                 assert_eq!(lanes.twist[c].to_bits(), twist.to_bits());
+                let dw = if rot { (wj - wi) * dt } else { DVec3::ZERO };
+                assert_eq!(k.dw.to_array(), dw.to_array());
                 // R* as the pair constants have it.
                 let want = crate::law::PairConst::new(ri, rj, 1.0, 1.0).r_star;
                 assert_eq!(lanes.consts(c).r_star.to_bits(), want.to_bits());

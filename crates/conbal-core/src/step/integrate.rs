@@ -49,7 +49,14 @@ impl Integrator {
     /// Sums the pair outputs `out` on every owned particle and advances their velocities, spins
     /// and positions by one step of `w.dt` under the velocity gradient `w.cell.l` (a part's
     /// ghosts are moved by their owners). Collective for a part.
-    pub(super) fn run(&mut self, w: &mut World, csr: &Csr, out: &[PairOut]) -> BodySums {
+    /// `moments` holds each pair's rolling and twisting moment on j (empty for laws without).
+    pub(super) fn run(
+        &mut self,
+        w: &mut World,
+        csr: &Csr,
+        out: &[PairOut],
+        moments: &[DVec3],
+    ) -> BodySums {
         let dt = w.dt;
         // Kick of the velocity at t: from t − dt_prev/2 to t + dt/2.
         let kick = if w.dt_prev > 0.0 {
@@ -59,6 +66,7 @@ impl Integrator {
         };
         let alpha = w.dynamics.local_damping;
         let rotation = w.dynamics.rotation;
+        let rolls = !moments.is_empty();
         let two_d = w.dim() == Dim::Two;
         let l = w.cell.l;
         let (i_start, j_start, j_pairs) = (&csr.i_start, &csr.j_start, &csr.j_pairs);
@@ -103,8 +111,19 @@ impl Integrator {
                         let o = &out[e as usize];
                         f += o.f;
                         t += o.m * (radius[i] - o.half_overlap);
+                        if rolls {
+                            t += moments[e as usize];
+                        }
                     }
                     let own = i_start[i] as usize..i_start[i + 1] as usize;
+                    if rolls {
+                        // −M on i, +M on j: a pair with its own image puts none on its particle.
+                        for (m, q) in moments[own.clone()].iter().zip(&pairs[own.clone()]) {
+                            if q.j as usize != i {
+                                t -= *m;
+                            }
+                        }
+                    }
                     if self_pairs {
                         for (o, q) in out[own.clone()].iter().zip(&pairs[own]) {
                             f -= o.f;

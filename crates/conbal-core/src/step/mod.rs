@@ -91,6 +91,8 @@ pub enum StepError {
 struct ForceScratch {
     /// Per listed pair: the force on j, its torque factor and half the overlap.
     out: Vec<PairOut>,
+    /// Per listed pair: the rolling and twisting moment on j (N m); empty for laws without.
+    moments: Vec<glam::DVec3>,
     /// Per listed pair: it touched at the last step (its history and output may be non-zero).
     /// Pairs apart at two steps in a row are not written again (nor their histories read).
     touched: Vec<bool>,
@@ -139,6 +141,7 @@ impl ForceScratch {
     /// Frees the per-pair buffers (made again by the next step's preparation).
     fn release(&mut self) {
         self.out = Vec::new();
+        self.moments = Vec::new();
         self.touched = Vec::new();
     }
 }
@@ -229,7 +232,9 @@ impl Pipeline {
         }
         w.cell.l = l;
         lap(&mut self.profile.finish);
-        let body = self.integrator.run(w, &self.csr, &self.forces.out);
+        let body = self
+            .integrator
+            .run(w, &self.csr, &self.forces.out, &self.forces.moments);
         lap(&mut self.profile.integrate);
         self.finish(w, &sums, &body, l);
         lap(&mut self.profile.finish);
@@ -281,6 +286,11 @@ impl Pipeline {
         }
         let f = &mut self.forces;
         f.out.resize(pairs, PairOut::default());
+        if with_law!(&w.law, |law, _h| has_moments(law)) {
+            f.moments.resize(pairs, glam::DVec3::ZERO);
+        } else {
+            f.moments.clear();
+        }
         // Unless this is the next step of the same run on the same list, any pair may carry a
         // history or an output.
         if self.next_step != Some((w.step, w.nb.rebuilds)) || rebuilt || f.touched.len() != pairs {
@@ -297,8 +307,9 @@ impl Pipeline {
         let (dt, rot) = (w.dt, w.dynamics.rotation);
         let f = &mut self.forces;
         let (out, tch, chunks, bounds) = (&mut f.out, &mut f.touched, &mut f.sums, &f.bounds);
+        let moments = &mut f.moments;
         with_law!(&mut w.law, |law, hist| pair_forces(
-            chunks, bounds, law, hist, out, tch, pairs, parts, mass, cell, dt, rot
+            chunks, bounds, law, hist, out, moments, tch, pairs, parts, mass, cell, dt, rot
         ));
         // The first and last entries hold the pairs whose first particle is a ghost.
         let own = &chunks[1..chunks.len() - 1];
@@ -317,6 +328,7 @@ impl Pipeline {
         w.measures.sliding = sums.sliding;
         w.energy.friction += sums.friction;
         w.energy.viscous += sums.viscous;
+        w.energy.rolling += sums.rolling;
         Ok(sums)
     }
 
@@ -359,4 +371,9 @@ impl Pipeline {
             w.nb.pending = true;
         }
     }
+}
+
+/// Whether law `L` puts moments on the spheres ([`Law::MOMENTS`]).
+fn has_moments<L: crate::law::Law>(_: &L) -> bool {
+    L::MOMENTS
 }

@@ -57,6 +57,8 @@ fn seg(increments: usize, normal: Normal, tangential: Tangential) -> Segment {
         increments,
         normal,
         tangential,
+        rolling: [0.0; 2],
+        twisting: 0.0,
     }
 }
 
@@ -500,5 +502,79 @@ proptest! {
         prop_assert!(w >= 0.0);
         // The trapezoid rule on 300 increments: 1e-3 of the cycle's work scale μN δs.
         prop_assert!((w - area).abs() <= 1e-3 * scale, "{} vs {}", w, area);
+    }
+}
+
+/// The rolling slot through the laboratory, for `hertz-mindlin` and `mindlin-deresiewicz` at
+/// N = 1 N, against the closed forms of an elastic–perfectly-plastic spring whose stiffness is
+/// fixed by the normal law (Ai et al. 2011): k_r = 2.25 · 2E*a · μr² R*², a = (3NR*/4E*)^{1/3}.
+/// The elastic slope is k_r, the plateau μr R* N, and a closed rotation cycle ±θa
+/// (θa = 4 θy, θy = μr R* N / k_r) dissipates the parallelogram's area 4 M_m (θa − θy); the
+/// twisting spring likewise with k_tw = 0.5 · 8G*a · a² and plateau μt a N. Tolerance 1e-9: the
+/// Hertz contact radius is met to the normal solver's 1e-13, the moments are then exact
+/// arithmetic.
+#[test]
+fn rolling_and_twisting_moments_against_closed_forms() {
+    let m = Material::GLASS_BEADS;
+    let (mur, mut_) = (0.15, 0.4);
+    let res = conbal_core::law::Resistance {
+        rolling: mur,
+        twisting: mut_,
+        ..Default::default()
+    };
+    let n = 1.0;
+    let r = pair().r_star;
+    let a = (3.0 * n * r / (4.0 * m.e_star())).cbrt();
+    let kr = 2.25 * 2.0 * m.e_star() * a * mur * mur * r * r;
+    let ktw = 0.5 * 8.0 * m.g_star() * a * a * a;
+    let (mr_max, mt_max) = (mur * r * n, mut_ * a * n);
+    let (thr, tht) = (mr_max / kr, mt_max / ktw);
+    for base in [md(), LawSpec::Spring(hertz_mindlin(&m, MU, 0.0))] {
+        let law = base.with_resistance(Some(res));
+        let rot = |rolling: [f64; 2], twisting: f64, increments: usize| Segment {
+            increments,
+            normal: Normal::Force(n),
+            tangential: Tangential::Displacement([0.0; 2]),
+            rolling,
+            twisting,
+        };
+        let path = [
+            rot([0.0; 2], 0.0, 20),
+            rot([0.5 * thr, 0.0], 0.5 * tht, 10),
+            rot([4.0 * thr, 0.0], 4.0 * tht, 70),
+            rot([-4.0 * thr, 0.0], -4.0 * tht, 160),
+            rot([4.0 * thr, 0.0], 4.0 * tht, 160),
+        ];
+        let rows = run(&law, &pair(), &path).unwrap();
+        let close = |x: f64, want: f64, what: &str| {
+            assert!(
+                (x - want).abs() <= 1e-9 * want.abs().max(1e-300),
+                "{law:?}: {what} {x} vs {want}"
+            );
+        };
+        let elastic = of_segment(&rows, 2);
+        let e = elastic.last().unwrap();
+        close(e.mr[0], kr * 0.5 * thr, "elastic rolling moment");
+        close(e.mt, ktw * 0.5 * tht, "elastic twisting moment");
+        assert_eq!(e.mr[1], 0.0);
+        let top = of_segment(&rows, 3);
+        close(top.last().unwrap().mr[0], mr_max, "rolling plateau");
+        close(top.last().unwrap().mt, mt_max, "twisting plateau");
+        let bottom = of_segment(&rows, 4);
+        close(bottom.last().unwrap().mr[0], -mr_max, "reversed plateau");
+        // One closed cycle from the top of segment 3 to the top of segment 5: both springs'
+        // parallelograms.
+        let cycle =
+            of_segment(&rows, 5).last().unwrap().dissipated - top.last().unwrap().dissipated;
+        let want = 4.0 * mr_max * (4.0 * thr - thr) + 4.0 * mt_max * (4.0 * tht - tht);
+        assert!(
+            (cycle / want - 1.0).abs() < 1e-9,
+            "{law:?}: cycle {cycle} vs {want}"
+        );
+        // The normal force and the tangential force are not touched by the rotations.
+        for row in &rows[20..] {
+            close(row.fn_, n, "normal force");
+            assert_eq!(row.ft, [0.0; 2]);
+        }
     }
 }

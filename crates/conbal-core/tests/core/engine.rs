@@ -1113,3 +1113,70 @@ fn ddot_norm(a: &DMat3) -> f64 {
         .sum::<f64>()
         .sqrt()
 }
+
+/// Rolling and twisting resistance in the engine (linear law, whose stored energies are exact;
+/// 2D and 3D): boundary work = stored (springs and moments) + kinetic + dissipated within 1 %
+/// over compaction, isotropic hold and constant-p shear, with rolling slip doing a part of the
+/// work; and the moments make the packing stronger: τ/p at the end of the shear exceeds the
+/// smooth spheres'.
+#[test]
+fn rolling_resistance_balances_energy_and_adds_strength() {
+    let linear = LawSpec::Spring(SpringLaw {
+        normal: NormalModel::Linear { stiffness: 2e6 },
+        tangential: TangentialModel::Linear { stiffness: 1.5e6 },
+        friction: 0.32,
+        viscous_damping: 0.0,
+    });
+    let rolling = linear.with_resistance(Some(conbal_core::law::Resistance {
+        rolling: 0.3,
+        twisting: 0.3,
+        ..Default::default()
+    }));
+    let p0 = 100e3;
+    for dim in [Dim::Two, Dim::Three] {
+        let mut ratios = Vec::new();
+        for law in [linear, rolling] {
+            let mut run = packed(dim, 150, law, p0, vec![shear(dim, p0, 0.02)]);
+            run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
+                .unwrap();
+            let w = &run.world;
+            let e = &w.energy;
+            if law.resistance().is_some() {
+                assert!(
+                    e.rolling > 0.01 * e.boundary_work,
+                    "{dim:?}: rolling slip must matter ({} of {})",
+                    e.rolling,
+                    e.boundary_work
+                );
+                let out = w.elastic_energy()
+                    + e.kinetic
+                    + e.friction
+                    + e.local_damping
+                    + e.viscous
+                    + e.rolling;
+                assert!(
+                    (out / e.boundary_work - 1.0).abs() < 0.01,
+                    "{dim:?}: work {} vs stored + dissipated {out}",
+                    e.boundary_work
+                );
+            } else {
+                assert_eq!(e.rolling, 0.0);
+            }
+            let s = &w.measures.stress;
+            ratios.push(conbal_core::math::tau_invariant(s, dim) / mean_normal(s, dim));
+            eprintln!(
+                "{dim:?} {:?}: τ/p {:.4}, rolling {:.3e} of work {:.3e}",
+                law.resistance().map(|r| r.rolling),
+                ratios.last().unwrap(),
+                e.rolling,
+                e.boundary_work
+            );
+        }
+        assert!(
+            ratios[1] > 1.05 * ratios[0],
+            "{dim:?}: τ/p with rolling resistance {} vs without {}",
+            ratios[1],
+            ratios[0]
+        );
+    }
+}

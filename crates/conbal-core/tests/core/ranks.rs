@@ -309,3 +309,28 @@ fn uneven_packings_are_balanced_by_work() {
     let gathered = got.into_iter().next().unwrap().0.unwrap();
     assert_same(&whole.world, &gathered, "uneven, 2 ranks");
 }
+
+/// Rolling and twisting resistance: the moments of pairs across parts, and their histories
+/// carried through distributed rebuilds, step bit for bit like the whole world.
+#[test]
+fn parts_step_like_the_whole_world_with_rolling_resistance() {
+    let m = Material::GLASS_BEADS;
+    let res = Some(conbal_core::law::Resistance {
+        rolling: 0.3,
+        twisting: 0.2,
+        rolling_damping: 0.1,
+        ..Default::default()
+    });
+    let law = LawSpec::Spring(hertz_mindlin(&m, 0.3, 0.0)).with_resistance(res);
+    check(
+        world(Dim::Three, 1600, law),
+        300,
+        "3D hertz-mindlin + rolling",
+    );
+    let law = LawSpec::Md(MdLaw::new(m.e_star(), m.g_star(), 0.3, 0.0)).with_resistance(res);
+    check(
+        world(Dim::Two, 1800, law),
+        300,
+        "2D mindlin-deresiewicz + rolling",
+    );
+}

@@ -53,6 +53,11 @@ pub(crate) struct RawContact {
     pub(crate) viscous_damping: Option<f64>,
     pub(crate) cells: Option<i64>,
     pub(crate) sliding_pairs: Option<bool>,
+    pub(crate) rolling_resistance: Option<f64>,
+    pub(crate) rolling_stiffness: Option<f64>,
+    pub(crate) rolling_damping: Option<f64>,
+    pub(crate) twisting_resistance: Option<f64>,
+    pub(crate) twisting_stiffness: Option<f64>,
 }
 
 #[derive(Deserialize, Default)]

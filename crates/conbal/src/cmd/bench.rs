@@ -213,28 +213,35 @@ fn prepare_here(text: &str, cache: &std::path::Path, must_cache: bool) -> Result
 }
 
 fn memory_per_particle(run: &Run) -> f64 {
+    use conbal_core::law::{MdHistory, Rolled, SpringHistory};
     let w = &run.world;
     let n = w.particles.len() as f64;
     let p = w.nb.pairs.len() as f64;
     // Particles: pos, vel, spin, disp (4 × 24 B); radius, mass, inertia and their inverses
     // (5 × 8 B); label 4 B; where its pairs start as i and as j (2 × 4 B).
     // Pairs: key 12 B + history + pipeline output 64 B + index as j 4 B + touched flag 1 B.
+    let md_heap = |h: &conbal_core::law::MdHistory| {
+        16 * h.u.capacity()
+            + std::mem::size_of::<conbal_core::law::mindlin_deresiewicz::LinePiece>()
+                * h.line.capacity()
+    };
+    let per_pair = |size: usize, heap: usize| size as f64 + heap as f64 / p.max(1.0);
+    // A law with rolling resistance adds a moment per pair to the pipeline's outputs (24 B).
     let hist = match &w.law {
-        ContactLaw::Spring { .. } => std::mem::size_of::<conbal_core::law::SpringHistory>() as f64,
+        ContactLaw::Spring { .. } => per_pair(std::mem::size_of::<SpringHistory>(), 0),
         // The field is allocated for contacts only, not for every listed pair: the cells of
         // the histories on the grid and the pieces of those on a line, as held now.
-        ContactLaw::Md { hist: h, .. } => {
-            let heap: usize = h
-                .iter()
-                .map(|x| {
-                    16 * x.u.capacity()
-                        + std::mem::size_of::<conbal_core::law::mindlin_deresiewicz::LinePiece>()
-                            * x.line.capacity()
-                })
-                .sum();
-            std::mem::size_of::<conbal_core::law::mindlin_deresiewicz::MdHistory>() as f64
-                + heap as f64 / p.max(1.0)
+        ContactLaw::Md { hist: h, .. } => per_pair(
+            std::mem::size_of::<MdHistory>(),
+            h.iter().map(md_heap).sum(),
+        ),
+        ContactLaw::SpringRolling { .. } => {
+            per_pair(std::mem::size_of::<Rolled<SpringHistory>>() + 24, 0)
         }
+        ContactLaw::MdRolling { hist: h, .. } => per_pair(
+            std::mem::size_of::<Rolled<MdHistory>>() + 24,
+            h.iter().map(|x| md_heap(&x.base)).sum(),
+        ),
     };
     (n * (4.0 * 24.0 + 5.0 * 8.0 + 4.0 + 8.0) + p * (12.0 + hist + 64.0 + 4.0 + 1.0)) / n
 }

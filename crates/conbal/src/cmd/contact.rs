@@ -16,7 +16,7 @@ pub fn contact_csv(text: &str, file: &str) -> Result<(String, usize)> {
     let mut csv = conbal_stats::history::contact::ALL.join(",") + "\n";
     for r in &rows {
         csv.push_str(&format!(
-            "{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
+            "{},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
             r.segment,
             r.increment,
             r.overlap,
@@ -25,7 +25,13 @@ pub fn contact_csv(text: &str, file: &str) -> Result<(String, usize)> {
             r.fn_,
             r.ft[0],
             r.ft[1],
-            r.dissipated
+            r.dissipated,
+            r.roll[0],
+            r.roll[1],
+            r.mr[0],
+            r.mr[1],
+            r.twist,
+            r.mt
         ));
     }
     Ok((csv, rows.len()))

@@ -288,6 +288,7 @@ impl Writer {
                 "friction": en.friction,
                 "local_damping": en.local_damping,
                 "viscous": en.viscous,
+                "rolling": en.rolling,
             },
         });
         let text = serde_json::to_string_pretty(&j)? + "\n";

@@ -41,6 +41,7 @@ fn kin(d: f64, du: [f64; 2]) -> Kinematics {
         overlap_rate: 0.0,
         du_t: DVec3::new(du[0], du[1], 0.0),
         normal: DVec3::Z,
+        dw: DVec3::ZERO,
         dt: 1.0,
     }
 }
