@@ -1,6 +1,7 @@
-//! Packings: random generation of N spheres with one to three radii (random sequential addition in
-//! a loose periodic cell, reproducible from a seed; compaction is a program stage), and the CSV
-//! packing format (cell matrix, then x, y, z, radius per particle).
+//! Packings: random generation of N spheres with one to three radii or a grading curve (random
+//! sequential addition in a loose periodic cell, reproducible from a seed; compaction is a
+//! program stage), the grading statistics of a packing (D10 … D60 by mass), and the CSV packing
+//! format (cell matrix, then x, y, z, radius per particle).
 
 use crate::math::Dim;
 use crate::state::Cell;
@@ -16,10 +17,12 @@ pub struct PackingSpec {
     pub dim: Dim,
     /// Number of spheres.
     pub count: usize,
-    /// Radii (m), one to three.
+    /// Radii (m), one to three (unused with a grading).
     pub radii: Vec<f64>,
     /// Number fractions of each radius (sum 1).
     pub fractions: Vec<f64>,
+    /// A grading curve the sizes follow instead of `radii` and `fractions`.
+    pub grading: Option<Grading>,
     /// Porosity of the loose initial gas (area porosity in 2D).
     pub initial_porosity: f64,
     /// Seed of the ChaCha8 generator.
@@ -61,15 +64,19 @@ pub fn generate(spec: &PackingSpec) -> Result<(Cell, Particles), PackingError> {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let n = spec.count;
     let mut radius = Vec::with_capacity(n);
-    let mut assigned = 0usize;
-    for (k, (&r, &f)) in spec.radii.iter().zip(&spec.fractions).enumerate() {
-        let c = if k + 1 == spec.radii.len() {
-            n - assigned
-        } else {
-            ((f * n as f64).round() as usize).min(n - assigned)
-        };
-        radius.extend(std::iter::repeat_n(r, c));
-        assigned += c;
+    if let Some(g) = &spec.grading {
+        radius.extend(g.sample(n).into_iter().map(|d| 0.5 * d));
+    } else {
+        let mut assigned = 0usize;
+        for (k, (&r, &f)) in spec.radii.iter().zip(&spec.fractions).enumerate() {
+            let c = if k + 1 == spec.radii.len() {
+                n - assigned
+            } else {
+                ((f * n as f64).round() as usize).min(n - assigned)
+            };
+            radius.extend(std::iter::repeat_n(r, c));
+            assigned += c;
+        }
     }
     // Fisher–Yates shuffle so sizes are not ordered by index.
     for i in (1..n).rev() {
@@ -156,6 +163,207 @@ pub fn generate(spec: &PackingSpec) -> Result<(Cell, Particles), PackingError> {
         }
     }
     Ok((cell, Particles::at_rest(pos, radius)))
+}
+
+/// A grading curve: the fraction finer by mass against the diameter (a sieve curve), read
+/// linearly in log d between its points. Diameters increase, fractions do not decrease, from 0 at
+/// the first point to 1 at the last.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grading {
+    /// Diameters (m), increasing.
+    pub diameters: Vec<f64>,
+    /// Fraction finer by mass at each diameter, in [0, 1]: 0 first, 1 last.
+    pub passing: Vec<f64>,
+}
+
+/// The characteristic diameters of a grading (m), by mass: D10, D30, D50, D60, the uniformity
+/// Cu = D60/D10 and the curvature Cc = D30²/(D10 D60).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct GradingStats {
+    /// Diameter with 10 % of the mass finer (m).
+    pub d10: f64,
+    /// 30 % finer (m).
+    pub d30: f64,
+    /// 50 % finer (m).
+    pub d50: f64,
+    /// 60 % finer (m).
+    pub d60: f64,
+    /// Coefficient of uniformity D60/D10.
+    pub cu: f64,
+    /// Coefficient of curvature D30²/(D10 D60).
+    pub cc: f64,
+}
+
+/// Where a log-normal grading is cut: ±2.5 standard deviations of ln d (0.62 % of the mass
+/// each side), so that the sizes stay within a bounded ratio.
+const LOG_NORMAL_CUT: f64 = 2.5;
+
+/// Standard normal distribution function (Abramowitz & Stegun 26.2.17 through erfc 7.1.26,
+/// |error| < 1.5e-7).
+fn normal_cdf(z: f64) -> f64 {
+    let x = z.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.3275911 * x);
+    let poly = t
+        * (0.254829592
+            + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
+    let erfc = poly * (-x * x).exp();
+    if z >= 0.0 {
+        1.0 - 0.5 * erfc
+    } else {
+        0.5 * erfc
+    }
+}
+
+impl Grading {
+    /// A log-normal grading by mass with median `d50` (m) and uniformity `cu` = D60/D10 (> 1),
+    /// cut at ±2.5 σ of ln d and tabulated at 51 points; σ is chosen so that the cut curve has
+    /// exactly this Cu (the D values of the cut curve, not of the infinite one).
+    pub fn log_normal(d50: f64, cu: f64) -> Grading {
+        let (lo, hi) = (normal_cdf(-LOG_NORMAL_CUT), normal_cdf(LOG_NORMAL_CUT));
+        let cut = |z: f64| (normal_cdf(z) - lo) / (hi - lo);
+        // z of the cut curve at fraction f, by bisection (the curve is increasing).
+        let z_at = |f: f64| {
+            let (mut a, mut b) = (-LOG_NORMAL_CUT, LOG_NORMAL_CUT);
+            for _ in 0..100 {
+                let m = 0.5 * (a + b);
+                if cut(m) < f {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            0.5 * (a + b)
+        };
+        let sigma = cu.ln() / (z_at(0.6) - z_at(0.1));
+        let points = 51;
+        let mut diameters = Vec::with_capacity(points);
+        let mut passing = Vec::with_capacity(points);
+        for k in 0..points {
+            let z = -LOG_NORMAL_CUT + 2.0 * LOG_NORMAL_CUT * k as f64 / (points - 1) as f64;
+            diameters.push(d50 * (sigma * z).exp());
+            passing.push(cut(z).clamp(0.0, 1.0));
+        }
+        passing[0] = 0.0;
+        passing[points - 1] = 1.0;
+        Grading { diameters, passing }
+    }
+
+    /// The diameters that carry mass: from the last point with nothing finer to the first with
+    /// everything finer (m).
+    pub fn range(&self) -> (f64, f64) {
+        let n = self.passing.len();
+        let first = self.passing.iter().rposition(|&p| p <= 0.0).unwrap_or(0);
+        let last = self.passing.iter().position(|&p| p >= 1.0).unwrap_or(n - 1);
+        (self.diameters[first], self.diameters[last])
+    }
+
+    /// The diameter with fraction `f` of the mass finer (m), linear in log d between points.
+    pub fn diameter_at(&self, f: f64) -> f64 {
+        let (d, p) = (&self.diameters, &self.passing);
+        for k in 1..d.len() {
+            if p[k] >= f && p[k] > p[k - 1] {
+                let t = ((f - p[k - 1]) / (p[k] - p[k - 1])).clamp(0.0, 1.0);
+                return d[k - 1] * (d[k] / d[k - 1]).powf(t);
+            }
+        }
+        d[d.len() - 1]
+    }
+
+    /// The D values of the curve itself.
+    pub fn stats(&self) -> GradingStats {
+        GradingStats::from_d(|f| self.diameter_at(f))
+    }
+
+    /// `n` diameters (m) whose mass follows the curve: the number distribution (the mass
+    /// density over ln d divided by d³) cut into `n` strata of equal count, one diameter at the
+    /// middle of each, so that a few thousand spheres already give the curve's D values.
+    /// Within a segment of the curve the mass is uniform in u = ln d, so the number there is
+    /// ∝ e^(−3u) and its distribution inverts in closed form.
+    pub fn sample(&self, n: usize) -> Vec<f64> {
+        let (d, p) = (&self.diameters, &self.passing);
+        // Number in each segment, ∝ Δm/Δu · (e^(−3u0) − e^(−3u1))/3, with d scaled by the
+        // first diameter (no overflow).
+        let d0 = d[0];
+        let seg: Vec<(f64, f64, f64)> = (1..d.len())
+            .map(|k| {
+                let (u0, u1) = ((d[k - 1] / d0).ln(), (d[k] / d0).ln());
+                let dm = p[k] - p[k - 1];
+                let (e0, e1) = ((-3.0 * u0).exp(), (-3.0 * u1).exp());
+                let count = if dm > 0.0 && u1 > u0 {
+                    dm / (u1 - u0) * (e0 - e1) / 3.0
+                } else {
+                    0.0
+                };
+                (count, e0, e1)
+            })
+            .collect();
+        let total: f64 = seg.iter().map(|s| s.0).sum();
+        let mut out = Vec::with_capacity(n);
+        let (mut k, mut below) = (0usize, 0.0);
+        for i in 0..n {
+            let q = (i as f64 + 0.5) / n as f64 * total;
+            while k + 1 < seg.len() && below + seg[k].0 < q {
+                below += seg[k].0;
+                k += 1;
+            }
+            let (count, e0, e1) = seg[k];
+            let t = if count > 0.0 {
+                ((q - below) / count).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let u = -(e0 - t * (e0 - e1)).ln() / 3.0;
+            out.push(d0 * u.exp());
+        }
+        out
+    }
+}
+
+impl GradingStats {
+    fn from_d(d: impl Fn(f64) -> f64) -> GradingStats {
+        let (d10, d30, d50, d60) = (d(0.1), d(0.3), d(0.5), d(0.6));
+        GradingStats {
+            d10,
+            d30,
+            d50,
+            d60,
+            cu: d60 / d10,
+            cc: d30 * d30 / (d10 * d60),
+        }
+    }
+
+    /// The D values by mass of spheres of diameters `d` (m): the sieve curve of the spheres
+    /// (each sphere's mass ∝ d³ spread over its own size), read as [`Grading::diameter_at`]
+    /// reads a curve, between the spheres' diameters in order.
+    pub fn of(d: &[f64]) -> GradingStats {
+        let mut d: Vec<f64> = d.to_vec();
+        d.sort_by(f64::total_cmp);
+        let total: f64 = d.iter().map(|x| x * x * x).sum();
+        // The fraction finer at each sphere's size: half its own mass counted (mid-point rule).
+        let mut acc = 0.0;
+        let passing: Vec<f64> = d
+            .iter()
+            .map(|x| {
+                let m = x * x * x / total;
+                let f = acc + 0.5 * m;
+                acc += m;
+                f
+            })
+            .collect();
+        let at = |f: f64| {
+            if f <= passing[0] {
+                return d[0];
+            }
+            for k in 1..d.len() {
+                if passing[k] >= f {
+                    let t = (f - passing[k - 1]) / (passing[k] - passing[k - 1]);
+                    return d[k - 1] * (d[k] / d[k - 1]).powf(t);
+                }
+            }
+            d[d.len() - 1]
+        };
+        GradingStats::from_d(at)
+    }
 }
 
 /// Writes a packing as CSV into `w` (give it a buffered writer), streamed: a comment line, three
@@ -292,6 +500,7 @@ mod tests {
             count: 300,
             radii: vec![0.5e-3, 0.75e-3],
             fractions: vec![0.5, 0.5],
+            grading: None,
             initial_porosity: 0.7,
             seed: 7,
             thickness: None,

@@ -46,6 +46,7 @@ fn world() -> World {
         count: 600,
         radii: vec![0.5e-3, 0.75e-3],
         fractions: vec![0.5, 0.5],
+        grading: None,
         initial_porosity: 0.7,
         seed: 9,
         thickness: None,

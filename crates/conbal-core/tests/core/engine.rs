@@ -59,6 +59,7 @@ fn packed(dim: Dim, n: usize, law: LawSpec, p0: f64, extra: Vec<Stage>) -> Run {
         count: n,
         radii: vec![0.5e-3, 0.75e-3],
         fractions: vec![0.5, 0.5],
+        grading: None,
         initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 },
         seed: 5,
         thickness: None,

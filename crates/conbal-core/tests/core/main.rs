@@ -3,5 +3,6 @@
 
 mod contact_lab;
 mod engine;
+mod grading;
 mod lattices;
 mod ranks;

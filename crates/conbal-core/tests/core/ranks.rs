@@ -21,6 +21,7 @@ fn world(dim: Dim, n: usize, law: LawSpec) -> World {
         count: n,
         radii: vec![0.5e-3, 0.75e-3],
         fractions: vec![0.5, 0.5],
+        grading: None,
         initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 },
         seed: 9,
         thickness: None,

@@ -92,6 +92,17 @@ pub(crate) struct RawPacking {
     pub(crate) compaction_pressure: Option<Quantity>,
     pub(crate) thickness: Option<Quantity>,
     pub(crate) tile: Option<toml::Value>,
+    pub(crate) grading: Option<toml::Value>,
+    pub(crate) target_void_ratio: Option<f64>,
+    pub(crate) relative_density: Option<Quantity>,
+    pub(crate) void_ratio_limits: Option<RawLimits>,
+}
+
+#[derive(Deserialize, Clone, Copy)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawLimits {
+    pub(crate) e_min: f64,
+    pub(crate) e_max: f64,
 }
 
 #[derive(Deserialize, Default)]
