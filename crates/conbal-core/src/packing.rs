@@ -366,6 +366,30 @@ impl GradingStats {
     }
 }
 
+/// The limiting void ratios of a packing's grains, the reference of its relative density
+/// Dr = (e_max − e) / (e_max − e_min).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VoidRatioLimits {
+    /// Densest void ratio e_min.
+    pub e_min: f64,
+    /// Loosest void ratio e_max.
+    pub e_max: f64,
+    /// Found by conbal's own compactions (frictionless, and at high friction from the loose
+    /// gas), not given from the laboratory.
+    pub simulated: bool,
+}
+
+impl VoidRatioLimits {
+    /// Relative density (a fraction) at void ratio `e`.
+    pub fn relative_density(&self, e: f64) -> f64 {
+        (self.e_max - e) / (self.e_max - self.e_min)
+    }
+    /// Void ratio at relative density `dr` (a fraction).
+    pub fn void_ratio(&self, dr: f64) -> f64 {
+        self.e_max - dr * (self.e_max - self.e_min)
+    }
+}
+
 /// Writes a packing as CSV into `w` (give it a buffered writer), streamed: a comment line, three
 /// rows of H, then `x,y,z,radius` per particle (SI), in the order of the input labels.
 pub fn write_csv(cell: &Cell, p: &Particles, w: &mut impl std::io::Write) -> std::io::Result<()> {

@@ -87,8 +87,10 @@ pub enum PackingSource {
     Generate {
         /// Generation parameters.
         spec: PackingSpec,
-        /// Porosity to reach by compaction (friction lowered step by step if needed).
-        target_porosity: Option<f64>,
+        /// Density to reach by compaction (friction lowered step by step if needed).
+        target: Option<conbal_core::program::Density>,
+        /// The grains' void-ratio limits as given (`packing.void_ratio_limits`).
+        limits: Option<conbal_core::packing::VoidRatioLimits>,
         /// Compaction friction.
         compaction_friction: f64,
         /// Compaction pressure (Pa).
@@ -311,7 +313,7 @@ impl Scenario {
         let rate_of = |i: f64, p: f64| i * (p / rho).sqrt() / mean_diameter;
         let mut out = Vec::new();
         if let PackingSource::Generate {
-            target_porosity,
+            target,
             compaction_friction,
             compaction_pressure,
             ..
@@ -322,7 +324,7 @@ impl Scenario {
                 kind: StageKind::Compact(Compact {
                     pressure: *compaction_pressure,
                     friction: *compaction_friction,
-                    target_porosity: *target_porosity,
+                    target: *target,
                 }),
                 end: EndRule {
                     stress_tolerance: c.tol.max(0.01),
@@ -414,7 +416,10 @@ impl Scenario {
             .cloned()
             .fold(f64::INFINITY, f64::min);
         dynamics.skin *= r_min;
-        let world = World::new(cell, particles, self.material, self.law, dynamics);
+        let mut world = World::new(cell, particles, self.material, self.law, dynamics);
+        if let PackingSource::Generate { limits, .. } = &self.packing {
+            world.void_ratio_limits = *limits;
+        }
         let stages = self.stages(mean_d);
         Ok(Run {
             world,

@@ -103,11 +103,16 @@ pub enum Column {
     Cycles,
     /// Dissipated by rolling and twisting slip (J); 0 without rolling resistance.
     DRolling,
+    /// Void ratio e = n / (1 − n) (area void ratio in 2D).
+    VoidRatio,
+    /// Relative density (e_max − e) / (e_max − e_min), a fraction; NaN when the packing's
+    /// void-ratio limits are not known.
+    RelativeDensity,
 }
 
 impl Column {
     /// Every column, in file order.
-    pub const ALL: [Column; 45] = [
+    pub const ALL: [Column; 47] = [
         Column::Stage,
         Column::Step,
         Column::Time,
@@ -153,6 +158,8 @@ impl Column {
         Column::StageGamma,
         Column::Cycles,
         Column::DRolling,
+        Column::VoidRatio,
+        Column::RelativeDensity,
     ];
 
     /// The column's name in the header.
@@ -203,6 +210,8 @@ impl Column {
             Column::StageGamma => "stage_gamma",
             Column::Cycles => "cycles",
             Column::DRolling => "d_rolling",
+            Column::VoidRatio => "void_ratio",
+            Column::RelativeDensity => "relative_density",
         }
     }
 }
@@ -324,6 +333,8 @@ pub fn row_of_stage(run: &Run, index: usize) -> String {
             Column::StageGamma => Cell::Real(run.stage_along(index)),
             Column::Cycles => Cell::Real(run.stage_cycles(index)),
             Column::DRolling => Cell::Real(en.rolling),
+            Column::VoidRatio => Cell::Real(w.void_ratio()),
+            Column::RelativeDensity => Cell::Real(w.relative_density().unwrap_or(f64::NAN)),
         }
     };
     let mut out = String::with_capacity(512);

@@ -73,6 +73,14 @@ impl Bar {
         }
     }
 
+    /// Prints `msg` on stderr above the bar (or alone, without one).
+    pub fn println(&self, msg: &str) {
+        match &self.bar {
+            Some(b) => b.println(msg),
+            None => eprintln!("{msg}"),
+        }
+    }
+
     /// Clears the bar from the terminal.
     pub fn finish(&mut self) {
         if let Some(b) = self.bar.take() {

@@ -261,6 +261,7 @@ fn shell(w: &World) -> World {
         strain: w.strain,
         energy: w.energy,
         measures: w.measures,
+        void_ratio_limits: w.void_ratio_limits,
         part: None,
     }
 }

@@ -1,13 +1,14 @@
 //! Loading programs: stages that drive the controller and decide when they end, and [`Run`], the
 //! whole resumable simulation (world + stages + progress), which is what a checkpoint holds.
 
+pub mod density;
 pub mod dynamic;
 pub mod locus;
 pub mod stages;
 pub mod stiffness;
 
 pub use stages::{
-    Anisotropic, Compact, Cyclic, CyclicAmplitude, Isotropic, Liquefaction, Oedometer, Shear,
+    Anisotropic, Compact, Cyclic, Density, CyclicAmplitude, Isotropic, Liquefaction, Oedometer, Shear,
     StrainPath, Triaxial,
 };
 use stages::{Kind, Outcome};
@@ -131,6 +132,8 @@ pub struct Ended {
     pub liquefaction: Option<Liquefaction>,
     /// Cycles done at its end (cyclic stages).
     pub cycles: Option<f64>,
+    /// The void ratio at its end.
+    pub void_ratio: f64,
 }
 
 /// Progress through the program.
@@ -497,6 +500,7 @@ impl Run {
             stress: self.world.measures.stress,
             liquefaction: cyclic.then_some(self.progress.liquefaction),
             cycles,
+            void_ratio: self.world.void_ratio(),
         });
         self.progress.ended_start = Some((self.progress.start_strain, self.progress.start_p));
         self.progress.stage += 1;
@@ -581,6 +585,30 @@ impl Run {
     /// Runs the program to its end (or until the observer stops it: after a step, or inside an
     /// experiment stage, which then stays the current stage and is redone from its start).
     pub fn run(&mut self, pipe: &mut Pipeline, obs: &mut dyn Observer) -> Result<(), RunError> {
+        if !self.progress.started && density::needs_limits(self, self.progress.stage) {
+            // A compaction to a relative density first finds the limits, on copies of the whole
+            // state (every rank alike); asked to stop, nothing has changed.
+            let whole = match &self.world.part {
+                Some(_) => Some(Run {
+                    world: crate::dist::gather_to(&self.world, None)
+                        .expect("gathered on every rank"),
+                    stages: self.stages.clone(),
+                    progress: self.progress.clone(),
+                }),
+                None => None,
+            };
+            let on = whole.as_ref().unwrap_or(self);
+            let r = density::find_limits(on, self.progress.stage, obs.stop());
+            let stopped = matches!(r, Err(RunError::Stopped));
+            let stopped = match &self.world.part {
+                Some(part) => part.any(stopped),
+                None => stopped,
+            };
+            if stopped {
+                return Ok(());
+            }
+            self.world.void_ratio_limits = Some(r?);
+        }
         if !self.progress.started {
             self.begin_stage();
         } else {

@@ -109,22 +109,52 @@ fn direction_components(dir: &DMat3, rate: f64) -> [Component; 6] {
 }
 
 /// Compaction of a generated packing: isotropic servo to `pressure` with friction `friction`;
-/// if `target_porosity` is set and not reached at equilibrium, friction is halved and the
-/// packing re-equilibrated (down to frictionless). The law's friction is restored at the end.
+/// if a density `target` is set and not reached at equilibrium, friction is halved and the
+/// packing re-equilibrated (down to frictionless); as soon as the porosity reaches the target
+/// (checked every [`TARGET_CHECK`] steps while the friction is lowered) the starting friction
+/// comes back, which stops the densification there rather than at the next equilibrium. The
+/// law's friction is restored at the end.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Compact {
     /// Confining stress (Pa).
     pub pressure: f64,
     /// Starting compaction friction.
     pub friction: f64,
-    /// Porosity to reach (area porosity in 2D).
-    pub target_porosity: Option<f64>,
+    /// Density to reach.
+    pub target: Option<Density>,
+}
+
+/// The density a compaction aims at.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Density {
+    /// A porosity (area porosity in 2D).
+    Porosity(f64),
+    /// A relative density (a fraction) between the world's void-ratio limits, which are found
+    /// before the compaction when the world has none ([`super::density`]).
+    Relative(f64),
+}
+
+impl Compact {
+    /// The porosity this compaction aims at, if any (for a relative density, from the world's
+    /// void-ratio limits).
+    pub fn target_porosity(&self, w: &World) -> Option<f64> {
+        match self.target? {
+            Density::Porosity(n) => Some(n),
+            Density::Relative(dr) => {
+                let e = w.void_ratio_limits?.void_ratio(dr);
+                Some(e / (1.0 + e))
+            }
+        }
+    }
 }
 
 /// How close the mean stress is to a consolidation's target `p`, in [0, 1].
 fn closeness(w: &World, p: f64) -> Option<f64> {
     (p > 0.0).then(|| crate::math::mean_normal(&w.measures.stress, w.dim()) / p)
 }
+
+/// Steps between the porosity checks of a compaction whose friction is lowered.
+pub const TARGET_CHECK: u64 = 25;
 
 impl Kind for Compact {
     fn control(&self, dim: Dim, _: &DMat3, _: &Progress, c: &mut ControlSpec) {
@@ -134,11 +164,19 @@ impl Kind for Compact {
         closeness(w, self.pressure)
     }
     fn end(&self, w: &mut World, p: &mut Progress, rule: &EndRule, _: &DMat3) -> Outcome {
+        let mu = w.law.friction();
+        let target = self.target_porosity(w);
+        if let Some(t) = target {
+            let lowered = mu < self.friction;
+            if lowered && p.stage_steps.is_multiple_of(TARGET_CHECK) && w.porosity() <= t {
+                w.law.set_friction(self.friction);
+                return Outcome::Continue;
+            }
+        }
         if !at_stress_target(w, p, rule, self.pressure) {
             return Outcome::Continue;
         }
-        let mu = w.law.friction();
-        match self.target_porosity {
+        match target {
             Some(t) if w.porosity() > t && mu > 0.0 => {
                 let next = if mu < 0.01 { 0.0 } else { 0.5 * mu };
                 w.law.set_friction(next);

@@ -111,6 +111,9 @@ pub struct World {
     pub energy: Energy,
     /// Last step's measurements.
     pub measures: Measures,
+    /// The limiting void ratios of the packing's grains, when known: the reference of its
+    /// relative density.
+    pub void_ratio_limits: Option<crate::packing::VoidRatioLimits>,
     /// When this world is the part of a world spread over several ranks that one rank holds:
     /// what it knows of the whole (docs/parallel.md). Never saved: checkpoints hold whole worlds.
     #[serde(skip)]
@@ -183,6 +186,7 @@ impl World {
             strain: DMat3::ZERO,
             energy: Energy::default(),
             measures: Measures::default(),
+            void_ratio_limits: None,
             part: None,
         };
         w.dt = w.rayleigh_cap();
@@ -270,6 +274,18 @@ impl World {
             Dim::Three => 1.0 - w.volume / self.cell.volume(),
             Dim::Two => 1.0 - w.area / self.cell.area(),
         }
+    }
+
+    /// Void ratio e = n / (1 − n), n the porosity (area porosity in 2D).
+    pub fn void_ratio(&self) -> f64 {
+        let n = self.porosity();
+        n / (1.0 - n)
+    }
+
+    /// Relative density Dr = (e_max − e) / (e_max − e_min) (a fraction), if the limits are known.
+    pub fn relative_density(&self) -> Option<f64> {
+        self.void_ratio_limits
+            .map(|l| l.relative_density(self.void_ratio()))
     }
 
     /// Kinetic energy of the fluctuating motion at mid-step velocities (J).

@@ -200,6 +200,7 @@ impl World {
             strain: self.strain,
             energy,
             measures,
+            void_ratio_limits: self.void_ratio_limits,
             part: None,
         })
     }

@@ -74,7 +74,7 @@ fn packed(dim: Dim, n: usize, law: LawSpec, p0: f64, extra: Vec<Stage>) -> Run {
             kind: StageKind::Compact(Compact {
                 pressure: p0,
                 friction: 0.1,
-                target_porosity: None,
+                target: None,
             }),
             end: EndRule {
                 stress_tolerance: 0.01,

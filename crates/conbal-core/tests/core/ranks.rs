@@ -63,7 +63,7 @@ fn program(w: World, steps: u64, max_rate: f64) -> Run {
             StageKind::Compact(Compact {
                 pressure: 200e3,
                 friction: 0.1,
-                target_porosity: None,
+                target: None,
             }),
             steps / 2,
         ),

@@ -6,7 +6,8 @@ use crate::ctx::Ctx;
 use crate::units::{show, Kind};
 use crate::{PackingSource, ScenarioError};
 use conbal_core::math::Dim;
-use conbal_core::packing::{Grading, PackingSpec};
+use conbal_core::packing::{Grading, PackingSpec, VoidRatioLimits};
+use conbal_core::program::Density;
 use std::path::Path;
 
 /// Largest ratio of the largest to the smallest radius of a packing.
@@ -288,10 +289,85 @@ pub(crate) fn parse(
             (Dim::Three, 1) => 0.2595,
             (Dim::Three, _) => 0.2,
         };
-        let target = match rp.target_porosity {
-            Some(t) => Some(cx.range("packing.target_porosity", t, floor, init,
-                &format!("a porosity reachable by compaction: above {floor} (densest packing of these sizes) and below the initial {init}"))?),
+        let porosity = |key: &str, n: f64, given: &str| {
+            if n > floor && n < init {
+                Ok(n)
+            } else {
+                Err(cx.bad(
+                    key,
+                    given,
+                    &format!(
+                        "a density reachable by compaction: porosity above {floor} (densest \
+                         packing of these sizes) and below the initial {init}, void ratio from \
+                         {:.4} to {:.4}",
+                        floor / (1.0 - floor),
+                        init / (1.0 - init)
+                    ),
+                ))
+            }
+        };
+        let given = [
+            ("packing.target_porosity", rp.target_porosity.is_some()),
+            ("packing.target_void_ratio", rp.target_void_ratio.is_some()),
+            ("packing.relative_density", rp.relative_density.is_some()),
+        ];
+        if given.iter().filter(|g| g.1).count() > 1 {
+            let keys: Vec<&str> = given.iter().filter(|g| g.1).map(|g| g.0).collect();
+            return Err(cx.bad(
+                keys[1],
+                "(given)",
+                &format!("one density target only, not with `{}`", keys[0]),
+            ));
+        }
+        let limits = match rp.void_ratio_limits {
+            Some(l) => {
+                let ok = |x: f64| x.is_finite() && x > 0.0 && x < 10.0;
+                if !(ok(l.e_min) && ok(l.e_max) && l.e_min < l.e_max) {
+                    return Err(cx.bad(
+                        "packing.void_ratio_limits",
+                        format!("{{ e_min = {}, e_max = {} }}", l.e_min, l.e_max),
+                        "void ratios 0 < e_min < e_max < 10",
+                    ));
+                }
+                Some(VoidRatioLimits {
+                    e_min: l.e_min,
+                    e_max: l.e_max,
+                    simulated: false,
+                })
+            }
             None => None,
+        };
+        let target = if let Some(t) = rp.target_porosity {
+            Some(Density::Porosity(porosity(
+                "packing.target_porosity",
+                t,
+                &t.to_string(),
+            )?))
+        } else if let Some(e) = rp.target_void_ratio {
+            if !(e > 0.0 && e.is_finite()) {
+                return Err(cx.bad("packing.target_void_ratio", e, "a void ratio > 0"));
+            }
+            Some(Density::Porosity(porosity(
+                "packing.target_void_ratio",
+                e / (1.0 + e),
+                &e.to_string(),
+            )?))
+        } else if let Some(q) = &rp.relative_density {
+            let dr = cx.q("packing.relative_density", q, Kind::Ratio)?;
+            if !(0.0..=1.0).contains(&dr) {
+                return Err(cx.bad(
+                    "packing.relative_density",
+                    show(q),
+                    "a relative density from \"0 %\" (loosest) to \"100 %\" (densest)",
+                ));
+            }
+            if let Some(l) = limits {
+                let e = l.void_ratio(dr);
+                porosity("packing.relative_density", e / (1.0 + e), &show(q))?;
+            }
+            Some(Density::Relative(dr))
+        } else {
+            None
         };
         let cf = cx.range(
             "packing.compaction_friction",
@@ -315,7 +391,8 @@ pub(crate) fn parse(
                 seed,
                 thickness,
             },
-            target_porosity: target,
+            target,
+            limits,
             compaction_friction: cf,
             compaction_pressure: cp,
         }

@@ -237,7 +237,11 @@ impl Writer {
                 j["name"] = serde_json::json!(e.name);
                 j["ended_by"] = serde_json::json!(format!("{:?}", e.reason));
                 j["steps"] = serde_json::json!(e.steps);
-                stage_results(&run.stages[i], e, dim, &mut j);
+                j["void_ratio"] = serde_json::json!(e.void_ratio);
+                if let Some(l) = &w.void_ratio_limits {
+                    j["relative_density"] = serde_json::json!(l.relative_density(e.void_ratio));
+                }
+                stage_results(&run.stages[i], e, w, &mut j);
                 j
             })
             .collect();
@@ -258,6 +262,11 @@ impl Writer {
             "particles": w.particles.len(),
             "contacts": w.measures.contacts,
             "porosity": w.porosity(),
+            "void_ratio": w.void_ratio(),
+            "void_ratio_limits": w.void_ratio_limits,
+            "grading": conbal_core::packing::GradingStats::of(
+                &w.particles.radius.iter().map(|r| 2.0 * r).collect::<Vec<_>>()
+            ),
             "p": mean_normal(&w.measures.stress, dim),
             "tau_oct": tau_invariant(&w.measures.stress, dim),
             "cn": cn,
@@ -296,15 +305,66 @@ impl Writer {
     }
 }
 
+/// What a compaction to a density target says at its end: the void-ratio limits it found (to be
+/// reused), and whether it met its target.
+fn compaction_report(run: &Run, index: usize) -> Option<String> {
+    use conbal_core::program::StageKind;
+    let StageKind::Compact(c) = &run.stages[index].kind else {
+        return None;
+    };
+    let w = &run.world;
+    let t = c.target_porosity(w)?;
+    let target = t / (1.0 - t);
+    let e = run.progress.ended.get(index)?.void_ratio;
+    let mut out = Vec::new();
+    if let Some(l) = w.void_ratio_limits.filter(|l| l.simulated) {
+        out.push(format!(
+            "conbal: void-ratio limits of these grains: e_min = {:.4} (frictionless compaction), \
+             e_max = {:.4} (compaction at friction {}); reuse them with \
+             `packing.void_ratio_limits = {{ e_min = {:.4}, e_max = {:.4} }}`",
+            l.e_min,
+            l.e_max,
+            conbal_core::program::density::LOOSE_FRICTION,
+            l.e_min,
+            l.e_max
+        ));
+    }
+    if (e - target).abs() > VOID_RATIO_TOLERANCE {
+        let advice = if e < target {
+            "denser than asked even at the starting friction: raise `packing.compaction_friction` \
+             (or the initial porosity)"
+        } else {
+            "looser than asked even frictionless: lower the target"
+        };
+        out.push(format!(
+            "conbal: warning: the preparation ended at void ratio {e:.4}, not the target \
+             {target:.4} (±{VOID_RATIO_TOLERANCE}): {advice}"
+        ));
+    }
+    (!out.is_empty()).then(|| out.join("\n"))
+}
+
+/// How close to its target void ratio a compaction must end for summary.json to call the target
+/// met (and for `conbal run` not to warn).
+pub const VOID_RATIO_TOLERANCE: f64 = 0.01;
+
 /// What summary.json says of what a finished stage measured: `k0` (σ3/σ1 at its end) for a
 /// consolidation stage, `cycles_to_liquefaction` for an undrained cyclic stage.
 fn stage_results(
     st: &conbal_core::program::Stage,
     e: &conbal_core::program::Ended,
-    dim: Dim,
+    w: &conbal_core::state::World,
     j: &mut serde_json::Value,
 ) {
     use conbal_core::program::StageKind;
+    let dim = w.dim();
+    if let StageKind::Compact(c) = &st.kind {
+        if let Some(t) = c.target_porosity(w) {
+            let target = t / (1.0 - t);
+            j["target_void_ratio"] = serde_json::json!(target);
+            j["target_met"] = serde_json::json!((e.void_ratio - target).abs() <= VOID_RATIO_TOLERANCE);
+        }
+    }
     if matches!(
         st.kind,
         StageKind::Oedometer(_) | StageKind::Anisotropic(_) | StageKind::Isotropic(_)
@@ -429,6 +489,9 @@ impl Observer for Writer {
         );
         let number = run.number(index);
         self.checkpoint(run, &format!("stage-{number}-{name}.ckpt"))?;
+        if let Some(msg) = compaction_report(run, index) {
+            self.bar.println(&msg);
+        }
         if self.cfg.stats {
             write_stats(
                 &run.world,

@@ -324,7 +324,7 @@ fn contact_laboratory_files() {
     let mut lines = csv.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "segment,increment,overlap,disp_t1,disp_t2,fn,ft1,ft2,dissipated"
+        "segment,increment,overlap,disp_t1,disp_t2,fn,ft1,ft2,dissipated,roll1,roll2,mr1,mr2,twist,mt"
     );
     assert_eq!(lines.count(), 7100);
     ok(conbal().arg("plot").arg(tmp.path()));
