@@ -13,8 +13,8 @@ use conbal_core::program::dynamic::DynamicSpec;
 use conbal_core::program::locus::{self, LocusSpec, Prestrain};
 use conbal_core::program::stiffness::StiffnessSpec;
 use conbal_core::program::{
-    normalize_direction, Anisotropic, Cyclic, CyclicAmplitude, EndRule, Isotropic, Oedometer,
-    Shear, Stage, StageKind, StrainPath, Triaxial,
+    normalize_direction, Anisotropic, Cyclic, CyclicAmplitude, EndRule, Isotropic, Lateral,
+    Oedometer, Shear, Stage, StageKind, StrainPath, Triaxial,
 };
 
 /// Keys every stage type takes.
@@ -159,8 +159,8 @@ pub enum StageType {
         axial: bool,
         /// Extension instead of compression.
         extension: bool,
-        /// σ22, σ33 held at their stage-start values instead of p.
-        lateral_constant: bool,
+        /// What the lateral sides do.
+        lateral: Lateral,
     },
     /// `strain`: listed components by their increments, the others held or servo-controlled.
     Strain {
@@ -271,7 +271,7 @@ impl StageSpec {
                 strain,
                 axial,
                 extension,
-                lateral_constant,
+                lateral,
             } => (
                 StageKind::Triaxial(Triaxial {
                     mean_stress: *mean_stress,
@@ -279,7 +279,7 @@ impl StageSpec {
                     axial: *axial,
                     rate: r,
                     extension: *extension,
-                    lateral_constant: *lateral_constant,
+                    lateral: *lateral,
                 }),
                 10.0 * r,
             ),
@@ -613,12 +613,22 @@ impl Chain<'_> {
                 if dim == Dim::Two {
                     return Err(s.bad("type", "\"triaxial\"", "a 3D stage; in 2D use \"shear\""));
                 }
-                let lateral_constant = match s.string("lateral", LATERAL)? {
-                    None | Some("mean-stress") => false,
-                    Some("constant") => true,
-                    Some(l) => return Err(s.bad("lateral", format!("{l:?}"), LATERAL)),
+                let undrained = drainage(&s)?;
+                let lateral = match (s.string("lateral", LATERAL)?, undrained) {
+                    (None, true) => Lateral::Undrained,
+                    (Some(_), true) => {
+                        return Err(s.bad(
+                            "lateral",
+                            "(given with drainage = \"undrained\")",
+                            "no lateral condition on an undrained triaxial stage: its volume \
+                             is held (ε22 = ε33 = −ε11/2)",
+                        ))
+                    }
+                    (None | Some("mean-stress"), false) => Lateral::MeanStress,
+                    (Some("constant"), false) => Lateral::Constant,
+                    (Some(l), false) => return Err(s.bad("lateral", format!("{l:?}"), LATERAL)),
                 };
-                if lateral_constant && s.value("mean_stress").is_some() {
+                if lateral == Lateral::Constant && s.value("mean_stress").is_some() {
                     return Err(s.bad(
                         "mean_stress",
                         "(given)",
@@ -626,7 +636,11 @@ impl Chain<'_> {
                          their stage-start values and p rises with q",
                     ));
                 }
-                let p = mean(self.p_current)?;
+                // Undrained stages hold the volume, not p: only the rate needs a stress scale.
+                let p = match (undrained, self.p_current.or(self.p_scale)) {
+                    (true, Some(scale)) => scale,
+                    _ => mean(self.p_current)?,
+                };
                 let extension = match s.value("direction") {
                     None => false,
                     Some(toml::Value::String(d)) if d == "compression" => false,
@@ -646,13 +660,17 @@ impl Chain<'_> {
                     (None, Some(_)) => (strain("axial_strain")?, true),
                     _ => (strain("strain")?, false),
                 };
+                // Undrained or at constant cell pressure, p ends where the packing takes it.
+                if lateral != Lateral::MeanStress {
+                    self.p_current = None;
+                }
                 (
                     StageType::Triaxial {
                         mean_stress: p,
                         strain,
                         axial,
                         extension,
-                        lateral_constant,
+                        lateral,
                     },
                     p,
                 )

@@ -7,6 +7,7 @@
 //! below is independent of the labelling.
 #![warn(missing_docs)]
 
+pub mod critical;
 pub mod dynamic;
 pub mod figure;
 pub mod history;

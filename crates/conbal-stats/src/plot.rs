@@ -58,6 +58,8 @@ pub struct Series {
     /// Its colour (RGB), when not the palette's next one (the cycles of a cyclic stage, from
     /// the first to the last).
     pub colour: Option<[u8; 3]>,
+    /// Drawn as separate points (measured states of several runs), not as a curve.
+    pub marker: bool,
 }
 
 impl Series {
@@ -67,6 +69,7 @@ impl Series {
             label: label.into(),
             points,
             colour: None,
+            marker: false,
         }
     }
 }
@@ -100,6 +103,8 @@ pub struct Figure {
     /// Horizontal reference lines (y in plot units) with their legend, drawn dashed in grey:
     /// a stress-controlled cyclic stage's ±τa.
     pub levels: Vec<(f64, String)>,
+    /// The x values are log10 of the quantity, whose ticks show the quantity itself.
+    pub log_x: bool,
 }
 
 const COLOURS: [RGBColor; 8] = [
@@ -243,6 +248,13 @@ fn paint<DB: DrawingBackend>(
             .chain(f.levels.iter().map(|l| l.0)),
     );
     let (xs, ys) = if f.equal { equalize(xs, ys) } else { (xs, ys) };
+    // A log axis spans at least a decade, so that a test at constant p is a readable line.
+    let xs = if f.log_x && xs.1 - xs.0 < 1.0 {
+        let c = 0.5 * (xs.0 + xs.1);
+        (c - 0.5, c + 0.5)
+    } else {
+        xs
+    };
     let mut chart = ChartBuilder::on(&root)
         .caption(&f.title, ("sans-serif", 22))
         .margin(12)
@@ -254,7 +266,16 @@ fn paint<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(&f.x)
         .y_desc(&f.y)
-        .x_label_formatter(&|x| tick(*x, xs))
+        .x_label_formatter(&|x| {
+            if f.log_x {
+                // Three significant figures of the quantity.
+                let v = 10f64.powf(*x);
+                let decimals = (2.0 - v.abs().log10().floor()).clamp(0.0, 12.0) as usize;
+                format!("{v:.decimals$}")
+            } else {
+                tick(*x, xs)
+            }
+        })
         .y_label_formatter(&|y| tick(*y, ys))
         .label_style(("sans-serif", 15))
         .axis_desc_style(("sans-serif", 17))
@@ -287,6 +308,22 @@ fn paint<DB: DrawingBackend>(
                 COLOURS[(palette - 1) % COLOURS.len()]
             }
         };
+        if s.marker {
+            let drawn = chart
+                .draw_series(
+                    s.points
+                        .iter()
+                        .filter(|p| p.0.is_finite() && p.1.is_finite())
+                        .map(|p| Circle::new(*p, 5, c.filled())),
+                )
+                .map_err(e)?;
+            if !s.label.is_empty() {
+                drawn
+                    .label(s.label.clone())
+                    .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+            }
+            continue;
+        }
         let pieces = pieces(&s.points, |p| chart.as_coord_spec().translate(p));
         let style = c.stroke_width(2);
         let drawn = chart
@@ -382,6 +419,64 @@ impl Table {
     }
 }
 
+/// The e–log p′ plane of the triaxial stages of one run or several (`(label, history, stages)`
+/// each; an empty label for a single run): each stage's path, and its critical state (the mean
+/// of its final part, [`crate::critical`]) as a point, for the stages that went far enough.
+pub fn critical_state_figure(
+    runs: &[(String, &Table, Vec<StageInfo>)],
+) -> Result<Figure, StatsError> {
+    let mut paths = Vec::new();
+    let mut points = Vec::new();
+    for (label, t, stages) in runs {
+        let stage = t.history(Column::Stage)?;
+        let (p, q, e) = (
+            t.history(Column::P)?,
+            t.history(Column::Q)?,
+            t.history(Column::VoidRatio)?,
+        );
+        for st in stages.iter().filter(|s| s.kind == "triaxial") {
+            let rows: Vec<usize> = (0..t.rows())
+                .filter(|&r| stage[r] == st.number as f64)
+                .collect();
+            let Some(&last) = rows.last() else { continue };
+            let extension = q[last] < 0.0;
+            let name = if label.is_empty() {
+                format!("{} {}", st.number, st.name)
+            } else {
+                format!("{label}: {} {}", st.number, st.name)
+            };
+            paths.push(Series::new(
+                name.clone(),
+                rows.iter()
+                    .filter(|&&r| p[r] > 0.0)
+                    .map(|&r| ((1e-3 * p[r]).log10(), e[r]))
+                    .collect(),
+            ));
+            if let Some(cs) =
+                crate::critical::triaxial(t, st.number, extension)?.and_then(|s| s.critical_state)
+            {
+                points.push(((1e-3 * cs.p).log10(), cs.void_ratio));
+            }
+        }
+    }
+    let mut f = figure(
+        "critical_state",
+        "Void ratio against mean stress (critical states: means of the final quarter)",
+        "p′ (kPa, log scale)",
+        "void ratio e",
+        paths,
+    );
+    f.log_x = true;
+    // Added after `figure`, which leaves out series of one point.
+    if !points.is_empty() {
+        f.series.push(Series {
+            marker: true,
+            ..Series::new("critical states", points)
+        });
+    }
+    Ok(f)
+}
+
 /// Points (x·sx, y·sy).
 fn xy(x: &[f64], y: &[f64], sx: f64, sy: f64) -> Vec<(f64, f64)> {
     x.iter().zip(y).map(|(a, b)| (a * sx, b * sy)).collect()
@@ -441,6 +536,7 @@ type StagePoint<'a> = dyn Fn(&StageInfo, &[usize], usize) -> (f64, f64) + 'a;
 fn figure(name: &str, title: &str, x: &str, y: &str, series: Vec<Series>) -> Figure {
     Figure {
         equal: false,
+        log_x: false,
         levels: Vec::new(),
         name: name.into(),
         title: title.into(),
@@ -522,6 +618,7 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
             .filter(|(i, _)| sel(i))
             .map(|(i, rows)| Series {
                 colour: None,
+                marker: false,
                 label: i.name.clone(),
                 points: rows.iter().map(|&r| f(rows, r)).collect(),
             })
@@ -548,6 +645,7 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
     for (i, rows) in per.iter().filter(|(i, _)| monotonic(i)) {
         cn_series.push(Series {
             colour: None,
+            marker: false,
             label: format!("{} (cn_mech)", i.name),
             points: rows.iter().map(|&r| (100.0 * gamma(r), cnm[r])).collect(),
         });
@@ -618,6 +716,25 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
             "q (kPa)",
             series_of(&triaxial, &|_, r| (1e-3 * p[r], q(r))),
         ));
+        let stress_ratio = |r: usize| {
+            if p[r] > 0.0 {
+                1e3 * q(r) / p[r]
+            } else {
+                f64::NAN
+            }
+        };
+        figs.push(figure(
+            "triaxial_eta_ea",
+            "Triaxial: stress ratio against axial strain",
+            "εa (%)",
+            "q/p",
+            series_of(&triaxial, &|rows, r| (ea(rows, r), stress_ratio(r))),
+        ));
+        figs.push(critical_state_figure(&[(
+            String::new(),
+            t,
+            stages.to_vec(),
+        )])?);
     }
     // Cyclic stages: τ along the stage's direction against the strain along it.
     let cyclic = |i: &StageInfo| i.kind == "cyclic" && i.direction.is_some();
@@ -711,6 +828,7 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
                     };
                     out.push(Series {
                         colour: Some(cycle_colour(c, total)),
+                        marker: false,
                         label,
                         points: pts,
                     });
@@ -784,12 +902,14 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
     let (u2, f2) = (t.col(c::DISP_T2)?, t.col(c::FT2)?);
     let mut loop_series = vec![Series {
         colour: None,
+        marker: false,
         label: "t1".into(),
         points: xy(u1, f1, 1e6, 1e3),
     }];
     if f2.iter().any(|v| *v != 0.0) || u2.iter().any(|v| *v != 0.0) {
         loop_series.push(Series {
             colour: None,
+            marker: false,
             label: "t2".into(),
             points: xy(u2, f2, 1e6, 1e3),
         });
@@ -804,6 +924,7 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
             y: "T (mN)".into(),
             series: loop_series,
             equal: false,
+            log_x: false,
         },
         Figure {
             levels: Vec::new(),
@@ -813,8 +934,10 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
             // Signed T1 for paths along t1, the magnitude |T| when the path turns.
             y: if two { "|T| (mN)" } else { "T (mN)" }.into(),
             equal: false,
+            log_x: false,
             series: vec![Series {
                 colour: None,
+                marker: false,
                 label: String::new(),
                 points: fnn
                     .iter()
@@ -860,6 +983,7 @@ pub fn loci_figure(t: &Table, dim: Dim) -> Result<Figure, StatsError> {
             };
             series.push(Series {
                 colour: None,
+                marker: false,
                 label: what,
                 points: Vec::new(),
             });
@@ -885,5 +1009,6 @@ pub fn loci_figure(t: &Table, dim: Dim) -> Result<Figure, StatsError> {
         y: y.into(),
         series,
         equal: true,
+        log_x: false,
     })
 }

@@ -83,10 +83,15 @@ enum Cmd {
         window: Option<Vec<f64>>,
     },
     /// Plots of a run folder (`history.csv`) or of a laboratory folder (`contact.csv`), as PNG and
-    /// SVG in `DIR/plots`.
+    /// SVG in `DIR/plots`; with several run folders, also their critical states in one e–log p′
+    /// figure in `--out`.
     Plot {
-        /// Run or laboratory output folder.
-        dir: PathBuf,
+        /// Run or laboratory output folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where the figure comparing several runs goes (needed with several folders).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// VTK XML files for ParaView: particles and contacts of each checkpoint, and `run.pvd`.
     Vtk {
@@ -164,7 +169,7 @@ fn real_main(cli: Cli) -> Result<()> {
             sizes,
             cmd::picture::ViewArgs { slice, window },
         ),
-        Cmd::Plot { dir } => cmd::plot::run(&dir),
+        Cmd::Plot { dirs, out } => cmd::plot::run_all(&dirs, out.as_deref()),
         Cmd::Report { dir } => cmd::report::run(&dir),
         Cmd::Vtk { checkpoints, out } => cmd::vtk::run(&checkpoints, &out),
         Cmd::Stats { checkpoint, out } => cmd::stats::run(&checkpoint, out),

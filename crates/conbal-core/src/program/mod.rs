@@ -8,8 +8,8 @@ pub mod stages;
 pub mod stiffness;
 
 pub use stages::{
-    Anisotropic, Compact, Cyclic, Density, CyclicAmplitude, Isotropic, Liquefaction, Oedometer, Shear,
-    StrainPath, Triaxial,
+    Anisotropic, Compact, Cyclic, CyclicAmplitude, Density, Isotropic, Lateral, Liquefaction,
+    Oedometer, Shear, StrainPath, Triaxial,
 };
 use stages::{Kind, Outcome};
 

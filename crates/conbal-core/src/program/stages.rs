@@ -311,10 +311,11 @@ impl Kind for Shear {
     }
 }
 
-/// Triaxial compression (or extension) (3D): ε11 prescribed; σ22 = σ33 servo-controlled so that
-/// p stays fixed (`lateral_constant` false), or each held at its value at the stage start (the
-/// conventional test: σ3 constant, p rising by q/3). Ends when γoct (or, with `axial`, |ε11|) has
-/// grown by `strain`.
+/// Triaxial compression (or extension) (3D): ε11 prescribed; the lateral sides as [`Lateral`]
+/// says: σ22 = σ33 servo-controlled so that p stays fixed, each held at its value at the stage
+/// start (the conventional drained test: σ3 constant, p rising by q/3), or undrained (constant
+/// volume: ε22 = ε33 = −ε11/2, p free). Ends when γoct (or, with `axial`, |ε11|) has grown by
+/// `strain`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Triaxial {
     /// Mean stress held (Pa), at constant p.
@@ -327,8 +328,19 @@ pub struct Triaxial {
     pub rate: f64,
     /// Extension instead of compression.
     pub extension: bool,
-    /// The lateral stresses held at their stage-start values instead of p held.
-    pub lateral_constant: bool,
+    /// What the lateral sides do.
+    pub lateral: Lateral,
+}
+
+/// The lateral sides of a triaxial stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Lateral {
+    /// Drained at constant p: σ22 = σ33 servo-controlled so that p stays at its target.
+    MeanStress,
+    /// Drained at constant cell pressure: σ22, σ33 held at their stage-start values.
+    Constant,
+    /// Undrained: the volume held (ε22 = ε33 = −ε11/2), p free.
+    Undrained,
 }
 
 impl Triaxial {
@@ -346,13 +358,21 @@ impl Kind for Triaxial {
         // With lateral strains ≈ −ε11/2, γoct = √2 ε11: ε̇11 = rate/√2.
         let r = self.rate / 2f64.sqrt();
         c.components[0] = Component::Rate(if self.extension { -r } else { r });
-        if self.lateral_constant {
-            c.components[1] = Component::Stress(get(&p.start_stress, 1, 1));
-            c.components[2] = Component::Stress(get(&p.start_stress, 2, 2));
-        } else {
-            c.components[1] = Component::HoldMean;
-            c.components[2] = Component::HoldMean;
-            c.mean_stress = Some(self.mean_stress);
+        match self.lateral {
+            Lateral::Constant => {
+                c.components[1] = Component::Stress(get(&p.start_stress, 1, 1));
+                c.components[2] = Component::Stress(get(&p.start_stress, 2, 2));
+            }
+            Lateral::MeanStress => {
+                c.components[1] = Component::HoldMean;
+                c.components[2] = Component::HoldMean;
+                c.mean_stress = Some(self.mean_stress);
+            }
+            Lateral::Undrained => {
+                let lateral = if self.extension { 0.5 * r } else { -0.5 * r };
+                c.components[1] = Component::Rate(lateral);
+                c.components[2] = Component::Rate(lateral);
+            }
         }
     }
     fn end(&self, w: &mut World, _: &mut Progress, _: &EndRule, d: &DMat3) -> Outcome {

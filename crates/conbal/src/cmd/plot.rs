@@ -1,11 +1,35 @@
 //! `conbal plot`: the plots of a run folder (`history.csv`, `loci.csv` and
 //! `dynamic_properties*.csv` if any) or of a
-//! laboratory folder (`contact.csv`), as PNG and SVG in `DIR/plots`.
+//! laboratory folder (`contact.csv`), as PNG and SVG in `DIR/plots`; with several run folders,
+//! also their triaxial stages in one e–log p′ figure with their critical states.
 
 use crate::io::{self, loci};
 use crate::InputError;
 use anyhow::{Context, Result};
 use std::path::Path;
+
+/// Draws the plots of each folder of `dirs`, and with several the critical-state figure that
+/// compares them into `out` (which several folders need).
+pub fn run_all(dirs: &[std::path::PathBuf], out: Option<&Path>) -> Result<()> {
+    if dirs.len() > 1 && out.is_none() {
+        return Err(InputError(
+            "several folders: give `--out DIR` for the figure that compares them".into(),
+        )
+        .into());
+    }
+    for d in dirs {
+        run(d)?;
+    }
+    if let (true, Some(out)) = (dirs.len() > 1, out) {
+        let files = critical_state(dirs, out)?;
+        println!(
+            "conbal plot: the critical states of {} runs; {}",
+            dirs.len(),
+            files[0].display()
+        );
+    }
+    Ok(())
+}
 
 /// Draws the plots of the folder `dir`.
 pub fn run(dir: &Path) -> Result<()> {
@@ -44,6 +68,37 @@ pub fn run(dir: &Path) -> Result<()> {
         out.display()
     );
     Ok(())
+}
+
+/// The critical-state figure of several run folders `dirs` (each labelled by its folder name),
+/// written as `OUT/critical_state.png` and `.svg`; returns the paths.
+pub fn critical_state(dirs: &[std::path::PathBuf], out: &Path) -> Result<Vec<std::path::PathBuf>> {
+    use conbal_stats::plot;
+    let mut tables = Vec::new();
+    for dir in dirs {
+        let f = dir.join("history.csv");
+        if !f.exists() {
+            return Err(InputError(format!(
+                "{}: no history.csv (not a run folder)",
+                dir.display()
+            ))
+            .into());
+        }
+        let t = io::read_table(&f).map_err(|e| InputError(format!("{e:#}")))?;
+        let (_, stages) = io::run_meta(dir, &t);
+        let label = dir
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| dir.display().to_string());
+        tables.push((label, t, stages));
+    }
+    let runs: Vec<(String, &plot::Table, Vec<plot::StageInfo>)> = tables
+        .iter()
+        .map(|(l, t, s)| (l.clone(), t, s.clone()))
+        .collect();
+    let fig = plot::critical_state_figure(&runs).map_err(|e| InputError(format!("{e}")))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    Ok(plot::write(&fig, out)?)
 }
 
 /// Redraws the figure of every `dynamic_properties*.csv` of a run folder (with the p0 of its

@@ -226,6 +226,10 @@ impl Writer {
         let dim = w.dim();
         let (cn, cn_mech) = conbal_stats::coordination(w);
         let ranks = crate::ranks::comm().map_or(1, |c| c.size());
+        // The triaxial stages' peaks and critical states come from their rows of history.csv.
+        let table = std::fs::read_to_string(self.dir.join("history.csv"))
+            .ok()
+            .and_then(|t| conbal_stats::plot::Table::parse(&t, "history.csv").ok());
         let mut stages: Vec<_> = run
             .progress
             .ended
@@ -242,6 +246,16 @@ impl Writer {
                     j["relative_density"] = serde_json::json!(l.relative_density(e.void_ratio));
                 }
                 stage_results(&run.stages[i], e, w, &mut j);
+                if let (conbal_core::program::StageKind::Triaxial(t), Some(table)) =
+                    (&run.stages[i].kind, &table)
+                {
+                    if let Ok(Some(s)) =
+                        conbal_stats::critical::triaxial(table, run.number(i), t.extension)
+                    {
+                        j["peak"] = serde_json::json!(s.peak);
+                        j["critical_state"] = serde_json::json!(s.critical_state);
+                    }
+                }
                 j
             })
             .collect();
@@ -362,7 +376,8 @@ fn stage_results(
         if let Some(t) = c.target_porosity(w) {
             let target = t / (1.0 - t);
             j["target_void_ratio"] = serde_json::json!(target);
-            j["target_met"] = serde_json::json!((e.void_ratio - target).abs() <= VOID_RATIO_TOLERANCE);
+            j["target_met"] =
+                serde_json::json!((e.void_ratio - target).abs() <= VOID_RATIO_TOLERANCE);
         }
     }
     if matches!(
