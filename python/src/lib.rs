@@ -454,6 +454,16 @@ fn contact_lab_csv(py: Python<'_>, text: &str, file: &str) -> PyResult<String> {
         .map_err(to_py)
 }
 
+/// The critical-state figure of run folders `dirs` (as `conbal plot DIRS --out OUT`): writes
+/// `OUT/critical_state.png` and `.svg`, returns their paths.
+#[pyfunction]
+fn critical_state_figure(py: Python<'_>, dirs: Vec<String>, out: &str) -> PyResult<Vec<String>> {
+    let dirs: Vec<std::path::PathBuf> = dirs.into_iter().map(Into::into).collect();
+    py.allow_threads(|| conbal::cmd::plot::critical_state(&dirs, std::path::Path::new(out)))
+        .map(|v| v.into_iter().map(|p| p.display().to_string()).collect())
+        .map_err(to_py)
+}
+
 /// Stops a stepping call after `left` steps, at the end of stage `stage`, or on an interrupt.
 struct Until {
     left: u64,
@@ -864,5 +874,6 @@ fn _conbal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_folder, m)?)?;
     m.add_function(wrap_pyfunction!(resume_folder, m)?)?;
     m.add_function(wrap_pyfunction!(contact_lab_csv, m)?)?;
+    m.add_function(wrap_pyfunction!(critical_state_figure, m)?)?;
     Ok(())
 }

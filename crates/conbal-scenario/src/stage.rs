@@ -57,6 +57,7 @@ const TYPES: [(&str, &[&str]); 10] = [
             "strain",
             "axial_strain",
             "lateral",
+            "drainage",
             "mean_stress",
             "max_steps",
         ],

@@ -28,7 +28,8 @@ pub const STATIONARY: f64 = 0.05;
 /// Axial strain around the peak over which the dilatancy is fitted (±0.5 %).
 pub const PEAK_WINDOW: f64 = 0.005;
 
-/// The peak of a stage.
+/// The peak of a stage: of the stress ratio in a drained test, of the deviator stress |q| in an
+/// undrained one (whose stress ratio can be largest where p′ has nearly vanished).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Peak {
     /// Largest stress ratio η = |q|/p′.
@@ -109,8 +110,14 @@ fn slope(x: &[f64], y: &[f64]) -> f64 {
 }
 
 /// The peak and critical state of the stage numbered `number` in `t` (a `history.csv`), a
-/// triaxial stage in compression or `extension`; `None` if it has fewer than three rows.
-pub fn triaxial(t: &Table, number: usize, extension: bool) -> Result<Option<Shearing>, StatsError> {
+/// triaxial stage in compression or `extension`, drained or `undrained`; `None` if it has fewer
+/// than three rows.
+pub fn triaxial(
+    t: &Table,
+    number: usize,
+    extension: bool,
+    undrained: bool,
+) -> Result<Option<Shearing>, StatsError> {
     let stage = t.history(Column::Stage)?;
     let rows: Vec<usize> = (0..t.rows())
         .filter(|&r| stage[r] == number as f64)
@@ -138,8 +145,13 @@ pub fn triaxial(t: &Table, number: usize, extension: bool) -> Result<Option<Shea
         .zip(&p)
         .map(|(q, p)| if *p > 0.0 { sign * q / p } else { 0.0 })
         .collect();
+    let peak_of = if undrained {
+        q.iter().map(|x| sign * x).collect::<Vec<f64>>()
+    } else {
+        eta.clone()
+    };
     let k = (0..eta.len())
-        .max_by(|&a, &b| eta[a].total_cmp(&eta[b]))
+        .max_by(|&a, &b| peak_of[a].total_cmp(&peak_of[b]))
         .unwrap_or(0);
     // Rows within the window around the peak; at least the peak's neighbours.
     let mut near: Vec<usize> = (0..ea.len())
@@ -226,7 +238,7 @@ mod tests {
             text += &(row.join(",") + "\n");
         }
         let t = Table::parse(&text, "synthetic").unwrap();
-        let s = triaxial(&t, 2, false).unwrap().unwrap();
+        let s = triaxial(&t, 2, false, false).unwrap().unwrap();
         assert!((s.peak.stress_ratio - 1.4).abs() < 1e-12);
         assert!((s.peak.axial_strain - 0.03).abs() < 1e-12);
         assert!((s.peak.dilatancy - 0.3).abs() < 1e-9, "{:?}", s.peak);

@@ -452,8 +452,8 @@ pub fn critical_state_figure(
                     .map(|&r| ((1e-3 * p[r]).log10(), e[r]))
                     .collect(),
             ));
-            if let Some(cs) =
-                crate::critical::triaxial(t, st.number, extension)?.and_then(|s| s.critical_state)
+            if let Some(cs) = crate::critical::triaxial(t, st.number, extension, false)?
+                .and_then(|s| s.critical_state)
             {
                 points.push(((1e-3 * cs.p).log10(), cs.void_ratio));
             }

@@ -17,6 +17,7 @@ import pandas as _pd
 
 from ._conbal import RunError, Scenario, ScenarioError, Simulation
 from ._conbal import contact_lab_csv as _contact_lab_csv
+from ._conbal import critical_state_figure as _critical_state_figure
 from ._conbal import resume_folder as _resume_folder
 from ._conbal import run_folder as _run_folder
 
@@ -33,6 +34,8 @@ __all__ = [
     "Simulation",
     "__version__",
     "contact_lab",
+    "critical_states",
+    "plot_critical_states",
     "read_run",
     "resume",
     "run",
@@ -82,6 +85,23 @@ class Run:
             p = self.out / "summary.json"
             self._summary = _json.loads(p.read_text()) if p.exists() else {}
         return self._summary
+
+    def shearing(self) -> _pd.DataFrame:
+        """The peak and critical state of each triaxial stage (from summary.json), one row per
+        stage: `number`, `name`, `peak_*` and `cs_*` columns (the `cs_*` ones NaN for a stage
+        shorter than 10 % axial strain)."""
+        rows = []
+        for st in self.summary.get("stages", []):
+            if "peak" not in st:
+                continue
+            row = {"run": str(self.out), "number": st.get("number"), "name": st.get("name")}
+            row.update({f"peak_{k}": v for k, v in st["peak"].items()})
+            cs = st.get("critical_state") or {}
+            for k in ("stress_ratio", "friction_angle", "void_ratio", "p", "q",
+                      "stress_ratio_change", "dilatancy", "stationary"):
+                row[f"cs_{k}"] = cs.get(k, float("nan"))
+            rows.append(row)
+        return _pd.DataFrame(rows)
 
     @property
     def checkpoints(self) -> list:
@@ -163,3 +183,17 @@ def contact_lab(path_or_toml_text: _Union[str, "_os.PathLike[str]"]) -> _pd.Data
     else:
         text, name = str(path_or_toml_text), "contact.toml"
     return _pd.read_csv(_io.StringIO(_contact_lab_csv(text, name)))
+
+
+def critical_states(runs: "list[_Union[Run, _PathLike]]") -> _pd.DataFrame:
+    """The peaks and critical states of the triaxial stages of several runs (Run objects or
+    folders), one row per stage ([Run.shearing]): the points of a critical-state line."""
+    frames = [(r if isinstance(r, Run) else Run(r)).shearing() for r in runs]
+    return _pd.concat(frames, ignore_index=True) if frames else _pd.DataFrame()
+
+
+def plot_critical_states(runs: "list[_Union[Run, _PathLike]]", out: _PathLike) -> "list[str]":
+    """The e–log p′ figure of several runs' triaxial stages with their critical states, as
+    `conbal plot RUNS --out OUT` draws it: writes OUT/critical_state.png and .svg, returns them."""
+    dirs = [_os.fspath(r.out if isinstance(r, Run) else r) for r in runs]
+    return _critical_state_figure(dirs, _os.fspath(out))

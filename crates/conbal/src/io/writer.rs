@@ -249,9 +249,12 @@ impl Writer {
                 if let (conbal_core::program::StageKind::Triaxial(t), Some(table)) =
                     (&run.stages[i].kind, &table)
                 {
-                    if let Ok(Some(s)) =
-                        conbal_stats::critical::triaxial(table, run.number(i), t.extension)
-                    {
+                    if let Ok(Some(s)) = conbal_stats::critical::triaxial(
+                        table,
+                        run.number(i),
+                        t.extension,
+                        t.lateral == conbal_core::program::Lateral::Undrained,
+                    ) {
                         j["peak"] = serde_json::json!(s.peak);
                         j["critical_state"] = serde_json::json!(s.critical_state);
                     }
