@@ -6,5 +6,6 @@ mod common;
 mod fuzz_cli;
 mod loci;
 mod ranks;
+mod sand;
 #[cfg(unix)]
 mod stops;
