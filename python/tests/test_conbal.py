@@ -1,5 +1,6 @@
 """The Python module against the command line and against itself."""
 
+import json
 import os
 import signal
 import sys
@@ -271,3 +272,36 @@ def test_experiment_stages_report_to_python(tmp_path, cli, repo):
     import json
     cli_stiff = json.loads((tmp_path / "a" / "stiffness.json").read_text())
     assert stiff["shear"] == pytest.approx(cli_stiff["shear_modulus"], rel=1e-12)
+
+
+def test_critical_states_of_several_runs(tmp_path, tiny):
+    """Run.shearing, critical_states and plot_critical_states over two run folders whose
+    triaxial stage settles at q/p = 1.2 and 1.3 (history rows written here, with the columns of
+    a real run; summary.json's peak and critical_state as the writer puts them)."""
+    header = list(conbal.run(tiny, out=tmp_path / "tiny").history.columns[:-1])
+    runs = []
+    for k, m in enumerate([1.2, 1.3]):
+        out = tmp_path / f"tx{k}"
+        out.mkdir()
+        rows = []
+        for i in range(200):
+            ea = 0.3 * i / 199
+            row = {c: 0.0 for c in header}
+            p = 100e3 * (1 + k)
+            row.update(stage=2, stage_e11=ea, p=p, q=m * p * min(1.0, ea / 0.02), void_ratio=0.8 - 0.05 * k)
+            rows.append(row)
+        pd.DataFrame(rows, columns=header).to_csv(out / "history.csv", index=False)
+        cs = {"stress_ratio": m, "friction_angle": 30.0, "void_ratio": 0.8 - 0.05 * k, "p": 100e3 * (1 + k),
+              "q": m * 100e3 * (1 + k), "stress_ratio_change": 0.0, "dilatancy": 0.0, "stationary": True}
+        peak = {"stress_ratio": m, "friction_angle": 30.0, "axial_strain": 0.02, "p": 100e3, "void_ratio": 0.8,
+                "dilatancy": 0.0, "dilatancy_axial": 0.0}
+        summary = {"dimension": 3, "stages": [{"number": 2, "name": "tx", "type": "triaxial", "peak": peak,
+                                                "critical_state": cs}]}
+        (out / "summary.json").write_text(json.dumps(summary))
+        runs.append(out)
+    table = conbal.critical_states(runs)
+    assert list(table["cs_stress_ratio"]) == [1.2, 1.3]
+    assert list(table["number"]) == [2, 2]
+    files = conbal.plot_critical_states(runs, tmp_path / "cmp")
+    assert any(f.endswith("critical_state.png") for f in files)
+    assert (tmp_path / "cmp" / "critical_state.png").stat().st_size > 1000
