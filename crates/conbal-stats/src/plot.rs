@@ -895,7 +895,8 @@ pub fn run_figures(t: &Table, dim: Dim, stages: &[StageInfo]) -> Result<Vec<Figu
     Ok(figs)
 }
 
-/// Figures of a laboratory run from its `contact.csv`: T–δ loop (µm, mN) and T–N path.
+/// Figures of a laboratory run from its `contact.csv`: T–δ loop (µm, mN) and T–N path, and with
+/// rolling or twisting rotations the moment–rotation loops (mrad, µN m).
 pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
     use crate::history::contact as c;
     let (u1, f1, fnn) = (t.col(c::DISP_T1)?, t.col(c::FT1)?, t.col(c::FN)?);
@@ -915,7 +916,7 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
         });
     }
     let two = loop_series.len() > 1;
-    Ok(vec![
+    let mut figs = vec![
         Figure {
             levels: Vec::new(),
             name: "t_delta".into(),
@@ -949,7 +950,37 @@ pub fn contact_figures(t: &Table) -> Result<Vec<Figure>, StatsError> {
                     .collect(),
             }],
         },
-    ])
+    ];
+    // The rolling slot's loops, when the path rotates (older files have no such columns).
+    if let (Ok(r1), Ok(m1), Ok(r2), Ok(m2), Ok(tw), Ok(mt)) = (
+        t.col(c::ROLL1),
+        t.col(c::MR1),
+        t.col(c::ROLL2),
+        t.col(c::MR2),
+        t.col(c::TWIST),
+        t.col(c::MT),
+    ) {
+        let mut series = Vec::new();
+        for (label, x, y) in [
+            ("about t1", r1, m1),
+            ("about t2", r2, m2),
+            ("twist", tw, mt),
+        ] {
+            if y.iter().any(|v| *v != 0.0) {
+                series.push(Series::new(label, xy(x, y, 1e3, 1e6)));
+            }
+        }
+        if !series.is_empty() {
+            figs.push(figure(
+                "m_theta",
+                "Rolling and twisting moments against the relative rotation",
+                "θ (mrad)",
+                "M (µN m)",
+                series,
+            ));
+        }
+    }
+    Ok(figs)
 }
 
 /// The yield loci of a run from its `loci.csv`: each locus as the closed polygon of its yield
