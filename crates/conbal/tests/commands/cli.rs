@@ -115,16 +115,14 @@ fn run(dir: &Path, threads: &str, extra: &[&str]) {
     run_file(dir, threads, extra, &here("tiny.toml"));
 }
 
-/// The same with `mindlin-deresiewicz`, whose histories (cells, lazy prefix) live in the
-/// checkpoint: 1 and 2 threads, and checkpoint + resume, give identical rows.
-#[test]
-fn determinism_and_resume_mindlin_deresiewicz() {
+/// tiny.toml edited by `edit` (which must change it): 1 and 2 threads, and checkpoint +
+/// resume, give identical rows; returns the history.
+fn determinism_and_resume_of(edit: impl Fn(&str) -> String) -> String {
     let tmp = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(here("tiny.toml"))
-        .unwrap()
-        .replace("law = \"hertz-mindlin\"", "law = \"mindlin-deresiewicz\"");
-    assert!(text.contains("mindlin-deresiewicz"));
-    let file = tmp.path().join("tiny-md.toml");
+    let base = std::fs::read_to_string(here("tiny.toml")).unwrap();
+    let text = edit(&base);
+    assert_ne!(text, base);
+    let file = tmp.path().join("tiny-edited.toml");
     std::fs::write(&file, text).unwrap();
     let (a, b, c, d) = (
         tmp.path().join("a"),
@@ -147,6 +145,41 @@ fn determinism_and_resume_mindlin_deresiewicz() {
     let (la, ld) = (rows_after(&ha, 3000), rows_after(&hd, 3000));
     assert!(!la.is_empty());
     assert_eq!(la, ld, "resumed rows differ");
+    ha
+}
+
+/// The same with `mindlin-deresiewicz`, whose histories (cells, lazy prefix) live in the
+/// checkpoint.
+#[test]
+fn determinism_and_resume_mindlin_deresiewicz() {
+    determinism_and_resume_of(|t| {
+        t.replace("law = \"hertz-mindlin\"", "law = \"mindlin-deresiewicz\"")
+    });
+}
+
+/// The same with rolling resistance and a rolling dashpot on `mindlin-deresiewicz`: the
+/// moments live in the pair histories through rebuilds and the checkpoint, and do work
+/// (`d_rolling` grows).
+#[test]
+fn determinism_and_resume_with_rolling_resistance() {
+    let h = determinism_and_resume_of(|t| {
+        t.replace(
+            "law = \"hertz-mindlin\"",
+            "law = \"mindlin-deresiewicz\"\nrolling_resistance = 0.2\nrolling_damping = 0.1",
+        )
+    });
+    let header: Vec<&str> = h.lines().next().unwrap().split(',').collect();
+    let k = header.iter().position(|c| *c == "d_rolling").unwrap();
+    let last: f64 = h
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(k)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(last > 0.0, "no rolling slip: d_rolling = {last}");
 }
 
 /// 1 and 2 threads give bit-identical history.csv; checkpoint + resume equals the uninterrupted run.
