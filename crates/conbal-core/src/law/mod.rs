@@ -596,6 +596,57 @@ impl ContactLaw {
         }
     }
 
+    /// The same law and histories with rolling slot `r` (`None`, or a slot that is off, removes
+    /// it): a history gains zero moments, or loses its moments, so that a prepared packing can be
+    /// loaded with or without rolling resistance.
+    pub fn with_resistance(self, r: Option<Resistance>) -> ContactLaw {
+        let add = |h| Rolled {
+            base: h,
+            moments: Moments::default(),
+        };
+        match (self, r.filter(Resistance::is_on)) {
+            (ContactLaw::Spring { law, hist }, Some(resistance)) => ContactLaw::SpringRolling {
+                law: Rolling {
+                    base: law,
+                    resistance,
+                },
+                hist: hist.into_iter().map(add).collect(),
+            },
+            (ContactLaw::Md { law, hist }, Some(resistance)) => ContactLaw::MdRolling {
+                law: Rolling {
+                    base: law,
+                    resistance,
+                },
+                hist: hist
+                    .into_iter()
+                    .map(|h| Rolled {
+                        base: h,
+                        moments: Moments::default(),
+                    })
+                    .collect(),
+            },
+            (ContactLaw::SpringRolling { law, hist }, Some(resistance)) => {
+                ContactLaw::SpringRolling {
+                    law: Rolling { resistance, ..law },
+                    hist,
+                }
+            }
+            (ContactLaw::MdRolling { law, hist }, Some(resistance)) => ContactLaw::MdRolling {
+                law: Rolling { resistance, ..law },
+                hist,
+            },
+            (ContactLaw::SpringRolling { law, hist }, None) => ContactLaw::Spring {
+                law: law.base,
+                hist: hist.into_iter().map(|h| h.base).collect(),
+            },
+            (ContactLaw::MdRolling { law, hist }, None) => ContactLaw::Md {
+                law: law.base,
+                hist: hist.into_iter().map(|h| h.base).collect(),
+            },
+            (other, None) => other,
+        }
+    }
+
     /// Number of histories (one per listed pair).
     pub fn len(&self) -> usize {
         with_law!(self, |_l, hist| hist.len())

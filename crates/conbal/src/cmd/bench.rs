@@ -66,10 +66,29 @@ pub struct BenchArgs {
     /// Verlet skin as a fraction of the smallest radius (default: the scenario default, 0.1).
     #[arg(long)]
     skin: Option<f64>,
+    /// Rolling resistance μr (with the default rolling stiffness, no twisting) on the prepared
+    /// packings: the cost of the rolling slot.
+    #[arg(long)]
+    rolling_resistance: Option<f64>,
     /// Instead: the wall time of a whole scenario (`conbal run --quiet` in a temporary folder), on
     /// the first of `--threads`, e.g. `scenarios/report/fig9.toml` (the yield-locus issue's figure).
     #[arg(long)]
     scenario: Option<std::path::PathBuf>,
+}
+
+/// The rolling slot of `--rolling-resistance`, if given (a coefficient in (0, 10]).
+fn rolling_slot(args: &BenchArgs) -> Result<Option<conbal_core::law::Resistance>> {
+    match args.rolling_resistance {
+        None => Ok(None),
+        Some(m) if m > 0.0 && m <= 10.0 => Ok(Some(conbal_core::law::Resistance {
+            rolling: m,
+            ..Default::default()
+        })),
+        Some(m) => Err(crate::InputError(format!(
+            "--rolling-resistance {m}: a coefficient μr in (0, 10]"
+        ))
+        .into()),
+    }
 }
 
 /// Wall time of `conbal run` on a scenario, median of `repeat` runs.
@@ -509,8 +528,21 @@ pub fn run(args: BenchArgs) -> Result<()> {
             w.nb.pending = true;
         }
     }
+    let rolling = rolling_slot(&args)?;
+    if rolling.is_some() {
+        for w in std::iter::once(&mut run3.world).chain(small.as_mut().map(|s| &mut s.world)) {
+            w.law = w.law.clone().with_resistance(rolling);
+        }
+    }
     report(
-        &format!("3D triaxial, {}", args.law),
+        &format!(
+            "3D triaxial, {}{}",
+            args.law,
+            rolling.map_or(String::new(), |r| format!(
+                " + rolling resistance {}",
+                r.rolling
+            ))
+        ),
         &mut run3,
         small.as_mut(),
         &args,
@@ -530,6 +562,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             crate::io::checkpoint::FORMAT
         ));
         let mut run2 = prepare(&text, &cache2)?;
+        if rolling.is_some() {
+            run2.world.law = run2.world.law.clone().with_resistance(rolling);
+        }
         // Skip the isotropic hold: time the constant-p shear stage.
         run2.progress.stage = run2.stages.len() - 1;
         report(
