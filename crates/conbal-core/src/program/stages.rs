@@ -112,8 +112,8 @@ fn direction_components(dir: &DMat3, rate: f64) -> [Component; 6] {
 /// if a density `target` is set and not reached at equilibrium, friction is halved and the
 /// packing re-equilibrated (down to frictionless); as soon as the porosity reaches the target
 /// (checked every [`TARGET_CHECK`] steps while the friction is lowered) the starting friction
-/// comes back, which stops the densification there rather than at the next equilibrium. The
-/// law's friction is restored at the end.
+/// comes back and the grains are stopped, which ends the densification there rather than at the
+/// next equilibrium. The law's friction is restored at the end.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Compact {
     /// Confining stress (Pa).
@@ -169,7 +169,13 @@ impl Kind for Compact {
         if let Some(t) = target {
             let lowered = mu < self.friction;
             if lowered && p.stage_steps.is_multiple_of(TARGET_CHECK) && w.porosity() <= t {
+                // The collapse the lower friction set off is stopped where it is: the friction
+                // back, the grains at rest, the servo's memory of the stress deficit of the
+                // collapse cleared (else it keeps squeezing the cell).
                 w.law.set_friction(self.friction);
+                w.particles.vel.fill(glam::DVec3::ZERO);
+                w.particles.spin.fill(glam::DVec3::ZERO);
+                w.servo = crate::control::ServoMemory::default();
                 return Outcome::Continue;
             }
         }

@@ -105,6 +105,15 @@ fn execute(
     };
     let mut pipe = Pipeline::new();
     crate::interrupt::install();
+    if writer.is_some()
+        && conbal_core::program::density::needs_limits(&run, run.progress.stage)
+        && !writer_quiet()
+    {
+        eprintln!(
+            "conbal: finding the void-ratio limits of these grains first (two compactions of the \
+             loose packing, without progress rows); give `packing.void_ratio_limits` to skip it"
+        );
+    }
     let res = match &comm {
         Some(c) => {
             let mut obs = crate::ranks::Spread::new(c.clone(), writer.as_mut(), probes);
