@@ -21,7 +21,7 @@
 //! pair's history, and mirror when the pair's ends swap: the rolling moment changes sign, the
 //! twisting moment (about a normal that also reverses) does not.
 
-use super::{rotate_tangent, Kinematics, LaneOut, Lanes, Law, LawOut, PairConst, Stiffness, BLOCK};
+use super::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -262,18 +262,6 @@ impl<L: Law> Law for Rolling<L> {
 
     fn moment(&self, h: &Self::History, n: DVec3) -> DVec3 {
         h.moments.rolling + n * h.moments.twisting
-    }
-
-    #[inline(always)]
-    fn force_lanes(
-        &self,
-        k: &Lanes,
-        dt: f64,
-        pair: &[usize; BLOCK],
-        hist: &mut [Self::History],
-        out: &mut LaneOut,
-    ) {
-        super::force_each(self, k, dt, pair, hist, out);
     }
 }
 
