@@ -313,11 +313,6 @@ pub trait Law: Sync + Send {
     fn prefetch(&self, _h: &Self::History) {}
     /// Tangential force on j currently stored (N), for statistics; `n` is the current normal.
     fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3;
-    /// Spring moment on j currently stored (N m), rolling and twisting, for statistics; `n` is
-    /// the current normal. Zero for laws without moments.
-    fn moment(&self, _h: &Self::History, _n: DVec3) -> DVec3 {
-        DVec3::ZERO
-    }
     /// [`Law::rotate`] and [`Law::force`] for the contacts of a block (lane c is the pair
     /// `pair[c]` of `hist`). A law may override it to work on several contacts per
     /// instruction, but must give the numbers of the contact-by-contact default bit for bit.
@@ -447,20 +442,7 @@ impl LawSpec {
     }
     /// The same law with rolling slot `r` (`None`, or a slot that is off, removes it).
     pub fn with_resistance(self, r: Option<Resistance>) -> LawSpec {
-        let base = match self {
-            LawSpec::SpringRolling(l) => LawSpec::Spring(l.base),
-            LawSpec::MdRolling(l) => LawSpec::Md(l.base),
-            other => other,
-        };
-        match (base, r.filter(Resistance::is_on)) {
-            (LawSpec::Spring(base), Some(resistance)) => {
-                LawSpec::SpringRolling(Rolling { base, resistance })
-            }
-            (LawSpec::Md(base), Some(resistance)) => {
-                LawSpec::MdRolling(Rolling { base, resistance })
-            }
-            (base, _) => base,
-        }
+        ContactLaw::new(self).with_resistance(r).spec()
     }
 }
 
@@ -600,10 +582,12 @@ impl ContactLaw {
     /// it): a history gains zero moments, or loses its moments, so that a prepared packing can be
     /// loaded with or without rolling resistance.
     pub fn with_resistance(self, r: Option<Resistance>) -> ContactLaw {
-        let add = |h| Rolled {
-            base: h,
-            moments: Moments::default(),
-        };
+        fn add<H>(h: H) -> Rolled<H> {
+            Rolled {
+                base: h,
+                moments: Moments::default(),
+            }
+        }
         match (self, r.filter(Resistance::is_on)) {
             (ContactLaw::Spring { law, hist }, Some(resistance)) => ContactLaw::SpringRolling {
                 law: Rolling {
@@ -617,13 +601,7 @@ impl ContactLaw {
                     base: law,
                     resistance,
                 },
-                hist: hist
-                    .into_iter()
-                    .map(|h| Rolled {
-                        base: h,
-                        moments: Moments::default(),
-                    })
-                    .collect(),
+                hist: hist.into_iter().map(add).collect(),
             },
             (ContactLaw::SpringRolling { law, hist }, Some(resistance)) => {
                 ContactLaw::SpringRolling {

@@ -67,6 +67,13 @@ pub struct Moments {
     pub twisting: f64,
 }
 
+impl Moments {
+    /// The spring moment on j as a vector (N m), for the current normal `n` from i to j.
+    pub fn on_j(&self, n: DVec3) -> DVec3 {
+        self.rolling + n * self.twisting
+    }
+}
+
 /// A law with rolling and twisting resistance: the base law's force and the [`Resistance`]
 /// moments.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -259,10 +266,6 @@ impl<L: Law> Law for Rolling<L> {
     fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3 {
         self.base.tangential_force(&h.base, n)
     }
-
-    fn moment(&self, h: &Self::History, n: DVec3) -> DVec3 {
-        h.moments.rolling + n * h.moments.twisting
-    }
 }
 
 #[cfg(test)]
@@ -376,9 +379,9 @@ mod tests {
             },
         };
         let n = DVec3::Z;
-        let before = l.moment(&h, n);
+        let before = h.moments.on_j(n);
         l.mirror(&mut h);
         // The moment on the new j (the old i) is the opposite of the old moment on j.
-        assert_eq!(l.moment(&h, -n), -before);
+        assert_eq!(h.moments.on_j(-n), -before);
     }
 }

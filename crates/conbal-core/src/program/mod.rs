@@ -582,29 +582,35 @@ impl Run {
         }
     }
 
+    /// For a part of a world spread over ranks, a copy of the run with the whole world gathered
+    /// on every rank (what work on copies of the state runs on); `None` for a whole world.
+    fn whole_copy(&self) -> Option<Run> {
+        self.world.part.as_ref().map(|_| Run {
+            world: crate::dist::gather_to(&self.world, None).expect("gathered on every rank"),
+            stages: self.stages.clone(),
+            progress: self.progress.clone(),
+        })
+    }
+
+    /// Whether work on copies that gave `r` was asked to stop, on this rank or any other.
+    fn stopped_anywhere<T>(&self, r: &Result<T, RunError>) -> bool {
+        let stopped = matches!(r, Err(RunError::Stopped));
+        match &self.world.part {
+            Some(part) => part.any(stopped),
+            None => stopped,
+        }
+    }
+
     /// Runs the program to its end (or until the observer stops it: after a step, or inside an
     /// experiment stage, which then stays the current stage and is redone from its start).
     pub fn run(&mut self, pipe: &mut Pipeline, obs: &mut dyn Observer) -> Result<(), RunError> {
         if !self.progress.started && density::needs_limits(self, self.progress.stage) {
             // A compaction to a relative density first finds the limits, on copies of the whole
             // state (every rank alike); asked to stop, nothing has changed.
-            let whole = match &self.world.part {
-                Some(_) => Some(Run {
-                    world: crate::dist::gather_to(&self.world, None)
-                        .expect("gathered on every rank"),
-                    stages: self.stages.clone(),
-                    progress: self.progress.clone(),
-                }),
-                None => None,
-            };
+            let whole = self.whole_copy();
             let on = whole.as_ref().unwrap_or(self);
             let r = density::find_limits(on, self.progress.stage, obs.stop());
-            let stopped = matches!(r, Err(RunError::Stopped));
-            let stopped = match &self.world.part {
-                Some(part) => part.any(stopped),
-                None => stopped,
-            };
-            if stopped {
+            if self.stopped_anywhere(&r) {
                 return Ok(());
             }
             self.world.void_ratio_limits = Some(r?);
@@ -624,26 +630,17 @@ impl Run {
             );
             // An experiment runs on copies of the whole state: a part of a world spread over
             // ranks gathers it on every rank first, and every rank runs the experiment alike.
-            let whole = match (&self.world.part, experimental) {
-                (Some(_), true) => Some(Run {
-                    world: crate::dist::gather_to(&self.world, None)
-                        .expect("gathered on every rank"),
-                    stages: self.stages.clone(),
-                    progress: self.progress.clone(),
-                }),
-                _ => None,
+            let whole = if experimental {
+                self.whole_copy()
+            } else {
+                None
             };
             let on = whole.as_ref().unwrap_or(self);
             let ended = if experimental {
                 let ranks = self.world.part.as_ref().map(|p| p.comm().clone());
                 let r = on.experiment_stage(idx, obs, ranks.as_deref());
                 // Asked to stop (on any rank): the stage stays current, to be redone.
-                let stopped = matches!(r, Err(RunError::Stopped));
-                let stopped = match &self.world.part {
-                    Some(part) => part.any(stopped),
-                    None => stopped,
-                };
-                if stopped {
+                if self.stopped_anywhere(&r) {
                     return Ok(());
                 }
                 // Every rank goes on or stops alike (only rank 0 writes, and may fail to).

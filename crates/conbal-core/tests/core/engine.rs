@@ -646,12 +646,7 @@ fn energy_conserved_without_dissipation() {
 /// 1 % (linear law, whose stored energy is exact), over compaction, isotropic hold and shear.
 #[test]
 fn energy_balance_with_friction() {
-    let law = LawSpec::Spring(SpringLaw {
-        normal: NormalModel::Linear { stiffness: 2e6 },
-        tangential: TangentialModel::Linear { stiffness: 1.5e6 },
-        friction: 0.32,
-        viscous_damping: 0.0,
-    });
+    let law = linear();
     let p0 = 100e3;
     let mut run = packed(Dim::Two, 150, law, p0, vec![shear(Dim::Two, p0, 0.01)]);
     run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
@@ -659,11 +654,21 @@ fn energy_balance_with_friction() {
     assert_energy_balance(&run.world, 0.05, "linear");
 }
 
-/// Boundary work = stored elastic + kinetic + dissipated within 1 %, with friction doing at least
-/// `min_friction` of the work (so that the test exercises it).
+/// The linear law of the energy tests: constant stiffnesses, whose stored energy is exact.
+fn linear() -> LawSpec {
+    LawSpec::Spring(SpringLaw {
+        normal: NormalModel::Linear { stiffness: 2e6 },
+        tangential: TangentialModel::Linear { stiffness: 1.5e6 },
+        friction: 0.32,
+        viscous_damping: 0.0,
+    })
+}
+
+/// Boundary work = stored elastic + kinetic + dissipated (rolling slip included) within 1 %,
+/// with friction doing at least `min_friction` of the work (so that the test exercises it).
 fn assert_energy_balance(w: &World, min_friction: f64, label: &str) {
     let e = &w.energy;
-    let out = w.elastic_energy() + e.kinetic + e.friction + e.local_damping + e.viscous;
+    let out = w.elastic_energy() + e.kinetic + e.friction + e.local_damping + e.viscous + e.rolling;
     assert!(
         e.friction > min_friction * e.boundary_work,
         "{label}: friction must matter in this test"
@@ -1122,12 +1127,7 @@ fn ddot_norm(a: &DMat3) -> f64 {
 /// smooth spheres'.
 #[test]
 fn rolling_resistance_balances_energy_and_adds_strength() {
-    let linear = LawSpec::Spring(SpringLaw {
-        normal: NormalModel::Linear { stiffness: 2e6 },
-        tangential: TangentialModel::Linear { stiffness: 1.5e6 },
-        friction: 0.32,
-        viscous_damping: 0.0,
-    });
+    let linear = linear();
     let rolling = linear.with_resistance(Some(conbal_core::law::Resistance {
         rolling: 0.3,
         twisting: 0.3,
@@ -1149,20 +1149,10 @@ fn rolling_resistance_balances_energy_and_adds_strength() {
                     e.rolling,
                     e.boundary_work
                 );
-                let out = w.elastic_energy()
-                    + e.kinetic
-                    + e.friction
-                    + e.local_damping
-                    + e.viscous
-                    + e.rolling;
-                assert!(
-                    (out / e.boundary_work - 1.0).abs() < 0.01,
-                    "{dim:?}: work {} vs stored + dissipated {out}",
-                    e.boundary_work
-                );
             } else {
                 assert_eq!(e.rolling, 0.0);
             }
+            assert_energy_balance(w, 0.05, &format!("{dim:?} {:?}", law.resistance()));
             let s = &w.measures.stress;
             ratios.push(conbal_core::math::tau_invariant(s, dim) / mean_normal(s, dim));
             eprintln!(
