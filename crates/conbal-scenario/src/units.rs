@@ -36,6 +36,19 @@ pub enum Kind {
 }
 
 impl Kind {
+    /// Every kind, for a quantity whose kind is not known beforehand ([`any_to_si`]).
+    pub const ALL: [Kind; 9] = [
+        Kind::Length,
+        Kind::Pressure,
+        Kind::Force,
+        Kind::Density,
+        Kind::Time,
+        Kind::Rate,
+        Kind::Stiffness,
+        Kind::Ratio,
+        Kind::Angle,
+    ];
+
     fn units(self) -> &'static [(&'static str, f64)] {
         match self {
             Kind::Length => &[
@@ -121,16 +134,8 @@ pub fn to_si(q: &Quantity, kind: Kind) -> Result<f64, String> {
             }
         }
         Quantity::Text(s) => {
-            let t = s.trim();
-            let split = t
-                .char_indices()
-                .find(|(_, c)| !(c.is_ascii_digit() || matches!(c, '.' | '-' | '+' | 'e' | 'E')))
-                .map(|(i, _)| i)
-                .unwrap_or(t.len());
             // "e" may start a unit only if it is not an exponent; our units never start with e.
-            let (num, unit) = t.split_at(split);
-            let v: f64 = num.trim().parse().map_err(|_| kind.allowed())?;
-            let unit = unit.trim();
+            let (v, unit) = split_unit(s).ok_or_else(|| kind.allowed())?;
             for (u, f) in kind.units() {
                 if *u == unit {
                     return Ok(v * f);
@@ -139,6 +144,26 @@ pub fn to_si(q: &Quantity, kind: Kind) -> Result<f64, String> {
             Err(kind.allowed())
         }
     }
+}
+
+/// The SI value of a number with any of the units above ("70 %" → 0.7, "100 kPa" → 1e5), or
+/// `None` when `text` is not one (a name such as "toyoura"); a study's numeric columns.
+pub fn any_to_si(text: &str) -> Option<f64> {
+    let q = Quantity::Text(text.to_string());
+    Kind::ALL.iter().find_map(|&k| to_si(&q, k).ok())
+}
+
+/// Splits a number with a unit into the number and the unit as written ("20 GPa" → (20,
+/// "GPa"), "0.3" → (0.3, "")), or `None` when `text` does not start with a number.
+pub fn split_unit(text: &str) -> Option<(f64, &str)> {
+    let t = text.trim();
+    let split = t
+        .char_indices()
+        .find(|(_, c)| !(c.is_ascii_digit() || matches!(c, '.' | '-' | '+' | 'e' | 'E')))
+        .map(|(i, _)| i)
+        .unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    Some((num.trim().parse().ok()?, unit.trim()))
 }
 
 /// Shows a quantity as the user wrote it.
@@ -162,5 +187,12 @@ mod tests {
         assert_eq!(to_si(&t("2500 kg/m3"), Kind::Density).unwrap(), 2500.0);
         assert!(to_si(&t("30 GPa"), Kind::Length).is_err());
         assert!(to_si(&Quantity::Num(3.0), Kind::Length).is_err());
+        assert_eq!(any_to_si("70 %"), Some(0.7));
+        assert_eq!(any_to_si("100 kPa"), Some(1e5));
+        assert_eq!(any_to_si("20 deg"), Some(20f64.to_radians()));
+        assert_eq!(any_to_si("toyoura"), None);
+        assert_eq!(split_unit("20 GPa"), Some((20.0, "GPa")));
+        assert_eq!(split_unit(" 0.3 "), Some((0.3, "")));
+        assert_eq!(split_unit("abc"), None);
     }
 }

@@ -8,6 +8,7 @@ pub mod io;
 pub mod mpi_comm;
 pub mod progress;
 pub mod ranks;
+pub mod study;
 
 /// Bad user input: exit code 2 on the command line, `ScenarioError` / `ValueError` in Python.
 #[derive(Debug)]

@@ -129,6 +129,22 @@ enum Cmd {
         #[arg(long, hide = true)]
         stop_at: Option<u64>,
     },
+    /// A parameter study: a base scenario run at every combination of the values given to some
+    /// of its keys (`[vary]`), in parallel; `study.csv` and plots in the output folder. Run
+    /// again, it reuses the finished points and runs only what is missing or failed.
+    Study {
+        /// Study file (TOML: `version`, `scenario`, `[vary]`).
+        study: PathBuf,
+        /// Output folder (default: the study's name).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Points run at the same time (default: one per core, each on one thread).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// No progress display.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Speed benchmark: µs per contact-step on the reference 3D triaxial problem and the 2D quick start.
     Bench(cmd::bench::BenchArgs),
 }
@@ -152,6 +168,12 @@ fn real_main(cli: Cli) -> Result<()> {
             stop_at,
         } => cmd::run::resume(&checkpoint, out, threads, quiet, stop_at),
         Cmd::Bench(args) => cmd::bench::run(args),
+        Cmd::Study {
+            study,
+            out,
+            jobs,
+            quiet,
+        } => cmd::study::run(&study, out, jobs, quiet),
         Cmd::Contact { path, out } => cmd::contact::run(&path, out),
         Cmd::Picture {
             checkpoint,

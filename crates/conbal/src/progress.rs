@@ -73,6 +73,11 @@ impl Bar {
         }
     }
 
+    /// Whether the bar stays hidden (`--quiet`, the points of a study).
+    pub fn quiet(&self) -> bool {
+        self.quiet
+    }
+
     /// Prints `msg` on stderr above the bar (or alone, without one).
     pub fn println(&self, msg: &str) {
         match &self.bar {
@@ -96,4 +101,31 @@ pub fn peak_memory() -> Option<u64> {
     let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+thread_local! {
+    /// Where a run on this thread publishes the fraction of it done (a study's display).
+    static SHARE: std::cell::RefCell<Option<std::sync::Arc<std::sync::atomic::AtomicU64>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` with the runs it starts on this thread publishing their fraction done (0–1, as the
+/// bits of an f64) into `to`: how a study shows the progress of the points it runs.
+pub fn sharing<T>(to: std::sync::Arc<std::sync::atomic::AtomicU64>, f: impl FnOnce() -> T) -> T {
+    SHARE.with(|s| *s.borrow_mut() = Some(to));
+    let out = f();
+    SHARE.with(|s| *s.borrow_mut() = None);
+    out
+}
+
+/// The fraction sink of this thread's runs, if a study set one ([`sharing`]).
+pub fn share() -> Option<std::sync::Arc<std::sync::atomic::AtomicU64>> {
+    SHARE.with(|s| s.borrow().clone())
+}
+
+/// The fraction of `run` done: its stages done plus the current one's fraction, over the stages.
+pub fn run_fraction(run: &Run) -> f64 {
+    let n = run.stages.len().max(1) as f64;
+    let k = run.progress.stage.min(run.stages.len()) as f64;
+    ((k + run.stage_fraction().unwrap_or(0.0)) / n).clamp(0.0, 1.0)
 }

@@ -105,7 +105,7 @@ fn execute(
     };
     let mut pipe = Pipeline::new();
     crate::interrupt::install();
-    if writer.is_some()
+    if writer.as_ref().is_some_and(|w| !w.quiet())
         && conbal_core::program::density::needs_limits(&run, run.progress.stage)
         && !writer_quiet()
     {

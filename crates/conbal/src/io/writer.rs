@@ -40,6 +40,8 @@ pub struct Writer {
     /// [`Writer::wants_world`] (a run spread over ranks gathers the world for it); `None`: by
     /// the clock at the step.
     autosave_due: Option<bool>,
+    /// Where the fraction of the run done goes, for a study's display ([`crate::progress::sharing`]).
+    share: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
 }
 
 impl Writer {
@@ -89,6 +91,7 @@ impl Writer {
             scenario,
             history,
             bar: Bar::new(quiet),
+            share: crate::progress::share(),
             last_autosave: std::time::Instant::now(),
             autosaves: std::collections::VecDeque::new(),
             stop_at: None,
@@ -96,6 +99,11 @@ impl Writer {
             autosave_due: None,
             rank_load: None,
         })
+    }
+
+    /// Whether the run is quiet (no progress bar, no notices on the terminal).
+    pub fn quiet(&self) -> bool {
+        self.bar.quiet()
     }
 
     /// Whether the outputs after this step of `run` read the whole state (a history row, a
@@ -457,6 +465,10 @@ impl Observer for Writer {
         }
         if step.is_multiple_of(100) {
             self.bar.update(run);
+            if let Some(s) = &self.share {
+                let f = crate::progress::run_fraction(run);
+                s.store(f.to_bits(), std::sync::atomic::Ordering::Relaxed);
+            }
         }
         if self.stop_at.is_some_and(|s| step >= s) || crate::interrupt::received().is_some() {
             return Ok(Flow::Stop);

@@ -1,0 +1,111 @@
+//! The figures of a study: each headline measure against each numeric varied key, one curve per
+//! combination of the other keys' values (`plots/MEASURE--KEY.png` and `.svg`).
+
+use super::{numeric, Table};
+use anyhow::Result;
+use conbal_stats::plot::{Figure, Series};
+use std::path::{Path, PathBuf};
+
+/// The measures drawn (the end of the name after the stage), with their axis labels; angles
+/// are in degrees, strains in %.
+const HEADLINES: [(&str, &str, f64); 13] = [
+    ("peak.friction_angle", "peak friction angle φ (°)", 1.0),
+    ("critical_state.friction_angle", "critical-state friction angle φcs (°)", 1.0),
+    ("critical_state.void_ratio", "critical-state void ratio e", 1.0),
+    ("critical_state.stress_ratio", "critical-state stress ratio M", 1.0),
+    ("end.stress_ratio", "stress ratio q/p at the end", 1.0),
+    ("end.volumetric_strain", "volumetric strain at the end (%)", 100.0),
+    ("end.ru", "pore pressure ratio ru at the end", 1.0),
+    ("cycles_to_liquefaction.ru", "cycles to ru = 0.9", 1.0),
+    ("cycles_to_liquefaction.double_amplitude", "cycles to 5 % double amplitude", 1.0),
+    ("gmax", "Gmax (MPa)", 1e-6),
+    ("shear_modulus", "shear modulus G (MPa)", 1e-6),
+    ("k0", "K0", 1.0),
+    ("void_ratio", "void ratio e", 1.0),
+];
+
+/// The measures of `t` to draw: headline ones that differ between the points.
+fn drawn(t: &Table) -> Vec<(String, &'static str, f64)> {
+    t.measures
+        .iter()
+        .filter_map(|m| {
+            let (_, label, scale) = HEADLINES
+                .iter()
+                .find(|(h, _, _)| m.ends_with(&format!(".{h}")))?;
+            let v: Vec<f64> = t.column(m).into_iter().filter(|x| x.is_finite()).collect();
+            let (lo, hi) = v
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+            (v.len() >= 2 && hi - lo > 1e-9 * hi.abs().max(lo.abs())).then(|| (m.clone(), *label, *scale))
+        })
+        .collect()
+}
+
+/// Writes the study's figures into `dir`; returns the files written.
+pub fn write(t: &Table, dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    let measures = drawn(t);
+    if measures.is_empty() {
+        return Ok(files);
+    }
+    std::fs::create_dir_all(dir)?;
+    for (k, key) in t.keys.iter().enumerate() {
+        let xs: Vec<Option<f64>> = t.rows.iter().map(|(p, _, _)| numeric(&p.values[k])).collect();
+        if xs.iter().any(Option::is_none) {
+            continue;
+        }
+        for (m, label, scale) in &measures {
+            let ys = t.column(m);
+            // One curve per combination of the other keys' values.
+            let mut curves: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+            for (row, (p, _, _)) in t.rows.iter().enumerate() {
+                let others: Vec<String> = t
+                    .keys
+                    .iter()
+                    .zip(&p.values)
+                    .enumerate()
+                    .filter(|(j, _)| *j != k)
+                    .map(|(_, (key, v))| format!("{} = {}", short(key), super::keys::text(v).trim_matches('"')))
+                    .collect();
+                let name = others.join(", ");
+                let (Some(x), y) = (xs[row], ys[row] * scale) else { continue };
+                if !y.is_finite() {
+                    continue;
+                }
+                match curves.iter_mut().find(|(n, _)| *n == name) {
+                    Some((_, pts)) => pts.push((x, y)),
+                    None => curves.push((name, vec![(x, y)])),
+                }
+            }
+            let series = curves
+                .into_iter()
+                .map(|(name, mut pts)| {
+                    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+                    let mut s = Series::new(name, pts);
+                    s.marker = s.points.len() < 2;
+                    s
+                })
+                .collect::<Vec<_>>();
+            if series.is_empty() {
+                continue;
+            }
+            let f = Figure {
+                name: format!("{}--{}", super::folder_name(m), super::folder_name(key)),
+                title: format!("{m} against {key}"),
+                x: format!("{key} (SI)"),
+                y: label.to_string(),
+                series,
+                equal: false,
+                levels: Vec::new(),
+                log_x: false,
+            };
+            files.extend(conbal_stats::plot::write(&f, dir)?);
+        }
+    }
+    Ok(files)
+}
+
+/// A key's last part, for legends.
+fn short(key: &str) -> &str {
+    key.rsplit('.').next().unwrap_or(key)
+}
