@@ -118,6 +118,12 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(200, 60, 150),
 ];
 
+/// The palette's colour `k` (RGB), for figures that pair a curve with its markers.
+pub fn palette(k: usize) -> [u8; 3] {
+    let c = COLOURS[k % COLOURS.len()];
+    [c.0, c.1, c.2]
+}
+
 /// Plot area of the figures (pixels), for equal axis scales.
 const AREA: (f64, f64) = (800.0, 530.0);
 

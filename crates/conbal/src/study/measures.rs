@@ -73,6 +73,8 @@ fn end_state(t: &Table, number: f64, prefix: &str, out: &mut Measures) {
     put("p", Some(p));
     put("q", Some(q));
     put("stress_ratio", (p != 0.0).then(|| q / p));
+    let tau = at("tau_oct").unwrap_or(f64::NAN);
+    put("shear_stress_ratio", (p != 0.0).then(|| tau / p));
     put("axial_strain", at("stage_e11"));
     put("shear_strain", at("stage_gamma"));
     put("volumetric_strain", at("stage_ev"));
@@ -115,6 +117,22 @@ fn experiment(dir: &Path, number: u64, prefix: &str, out: &mut Measures) -> Resu
         }
     }
     Ok(())
+}
+
+/// The column prefix and type of each stage of the run in `dir` (from its `summary.json`).
+pub fn stage_types(dir: &Path) -> Vec<(String, String)> {
+    let Some(j) = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+    else {
+        return Vec::new();
+    };
+    let stages = j["stages"].as_array().cloned().unwrap_or_default();
+    stage_prefixes(&stages)
+        .into_iter()
+        .zip(&stages)
+        .map(|(p, s)| (p, s["type"].as_str().unwrap_or("").to_string()))
+        .collect()
 }
 
 /// The measures of the run in `dir` (its `summary.json`, `history.csv` and experiment files).

@@ -444,6 +444,8 @@ pub struct Table {
     pub measures: Vec<String>,
     /// Each point, its outcome and its measures (empty when it did not finish).
     pub rows: Vec<(StudyPoint, batch::Outcome, measures::Measures)>,
+    /// The column prefix and type of each stage (of the first finished point).
+    pub stages: Vec<(String, String)>,
 }
 
 impl Table {
@@ -554,10 +556,16 @@ impl Study {
         let interrupted = rows
             .iter()
             .any(|(_, o, _)| matches!(o.status, batch::Status::Interrupted | batch::Status::NotRun));
+        let stages = rows
+            .iter()
+            .find(|(_, o, _)| o.status.finished())
+            .map(|(p, _, _)| measures::stage_types(&p.point.dir))
+            .unwrap_or_default();
         let table = Table {
             keys: self.vary.iter().map(|v| v.key.clone()).collect(),
             measures: names,
             rows,
+            stages,
         };
         crate::io::write_atomic(&out.join("study.csv"), table.csv().as_bytes())?;
         plots::write(&table, &out.join("plots"))?;

@@ -6,37 +6,52 @@ use anyhow::Result;
 use conbal_stats::plot::{Figure, Series};
 use std::path::{Path, PathBuf};
 
-/// The measures drawn (the end of the name after the stage), with their axis labels; angles
-/// are in degrees, strains in %.
-const HEADLINES: [(&str, &str, f64); 13] = [
-    ("peak.friction_angle", "peak friction angle φ (°)", 1.0),
-    ("critical_state.friction_angle", "critical-state friction angle φcs (°)", 1.0),
-    ("critical_state.void_ratio", "critical-state void ratio e", 1.0),
-    ("critical_state.stress_ratio", "critical-state stress ratio M", 1.0),
-    ("end.stress_ratio", "stress ratio q/p at the end", 1.0),
-    ("end.volumetric_strain", "volumetric strain at the end (%)", 100.0),
-    ("end.ru", "pore pressure ratio ru at the end", 1.0),
-    ("cycles_to_liquefaction.ru", "cycles to ru = 0.9", 1.0),
-    ("cycles_to_liquefaction.double_amplitude", "cycles to 5 % double amplitude", 1.0),
-    ("gmax", "Gmax (MPa)", 1e-6),
-    ("shear_modulus", "shear modulus G (MPa)", 1e-6),
-    ("k0", "K0", 1.0),
-    ("void_ratio", "void ratio e", 1.0),
+/// The measures drawn (the end of the name after the stage), the stage types they are drawn
+/// for, and their axis labels and scales (angles in degrees, strains in %).
+const HEADLINES: [(&str, &[&str], &str, f64); 14] = [
+    ("peak.friction_angle", TRIAXIAL, "peak friction angle φ (°)", 1.0),
+    ("critical_state.friction_angle", TRIAXIAL, "critical-state friction angle φcs (°)", 1.0),
+    ("critical_state.void_ratio", TRIAXIAL, "critical-state void ratio e", 1.0),
+    ("critical_state.stress_ratio", TRIAXIAL, "critical-state stress ratio M", 1.0),
+    ("end.stress_ratio", TRIAXIAL, "stress ratio q/p at the end", 1.0),
+    ("end.shear_stress_ratio", SHEAR, "stress ratio τ/p at the end (τoct in 3D)", 1.0),
+    ("end.volumetric_strain", SHEARING, "volumetric strain at the end (%)", 100.0),
+    ("end.ru", SHEARING, "pore pressure ratio ru at the end", 1.0),
+    ("cycles_to_liquefaction.ru", CYCLIC, "cycles to ru = 0.9", 1.0),
+    ("cycles_to_liquefaction.double_amplitude", CYCLIC, "cycles to 5 % double amplitude", 1.0),
+    ("gmax", DYNAMIC, "Gmax (MPa)", 1e-6),
+    ("shear_modulus", STIFFNESS, "shear modulus G (MPa)", 1e-6),
+    ("k0", OEDOMETER, "K0", 1.0),
+    ("void_ratio", PREPARATION, "void ratio e of the sample", 1.0),
 ];
+const TRIAXIAL: &[&str] = &["triaxial"];
+const SHEARING: &[&str] = &["triaxial", "shear", "strain", "cyclic"];
+const SHEAR: &[&str] = &["shear", "strain", "cyclic"];
+const CYCLIC: &[&str] = &["cyclic"];
+const DYNAMIC: &[&str] = &["dynamic-properties"];
+const STIFFNESS: &[&str] = &["stiffness"];
+const OEDOMETER: &[&str] = &["oedometer"];
+const PREPARATION: &[&str] = &["compaction"];
 
-/// The measures of `t` to draw: headline ones that differ between the points.
+/// The measures of `t` to draw: headline ones of their stage types that differ between the
+/// points.
 fn drawn(t: &Table) -> Vec<(String, &'static str, f64)> {
     t.measures
         .iter()
         .filter_map(|m| {
-            let (_, label, scale) = HEADLINES
-                .iter()
-                .find(|(h, _, _)| m.ends_with(&format!(".{h}")))?;
+            let (_, _, label, scale) = HEADLINES.iter().find(|(h, types, _, _)| {
+                t.stages.iter().any(|(prefix, ty)| {
+                    *m == format!("{prefix}.{h}") && types.contains(&ty.as_str())
+                })
+            })?;
             let v: Vec<f64> = t.column(m).into_iter().filter(|x| x.is_finite()).collect();
             let (lo, hi) = v
                 .iter()
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
-            (v.len() >= 2 && hi - lo > 1e-9 * hi.abs().max(lo.abs())).then(|| (m.clone(), *label, *scale))
+            // A pore pressure ratio of drained stages is round-off about 0: not drawn.
+            let big = !m.ends_with(".end.ru") || hi.abs().max(lo.abs()) > 0.01;
+            (big && v.len() >= 2 && hi - lo > 1e-9 * hi.abs().max(lo.abs()))
+                .then(|| (m.clone(), *label, *scale))
         })
         .collect()
 }
@@ -44,6 +59,13 @@ fn drawn(t: &Table) -> Vec<(String, &'static str, f64)> {
 /// Writes the study's figures into `dir`; returns the files written.
 pub fn write(t: &Table, dir: &Path) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
+    // The figures of an earlier call go: the measures drawn may have changed.
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.contains("--") && (name.ends_with(".png") || name.ends_with(".svg")) {
+            std::fs::remove_file(e.path())?;
+        }
+    }
     let measures = drawn(t);
     if measures.is_empty() {
         return Ok(files);
@@ -77,15 +99,21 @@ pub fn write(t: &Table, dir: &Path) -> Result<Vec<PathBuf>> {
                     None => curves.push((name, vec![(x, y)])),
                 }
             }
-            let series = curves
-                .into_iter()
-                .map(|(name, mut pts)| {
-                    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-                    let mut s = Series::new(name, pts);
-                    s.marker = s.points.len() < 2;
-                    s
-                })
-                .collect::<Vec<_>>();
+            // Each curve with its points marked, in one colour.
+            let mut series = Vec::new();
+            for (c, (name, mut pts)) in curves.into_iter().enumerate() {
+                pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let colour = Some(conbal_stats::plot::palette(c));
+                let mut dots = Series::new(if pts.len() < 2 { name.clone() } else { String::new() }, pts.clone());
+                dots.marker = true;
+                dots.colour = colour;
+                if pts.len() >= 2 {
+                    let mut line = Series::new(name, pts);
+                    line.colour = colour;
+                    series.push(line);
+                }
+                series.push(dots);
+            }
             if series.is_empty() {
                 continue;
             }
