@@ -225,72 +225,12 @@ fn py_value(py: Python<'_>, v: &toml_edit::Item) -> PyResult<PyObject> {
     })
 }
 
-/// The keys of a dotted path: `stage.N` (from 1) names the N-th `[[stage]]` table.
-fn split_path(path: &str) -> PyResult<Vec<&str>> {
-    let keys: Vec<&str> = path.split('.').collect();
-    if keys.iter().any(|k| k.trim().is_empty()) {
-        return Err(PyKeyError::new_err(format!(
-            "{path:?}: a dotted path of TOML keys, e.g. \"material.friction\" or \"stage.2.strain\""
-        )));
-    }
-    Ok(keys)
+/// A dotted-key error as Python's KeyError.
+fn key_error(e: conbal::study::keys::KeyError) -> PyErr {
+    PyKeyError::new_err(e.0)
 }
 
 impl Scenario {
-    /// The table the keys before the last one lead to (created where missing), and that key.
-    fn table_for<'d>(
-        doc: &'d mut toml_edit::DocumentMut,
-        path: &str,
-    ) -> PyResult<(&'d mut dyn toml_edit::TableLike, String)> {
-        let keys = split_path(path)?;
-        let (last, parents) = keys.split_last().expect("at least one key");
-        let mut table: &mut dyn toml_edit::TableLike = doc.as_table_mut();
-        let mut i = 0;
-        while i < parents.len() {
-            let k = parents[i];
-            if k == "stage" && i == 0 {
-                let n: usize = parents
-                    .get(1)
-                    .and_then(|s| s.parse().ok())
-                    .filter(|&n: &usize| n >= 1)
-                    .ok_or_else(|| {
-                        PyKeyError::new_err(format!(
-                            "{path:?}: a stage is addressed as stage.N, N from 1 in the file's order"
-                        ))
-                    })?;
-                let stages = table
-                    .get_mut("stage")
-                    .and_then(|s| s.as_array_of_tables_mut())
-                    .ok_or_else(|| {
-                        PyKeyError::new_err(format!("{path:?}: the scenario has no [[stage]]"))
-                    })?;
-                let count = stages.len();
-                table = stages.get_mut(n - 1).ok_or_else(|| {
-                    PyKeyError::new_err(format!(
-                        "{path:?}: stage {n}, but the scenario has {count} [[stage]] tables"
-                    ))
-                })?;
-                i += 2;
-                continue;
-            }
-            if table.get(k).is_none() {
-                table.insert(k, toml_edit::Item::Table(toml_edit::Table::new()));
-            }
-            let item = table.get_mut(k).expect("inserted");
-            table = match item {
-                toml_edit::Item::Table(t) => t,
-                toml_edit::Item::Value(toml_edit::Value::InlineTable(t)) => t,
-                _ => {
-                    return Err(PyKeyError::new_err(format!(
-                        "{path:?}: {k:?} is a value, not a table"
-                    )))
-                }
-            };
-            i += 1;
-        }
-        Ok((table, last.to_string()))
-    }
-
     fn parsed(&self) -> PyResult<conbal_scenario::Scenario> {
         parse_scenario(&self.doc.to_string(), &self.file, &self.base).map_err(to_py)
     }
@@ -354,17 +294,13 @@ impl Scenario {
     /// values as in files (`"0.5 %"`, `"100 kPa"`, numbers, booleans, lists, dicts).
     fn set(&mut self, path: &str, value: &Bound<'_, PyAny>) -> PyResult<()> {
         let v = toml_value(value)?;
-        let (table, key) = Scenario::table_for(&mut self.doc, path)?;
-        table.insert(&key, toml_edit::Item::Value(v));
-        Ok(())
+        conbal::study::keys::set(&mut self.doc, path, v).map_err(key_error)
     }
 
     /// The value at a dotted path (KeyError when it is not set).
     fn get(&self, py: Python<'_>, path: &str) -> PyResult<PyObject> {
-        let mut doc = self.doc.clone();
-        let (table, key) = Scenario::table_for(&mut doc, path)?;
-        match table.get(&key) {
-            Some(item) => py_value(py, item),
+        match conbal::study::keys::get(&self.doc, path).map_err(key_error)? {
+            Some(item) => py_value(py, &item),
             None => Err(PyKeyError::new_err(format!("{path:?} is not set"))),
         }
     }
@@ -865,6 +801,104 @@ impl Simulation {
     }
 }
 
+/// A study or calibration document from a file's items given as a dict (`version = 1` added).
+fn spec_document(spec: &Bound<'_, PyDict>) -> PyResult<toml_edit::DocumentMut> {
+    let mut doc = toml_edit::DocumentMut::new();
+    doc["version"] = toml_edit::value(1);
+    for (k, v) in spec.iter() {
+        let k: String = k.extract()?;
+        doc[k.as_str()] = toml_edit::Item::Value(toml_value(&v)?);
+    }
+    Ok(doc)
+}
+
+/// The base of a study or calibration given in Python: the Scenario's text and folder.
+fn base_of(scenario: &Scenario) -> PyResult<conbal::study::Base> {
+    conbal::study::Base::with_dir(
+        scenario.doc.to_string(),
+        PathBuf::from(&scenario.file),
+        scenario.base.clone(),
+    )
+    .map_err(to_py)
+}
+
+/// The batch options of `jobs` (default: every core, at most `widest`).
+fn batch_options(jobs: Option<usize>, widest: usize, progress: bool) -> PyResult<conbal::study::batch::Options> {
+    conbal::study::batch::Options::new(jobs, widest, !progress).map_err(to_py)
+}
+
+/// Runs a study (the file `path`, or `scenario` with the items of a study file in `spec`)
+/// into `out`; returns the folder and whether an interrupt stopped it.
+#[pyfunction]
+#[pyo3(signature = (path = None, scenario = None, spec = None, out = None, jobs = None, progress = false))]
+fn study_run(
+    py: Python<'_>,
+    path: Option<PathBuf>,
+    scenario: Option<&Scenario>,
+    spec: Option<&Bound<'_, PyDict>>,
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    progress: bool,
+) -> PyResult<(PathBuf, bool)> {
+    use conbal::study::Study;
+    let study = match (path, scenario, spec) {
+        (Some(p), None, None) => Study::read(&p).map_err(to_py)?,
+        (None, Some(sc), Some(spec)) => {
+            let doc = spec_document(spec)?;
+            Study::from_document(&doc, Path::new("conbal.study()"), base_of(sc)?).map_err(to_py)?
+        }
+        _ => {
+            return Err(PyTypeError::new_err(
+                "conbal.study(path) or conbal.study(scenario=..., vary={...})",
+            ))
+        }
+    };
+    let out = out.unwrap_or_else(|| PathBuf::from(&study.name));
+    let opt = batch_options(jobs, study.combinations().len(), progress)?;
+    let done = engine(py, None, || study.run(&out, &opt))?.map_err(to_py)?;
+    Ok((done.out, done.interrupted))
+}
+
+/// Runs a calibration (the file `path`, or `scenario` with the items of a calibration file in
+/// `spec`) into `out`; returns the folder, whether an interrupt stopped it, and the best
+/// evaluation's number (none when no run finished).
+#[pyfunction]
+#[pyo3(signature = (path = None, scenario = None, spec = None, out = None, jobs = None, progress = false))]
+fn calibrate_run(
+    py: Python<'_>,
+    path: Option<PathBuf>,
+    scenario: Option<&Scenario>,
+    spec: Option<&Bound<'_, PyDict>>,
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    progress: bool,
+) -> PyResult<(PathBuf, bool, Option<usize>)> {
+    use conbal::calibrate::Calibration;
+    let cal = match (path, scenario, spec) {
+        (Some(p), None, None) => Calibration::read(&p).map_err(to_py)?,
+        (None, Some(sc), Some(spec)) => {
+            let doc = spec_document(spec)?;
+            Calibration::from_document(&doc, Path::new("conbal.calibrate()"), base_of(sc)?)
+                .map_err(to_py)?
+        }
+        _ => {
+            return Err(PyTypeError::new_err(
+                "conbal.calibrate(path) or conbal.calibrate(scenario=..., parameters={...}, target={...})",
+            ))
+        }
+    };
+    let out = out.unwrap_or_else(|| PathBuf::from(&cal.name));
+    let opt = batch_options(jobs, 2 * cal.parameters.len() + 1, progress)?;
+    let done = engine(py, None, || cal.run(&out, &opt))?.map_err(to_py)?;
+    let stopped = done.records.iter().any(|r| {
+        matches!(
+            r.outcome.status,
+            conbal::study::batch::Status::Interrupted | conbal::study::batch::Status::NotRun
+        )
+    });
+    Ok((done.out, stopped, done.best.map(|b| done.records[b].number)))
+}
+
 #[pymodule]
 fn _conbal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ScenarioError", m.py().get_type::<ScenarioError>())?;
@@ -875,5 +909,7 @@ fn _conbal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resume_folder, m)?)?;
     m.add_function(wrap_pyfunction!(contact_lab_csv, m)?)?;
     m.add_function(wrap_pyfunction!(critical_state_figure, m)?)?;
+    m.add_function(wrap_pyfunction!(study_run, m)?)?;
+    m.add_function(wrap_pyfunction!(calibrate_run, m)?)?;
     Ok(())
 }

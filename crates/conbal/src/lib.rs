@@ -1,6 +1,7 @@
 //! The library behind the `conbal` command and the Python module: one module per subcommand in
 //! [`cmd`]; everything written or read back in [`io`] (run folders, checkpoints, statistics).
 
+pub mod calibrate;
 pub mod cmd;
 pub mod interrupt;
 pub mod io;

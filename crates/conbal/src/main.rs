@@ -145,6 +145,24 @@ enum Cmd {
         #[arg(long)]
         quiet: bool,
     },
+    /// A calibration: the values of some keys of a base scenario (`[parameters]`, with bounds)
+    /// that best fit a laboratory curve or scalar targets (`[target]`), by a seeded bounded
+    /// search run in parallel; `calibration.csv`, `best.toml` and plots in the output folder.
+    /// Run again, it reuses the finished evaluations and goes on.
+    Calibrate {
+        /// Calibration file (TOML: `version`, `scenario`, `[parameters]`, `[target]`, `[search]`).
+        calibration: PathBuf,
+        /// Output folder (default: the calibration's name).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Candidates run at the same time (default: one per core, at most a poll's 2 per
+        /// parameter).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// No progress display.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Speed benchmark: µs per contact-step on the reference 3D triaxial problem and the 2D quick start.
     Bench(cmd::bench::BenchArgs),
 }
@@ -174,6 +192,12 @@ fn real_main(cli: Cli) -> Result<()> {
             jobs,
             quiet,
         } => cmd::study::run(&study, out, jobs, quiet),
+        Cmd::Calibrate {
+            calibration,
+            out,
+            jobs,
+            quiet,
+        } => cmd::calibrate::run(&calibration, out, jobs, quiet),
         Cmd::Contact { path, out } => cmd::contact::run(&path, out),
         Cmd::Picture {
             checkpoint,

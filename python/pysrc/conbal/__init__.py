@@ -20,6 +20,8 @@ from ._conbal import contact_lab_csv as _contact_lab_csv
 from ._conbal import critical_state_figure as _critical_state_figure
 from ._conbal import resume_folder as _resume_folder
 from ._conbal import run_folder as _run_folder
+from ._conbal import study_run as _study_run
+from ._conbal import calibrate_run as _calibrate_run
 
 try:
     __version__ = _metadata.version("conbal")
@@ -29,6 +31,7 @@ except _metadata.PackageNotFoundError:  # run from a source tree without install
 __all__ = [
     "Run",
     "RunError",
+    "calibrate",
     "Scenario",
     "ScenarioError",
     "Simulation",
@@ -39,6 +42,7 @@ __all__ = [
     "read_run",
     "resume",
     "run",
+    "study",
 ]
 
 _PathLike = _Union[str, "_os.PathLike[str]"]
@@ -197,3 +201,101 @@ def plot_critical_states(runs: "list[_Union[Run, _PathLike]]", out: _PathLike) -
     `conbal plot RUNS --out OUT` draws it: writes OUT/critical_state.png and .svg, returns them."""
     dirs = [_os.fspath(r.out if isinstance(r, Run) else r) for r in runs]
     return _critical_state_figure(dirs, _os.fspath(out))
+
+
+def _table(path: _Path) -> _pd.DataFrame:
+    """A study's or calibration's CSV, its `error` column as strings ("" for none)."""
+    t = _pd.read_csv(path)
+    if "error" in t.columns:
+        t["error"] = t["error"].fillna("").astype(str)
+    return t
+
+
+def study(
+    path: _Optional[_PathLike] = None,
+    *,
+    scenario: _Optional[_Union[Scenario, _PathLike]] = None,
+    vary: _Optional[_Dict[str, list]] = None,
+    combine: str = "grid",
+    out: _Optional[_PathLike] = None,
+    jobs: _Optional[int] = None,
+    progress: bool = False,
+) -> _pd.DataFrame:
+    """A parameter study exactly as `conbal study` runs it: a study file (`path`), or a base
+    `scenario` with `vary` = {dotted key: [values]} (every combination; `combine="zip"` pairs
+    the k-th values). Points already finished in `out` are reused, interrupted ones resumed,
+    failed ones run again; `jobs` points run at once. Returns study.csv as a DataFrame (one row
+    per point: `status`, `error`, `folder`, the varied keys, then what each stage measured),
+    with `attrs["out"]` the output folder. A KeyboardInterrupt stops the running points with a
+    checkpoint each (the next call resumes them) and is raised after study.csv is written."""
+    if path is not None:
+        if scenario is not None or vary is not None:
+            raise TypeError("conbal.study: give a study file, or scenario= and vary=, not both")
+        folder, stopped = _study_run(
+            path=_os.fspath(path), out=None if out is None else _os.fspath(out), jobs=jobs,
+            progress=progress,
+        )
+    else:
+        if scenario is None or not vary:
+            raise TypeError("conbal.study: give a study file, or scenario= and vary={key: [values]}")
+        spec = {"vary": dict(vary), "combine": combine}
+        folder, stopped = _study_run(
+            scenario=_scenario(scenario), spec=spec,
+            out=_os.fspath(out) if out is not None else "study", jobs=jobs, progress=progress,
+        )
+    table = _table(_Path(folder) / "study.csv")
+    table.attrs["out"] = str(folder)
+    if stopped:
+        raise KeyboardInterrupt(f"study interrupted; {folder}/study.csv holds what finished")
+    return table
+
+
+def calibrate(
+    path: _Optional[_PathLike] = None,
+    *,
+    scenario: _Optional[_Union[Scenario, _PathLike]] = None,
+    parameters: _Optional[_Dict[str, _Dict[str, _Any]]] = None,
+    target: _Optional[_Dict[str, _Any]] = None,
+    search: _Optional[_Dict[str, _Any]] = None,
+    out: _Optional[_PathLike] = None,
+    jobs: _Optional[int] = None,
+    progress: bool = False,
+) -> _pd.DataFrame:
+    """A calibration exactly as `conbal calibrate` runs it: a calibration file (`path`), or a
+    base `scenario` with `parameters` = {dotted key: {"min": .., "max": .., "scale": "log"}},
+    `target` = {"curve": "lab.csv", "values": {measure: value}, ...} and `search` =
+    {"evaluations": .., "seed": .., "batch": ..} (a curve path relative to the working folder).
+    Finished evaluations in `out` are reused (the search replays over them). Returns
+    calibration.csv as a DataFrame (one row per evaluation: `misfit`, `modelled_misfit`,
+    `best`, the parameters, each misfit term), with `attrs["out"]`, `attrs["best"]` (the best
+    parameters as a dict) and `attrs["best_scenario"]` (the path of best.toml)."""
+    if path is not None:
+        if scenario is not None or parameters is not None or target is not None:
+            raise TypeError("conbal.calibrate: give a calibration file, or scenario=, parameters= "
+                            "and target=, not both")
+        folder, stopped, best = _calibrate_run(
+            path=_os.fspath(path), out=None if out is None else _os.fspath(out), jobs=jobs,
+            progress=progress,
+        )
+    else:
+        if scenario is None or not parameters or not target:
+            raise TypeError("conbal.calibrate: give a calibration file, or scenario=, "
+                            "parameters={key: {min, max}} and target={curve or values}")
+        spec = {"parameters": dict(parameters), "target": dict(target)}
+        if search:
+            spec["search"] = dict(search)
+        folder, stopped, best = _calibrate_run(
+            scenario=_scenario(scenario), spec=spec,
+            out=_os.fspath(out) if out is not None else "calibration", jobs=jobs,
+            progress=progress,
+        )
+    table = _table(_Path(folder) / "calibration.csv")
+    table.attrs["out"] = str(folder)
+    if best is not None:
+        row = table[table["evaluation"] == best].iloc[0]
+        names = [c for c in table.columns[9:] if not c.startswith("term:")]
+        table.attrs["best"] = {k: float(row[k]) for k in names}
+        table.attrs["best_scenario"] = str(_Path(folder) / "best.toml")
+    if stopped:
+        raise KeyboardInterrupt(f"calibration interrupted; {folder}/calibration.csv holds what finished")
+    return table

@@ -91,3 +91,20 @@ def resume_folder(
 ) -> str: ...
 def contact_lab_csv(text: str, file: str) -> str: ...
 def critical_state_figure(dirs: list[str], out: str) -> list[str]: ...
+
+def study_run(
+    path: Optional[str] = None,
+    scenario: Optional[Scenario] = None,
+    spec: Optional[Dict[str, Any]] = None,
+    out: Optional[str] = None,
+    jobs: Optional[int] = None,
+    progress: bool = False,
+) -> Tuple[str, bool]: ...
+def calibrate_run(
+    path: Optional[str] = None,
+    scenario: Optional[Scenario] = None,
+    spec: Optional[Dict[str, Any]] = None,
+    out: Optional[str] = None,
+    jobs: Optional[int] = None,
+    progress: bool = False,
+) -> Tuple[str, bool, Optional[int]]: ...

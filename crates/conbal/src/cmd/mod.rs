@@ -1,6 +1,7 @@
 //! The subcommands of `conbal`, one module each.
 
 pub mod bench;
+pub mod calibrate;
 pub mod contact;
 pub mod picture;
 pub mod plot;

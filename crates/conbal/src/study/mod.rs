@@ -46,6 +46,12 @@ impl Base {
     /// A base scenario from its text, as if read from `file`.
     pub fn from_text(text: String, file: PathBuf) -> Result<Base> {
         let dir = file.parent().map(Path::to_path_buf).unwrap_or_default();
+        Base::with_dir(text, file, dir)
+    }
+
+    /// A base scenario from its text, named `file` in messages, its relative paths relative to
+    /// `dir`.
+    pub fn with_dir(text: String, file: PathBuf, dir: PathBuf) -> Result<Base> {
         // The scenario's own check first: its message is the one `conbal check` gives.
         crate::cmd::run::parse_scenario(&text, &file.display().to_string(), &dir)?;
         let doc = text
@@ -239,10 +245,16 @@ impl Study {
     /// Reads and checks the study file `path` (and its base scenario).
     pub fn read(path: &Path) -> Result<Study> {
         let doc = document(path)?;
-        only_keys(doc.as_table(), &["version", "scenario", "name", "combine", "vary"], path, "")?;
-        check_version(&doc, path)?;
         let scenario = string_key(&doc, "scenario", path, "\"base.toml\"")?;
         let base = Base::read(&scenario, path, "scenario")?;
+        Study::from_document(&doc, path, base)
+    }
+
+    /// The study of the document `doc` (of the file `file`, for messages and the default name)
+    /// over `base`, its `scenario` key not read.
+    pub fn from_document(doc: &toml_edit::DocumentMut, path: &Path, base: Base) -> Result<Study> {
+        only_keys(doc.as_table(), &["version", "scenario", "name", "combine", "vary"], path, "")?;
+        check_version(doc, path)?;
         let zip = match doc.get("combine").map(|v| v.as_str()) {
             None | Some(Some("grid")) => false,
             Some(Some("zip")) => true,
@@ -261,7 +273,7 @@ impl Study {
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_else(|| "study".into()),
-            Some(_) => string_key(&doc, "name", path, "\"friction-sweep\"")?,
+            Some(_) => string_key(doc, "name", path, "\"friction-sweep\"")?,
         };
         let table = doc
             .get("vary")
