@@ -254,8 +254,8 @@ fn search_spec(doc: &toml_edit::DocumentMut, file: &Path, d: usize) -> Result<Se
     let seed = int("seed", 1, 0)? as u64;
     let batch = int("batch", 2 * d as i64, 1)? as usize;
     let tolerance = match t.get("tolerance") {
-        None => 0.002,
-        Some(v) => v.as_float().filter(|x| *x > 0.0 && *x < 0.1).ok_or_else(|| bad(file, format!("[search] tolerance = {}: a fraction of each parameter's range in (0, 0.1), e.g. 0.002", v.to_string().trim())))?,
+        None => 0.01,
+        Some(v) => v.as_float().filter(|x| *x > 0.0 && *x < 0.1).ok_or_else(|| bad(file, format!("[search] tolerance = {}: a fraction of each parameter's range in (0, 0.1), e.g. 0.01", v.to_string().trim())))?,
     };
     match t.get("method").map(|m| m.as_str()) {
         None | Some(Some("bayesian")) => {}
