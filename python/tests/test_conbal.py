@@ -305,3 +305,60 @@ def test_critical_states_of_several_runs(tmp_path, tiny):
     files = conbal.plot_critical_states(runs, tmp_path / "cmp")
     assert any(f.endswith("critical_state.png") for f in files)
     assert (tmp_path / "cmp" / "critical_state.png").stat().st_size > 1000
+
+
+def test_a_study_returns_its_table_and_reuses_its_points(tmp_path, repo, cli):
+    """conbal.study over a Scenario and a vary dict: one row per point, each point's history the
+    command line's for its scenario.toml; a second call reuses every point."""
+    base = conbal.Scenario.from_file(repo / "crates" / "conbal" / "tests" / "study" / "base.toml")
+    t = conbal.study(scenario=base, vary={"material.friction": [0.2, 0.4]}, out=tmp_path / "s", jobs=2)
+    assert list(t["status"]) == ["done", "done"]
+    assert list(t["material.friction"]) == [0.2, 0.4]
+    assert t["shear.end.p"].between(0.99e5, 1.01e5).all()
+    point = tmp_path / "s" / t["folder"][0]
+    subprocess.run([str(cli), "run", "--quiet", "--out", str(tmp_path / "alone"), str(point / "scenario.toml")], check=True)
+    assert (point / "history.csv").read_bytes() == (tmp_path / "alone" / "history.csv").read_bytes()
+    again = conbal.study(scenario=base, vary={"material.friction": [0.2, 0.4]}, out=tmp_path / "s")
+    assert list(again["status"]) == ["reused", "reused"]
+    assert again.attrs["out"] == str(tmp_path / "s")
+    with pytest.raises(conbal.ScenarioError, match="a list of the values"):
+        conbal.study(scenario=base, vary={"material.friction": 0.3}, out=tmp_path / "bad")
+
+
+def test_a_calibration_recovers_a_hidden_stress(tmp_path, repo):
+    """conbal.calibrate with dicts: the consolidation stress of a hidden run (130 kPa) found from
+    its end mean stress within 1.5 %, the best parameters in attrs."""
+    path = repo / "crates" / "conbal" / "tests" / "study" / "base.toml"
+    hidden = conbal.Scenario.from_file(path)
+    hidden.set("stage.1.stress", "130 kPa")
+    p = conbal.run(hidden, out=tmp_path / "hidden", threads=2).history["p"].iloc[-1]
+    t = conbal.calibrate(
+        scenario=conbal.Scenario.from_file(path),
+        parameters={"stage.1.stress": {"min": "50 kPa", "max": "300 kPa", "scale": "log"}},
+        target={"values": {"shear.end.p": float(p)}},
+        search={"evaluations": 12, "seed": 3},
+        out=tmp_path / "c",
+        jobs=2,
+    )
+    assert len(t) == 12
+    got = t.attrs["best"]["stage.1.stress"]
+    assert abs(got / 130 - 1) < 0.015, got
+    assert (tmp_path / "c" / "best.toml").exists()
+    assert t.loc[t["best"] == "yes", "stage.1.stress"].iloc[0] == got
+
+
+def test_the_calibration_notebook_runs_and_plots(tmp_path, repo, monkeypatch):
+    """examples/python/calibrate_rolling.ipynb, executed as Jupyter would (reduced): it
+    calibrates μr to the shipped curve and draws the fit."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    monkeypatch.setenv("CONBAL_EXAMPLE_SMALL", "1")
+    monkeypatch.setenv("CONBAL_EXAMPLES", str(repo / "examples" / "python"))
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(repo / "examples" / "python" / "calibrate_rolling.ipynb", as_version=4)
+    NotebookClient(nb, timeout=600, kernel_name="python3",
+                   resources={"metadata": {"path": str(tmp_path)}}).execute()
+    printed = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
+    assert "calibrated rolling resistance" in printed, printed
+    assert (tmp_path / "calibrate-rolling.png").stat().st_size > 10_000

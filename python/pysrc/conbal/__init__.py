@@ -207,7 +207,7 @@ def _table(path: _Path) -> _pd.DataFrame:
     """A study's or calibration's CSV, its `error` column as strings ("" for none)."""
     t = _pd.read_csv(path)
     if "error" in t.columns:
-        t["error"] = t["error"].fillna("").astype(str)
+        t["error"] = ["" if _pd.isna(v) else str(v) for v in t["error"]]
     return t
 
 

@@ -70,6 +70,9 @@ pub struct SearchSpec {
     /// The resolution of the search: candidates closer than this fraction of every range to
     /// an evaluated one are not asked for.
     pub tolerance: f64,
+    /// The packing seeds each candidate is run with (its misfit terms averaged over them);
+    /// empty: the scenario's own seed, one run.
+    pub specimens: Vec<i64>,
 }
 
 /// A calibration file.
@@ -243,7 +246,22 @@ fn search_spec(doc: &toml_edit::DocumentMut, file: &Path, d: usize) -> Result<Se
         None => &empty as &dyn toml_edit::TableLike,
         Some(s) => s.as_table_like().ok_or_else(|| bad(file, "[search] is a table: evaluations, seed, tolerance".into()))?,
     };
-    study::only_keys(t, &["evaluations", "seed", "batch", "tolerance", "method"], file, "search")?;
+    study::only_keys(t, &["evaluations", "seed", "batch", "tolerance", "specimens", "method"], file, "search")?;
+    let specimens = match t.get("specimens") {
+        None => Vec::new(),
+        Some(v) => {
+            let list: Option<Vec<i64>> = v.as_array().and_then(|a| a.iter().map(|x| x.as_integer().filter(|i| *i >= 0)).collect());
+            match list {
+                Some(l) if !l.is_empty() => {
+                    if l.iter().enumerate().any(|(k, x)| l[..k].contains(x)) {
+                        return Err(bad(file, "[search] specimens: each seed once".into()));
+                    }
+                    l
+                }
+                _ => return Err(bad(file, format!("[search] specimens = {}: the packing seeds to run each candidate with, e.g. [1, 2, 3]", v.to_string().trim()))),
+            }
+        }
+    };
     let int = |k: &str, default: i64, min: i64| -> Result<i64> {
         match t.get(k) {
             None => Ok(default),
@@ -261,7 +279,7 @@ fn search_spec(doc: &toml_edit::DocumentMut, file: &Path, d: usize) -> Result<Se
         None | Some(Some("bayesian")) => {}
         Some(_) => return Err(bad(file, "[search] method: \"bayesian\" (a Latin-hypercube design, then Gaussian-process expected improvement) is the one there is".into())),
     }
-    Ok(SearchSpec { evaluations, seed, batch, tolerance })
+    Ok(SearchSpec { evaluations, seed, batch, tolerance, specimens })
 }
 
 impl Calibration {
@@ -301,7 +319,7 @@ impl Calibration {
         let search = search_spec(doc, path, params.len())?;
         let cal = Calibration { file: path.to_path_buf(), name, base, parameters: params, target, search };
         // The middle of the box must be a valid scenario: a key's type or unit is checked here.
-        let mid = cal.candidate(&vec![0.5; cal.parameters.len()])?;
+        let mid = cal.candidate(&vec![0.5; cal.parameters.len()], None)?;
         crate::cmd::run::parse_scenario(&mid, "the middle of the parameters' box", &cal.base.dir)
             .map_err(|e| bad(path, format!("[parameters] at the middle of their bounds the scenario is refused: {e}")))?;
         Ok(cal)
@@ -312,10 +330,16 @@ impl Calibration {
         self.parameters.iter().zip(u).map(|(p, &u)| p.at(u)).collect()
     }
 
-    /// The scenario text of the candidate at `u`.
-    pub fn candidate(&self, u: &[f64]) -> Result<String> {
-        let vals: Vec<toml_edit::Value> = self.parameters.iter().zip(self.values(u)).map(|(p, x)| p.value(x)).collect();
-        let edits: Vec<(&str, &toml_edit::Value)> = self.parameters.iter().map(|p| p.key.as_str()).zip(&vals).collect();
+    /// The scenario text of the candidate at `u` (with packing seed `seed`, if given).
+    pub fn candidate(&self, u: &[f64], seed: Option<i64>) -> Result<String> {
+        let mut vals: Vec<toml_edit::Value> = self.parameters.iter().zip(self.values(u)).map(|(p, x)| p.value(x)).collect();
+        let mut edits: Vec<(&str, &toml_edit::Value)> = Vec::new();
+        if let Some(s) = seed {
+            vals.push(s.into());
+        }
+        for (k, v) in vals.iter().enumerate() {
+            edits.push((self.parameters.get(k).map(|p| p.key.as_str()).unwrap_or("seed"), v));
+        }
         self.base.edited(&edits, "A candidate of a calibration").map_err(|e| bad(&self.file, format!("[parameters] {e}")))
     }
 }
@@ -339,8 +363,10 @@ pub struct Record {
     pub misfit: f64,
     /// The final model's misfit there (NaN until the search ends, or without a model).
     pub modelled: f64,
-    /// Its run folder.
+    /// Its run folder (the first specimen's).
     pub dir: PathBuf,
+    /// Every specimen's run folder.
+    pub dirs: Vec<PathBuf>,
 }
 
 /// A calibration's result.
@@ -370,36 +396,53 @@ impl Calibration {
         };
         let mut records: Vec<Record> = Vec::new();
         let mut fatal: Option<anyhow::Error> = None;
+        let specimens: Vec<Option<i64>> = if self.search.specimens.is_empty() {
+            vec![None]
+        } else {
+            self.search.specimens.iter().map(|&s| Some(s)).collect()
+        };
         let trace = search::minimise(&settings, |batch, phase| {
             let mut points = Vec::new();
-            for u in batch {
-                let number = records.len() + points.len() + 1;
-                let text = match self.candidate(u) {
-                    Ok(t) => t,
-                    Err(e) => {
-                        fatal = Some(e);
-                        return None;
-                    }
-                };
+            for (j, u) in batch.iter().enumerate() {
+                let number = records.len() + j + 1;
                 let said: Vec<String> = self
                     .parameters
                     .iter()
                     .zip(self.values(u))
                     .map(|(p, x)| format!("{}={}", p.key.rsplit('.').next().unwrap_or(&p.key), keys::text(&p.value(x)).trim_matches('"')))
                     .collect();
-                points.push(batch::Point {
-                    label: format!("#{number} {}", said.join(" ")),
-                    dir: out.join("evaluations").join(format!("{number:04}")),
-                    text,
-                    base: self.base.dir.clone(),
-                });
+                for seed in &specimens {
+                    let text = match self.candidate(u, *seed) {
+                        Ok(t) => t,
+                        Err(e) => {
+                            fatal = Some(e);
+                            return None;
+                        }
+                    };
+                    let (folder, label) = match seed {
+                        None => (format!("{number:04}"), format!("#{number} {}", said.join(" "))),
+                        Some(s) => (format!("{number:04}-seed-{s}"), format!("#{number} {} seed={s}", said.join(" "))),
+                    };
+                    points.push(batch::Point {
+                        label,
+                        dir: out.join("evaluations").join(folder),
+                        text,
+                        base: self.base.dir.clone(),
+                    });
+                }
             }
             let outcomes = batch::run(&points, opt, "evaluations");
             let mut misfits = Vec::new();
             let mut stop = false;
-            for ((u, p), o) in batch.iter().zip(points).zip(outcomes) {
-                stop |= matches!(o.status, batch::Status::Interrupted | batch::Status::NotRun);
-                let (terms, misfit, o) = match self.evaluate(&p.dir, &o) {
+            let per = specimens.len();
+            for (j, u) in batch.iter().enumerate() {
+                let (ps, os) = (&points[j * per..(j + 1) * per], &outcomes[j * per..(j + 1) * per]);
+                stop |= os.iter().any(|o| matches!(o.status, batch::Status::Interrupted | batch::Status::NotRun));
+                let dirs: Vec<PathBuf> = ps.iter().map(|p| p.dir.clone()).collect();
+                // The evaluation's outcome: the first specimen's that did not finish, else done.
+                let o = os.iter().find(|o| !o.status.finished()).or(os.first()).cloned().expect("one specimen at least");
+                let o = batch::Outcome { status: o.status, seconds: os.iter().map(|o| o.seconds).sum() };
+                let (terms, misfit, o) = match self.evaluate(&dirs, &o) {
                     Ok((t, m)) => (t, m, o),
                     Err(e) if e.downcast_ref::<InputError>().is_some() => {
                         fatal = Some(e);
@@ -417,7 +460,8 @@ impl Calibration {
                     terms,
                     misfit,
                     modelled: f64::NAN,
-                    dir: p.dir,
+                    dir: dirs[0].clone(),
+                    dirs,
                 });
             }
             // What is known so far, in case the search stops here.
@@ -438,18 +482,32 @@ impl Calibration {
         Ok(done)
     }
 
-    /// The misfit terms and misfit of a finished evaluation (NaN when it did not finish).
-    fn evaluate(&self, dir: &Path, o: &batch::Outcome) -> Result<(Vec<(String, f64)>, f64)> {
+    /// The misfit terms and misfit of a finished evaluation (NaN when it did not finish): each
+    /// term the mean of its specimens' (`dirs`).
+    fn evaluate(&self, dirs: &[PathBuf], o: &batch::Outcome) -> Result<(Vec<(String, f64)>, f64)> {
         if !o.status.finished() {
             return Ok((Vec::new(), f64::NAN));
         }
-        let curve = match &self.target.curve {
-            Some(c) => Some(target::run_curve(dir, c.strain, self.target.stage.as_deref())?),
-            None => None,
-        };
-        let measures = if self.target.values.is_empty() { Vec::new() } else { study::measures::of_run(dir)? };
-        let terms = target::terms(&self.target, curve.as_ref(), &measures)?;
-        let m = target::misfit(&terms, &self.target);
-        Ok((terms, m))
+        let mut sum: Vec<(String, f64)> = Vec::new();
+        for dir in dirs {
+            let curve = match &self.target.curve {
+                Some(c) => Some(target::run_curve(dir, c.strain, self.target.stage.as_deref())?),
+                None => None,
+            };
+            let measures = if self.target.values.is_empty() { Vec::new() } else { study::measures::of_run(dir)? };
+            let terms = target::terms(&self.target, curve.as_ref(), &measures)?;
+            if sum.is_empty() {
+                sum = terms;
+            } else {
+                for (s, (_, t)) in sum.iter_mut().zip(terms) {
+                    s.1 += t;
+                }
+            }
+        }
+        for s in &mut sum {
+            s.1 /= dirs.len() as f64;
+        }
+        let m = target::misfit(&sum, &self.target);
+        Ok((sum, m))
     }
 }

@@ -45,7 +45,7 @@ pub fn write_csv(cal: &Calibration, records: &[Record], best: Option<usize>, out
             r.phase.name(),
             r.outcome.status.name(),
             cell(r.outcome.status.error()),
-            cell(&format!("evaluations/{:04}", r.number)),
+            cell(&format!("evaluations/{}", r.dir.file_name().map(|n| n.to_string_lossy()).unwrap_or_default())),
             num(r.outcome.seconds),
             num(r.misfit),
             num(r.modelled),
@@ -132,9 +132,12 @@ fn plots(cal: &Calibration, done: &Done, b: usize) -> Result<()> {
     std::fs::create_dir_all(&dir)?;
     let best = &done.records[b];
     if let Some(c) = &cal.target.curve {
-        let run = target::run_curve(&best.dir, c.strain, cal.target.stage.as_deref())?;
+        let runs = best
+            .dirs
+            .iter()
+            .map(|d| target::run_curve(d, c.strain, cal.target.stage.as_deref()))
+            .collect::<Result<Vec<_>>>()?;
         for (q, y, _) in &c.columns {
-            let sim = &run.columns.iter().find(|(n, _)| n == q).expect("every quantity").1;
             let (label, scale) = match q.as_str() {
                 "stress_ratio" if c.strain == target::Strain::Axial => ("stress ratio q/p", 1.0),
                 "stress_ratio" => ("stress ratio τ/p", 1.0),
@@ -143,16 +146,24 @@ fn plots(cal: &Calibration, done: &Done, b: usize) -> Result<()> {
             };
             let mut lab = Series::new("target", c.x.iter().zip(y).map(|(x, y)| (100.0 * x, scale * y)).collect());
             lab.marker = true;
-            let fit = Series::new(
-                format!("best fit (evaluation {}, misfit {:.4})", best.number, best.misfit),
-                run.x.iter().zip(sim).map(|(x, y)| (100.0 * x, scale * y)).collect(),
-            );
+            let mut series = vec![lab];
+            for (k, run) in runs.iter().enumerate() {
+                let sim = &run.columns.iter().find(|(n, _)| n == q).expect("every quantity").1;
+                let name = if k == 0 {
+                    format!("best fit (evaluation {}, misfit {:.4})", best.number, best.misfit)
+                } else {
+                    String::new()
+                };
+                let mut s = Series::new(name, run.x.iter().zip(sim).map(|(x, y)| (100.0 * x, scale * y)).collect());
+                s.colour = Some(conbal_stats::plot::palette(1));
+                series.push(s);
+            }
             let f = Figure {
                 name: format!("fit-{q}"),
                 title: format!("{}: the target and the best fit", c.file.rsplit('/').next().unwrap_or(&c.file)),
                 x: format!("{} (%)", c.strain.name().replace('_', " ")),
                 y: label.into(),
-                series: vec![lab, fit],
+                series,
                 equal: false,
                 levels: Vec::new(),
                 log_x: false,

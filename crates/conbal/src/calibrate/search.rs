@@ -196,7 +196,9 @@ impl Model {
             return None;
         }
         let worst = finite.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
-        let f: Vec<f64> = f.iter().map(|v| if v.is_finite() { *v } else { worst }).collect();
+        // The model is of the squared misfit: smooth (parabolic) at a minimum where the misfit,
+        // a root mean square, has a corner.
+        let f: Vec<f64> = f.iter().map(|v| if v.is_finite() { v * v } else { worst * worst }).collect();
         let mean = f.iter().sum::<f64>() / f.len() as f64;
         let sd = (f.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / f.len() as f64).sqrt();
         let sd = if sd > 0.0 { sd } else { 1.0 };
@@ -226,7 +228,7 @@ impl Model {
 
     /// The modelled misfit at `u`.
     fn misfit(&self, u: &[f64]) -> f64 {
-        self.mean + self.sd * self.predict(u).0
+        (self.mean + self.sd * self.predict(u).0).max(0.0).sqrt()
     }
 
     /// The same model with (u, its own mean) added: a batch's "kriging believer".
