@@ -823,7 +823,11 @@ fn base_of(scenario: &Scenario) -> PyResult<conbal::study::Base> {
 }
 
 /// The batch options of `jobs` (default: every core, at most `widest`).
-fn batch_options(jobs: Option<usize>, widest: usize, progress: bool) -> PyResult<conbal::study::batch::Options> {
+fn batch_options(
+    jobs: Option<usize>,
+    widest: usize,
+    progress: bool,
+) -> PyResult<conbal::study::batch::Options> {
     conbal::study::batch::Options::new(jobs, widest, !progress).map_err(to_py)
 }
 

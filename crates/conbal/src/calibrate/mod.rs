@@ -98,7 +98,12 @@ fn bad(file: &Path, msg: String) -> anyhow::Error {
 
 /// A bound: a number, or a number with a unit; returns the number, its unit and whether it is
 /// an integer.
-fn bound(v: Option<&toml_edit::Value>, key: &str, which: &str, file: &Path) -> Result<(f64, String, bool)> {
+fn bound(
+    v: Option<&toml_edit::Value>,
+    key: &str,
+    which: &str,
+    file: &Path,
+) -> Result<(f64, String, bool)> {
     let example = format!("\"{key}\" = {{ min = 0.1, max = 0.6 }} (or with a unit: {{ min = \"10 GPa\", max = \"80 GPa\" }})");
     match v {
         Some(toml_edit::Value::Integer(i)) => Ok((*i.value() as f64, String::new(), true)),
@@ -116,22 +121,44 @@ fn parameter(key: &str, item: &toml_edit::Item, file: &Path) -> Result<Parameter
     let t = item.as_table_like().ok_or_else(|| {
         bad(file, format!("[parameters] {key:?}: bounds {{ min, max }} (and optionally scale = \"log\"), e.g. \"{key}\" = {{ min = 0.1, max = 0.6 }}"))
     })?;
-    study::only_keys(t, &["min", "max", "scale"], file, &format!("parameters.\"{key}\""))?;
+    study::only_keys(
+        t,
+        &["min", "max", "scale", "log"],
+        file,
+        &format!("parameters.\"{key}\""),
+    )?;
     let (min, unit, imin) = bound(t.get("min").and_then(|i| i.as_value()), key, "min", file)?;
     let (max, unit_max, imax) = bound(t.get("max").and_then(|i| i.as_value()), key, "max", file)?;
     if unit != unit_max {
         return Err(bad(file, format!("[parameters] {key:?}: min is in {unit:?} and max in {unit_max:?}; give both in one unit")));
     }
     if min >= max {
-        return Err(bad(file, format!("[parameters] {key:?}: min = {min} must be below max = {max}")));
+        return Err(bad(
+            file,
+            format!("[parameters] {key:?}: min = {min} must be below max = {max}"),
+        ));
     }
-    let log = match t.get("scale").map(|s| s.as_str()) {
-        None | Some(Some("linear")) => false,
-        Some(Some("log")) => true,
-        Some(_) => return Err(bad(file, format!("[parameters] {key:?}: scale is \"linear\" (the default) or \"log\""))),
+    let log = match (
+        t.get("scale").map(|s| s.as_str()),
+        t.get("log").map(|l| l.as_bool()),
+    ) {
+        (None | Some(Some("linear")), None | Some(Some(false))) => false,
+        (Some(Some("log")), None | Some(Some(true))) | (None, Some(Some(true))) => true,
+        _ => {
+            return Err(bad(
+                file,
+                format!(
+                    "[parameters] {key:?}: scale is \"linear\" (the default) or \"log\" \
+                     (log = true says the same)"
+                ),
+            ))
+        }
     };
     if log && min <= 0.0 {
-        return Err(bad(file, format!("[parameters] {key:?}: scale = \"log\" needs min > 0 (min = {min})")));
+        return Err(bad(
+            file,
+            format!("[parameters] {key:?}: scale = \"log\" needs min > 0 (min = {min})"),
+        ));
     }
     Ok(Parameter {
         key: key.to_string(),
@@ -144,10 +171,21 @@ fn parameter(key: &str, item: &toml_edit::Item, file: &Path) -> Result<Parameter
 }
 
 /// The parameters of `[parameters]`: dotted keys (quoted, or nested tables) to bounds.
-fn parameters(t: &dyn toml_edit::TableLike, at: &str, file: &Path, out: &mut Vec<Parameter>) -> Result<()> {
+fn parameters(
+    t: &dyn toml_edit::TableLike,
+    at: &str,
+    file: &Path,
+    out: &mut Vec<Parameter>,
+) -> Result<()> {
     for (k, item) in t.iter() {
-        let key = if at.is_empty() { k.to_string() } else { format!("{at}.{k}") };
-        let bounds = item.as_table_like().is_some_and(|b| b.contains_key("min") || b.contains_key("max"));
+        let key = if at.is_empty() {
+            k.to_string()
+        } else {
+            format!("{at}.{k}")
+        };
+        let bounds = item
+            .as_table_like()
+            .is_some_and(|b| b.contains_key("min") || b.contains_key("max"));
         match item.as_table_like() {
             Some(inner) if !bounds => parameters(inner, &key, file, out)?,
             _ => out.push(parameter(&key, item, file)?),
@@ -157,10 +195,21 @@ fn parameters(t: &dyn toml_edit::TableLike, at: &str, file: &Path, out: &mut Vec
 }
 
 fn target(doc: &toml_edit::DocumentMut, file: &Path) -> Result<Target> {
-    let t = doc.get("target").and_then(|t| t.as_table_like()).ok_or_else(|| {
-        bad(file, "[target] is required: curve = \"lab.csv\" and/or [target.values]".into())
-    })?;
-    study::only_keys(t, &["curve", "stage", "weights", "smoothing", "values"], file, "target")?;
+    let t = doc
+        .get("target")
+        .and_then(|t| t.as_table_like())
+        .ok_or_else(|| {
+            bad(
+                file,
+                "[target] is required: curve = \"lab.csv\" and/or [target.values]".into(),
+            )
+        })?;
+    study::only_keys(
+        t,
+        &["curve", "stage", "weights", "smoothing", "values"],
+        file,
+        "target",
+    )?;
     let smoothing = match t.get("smoothing") {
         None => None,
         Some(v) => Some(
@@ -173,7 +222,10 @@ fn target(doc: &toml_edit::DocumentMut, file: &Path) -> Result<Target> {
     if let Some(w) = t.get("weights") {
         let w = w.as_table_like().ok_or_else(|| bad(file, "[target] weights = { stress_ratio = 1, volumetric_strain = 0.5 }: each curve quantity's weight".into()))?;
         for (k, v) in w.iter() {
-            let x = v.as_float().or_else(|| v.as_integer().map(|i| i as f64)).filter(|x| *x >= 0.0 && x.is_finite());
+            let x = v
+                .as_float()
+                .or_else(|| v.as_integer().map(|i| i as f64))
+                .filter(|x| *x >= 0.0 && x.is_finite());
             let x = x.ok_or_else(|| bad(file, format!("[target] weights.{k}: a number ≥ 0")))?;
             weights.push((k.to_string(), x));
         }
@@ -181,7 +233,12 @@ fn target(doc: &toml_edit::DocumentMut, file: &Path) -> Result<Target> {
     let curve = match t.get("curve") {
         None => None,
         Some(c) => {
-            let name = c.as_str().ok_or_else(|| bad(file, "[target] curve = \"lab.csv\": the file of the laboratory curve".into()))?;
+            let name = c.as_str().ok_or_else(|| {
+                bad(
+                    file,
+                    "[target] curve = \"lab.csv\": the file of the laboratory curve".into(),
+                )
+            })?;
             let path = file.parent().unwrap_or(Path::new("")).join(name);
             Some(Curve::read(&path, &weights, smoothing)?)
         }
@@ -191,7 +248,12 @@ fn target(doc: &toml_edit::DocumentMut, file: &Path) -> Result<Target> {
         Some(s) => Some(match (s.as_str(), s.as_integer()) {
             (Some(n), _) => n.to_string(),
             (_, Some(i)) => i.to_string(),
-            _ => return Err(bad(file, "[target] stage: the stage's name or number".into())),
+            _ => {
+                return Err(bad(
+                    file,
+                    "[target] stage: the stage's name or number".into(),
+                ))
+            }
         }),
     };
     let mut values = Vec::new();
@@ -200,12 +262,22 @@ fn target(doc: &toml_edit::DocumentMut, file: &Path) -> Result<Target> {
         flat_values(v, "", file, &mut values)?;
     }
     if curve.is_none() && values.is_empty() {
-        return Err(bad(file, "[target] gives nothing to fit: curve = \"lab.csv\" and/or [target.values]".into()));
+        return Err(bad(
+            file,
+            "[target] gives nothing to fit: curve = \"lab.csv\" and/or [target.values]".into(),
+        ));
     }
     if curve.is_none() && !weights.is_empty() {
-        return Err(bad(file, "[target] weights are the curve's, and there is no curve".into()));
+        return Err(bad(
+            file,
+            "[target] weights are the curve's, and there is no curve".into(),
+        ));
     }
-    Ok(Target { curve, stage, values })
+    Ok(Target {
+        curve,
+        stage,
+        values,
+    })
 }
 
 /// A target value: a number, a number with a unit (in SI), or { value, scale }.
@@ -216,25 +288,68 @@ fn number(v: &toml_edit::Item) -> Option<f64> {
         .filter(|x| x.is_finite())
 }
 
-fn flat_values(t: &dyn toml_edit::TableLike, at: &str, file: &Path, out: &mut Vec<Value>) -> Result<()> {
+fn flat_values(
+    t: &dyn toml_edit::TableLike,
+    at: &str,
+    file: &Path,
+    out: &mut Vec<Value>,
+) -> Result<()> {
     for (k, item) in t.iter() {
-        let key = if at.is_empty() { k.to_string() } else { format!("{at}.{k}") };
+        let key = if at.is_empty() {
+            k.to_string()
+        } else {
+            format!("{at}.{k}")
+        };
         if let Some(x) = number(item) {
-            out.push(Value { measure: key, value: x, scale: if x != 0.0 { x.abs() } else { 1.0 } });
+            out.push(Value {
+                measure: key,
+                value: x,
+                scale: if x != 0.0 { x.abs() } else { 1.0 },
+            });
             continue;
         }
         match item.as_table_like() {
             Some(inner) if inner.contains_key("value") => {
-                study::only_keys(inner, &["value", "scale"], file, &format!("target.values.\"{key}\""))?;
-                let value = inner.get("value").and_then(number).ok_or_else(|| bad(file, format!("[target.values] {key:?}: value is a number")))?;
+                study::only_keys(
+                    inner,
+                    &["value", "scale"],
+                    file,
+                    &format!("target.values.\"{key}\""),
+                )?;
+                let value = inner.get("value").and_then(number).ok_or_else(|| {
+                    bad(file, format!("[target.values] {key:?}: value is a number"))
+                })?;
                 let scale = match inner.get("scale") {
-                    None => if value != 0.0 { value.abs() } else { 1.0 },
-                    Some(s) => number(s).filter(|s| *s > 0.0).ok_or_else(|| bad(file, format!("[target.values] {key:?}: scale is a number > 0")))?,
+                    None => {
+                        if value != 0.0 {
+                            value.abs()
+                        } else {
+                            1.0
+                        }
+                    }
+                    Some(s) => number(s).filter(|s| *s > 0.0).ok_or_else(|| {
+                        bad(
+                            file,
+                            format!("[target.values] {key:?}: scale is a number > 0"),
+                        )
+                    })?,
                 };
-                out.push(Value { measure: key, value, scale });
+                out.push(Value {
+                    measure: key,
+                    value,
+                    scale,
+                });
             }
             Some(inner) => flat_values(inner, &key, file, out)?,
-            None => return Err(bad(file, format!("[target.values] {key:?} = {}: a number, or {{ value, scale }}", item.to_string().trim()))),
+            None => {
+                return Err(bad(
+                    file,
+                    format!(
+                        "[target.values] {key:?} = {}: a number, or {{ value, scale }}",
+                        item.to_string().trim()
+                    ),
+                ))
+            }
         }
     }
     Ok(())
@@ -244,13 +359,34 @@ fn search_spec(doc: &toml_edit::DocumentMut, file: &Path, d: usize) -> Result<Se
     let empty = toml_edit::Table::new();
     let t = match doc.get("search") {
         None => &empty as &dyn toml_edit::TableLike,
-        Some(s) => s.as_table_like().ok_or_else(|| bad(file, "[search] is a table: evaluations, seed, tolerance".into()))?,
+        Some(s) => s.as_table_like().ok_or_else(|| {
+            bad(
+                file,
+                "[search] is a table: evaluations, seed, tolerance".into(),
+            )
+        })?,
     };
-    study::only_keys(t, &["evaluations", "seed", "batch", "tolerance", "specimens", "method"], file, "search")?;
+    study::only_keys(
+        t,
+        &[
+            "evaluations",
+            "seed",
+            "batch",
+            "tolerance",
+            "specimens",
+            "method",
+        ],
+        file,
+        "search",
+    )?;
     let specimens = match t.get("specimens") {
         None => Vec::new(),
         Some(v) => {
-            let list: Option<Vec<i64>> = v.as_array().and_then(|a| a.iter().map(|x| x.as_integer().filter(|i| *i >= 0)).collect());
+            let list: Option<Vec<i64>> = v.as_array().and_then(|a| {
+                a.iter()
+                    .map(|x| x.as_integer().filter(|i| *i >= 0))
+                    .collect()
+            });
             match list {
                 Some(l) if !l.is_empty() => {
                     if l.iter().enumerate().any(|(k, x)| l[..k].contains(x)) {
@@ -265,10 +401,22 @@ fn search_spec(doc: &toml_edit::DocumentMut, file: &Path, d: usize) -> Result<Se
     let int = |k: &str, default: i64, min: i64| -> Result<i64> {
         match t.get(k) {
             None => Ok(default),
-            Some(v) => v.as_integer().filter(|x| *x >= min).ok_or_else(|| bad(file, format!("[search] {k} = {}: an integer ≥ {min}", v.to_string().trim()))),
+            Some(v) => v.as_integer().filter(|x| *x >= min).ok_or_else(|| {
+                bad(
+                    file,
+                    format!(
+                        "[search] {k} = {}: an integer ≥ {min}",
+                        v.to_string().trim()
+                    ),
+                )
+            }),
         }
     };
-    let evaluations = int("evaluations", 10 * d as i64 + 10, search::design_size(d) as i64 + 1)? as usize;
+    let evaluations = int(
+        "evaluations",
+        10 * d as i64 + 10,
+        search::design_size(d) as i64 + 1,
+    )? as usize;
     let seed = int("seed", 1, 0)? as u64;
     let batch = int("batch", 2 * d as i64, 1)? as usize;
     let tolerance = match t.get("tolerance") {
@@ -279,7 +427,13 @@ fn search_spec(doc: &toml_edit::DocumentMut, file: &Path, d: usize) -> Result<Se
         None | Some(Some("bayesian")) => {}
         Some(_) => return Err(bad(file, "[search] method: \"bayesian\" (a Latin-hypercube design, then Gaussian-process expected improvement) is the one there is".into())),
     }
-    Ok(SearchSpec { evaluations, seed, batch, tolerance, specimens })
+    Ok(SearchSpec {
+        evaluations,
+        seed,
+        batch,
+        tolerance,
+        specimens,
+    })
 }
 
 impl Calibration {
@@ -293,11 +447,30 @@ impl Calibration {
 
     /// The calibration of the document `doc` (of the file `path`: messages, the default name,
     /// the folder its curve is relative to) over `base`, its `scenario` key not read.
-    pub fn from_document(doc: &toml_edit::DocumentMut, path: &Path, base: Base) -> Result<Calibration> {
-        study::only_keys(doc.as_table(), &["version", "scenario", "name", "parameters", "target", "search"], path, "")?;
+    pub fn from_document(
+        doc: &toml_edit::DocumentMut,
+        path: &Path,
+        base: Base,
+    ) -> Result<Calibration> {
+        study::only_keys(
+            doc.as_table(),
+            &[
+                "version",
+                "scenario",
+                "name",
+                "parameters",
+                "target",
+                "search",
+            ],
+            path,
+            "",
+        )?;
         study::check_version(doc, path)?;
         let name = match doc.get("name") {
-            None => path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "calibration".into()),
+            None => path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "calibration".into()),
             Some(_) => study::string_key(doc, "name", path, "\"calibrate-rolling\"")?,
         };
         let table = doc.get("parameters").and_then(|p| p.as_table_like()).ok_or_else(|| {
@@ -313,34 +486,64 @@ impl Calibration {
                 return Err(bad(path, format!("[parameters] names {:?} twice", p.key)));
             }
             let mut d = base.doc.clone();
-            keys::set(&mut d, &p.key, p.value(p.at(0.5))).map_err(|e| bad(path, format!("[parameters] {e}")))?;
+            keys::set(&mut d, &p.key, p.value(p.at(0.5)))
+                .map_err(|e| bad(path, format!("[parameters] {e}")))?;
         }
         let target = target(doc, path)?;
         let search = search_spec(doc, path, params.len())?;
-        let cal = Calibration { file: path.to_path_buf(), name, base, parameters: params, target, search };
+        let cal = Calibration {
+            file: path.to_path_buf(),
+            name,
+            base,
+            parameters: params,
+            target,
+            search,
+        };
         // The middle of the box must be a valid scenario: a key's type or unit is checked here.
         let mid = cal.candidate(&vec![0.5; cal.parameters.len()], None)?;
         crate::cmd::run::parse_scenario(&mid, "the middle of the parameters' box", &cal.base.dir)
-            .map_err(|e| bad(path, format!("[parameters] at the middle of their bounds the scenario is refused: {e}")))?;
+            .map_err(|e| {
+            bad(
+                path,
+                format!("[parameters] at the middle of their bounds the scenario is refused: {e}"),
+            )
+        })?;
         Ok(cal)
     }
 
     /// The parameter values at `u` in the unit cube.
     pub fn values(&self, u: &[f64]) -> Vec<f64> {
-        self.parameters.iter().zip(u).map(|(p, &u)| p.at(u)).collect()
+        self.parameters
+            .iter()
+            .zip(u)
+            .map(|(p, &u)| p.at(u))
+            .collect()
     }
 
     /// The scenario text of the candidate at `u` (with packing seed `seed`, if given).
     pub fn candidate(&self, u: &[f64], seed: Option<i64>) -> Result<String> {
-        let mut vals: Vec<toml_edit::Value> = self.parameters.iter().zip(self.values(u)).map(|(p, x)| p.value(x)).collect();
+        let mut vals: Vec<toml_edit::Value> = self
+            .parameters
+            .iter()
+            .zip(self.values(u))
+            .map(|(p, x)| p.value(x))
+            .collect();
         let mut edits: Vec<(&str, &toml_edit::Value)> = Vec::new();
         if let Some(s) = seed {
             vals.push(s.into());
         }
         for (k, v) in vals.iter().enumerate() {
-            edits.push((self.parameters.get(k).map(|p| p.key.as_str()).unwrap_or("seed"), v));
+            edits.push((
+                self.parameters
+                    .get(k)
+                    .map(|p| p.key.as_str())
+                    .unwrap_or("seed"),
+                v,
+            ));
         }
-        self.base.edited(&edits, "A candidate of a calibration").map_err(|e| bad(&self.file, format!("[parameters] {e}")))
+        self.base
+            .edited(&edits, "A candidate of a calibration")
+            .map_err(|e| bad(&self.file, format!("[parameters] {e}")))
     }
 }
 
@@ -385,8 +588,9 @@ impl Calibration {
     /// Runs the search into `out` (reusing finished evaluations of an earlier call), then
     /// writes `calibration.csv`, `best.toml`, `sensitivity.csv` and the plots.
     pub fn run(&self, out: &Path, opt: &batch::Options) -> Result<Done> {
-        std::fs::create_dir_all(out.join("evaluations"))
-            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", out.join("evaluations").display()))?;
+        std::fs::create_dir_all(out.join("evaluations")).map_err(|e| {
+            anyhow::anyhow!("cannot create {}: {e}", out.join("evaluations").display())
+        })?;
         let settings = search::Settings {
             dimension: self.parameters.len(),
             evaluations: self.search.evaluations,
@@ -409,7 +613,13 @@ impl Calibration {
                     .parameters
                     .iter()
                     .zip(self.values(u))
-                    .map(|(p, x)| format!("{}={}", p.key.rsplit('.').next().unwrap_or(&p.key), keys::text(&p.value(x)).trim_matches('"')))
+                    .map(|(p, x)| {
+                        format!(
+                            "{}={}",
+                            p.key.rsplit('.').next().unwrap_or(&p.key),
+                            keys::text(&p.value(x)).trim_matches('"')
+                        )
+                    })
                     .collect();
                 for seed in &specimens {
                     let text = match self.candidate(u, *seed) {
@@ -420,8 +630,14 @@ impl Calibration {
                         }
                     };
                     let (folder, label) = match seed {
-                        None => (format!("{number:04}"), format!("#{number} {}", said.join(" "))),
-                        Some(s) => (format!("{number:04}-seed-{s}"), format!("#{number} {} seed={s}", said.join(" "))),
+                        None => (
+                            format!("{number:04}"),
+                            format!("#{number} {}", said.join(" ")),
+                        ),
+                        Some(s) => (
+                            format!("{number:04}-seed-{s}"),
+                            format!("#{number} {} seed={s}", said.join(" ")),
+                        ),
                     };
                     points.push(batch::Point {
                         label,
@@ -436,19 +652,41 @@ impl Calibration {
             let mut stop = false;
             let per = specimens.len();
             for (j, u) in batch.iter().enumerate() {
-                let (ps, os) = (&points[j * per..(j + 1) * per], &outcomes[j * per..(j + 1) * per]);
-                stop |= os.iter().any(|o| matches!(o.status, batch::Status::Interrupted | batch::Status::NotRun));
+                let (ps, os) = (
+                    &points[j * per..(j + 1) * per],
+                    &outcomes[j * per..(j + 1) * per],
+                );
+                stop |= os.iter().any(|o| {
+                    matches!(o.status, batch::Status::Interrupted | batch::Status::NotRun)
+                });
                 let dirs: Vec<PathBuf> = ps.iter().map(|p| p.dir.clone()).collect();
                 // The evaluation's outcome: the first specimen's that did not finish, else done.
-                let o = os.iter().find(|o| !o.status.finished()).or(os.first()).cloned().expect("one specimen at least");
-                let o = batch::Outcome { status: o.status, seconds: os.iter().map(|o| o.seconds).sum() };
+                let o = os
+                    .iter()
+                    .find(|o| !o.status.finished())
+                    .or(os.first())
+                    .cloned()
+                    .expect("one specimen at least");
+                let o = batch::Outcome {
+                    status: o.status,
+                    seconds: os.iter().map(|o| o.seconds).sum(),
+                };
                 let (terms, misfit, o) = match self.evaluate(&dirs, &o) {
                     Ok((t, m)) => (t, m, o),
                     Err(e) if e.downcast_ref::<InputError>().is_some() => {
                         fatal = Some(e);
                         (Vec::new(), f64::NAN, o)
                     }
-                    Err(e) => (Vec::new(), f64::NAN, batch::Outcome { status: batch::Status::Failed(format!("its outputs cannot be read: {e:#}")), seconds: o.seconds }),
+                    Err(e) => (
+                        Vec::new(),
+                        f64::NAN,
+                        batch::Outcome {
+                            status: batch::Status::Failed(format!(
+                                "its outputs cannot be read: {e:#}"
+                            )),
+                            seconds: o.seconds,
+                        },
+                    ),
                 };
                 misfits.push(misfit);
                 records.push(Record {
@@ -477,7 +715,12 @@ impl Calibration {
         for (r, m) in records.iter_mut().zip(&trace.modelled) {
             r.modelled = *m;
         }
-        let done = Done { records, best, trace, out: out.to_path_buf() };
+        let done = Done {
+            records,
+            best,
+            trace,
+            out: out.to_path_buf(),
+        };
         output::write_all(self, &done)?;
         Ok(done)
     }
@@ -491,10 +734,18 @@ impl Calibration {
         let mut sum: Vec<(String, f64)> = Vec::new();
         for dir in dirs {
             let curve = match &self.target.curve {
-                Some(c) => Some(target::run_curve(dir, c.strain, self.target.stage.as_deref())?),
+                Some(c) => Some(target::run_curve(
+                    dir,
+                    c.strain,
+                    self.target.stage.as_deref(),
+                )?),
                 None => None,
             };
-            let measures = if self.target.values.is_empty() { Vec::new() } else { study::measures::of_run(dir)? };
+            let measures = if self.target.values.is_empty() {
+                Vec::new()
+            } else {
+                study::measures::of_run(dir)?
+            };
             let terms = target::terms(&self.target, curve.as_ref(), &measures)?;
             if sum.is_empty() {
                 sum = terms;

@@ -17,7 +17,12 @@ fn term_names(cal: &Calibration) -> Vec<String> {
         .target
         .curve
         .iter()
-        .flat_map(|c| c.columns.iter().filter(|(_, _, w)| *w > 0.0).map(|(q, _, _)| format!("curve.{q}")))
+        .flat_map(|c| {
+            c.columns
+                .iter()
+                .filter(|(_, _, w)| *w > 0.0)
+                .map(|(q, _, _)| format!("curve.{q}"))
+        })
         .collect();
     v.extend(cal.target.values.iter().map(|t| t.measure.clone()));
     v
@@ -25,10 +30,16 @@ fn term_names(cal: &Calibration) -> Vec<String> {
 
 /// Writes `calibration.csv` for `records`, `best` the index of the best (none while the search
 /// goes on).
-pub fn write_csv(cal: &Calibration, records: &[Record], best: Option<usize>, out: &Path) -> Result<()> {
+pub fn write_csv(
+    cal: &Calibration,
+    records: &[Record],
+    best: Option<usize>,
+    out: &Path,
+) -> Result<()> {
     let terms = term_names(cal);
     let best = best.map(|b| records[b].number);
-    let mut s = String::from("evaluation,phase,status,error,folder,seconds,misfit,modelled_misfit,best");
+    let mut s =
+        String::from("evaluation,phase,status,error,folder,seconds,misfit,modelled_misfit,best");
     for p in &cal.parameters {
         s.push(',');
         s.push_str(&cell(&p.key));
@@ -45,7 +56,13 @@ pub fn write_csv(cal: &Calibration, records: &[Record], best: Option<usize>, out
             r.phase.name(),
             r.outcome.status.name(),
             cell(r.outcome.status.error()),
-            cell(&format!("evaluations/{}", r.dir.file_name().map(|n| n.to_string_lossy()).unwrap_or_default())),
+            cell(&format!(
+                "evaluations/{}",
+                r.dir
+                    .file_name()
+                    .map(|n| n.to_string_lossy())
+                    .unwrap_or_default()
+            )),
             num(r.outcome.seconds),
             num(r.misfit),
             num(r.modelled),
@@ -55,7 +72,12 @@ pub fn write_csv(cal: &Calibration, records: &[Record], best: Option<usize>, out
             s.push_str(&format!(",{v}"));
         }
         for t in &terms {
-            let v = r.terms.iter().find(|(n, _)| n == t).map(|(_, v)| *v).unwrap_or(f64::NAN);
+            let v = r
+                .terms
+                .iter()
+                .find(|(n, _)| n == t)
+                .map(|(_, v)| *v)
+                .unwrap_or(f64::NAN);
             s.push(',');
             s.push_str(&num(v));
         }
@@ -73,10 +95,24 @@ fn sensitivity(done: &Done, b: usize) -> Vec<(Option<&Record>, Option<&Record>)>
             let along = |r: &&Record| {
                 r.misfit.is_finite()
                     && r.number != best.number
-                    && r.u.iter().zip(&best.u).enumerate().all(|(j, (a, c))| j == k || a == c)
+                    && r.u
+                        .iter()
+                        .zip(&best.u)
+                        .enumerate()
+                        .all(|(j, (a, c))| j == k || a == c)
             };
-            let below = done.records.iter().filter(along).filter(|r| r.u[k] < best.u[k]).max_by(|a, c| a.u[k].total_cmp(&c.u[k]));
-            let above = done.records.iter().filter(along).filter(|r| r.u[k] > best.u[k]).min_by(|a, c| a.u[k].total_cmp(&c.u[k]));
+            let below = done
+                .records
+                .iter()
+                .filter(along)
+                .filter(|r| r.u[k] < best.u[k])
+                .max_by(|a, c| a.u[k].total_cmp(&c.u[k]));
+            let above = done
+                .records
+                .iter()
+                .filter(along)
+                .filter(|r| r.u[k] > best.u[k])
+                .min_by(|a, c| a.u[k].total_cmp(&c.u[k]));
             (below, above)
         })
         .collect()
@@ -88,7 +124,12 @@ pub fn write_all(cal: &Calibration, done: &Done) -> Result<()> {
     let Some(b) = done.best else { return Ok(()) };
     let best = &done.records[b];
     let text = std::fs::read_to_string(best.dir.join("scenario.toml"))?;
-    let said: Vec<String> = cal.parameters.iter().zip(&best.values).map(|(p, x)| format!("{} = {}", p.key, crate::study::keys::text(&p.value(*x)))).collect();
+    let said: Vec<String> = cal
+        .parameters
+        .iter()
+        .zip(&best.values)
+        .map(|(p, x)| format!("{} = {}", p.key, crate::study::keys::text(&p.value(*x))))
+        .collect();
     write_atomic(
         &done.out.join("best.toml"),
         format!(
@@ -102,9 +143,14 @@ pub fn write_all(cal: &Calibration, done: &Done) -> Result<()> {
         )
         .as_bytes(),
     )?;
-    let mut s = String::from("parameter,best,misfit,below,misfit_below,above,misfit_above,curvature\n");
+    let mut s =
+        String::from("parameter,best,misfit,below,misfit_below,above,misfit_above,curvature\n");
     for (p, (lo, hi)) in cal.parameters.iter().zip(sensitivity(done, b)) {
-        let k = cal.parameters.iter().position(|q| q.key == p.key).unwrap_or(0);
+        let k = cal
+            .parameters
+            .iter()
+            .position(|q| q.key == p.key)
+            .unwrap_or(0);
         let x = |r: Option<&Record>| r.map(|r| r.values[k]).unwrap_or(f64::NAN);
         let m = |r: Option<&Record>| r.map(|r| r.misfit).unwrap_or(f64::NAN);
         // The second difference of the misfit in the parameter's own unit (its curvature there).
@@ -144,23 +190,47 @@ fn plots(cal: &Calibration, done: &Done, b: usize) -> Result<()> {
                 "volumetric_strain" => ("volumetric strain εv (%, compression +)", 100.0),
                 _ => ("pore pressure ratio ru", 1.0),
             };
-            let mut lab = Series::new("target", c.x.iter().zip(y).map(|(x, y)| (100.0 * x, scale * y)).collect());
+            let mut lab = Series::new(
+                "target",
+                c.x.iter()
+                    .zip(y)
+                    .map(|(x, y)| (100.0 * x, scale * y))
+                    .collect(),
+            );
             lab.marker = true;
             let mut series = vec![lab];
             for (k, run) in runs.iter().enumerate() {
-                let sim = &run.columns.iter().find(|(n, _)| n == q).expect("every quantity").1;
+                let sim = &run
+                    .columns
+                    .iter()
+                    .find(|(n, _)| n == q)
+                    .expect("every quantity")
+                    .1;
                 let name = if k == 0 {
-                    format!("best fit (evaluation {}, misfit {:.4})", best.number, best.misfit)
+                    format!(
+                        "best fit (evaluation {}, misfit {:.4})",
+                        best.number, best.misfit
+                    )
                 } else {
                     String::new()
                 };
-                let mut s = Series::new(name, run.x.iter().zip(sim).map(|(x, y)| (100.0 * x, scale * y)).collect());
+                let mut s = Series::new(
+                    name,
+                    run.x
+                        .iter()
+                        .zip(sim)
+                        .map(|(x, y)| (100.0 * x, scale * y))
+                        .collect(),
+                );
                 s.colour = Some(conbal_stats::plot::palette(1));
                 series.push(s);
             }
             let f = Figure {
                 name: format!("fit-{q}"),
-                title: format!("{}: the target and the best fit", c.file.rsplit('/').next().unwrap_or(&c.file)),
+                title: format!(
+                    "{}: the target and the best fit",
+                    c.file.rsplit('/').next().unwrap_or(&c.file)
+                ),
                 x: format!("{} (%)", c.strain.name().replace('_', " ")),
                 y: label.into(),
                 series,
@@ -173,19 +243,41 @@ fn plots(cal: &Calibration, done: &Done, b: usize) -> Result<()> {
     }
     let sens = sensitivity(done, b);
     for (k, p) in cal.parameters.iter().enumerate() {
-        let all: Vec<(f64, f64)> = done.records.iter().filter(|r| r.misfit.is_finite()).map(|r| (r.values[k], r.misfit)).collect();
+        let all: Vec<(f64, f64)> = done
+            .records
+            .iter()
+            .filter(|r| r.misfit.is_finite())
+            .map(|r| (r.values[k], r.misfit))
+            .collect();
         let mut every = Series::new("every evaluation", all);
         every.marker = true;
-        let mut line: Vec<(f64, f64)> = [sens[k].0, Some(best), sens[k].1].into_iter().flatten().map(|r| (r.values[k], r.misfit)).collect();
+        let mut line: Vec<(f64, f64)> = [sens[k].0, Some(best), sens[k].1]
+            .into_iter()
+            .flatten()
+            .map(|r| (r.values[k], r.misfit))
+            .collect();
         line.sort_by(|a, c| a.0.total_cmp(&c.0));
         let mut series = vec![every];
         if line.len() >= 2 {
-            series.push(Series::new("beside the best, along this parameter alone", line));
+            series.push(Series::new(
+                "beside the best, along this parameter alone",
+                line,
+            ));
         }
-        let mut at = Series::new(format!("best: {}", crate::study::keys::text(&p.value(best.values[k])).trim_matches('"')), vec![(best.values[k], best.misfit)]);
+        let mut at = Series::new(
+            format!(
+                "best: {}",
+                crate::study::keys::text(&p.value(best.values[k])).trim_matches('"')
+            ),
+            vec![(best.values[k], best.misfit)],
+        );
         at.marker = true;
         series.push(at);
-        let unit = if p.unit.is_empty() { String::new() } else { format!(" ({})", p.unit) };
+        let unit = if p.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", p.unit)
+        };
         let f = Figure {
             name: format!("misfit--{}", folder_name(&p.key)),
             title: format!("Misfit against {}", p.key),

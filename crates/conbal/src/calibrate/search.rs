@@ -104,7 +104,13 @@ pub fn latin_hypercube(n: usize, d: usize, seed: u64) -> Vec<Vec<f64>> {
 
 /// The Matérn 5/2 correlation of two points at length scale `l`.
 fn kernel(a: &[f64], b: &[f64], l: f64) -> f64 {
-    let r = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt() / l;
+    let r = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        / l;
     let s = 5f64.sqrt() * r;
     (1.0 + s + s * s / 3.0) * (-s).exp()
 }
@@ -168,12 +174,20 @@ const NOISES: [f64; 6] = [1e-6, 1e-3, 0.01, 0.03, 0.1, 0.3];
 impl Model {
     /// The model with `length` and `noise` over (x, standardised y), with its log marginal
     /// likelihood; `None` if the matrix is not positive.
-    fn with(x: &[Vec<f64>], y: &[f64], mean: f64, sd: f64, length: f64, noise: f64) -> Option<(Model, f64)> {
+    fn with(
+        x: &[Vec<f64>],
+        y: &[f64],
+        mean: f64,
+        sd: f64,
+        length: f64,
+        noise: f64,
+    ) -> Option<(Model, f64)> {
         let n = x.len();
         let mut k = vec![0.0; n * n];
         for i in 0..n {
             for j in 0..n {
-                k[i * n + j] = kernel(&x[i], &x[j], length) + if i == j { noise + 1e-10 } else { 0.0 };
+                k[i * n + j] =
+                    kernel(&x[i], &x[j], length) + if i == j { noise + 1e-10 } else { 0.0 };
             }
         }
         let l = cholesky(&k, n)?;
@@ -182,7 +196,16 @@ impl Model {
         let logdet: f64 = (0..n).map(|i| l[i * n + i].ln()).sum();
         let lml = -0.5 * fit - logdet;
         Some((
-            Model { x: x.to_vec(), y: y.to_vec(), mean, sd, length, noise, l, alpha },
+            Model {
+                x: x.to_vec(),
+                y: y.to_vec(),
+                mean,
+                sd,
+                length,
+                noise,
+                l,
+                alpha,
+            },
             lml,
         ))
     }
@@ -198,7 +221,10 @@ impl Model {
         let worst = finite.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b));
         // The model is of the squared misfit: smooth (parabolic) at a minimum where the misfit,
         // a root mean square, has a corner.
-        let f: Vec<f64> = f.iter().map(|v| if v.is_finite() { v * v } else { worst * worst }).collect();
+        let f: Vec<f64> = f
+            .iter()
+            .map(|v| if v.is_finite() { v * v } else { worst * worst })
+            .collect();
         let mean = f.iter().sum::<f64>() / f.len() as f64;
         let sd = (f.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / f.len() as f64).sqrt();
         let sd = if sd > 0.0 { sd } else { 1.0 };
@@ -253,7 +279,9 @@ fn big_phi(z: f64) -> f64 {
     // Abramowitz & Stegun 7.1.26 for erf (|error| < 1.5e-7), enough to rank candidates.
     let x = z.abs() / 2f64.sqrt();
     let t = 1.0 / (1.0 + 0.3275911 * x);
-    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
+    let poly = t
+        * (0.254829592
+            + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
     let erf = 1.0 - poly * (-x * x).exp();
     if z >= 0.0 {
         0.5 * (1.0 + erf)
@@ -275,12 +303,19 @@ fn candidates(d: usize, seed: u64, round: u64, near: &[Vec<f64>]) -> Vec<Vec<f64
     if d == 1 {
         return (0..=2000).map(|k| vec![k as f64 / 2000.0]).collect();
     }
-    let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ (round.wrapping_mul(0x9E37_79B9_7F4A_7C15)));
-    let mut c: Vec<Vec<f64>> = (0..4096).map(|_| (0..d).map(|_| uniform(&mut r)).collect()).collect();
+    let mut r =
+        rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ (round.wrapping_mul(0x9E37_79B9_7F4A_7C15)));
+    let mut c: Vec<Vec<f64>> = (0..4096)
+        .map(|_| (0..d).map(|_| uniform(&mut r)).collect())
+        .collect();
     for p in near {
         for scale in [0.1, 0.03, 0.01] {
             for _ in 0..64 {
-                c.push(p.iter().map(|x| (x + scale * (2.0 * uniform(&mut r) - 1.0)).clamp(0.0, 1.0)).collect());
+                c.push(
+                    p.iter()
+                        .map(|x| (x + scale * (2.0 * uniform(&mut r) - 1.0)).clamp(0.0, 1.0))
+                        .collect(),
+                );
             }
         }
     }
@@ -289,7 +324,8 @@ fn candidates(d: usize, seed: u64, round: u64, near: &[Vec<f64>]) -> Vec<Vec<f64
 
 /// Whether `u` is within the tolerance of any of `pts` in every parameter.
 fn taken(u: &[f64], pts: &[Vec<f64>], tol: f64) -> bool {
-    pts.iter().any(|p| p.iter().zip(u).all(|(a, b)| (a - b).abs() < tol))
+    pts.iter()
+        .any(|p| p.iter().zip(u).all(|(a, b)| (a - b).abs() < tol))
 }
 
 /// The index of the evaluation of lowest modelled misfit (of lowest misfit without a model).
@@ -317,7 +353,11 @@ pub fn minimise(
     let mut ask = |batch: Vec<Vec<f64>>, phase: Phase, done: &mut Vec<Evaluated>| -> bool {
         match evaluate(&batch, phase) {
             Some(m) => {
-                done.extend(batch.into_iter().zip(m).map(|(u, misfit)| Evaluated { u, phase, misfit }));
+                done.extend(batch.into_iter().zip(m).map(|(u, misfit)| Evaluated {
+                    u,
+                    phase,
+                    misfit,
+                }));
                 true
             }
             None => false,
@@ -339,16 +379,26 @@ pub fn minimise(
         match Model::fit(&x, &f) {
             None => {
                 // Fewer than two runs finished: more of the cube, at random.
-                let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(settings.seed.wrapping_add(round));
-                batch = (0..size).map(|_| (0..d).map(|_| uniform(&mut r)).collect()).collect();
+                let mut r =
+                    rand_chacha::ChaCha8Rng::seed_from_u64(settings.seed.wrapping_add(round));
+                batch = (0..size)
+                    .map(|_| (0..d).map(|_| uniform(&mut r)).collect())
+                    .collect();
             }
             Some(model) => {
                 let order = {
-                    let mut k: Vec<usize> = (0..done.len()).filter(|&k| done[k].misfit.is_finite()).collect();
-                    k.sort_by(|&a, &b| model.misfit(&done[a].u).total_cmp(&model.misfit(&done[b].u)));
+                    let mut k: Vec<usize> = (0..done.len())
+                        .filter(|&k| done[k].misfit.is_finite())
+                        .collect();
+                    k.sort_by(|&a, &b| {
+                        model
+                            .misfit(&done[a].u)
+                            .total_cmp(&model.misfit(&done[b].u))
+                    });
                     k
                 };
-                let near: Vec<Vec<f64>> = order.iter().take(5).map(|&k| done[k].u.clone()).collect();
+                let near: Vec<Vec<f64>> =
+                    order.iter().take(5).map(|&k| done[k].u.clone()).collect();
                 let cands = candidates(d, settings.seed, round, &near);
                 let mut m = model.clone();
                 // The last batch exploits: the model's minimum first.
@@ -364,7 +414,10 @@ pub fn minimise(
                     }
                 }
                 while batch.len() < size {
-                    let best = order.iter().map(|&k| m.predict(&done[k].u).0).fold(f64::INFINITY, f64::min);
+                    let best = order
+                        .iter()
+                        .map(|&k| m.predict(&done[k].u).0)
+                        .fold(f64::INFINITY, f64::min);
                     let mut all = x.clone();
                     all.extend(batch.iter().cloned());
                     let pick = cands
@@ -424,7 +477,9 @@ mod tests {
     /// A deterministic roughness in [−1, 1] that changes completely within 1e-3 of the cube,
     /// as a DEM misfit does with its parameters.
     fn rough(u: &[f64]) -> f64 {
-        let h = u.iter().fold(0u64, |a, x| a.wrapping_mul(31).wrapping_add((x * 1e6) as u64));
+        let h = u.iter().fold(0u64, |a, x| {
+            a.wrapping_mul(31).wrapping_add((x * 1e6) as u64)
+        });
         let h = h.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 11;
         2.0 * h as f64 / (1u64 << 53) as f64 - 1.0
     }
@@ -460,7 +515,9 @@ mod tests {
         assert!((best(&t)[0] - 0.3127).abs() < 0.01, "{:?}", best(&t));
         // The same with roughness of 0.03 (a tenth of the misfit's range over a third of the
         // box): within 0.05.
-        let t = run(&settings(1, 20), |u| (u[0] - 0.3127).abs() + 0.03 * rough(u));
+        let t = run(&settings(1, 20), |u| {
+            (u[0] - 0.3127).abs() + 0.03 * rough(u)
+        });
         assert!((best(&t)[0] - 0.3127).abs() < 0.05, "{:?}", best(&t));
         // 2D, anisotropic and rotated: within 0.03 of (0.71, 0.18) in 40.
         let f = |u: &[f64]| {
@@ -469,7 +526,10 @@ mod tests {
         };
         let t = run(&settings(2, 40), f);
         let b = best(&t);
-        assert!((b[0] - 0.71).abs() < 0.03 && (b[1] - 0.18).abs() < 0.03, "{b:?}");
+        assert!(
+            (b[0] - 0.71).abs() < 0.03 && (b[1] - 0.18).abs() < 0.03,
+            "{b:?}"
+        );
     }
 
     #[test]
@@ -483,7 +543,10 @@ mod tests {
                 ((u[0] - 1.4).powi(2) + (u[1] - 0.4).powi(2)).sqrt()
             }
         });
-        assert!(t.evaluations.iter().all(|e| e.u.iter().all(|x| (0.0..=1.0).contains(x))));
+        assert!(t
+            .evaluations
+            .iter()
+            .all(|e| e.u.iter().all(|x| (0.0..=1.0).contains(x))));
         let b = best(&t);
         assert!(b[0] > 0.95 && (b[1] - 0.4).abs() < 0.05, "{b:?}");
     }
@@ -502,7 +565,12 @@ mod tests {
         // The same seed, the same candidates; another seed, others.
         let a = run(&settings(2, 12), f);
         let b = run(&settings(2, 12), f);
-        let us = |t: &Trace| t.evaluations.iter().map(|e| e.u.clone()).collect::<Vec<_>>();
+        let us = |t: &Trace| {
+            t.evaluations
+                .iter()
+                .map(|e| e.u.clone())
+                .collect::<Vec<_>>()
+        };
         assert_eq!(us(&a), us(&b));
         let mut s = settings(2, 12);
         s.seed = 8;

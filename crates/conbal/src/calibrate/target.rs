@@ -76,7 +76,13 @@ impl Curve {
             .into_iter()
             .chain(QUANTITIES)
             .collect::<Vec<_>>();
-        if let Some(c) = header.iter().find(|c| !allowed.contains(&c.as_str())) {
+        // An unnamed first column is a row index (pandas' `to_csv` writes one): not a quantity.
+        if let Some(c) = header
+            .iter()
+            .enumerate()
+            .find(|(k, c)| !(allowed.contains(&c.as_str()) || *k == 0 && c.is_empty()))
+            .map(|(_, c)| c)
+        {
             return Err(InputError(format!(
                 "{file}: column {c:?} is not one a curve may have: {} (strains as fractions, \
                  compression positive)",
@@ -85,7 +91,10 @@ impl Curve {
             .into());
         }
         let t = Table::parse(&text, &file).map_err(|e| InputError(e.to_string()))?;
-        let strain = match (header.iter().any(|c| c == "axial_strain"), header.iter().any(|c| c == "shear_strain")) {
+        let strain = match (
+            header.iter().any(|c| c == "axial_strain"),
+            header.iter().any(|c| c == "shear_strain"),
+        ) {
             (true, false) => Strain::Axial,
             (false, true) => Strain::Shear,
             _ => {
@@ -96,10 +105,16 @@ impl Curve {
                 .into())
             }
         };
-        let col = |c: &str| t.col(c).map(<[f64]>::to_vec).map_err(|e| InputError(e.to_string()));
+        let col = |c: &str| {
+            t.col(c)
+                .map(<[f64]>::to_vec)
+                .map_err(|e| InputError(e.to_string()))
+        };
         let x = col(strain.name())?;
         if x.len() < 2 {
-            return Err(InputError(format!("{file}: a curve of at least 2 points is needed")).into());
+            return Err(
+                InputError(format!("{file}: a curve of at least 2 points is needed")).into(),
+            );
         }
         for (w, _) in weights {
             if !QUANTITIES.contains(&w.as_str()) {
@@ -113,7 +128,11 @@ impl Curve {
         let mut columns = Vec::new();
         for q in QUANTITIES {
             if header.iter().any(|c| c == q) {
-                let w = weights.iter().find(|(n, _)| n == q).map(|(_, w)| *w).unwrap_or(1.0);
+                let w = weights
+                    .iter()
+                    .find(|(n, _)| n == q)
+                    .map(|(_, w)| *w)
+                    .unwrap_or(1.0);
                 columns.push((q.to_string(), col(q)?, w));
             }
         }
@@ -191,10 +210,14 @@ pub struct RunCurve {
 fn stage_number(dir: &Path, which: Option<&str>) -> Result<u64> {
     let path = dir.join("summary.json");
     let j: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?,
+        &std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?,
     )?;
     let stages = j["stages"].as_array().cloned().unwrap_or_default();
-    let names: Vec<String> = stages.iter().map(|s| s["name"].as_str().unwrap_or("").to_string()).collect();
+    let names: Vec<String> = stages
+        .iter()
+        .map(|s| s["name"].as_str().unwrap_or("").to_string())
+        .collect();
     let number = |s: &serde_json::Value| s["number"].as_u64().unwrap_or(0);
     match which {
         Some(w) => stages
@@ -212,7 +235,10 @@ fn stage_number(dir: &Path, which: Option<&str>) -> Result<u64> {
             .iter()
             .rev()
             .find(|s| {
-                !matches!(s["type"].as_str(), Some("yield-locus" | "dynamic-properties" | "stiffness"))
+                !matches!(
+                    s["type"].as_str(),
+                    Some("yield-locus" | "dynamic-properties" | "stiffness")
+                )
             })
             .map(number)
             .ok_or_else(|| anyhow::anyhow!("{}: no stage that takes steps", path.display())),
@@ -223,10 +249,22 @@ fn stage_number(dir: &Path, which: Option<&str>) -> Result<u64> {
 pub fn run_curve(dir: &Path, strain: Strain, which: Option<&str>) -> Result<RunCurve> {
     let stage = stage_number(dir, which)?;
     let path = dir.join("history.csv");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let t = Table::parse(&text, &path.display().to_string())?;
-    let rows: Vec<usize> = t.col("stage")?.iter().enumerate().filter(|(_, &s)| s == stage as f64).map(|(k, _)| k).collect();
-    let pick = |c: &str| -> Result<Vec<f64>> { Ok(rows.iter().map(|&k| t.col(c).map(|v| v[k])).collect::<Result<_, _>>()?) };
+    let rows: Vec<usize> = t
+        .col("stage")?
+        .iter()
+        .enumerate()
+        .filter(|(_, &s)| s == stage as f64)
+        .map(|(k, _)| k)
+        .collect();
+    let pick = |c: &str| -> Result<Vec<f64>> {
+        Ok(rows
+            .iter()
+            .map(|&k| t.col(c).map(|v| v[k]))
+            .collect::<Result<_, _>>()?)
+    };
     let x = match strain {
         Strain::Axial => pick("stage_e11")?,
         Strain::Shear => pick("stage_gamma")?,
@@ -295,15 +333,23 @@ fn half_width(lab: &[f64], k: usize, smoothing: f64, range: (f64, f64)) -> f64 {
 
 /// The strain range of a path.
 fn range(x: &[f64]) -> (f64, f64) {
-    x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)))
+    x.iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        })
 }
 
 /// The laboratory's `y` at its point `k`, averaged over its points within `w` of it along the
 /// curve (the contiguous ones, so a cyclic curve's other legs stay out), as many on each side.
 fn lab_mean(x: &[f64], y: &[f64], k: usize, w: f64) -> f64 {
     let w = w * (1.0 + 1e-9);
-    let left = (0..k).rev().take_while(|&j| (x[j] - x[k]).abs() <= w).count();
-    let right = (k + 1..x.len()).take_while(|&j| (x[j] - x[k]).abs() <= w).count();
+    let left = (0..k)
+        .rev()
+        .take_while(|&j| (x[j] - x[k]).abs() <= w)
+        .count();
+    let right = (k + 1..x.len())
+        .take_while(|&j| (x[j] - x[k]).abs() <= w)
+        .count();
     let m = left.min(right);
     let sum: f64 = y[k - m..=k + m].iter().sum();
     sum / (2 * m + 1) as f64
@@ -327,7 +373,10 @@ fn run_mean(x: &[f64], y: &[f64], c: f64, w: f64, from: &mut usize) -> f64 {
         if hi < lo || (hi == lo && a != b) {
             return None;
         }
-        Some((hi - lo, 0.5 * (hi - lo) * (on(x, y, k, lo) + on(x, y, k, hi))))
+        Some((
+            hi - lo,
+            0.5 * (hi - lo) * (on(x, y, k, lo) + on(x, y, k, hi)),
+        ))
     };
     for k in (1..=k0).rev() {
         let Some((l, a)) = piece(k) else { break };
@@ -359,7 +408,12 @@ pub fn terms(
             if *w == 0.0 {
                 continue;
             }
-            let sim = &run.columns.iter().find(|(n, _)| n == name).expect("every quantity").1;
+            let sim = &run
+                .columns
+                .iter()
+                .find(|(n, _)| n == name)
+                .expect("every quantity")
+                .1;
             let scale = y.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             let mut from = 0;
             let (mut sum, mut wsum) = (0.0, 0.0);
@@ -376,14 +430,18 @@ pub fn terms(
         }
     }
     for v in &target.values {
-        let m = measures.iter().find(|(n, _)| *n == v.measure).map(|(_, m)| *m).ok_or_else(|| {
-            let names: Vec<&str> = measures.iter().map(|(n, _)| n.as_str()).collect();
-            InputError(format!(
-                "[target.values] {:?} is not a measure of the runs; they measure: {}",
-                v.measure,
-                names.join(", ")
-            ))
-        })?;
+        let m = measures
+            .iter()
+            .find(|(n, _)| *n == v.measure)
+            .map(|(_, m)| *m)
+            .ok_or_else(|| {
+                let names: Vec<&str> = measures.iter().map(|(n, _)| n.as_str()).collect();
+                InputError(format!(
+                    "[target.values] {:?} is not a measure of the runs; they measure: {}",
+                    v.measure,
+                    names.join(", ")
+                ))
+            })?;
         out.push((v.measure.clone(), ((m - v.value) / v.scale).powi(2)));
     }
     Ok(out)
@@ -436,7 +494,10 @@ mod tests {
             x: x.clone(),
             columns: vec![
                 ("stress_ratio".into(), x.iter().map(|e| 50.0 * e).collect()),
-                ("volumetric_strain".into(), x.iter().map(|e| 0.5 * e).collect()),
+                (
+                    "volumetric_strain".into(),
+                    x.iter().map(|e| 0.5 * e).collect(),
+                ),
                 ("pore_pressure_ratio".into(), vec![0.0; x.len()]),
             ],
         };
@@ -444,7 +505,11 @@ mod tests {
         // 33 against 30 (0.1 of it): terms 0.01, 0, 0.01, misfit √(0.02 / 3).
         let t = target(vec![
             ("stress_ratio".into(), vec![0.15, 0.65, 1.15, 1.65], 1.0),
-            ("volumetric_strain".into(), vec![0.0, 0.005, 0.01, 0.015], 1.0),
+            (
+                "volumetric_strain".into(),
+                vec![0.0, 0.005, 0.01, 0.015],
+                1.0,
+            ),
         ]);
         let m = vec![("drained.critical_state.friction_angle".to_string(), 33.0)];
         let terms = terms(&t, Some(&run), &m).unwrap();
@@ -458,9 +523,14 @@ mod tests {
         assert!((misfit(&terms, &t) - expect).abs() < 1e-12);
         // Beyond the run's end (4 % here against 3 % run) the last value holds.
         let mut from = 0;
-        assert_eq!(follow(&[0.0, 0.01, 0.03], &[0.0, 1.0, 2.0], 0.05, &mut from), 2.0);
+        assert_eq!(
+            follow(&[0.0, 0.01, 0.03], &[0.0, 1.0, 2.0], 0.05, &mut from),
+            2.0
+        );
         let mut from = 0;
-        assert!((follow(&[0.0, 0.01, 0.03], &[0.0, 1.0, 2.0], 0.02, &mut from) - 1.5).abs() < 1e-12);
+        assert!(
+            (follow(&[0.0, 0.01, 0.03], &[0.0, 1.0, 2.0], 0.02, &mut from) - 1.5).abs() < 1e-12
+        );
         // A dense laboratory curve (every 0.1 %) and a run whose q/p zig-zags by ±0.2 every
         // 0.05 % about the same straight line: averaged over 1 % windows the zig-zag cancels
         // exactly inside the curve; the two end points, where the symmetric window closes,
@@ -470,15 +540,32 @@ mod tests {
             stage: 2,
             x: xs.clone(),
             columns: vec![
-                ("stress_ratio".into(), xs.iter().enumerate().map(|(k, e)| 50.0 * e + if k % 2 == 0 { 0.2 } else { -0.2 }).collect()),
-                ("volumetric_strain".into(), xs.iter().map(|e| 0.5 * e).collect()),
+                (
+                    "stress_ratio".into(),
+                    xs.iter()
+                        .enumerate()
+                        .map(|(k, e)| 50.0 * e + if k % 2 == 0 { 0.2 } else { -0.2 })
+                        .collect(),
+                ),
+                (
+                    "volumetric_strain".into(),
+                    xs.iter().map(|e| 0.5 * e).collect(),
+                ),
                 ("pore_pressure_ratio".into(), vec![0.0; xs.len()]),
             ],
         };
         let lab_x: Vec<f64> = (0..=30).map(|k| k as f64 * 0.001).collect();
         let mut dense = target(vec![
-            ("stress_ratio".into(), lab_x.iter().map(|e| 50.0 * e).collect(), 1.0),
-            ("volumetric_strain".into(), lab_x.iter().map(|e| 0.5 * e).collect(), 1.0),
+            (
+                "stress_ratio".into(),
+                lab_x.iter().map(|e| 50.0 * e).collect(),
+                1.0,
+            ),
+            (
+                "volumetric_strain".into(),
+                lab_x.iter().map(|e| 0.5 * e).collect(),
+                1.0,
+            ),
         ]);
         dense.values.clear();
         if let Some(c) = dense.curve.as_mut() {
@@ -488,11 +575,17 @@ mod tests {
         }
         let z = super::terms(&dense, Some(&zig), &[]).unwrap();
         let raw = (0.2f64 / 1.5).powi(2);
-        assert!((z[0].1 - 2.0 / 31.0 * raw).abs() < 1e-12 && z[1].1 < 1e-20, "{z:?} against {raw}");
+        assert!(
+            (z[0].1 - 2.0 / 31.0 * raw).abs() < 1e-12 && z[1].1 < 1e-20,
+            "{z:?} against {raw}"
+        );
         // An unknown measure is named with what there is.
         let mut t = t;
         t.values[0].measure = "drained.peak.angle".into();
         let e = super::terms(&t, Some(&run), &m).unwrap_err().to_string();
-        assert!(e.contains("drained.peak.angle") && e.contains("friction_angle"), "{e}");
+        assert!(
+            e.contains("drained.peak.angle") && e.contains("friction_angle"),
+            "{e}"
+        );
     }
 }

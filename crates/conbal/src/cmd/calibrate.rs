@@ -29,7 +29,13 @@ pub fn run(path: &Path, out: Option<PathBuf>, jobs: Option<usize>, quiet: bool) 
     if !quiet {
         eprintln!(
             "{}",
-            super::study::closing(&outcomes, "evaluations", t0.elapsed().as_secs_f64(), &done.out, "calibration.csv")
+            super::study::closing(
+                &outcomes,
+                "evaluations",
+                t0.elapsed().as_secs_f64(),
+                &done.out,
+                "calibration.csv"
+            )
         );
         match done.best {
             Some(b) => {
@@ -58,7 +64,11 @@ pub fn run(path: &Path, out: Option<PathBuf>, jobs: Option<usize>, quiet: bool) 
             None => eprintln!("conbal: no evaluation finished: no best fit"),
         }
     }
-    let again = format!("conbal calibrate {} --out {}", path.display(), out.display());
+    let again = format!(
+        "conbal calibrate {} --out {}",
+        path.display(),
+        out.display()
+    );
     let stopped: Vec<&batch::Outcome> = outcomes
         .iter()
         .copied()

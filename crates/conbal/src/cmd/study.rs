@@ -8,7 +8,13 @@ use anyhow::Result;
 use std::path::{Path, PathBuf};
 
 /// What a study or calibration command says at its end (`what`: "points", "evaluations").
-pub fn closing(outcomes: &[&batch::Outcome], what: &str, seconds: f64, out: &Path, file: &str) -> String {
+pub fn closing(
+    outcomes: &[&batch::Outcome],
+    what: &str,
+    seconds: f64,
+    out: &Path,
+    file: &str,
+) -> String {
     let count = |s: &str| outcomes.iter().filter(|o| o.status.name() == s).count();
     let mut parts = vec![format!("{} run", count("done"))];
     for (s, said) in [
@@ -71,8 +77,18 @@ pub fn run(path: &Path, out: Option<PathBuf>, jobs: Option<usize>, quiet: bool) 
     if !quiet {
         eprintln!(
             "{}",
-            closing(&outcomes, "points", t0.elapsed().as_secs_f64(), &done.out, "study.csv")
+            closing(
+                &outcomes,
+                "points",
+                t0.elapsed().as_secs_f64(),
+                &done.out,
+                "study.csv"
+            )
         );
     }
-    ending(&outcomes, "points", &format!("conbal study {} --out {}", path.display(), out.display()))
+    ending(
+        &outcomes,
+        "points",
+        &format!("conbal study {} --out {}", path.display(), out.display()),
+    )
 }

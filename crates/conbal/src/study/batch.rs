@@ -94,7 +94,9 @@ impl Options {
         let cores = cmd::run::thread_count(None)?;
         let jobs = match jobs {
             Some(0) => {
-                return Err(InputError("--jobs 0: the number of parallel runs must be ≥ 1".into()).into())
+                return Err(
+                    InputError("--jobs 0: the number of parallel runs must be ≥ 1".into()).into(),
+                )
             }
             Some(j) => j,
             None => cores.min(points.max(1)),
@@ -153,8 +155,17 @@ fn run_one(p: &Point, threads: usize) -> Result<()> {
         Found::Nothing => {
             let file = p.dir.join("scenario.toml").display().to_string();
             let sc = cmd::run::parse_scenario(&p.text, &file, &p.base)?;
-            cmd::run::run_scenario(&sc, &p.text, Some(p.dir.clone()), threads, true, true, None, false)
-                .map(|_| ())
+            cmd::run::run_scenario(
+                &sc,
+                &p.text,
+                Some(p.dir.clone()),
+                threads,
+                true,
+                true,
+                None,
+                false,
+            )
+            .map(|_| ())
         }
     }
 }
@@ -221,7 +232,18 @@ pub fn run(points: &[Point], opt: &Options, what: &str) -> Vec<Outcome> {
             let (next, done, live, running, record, todo, bar) =
                 (&next, &done, &live, &running, &record, &todo, &bar);
             s.spawn(move || {
-                work(job, share, points, todo, opt, next, done, running, record, bar.as_ref());
+                work(
+                    job,
+                    share,
+                    points,
+                    todo,
+                    opt,
+                    next,
+                    done,
+                    running,
+                    record,
+                    bar.as_ref(),
+                );
                 live.fetch_sub(1, Ordering::SeqCst);
             });
         }
@@ -243,7 +265,11 @@ pub fn run(points: &[Point], opt: &Options, what: &str) -> Vec<Outcome> {
                     .flatten()
                     .cloned()
                     .collect();
-                b.set_message(format!("{d}/{} done; running {}", todo.len(), names.join(", ")));
+                b.set_message(format!(
+                    "{d}/{} done; running {}",
+                    todo.len(),
+                    names.join(", ")
+                ));
             }
             std::thread::sleep(std::time::Duration::from_millis(100));
         }
@@ -275,7 +301,9 @@ fn work(
     record: &(dyn Fn(usize, Outcome) + Sync),
     bar: Option<&ProgressBar>,
 ) {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(opt.threads).build();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opt.threads)
+        .build();
     loop {
         if interrupt::received().is_some() {
             return;

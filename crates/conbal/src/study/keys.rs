@@ -112,11 +112,7 @@ pub fn table_for<'d>(
         table = match item {
             toml_edit::Item::Table(t) => t,
             toml_edit::Item::Value(toml_edit::Value::InlineTable(t)) => t,
-            _ => {
-                return Err(KeyError(format!(
-                    "{path:?}: {k:?} is a value, not a table"
-                )))
-            }
+            _ => return Err(KeyError(format!("{path:?}: {k:?} is a value, not a table"))),
         };
         i += 1;
     }
@@ -124,7 +120,11 @@ pub fn table_for<'d>(
 }
 
 /// Sets the value at `path` (tables created where missing).
-pub fn set(doc: &mut toml_edit::DocumentMut, path: &str, value: toml_edit::Value) -> Result<(), KeyError> {
+pub fn set(
+    doc: &mut toml_edit::DocumentMut,
+    path: &str,
+    value: toml_edit::Value,
+) -> Result<(), KeyError> {
     let (table, key) = table_for(doc, path)?;
     // A fresh value carries no decor of its own: give it the usual single spaces.
     let mut value = value;
@@ -170,7 +170,13 @@ mod tests {
         assert_eq!(back["stage"][0]["stress"].as_str(), Some("200 kPa"));
         assert_eq!(back["contact"]["rolling_resistance"].as_float(), Some(0.1));
         assert_eq!(
-            text(get(&d, "stage.drained.axial_strain").unwrap().unwrap().as_value().unwrap()),
+            text(
+                get(&d, "stage.drained.axial_strain")
+                    .unwrap()
+                    .unwrap()
+                    .as_value()
+                    .unwrap()
+            ),
             "\"10 %\""
         );
     }

@@ -16,7 +16,9 @@ use std::path::Path;
 pub type Measures = Vec<(String, f64)>;
 
 /// Keys of a stage's summary entry that name it rather than measure it.
-const NOT_MEASURES: [&str; 7] = ["number", "name", "type", "ended_by", "control", "drainage", "stage"];
+const NOT_MEASURES: [&str; 7] = [
+    "number", "name", "type", "ended_by", "control", "drainage", "stage",
+];
 
 /// Adds the numbers of `v` under `prefix` (objects flattened with `.`; arrays skipped; a
 /// `null` as NaN: a measure the stage reports as not reached).
@@ -27,7 +29,8 @@ fn flatten(prefix: &str, v: &Value, out: &mut Measures) {
         Value::Null => out.push((prefix.to_string(), f64::NAN)),
         Value::Object(m) => {
             for (k, x) in m {
-                if NOT_MEASURES.contains(&k.as_str()) || k == "criteria" || k == "reference_curves" {
+                if NOT_MEASURES.contains(&k.as_str()) || k == "criteria" || k == "reference_curves"
+                {
                     continue;
                 }
                 flatten(&format!("{prefix}.{k}"), x, out);
@@ -85,30 +88,42 @@ fn end_state(t: &Table, number: f64, prefix: &str, out: &mut Measures) {
 
 /// An experiment's results: the numbers of its JSON file, and by amplitude from its CSV.
 fn experiment(dir: &Path, number: u64, prefix: &str, out: &mut Measures) -> Result<()> {
-    let Ok(rd) = std::fs::read_dir(dir) else { return Ok(()) };
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
     let mut files: Vec<_> = rd.flatten().map(|e| e.path()).collect();
     files.sort();
     for f in files {
-        let name = f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let kind = ["dynamic_properties", "stiffness"]
             .into_iter()
             .find(|b| name.starts_with(b) && name.ends_with(".json"));
         let Some(kind) = kind else { continue };
-        let text = std::fs::read_to_string(&f).with_context(|| format!("cannot read {}", f.display()))?;
-        let j: Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", f.display()))?;
+        let text =
+            std::fs::read_to_string(&f).with_context(|| format!("cannot read {}", f.display()))?;
+        let j: Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", f.display()))?;
         if j["stage"].as_u64() != Some(number) {
             continue;
         }
         let mut own = Measures::new();
         flatten(prefix, &j, &mut own);
-        out.extend(own.into_iter().filter(|(k, _)| {
-            !k.ends_with(".p0") || kind == "dynamic_properties"
-        }));
+        out.extend(
+            own.into_iter()
+                .filter(|(k, _)| !k.ends_with(".p0") || kind == "dynamic_properties"),
+        );
         if kind == "dynamic_properties" {
             let csv = f.with_extension("csv");
             if let Ok(text) = std::fs::read_to_string(&csv) {
                 let t = Table::parse(&text, &csv.display().to_string())?;
-                let (a, g, d) = (t.col("amplitude")?, t.col("g_over_gmax")?, t.col("damping_ratio")?);
+                let (a, g, d) = (
+                    t.col("amplitude")?,
+                    t.col("g_over_gmax")?,
+                    t.col("damping_ratio")?,
+                );
                 for k in 0..t.rows() {
                     out.push((format!("{prefix}.g_over_gmax@{:.2e}", a[k]), g[k]));
                     out.push((format!("{prefix}.damping_ratio@{:.2e}", a[k]), d[k]));
@@ -138,8 +153,10 @@ pub fn stage_types(dir: &Path) -> Vec<(String, String)> {
 /// The measures of the run in `dir` (its `summary.json`, `history.csv` and experiment files).
 pub fn of_run(dir: &Path) -> Result<Measures> {
     let path = dir.join("summary.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let j: Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let j: Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
     let hpath = dir.join("history.csv");
     let history = std::fs::read_to_string(&hpath)
         .ok()

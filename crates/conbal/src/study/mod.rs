@@ -67,7 +67,11 @@ impl Base {
 
     /// The scenario text with `edits` made (dotted keys and values), headed by a comment that
     /// says them.
-    pub fn edited(&self, edits: &[(&str, &toml_edit::Value)], what: &str) -> Result<String, keys::KeyError> {
+    pub fn edited(
+        &self,
+        edits: &[(&str, &toml_edit::Value)],
+        what: &str,
+    ) -> Result<String, keys::KeyError> {
         let mut doc = self.doc.clone();
         for (k, v) in edits {
             keys::set(&mut doc, k, (*v).clone())?;
@@ -78,7 +82,10 @@ impl Base {
             .collect();
         Ok(format!(
             "# {what} of {}: {}\n{doc}",
-            self.file.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
+            self.file
+                .file_name()
+                .map(|n| n.to_string_lossy())
+                .unwrap_or_default(),
             said.join(", ")
         ))
     }
@@ -93,10 +100,19 @@ pub fn document(path: &Path) -> Result<toml_edit::DocumentMut> {
 }
 
 /// Refuses keys of `table` (at `at`, "" for the top level) other than `allowed`.
-pub fn only_keys(table: &dyn toml_edit::TableLike, allowed: &[&str], file: &Path, at: &str) -> Result<()> {
+pub fn only_keys(
+    table: &dyn toml_edit::TableLike,
+    allowed: &[&str],
+    file: &Path,
+    at: &str,
+) -> Result<()> {
     for (k, _) in table.iter() {
         if !allowed.contains(&k) {
-            let place = if at.is_empty() { String::new() } else { format!("[{at}] ") };
+            let place = if at.is_empty() {
+                String::new()
+            } else {
+                format!("[{at}] ")
+            };
             return Err(InputError(format!(
                 "{}: {place}unknown key {k:?}; allowed: {}",
                 file.display(),
@@ -126,7 +142,12 @@ pub fn check_version(doc: &toml_edit::DocumentMut, file: &Path) -> Result<()> {
 }
 
 /// A required string `key` of `doc`.
-pub fn string_key(doc: &toml_edit::DocumentMut, key: &str, file: &Path, example: &str) -> Result<String> {
+pub fn string_key(
+    doc: &toml_edit::DocumentMut,
+    key: &str,
+    file: &Path,
+    example: &str,
+) -> Result<String> {
     match doc.get(key) {
         Some(v) => v.as_str().map(str::to_string).ok_or_else(|| {
             InputError(format!(
@@ -208,9 +229,18 @@ pub struct Study {
 }
 
 /// The leaves of `[vary]`: dotted keys (quoted, or nested tables) to lists of values.
-fn vary_leaves(t: &dyn toml_edit::TableLike, at: &str, file: &Path, out: &mut Vec<Varied>) -> Result<()> {
+fn vary_leaves(
+    t: &dyn toml_edit::TableLike,
+    at: &str,
+    file: &Path,
+    out: &mut Vec<Varied>,
+) -> Result<()> {
     for (k, item) in t.iter() {
-        let key = if at.is_empty() { k.to_string() } else { format!("{at}.{k}") };
+        let key = if at.is_empty() {
+            k.to_string()
+        } else {
+            format!("{at}.{k}")
+        };
         match item {
             toml_edit::Item::Value(toml_edit::Value::Array(a)) => {
                 if a.is_empty() {
@@ -226,7 +256,9 @@ fn vary_leaves(t: &dyn toml_edit::TableLike, at: &str, file: &Path, out: &mut Ve
                 });
             }
             toml_edit::Item::Table(t) => vary_leaves(t, &key, file, out)?,
-            toml_edit::Item::Value(toml_edit::Value::InlineTable(t)) => vary_leaves(t, &key, file, out)?,
+            toml_edit::Item::Value(toml_edit::Value::InlineTable(t)) => {
+                vary_leaves(t, &key, file, out)?
+            }
             other => {
                 return Err(InputError(format!(
                     "{}: [vary] {key:?} = {}: a list of the values to run, e.g. \
@@ -253,7 +285,12 @@ impl Study {
     /// The study of the document `doc` (of the file `file`, for messages and the default name)
     /// over `base`, its `scenario` key not read.
     pub fn from_document(doc: &toml_edit::DocumentMut, path: &Path, base: Base) -> Result<Study> {
-        only_keys(doc.as_table(), &["version", "scenario", "name", "combine", "vary"], path, "")?;
+        only_keys(
+            doc.as_table(),
+            &["version", "scenario", "name", "combine", "vary"],
+            path,
+            "",
+        )?;
         check_version(doc, path)?;
         let zip = match doc.get("combine").map(|v| v.as_str()) {
             None | Some(Some("grid")) => false,
@@ -394,8 +431,12 @@ impl Study {
                 folder = format!("{}-{n}", folder_name(&label));
                 n += 1;
             }
-            let edits: Vec<(&str, &toml_edit::Value)> =
-                self.vary.iter().map(|v| v.key.as_str()).zip(&values).collect();
+            let edits: Vec<(&str, &toml_edit::Value)> = self
+                .vary
+                .iter()
+                .map(|v| v.key.as_str())
+                .zip(&values)
+                .collect();
             let text = self
                 .base
                 .edited(&edits, "A point of a study")
@@ -484,7 +525,11 @@ impl Table {
                 s.push_str(&cell(&shown(v)));
             }
             for k in &self.measures {
-                let v = m.iter().find(|(n, _)| n == k).map(|(_, v)| *v).unwrap_or(f64::NAN);
+                let v = m
+                    .iter()
+                    .find(|(n, _)| n == k)
+                    .map(|(_, v)| *v)
+                    .unwrap_or(f64::NAN);
                 s.push(',');
                 s.push_str(&num(v));
             }
@@ -497,7 +542,12 @@ impl Table {
     pub fn column(&self, measure: &str) -> Vec<f64> {
         self.rows
             .iter()
-            .map(|(_, _, m)| m.iter().find(|(n, _)| n == measure).map(|(_, v)| *v).unwrap_or(f64::NAN))
+            .map(|(_, _, m)| {
+                m.iter()
+                    .find(|(n, _)| n == measure)
+                    .map(|(_, v)| *v)
+                    .unwrap_or(f64::NAN)
+            })
             .collect()
     }
 }
@@ -549,7 +599,9 @@ impl Study {
                     Ok(m) => (o, m),
                     Err(e) => (
                         batch::Outcome {
-                            status: batch::Status::Failed(format!("its outputs cannot be read: {e:#}")),
+                            status: batch::Status::Failed(format!(
+                                "its outputs cannot be read: {e:#}"
+                            )),
                             seconds: o.seconds,
                         },
                         Vec::new(),
@@ -565,9 +617,9 @@ impl Study {
             }
             rows.push((p, o, m));
         }
-        let interrupted = rows
-            .iter()
-            .any(|(_, o, _)| matches!(o.status, batch::Status::Interrupted | batch::Status::NotRun));
+        let interrupted = rows.iter().any(|(_, o, _)| {
+            matches!(o.status, batch::Status::Interrupted | batch::Status::NotRun)
+        });
         let stages = rows
             .iter()
             .find(|(_, o, _)| o.status.finished())

@@ -9,16 +9,61 @@ use std::path::{Path, PathBuf};
 /// The measures drawn (the end of the name after the stage), the stage types they are drawn
 /// for, and their axis labels and scales (angles in degrees, strains in %).
 const HEADLINES: [(&str, &[&str], &str, f64); 14] = [
-    ("peak.friction_angle", TRIAXIAL, "peak friction angle φ (°)", 1.0),
-    ("critical_state.friction_angle", TRIAXIAL, "critical-state friction angle φcs (°)", 1.0),
-    ("critical_state.void_ratio", TRIAXIAL, "critical-state void ratio e", 1.0),
-    ("critical_state.stress_ratio", TRIAXIAL, "critical-state stress ratio M", 1.0),
-    ("end.stress_ratio", TRIAXIAL, "stress ratio q/p at the end", 1.0),
-    ("end.shear_stress_ratio", SHEAR, "stress ratio τ/p at the end (τoct in 3D)", 1.0),
-    ("end.volumetric_strain", SHEARING, "volumetric strain at the end (%)", 100.0),
+    (
+        "peak.friction_angle",
+        TRIAXIAL,
+        "peak friction angle φ (°)",
+        1.0,
+    ),
+    (
+        "critical_state.friction_angle",
+        TRIAXIAL,
+        "critical-state friction angle φcs (°)",
+        1.0,
+    ),
+    (
+        "critical_state.void_ratio",
+        TRIAXIAL,
+        "critical-state void ratio e",
+        1.0,
+    ),
+    (
+        "critical_state.stress_ratio",
+        TRIAXIAL,
+        "critical-state stress ratio M",
+        1.0,
+    ),
+    (
+        "end.stress_ratio",
+        TRIAXIAL,
+        "stress ratio q/p at the end",
+        1.0,
+    ),
+    (
+        "end.shear_stress_ratio",
+        SHEAR,
+        "stress ratio τ/p at the end (τoct in 3D)",
+        1.0,
+    ),
+    (
+        "end.volumetric_strain",
+        SHEARING,
+        "volumetric strain at the end (%)",
+        100.0,
+    ),
     ("end.ru", SHEARING, "pore pressure ratio ru at the end", 1.0),
-    ("cycles_to_liquefaction.ru", CYCLIC, "cycles to ru = 0.9", 1.0),
-    ("cycles_to_liquefaction.double_amplitude", CYCLIC, "cycles to 5 % double amplitude", 1.0),
+    (
+        "cycles_to_liquefaction.ru",
+        CYCLIC,
+        "cycles to ru = 0.9",
+        1.0,
+    ),
+    (
+        "cycles_to_liquefaction.double_amplitude",
+        CYCLIC,
+        "cycles to 5 % double amplitude",
+        1.0,
+    ),
     ("gmax", DYNAMIC, "Gmax (MPa)", 1e-6),
     ("shear_modulus", STIFFNESS, "shear modulus G (MPa)", 1e-6),
     ("k0", OEDOMETER, "K0", 1.0),
@@ -47,7 +92,9 @@ fn drawn(t: &Table) -> Vec<(String, &'static str, f64)> {
             let v: Vec<f64> = t.column(m).into_iter().filter(|x| x.is_finite()).collect();
             let (lo, hi) = v
                 .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                    (a.min(x), b.max(x))
+                });
             // A pore pressure ratio of drained stages is round-off about 0: not drawn.
             let big = !m.ends_with(".end.ru") || hi.abs().max(lo.abs()) > 0.01;
             (big && v.len() >= 2 && hi - lo > 1e-9 * hi.abs().max(lo.abs()))
@@ -72,7 +119,11 @@ pub fn write(t: &Table, dir: &Path) -> Result<Vec<PathBuf>> {
     }
     std::fs::create_dir_all(dir)?;
     for (k, key) in t.keys.iter().enumerate() {
-        let xs: Vec<Option<f64>> = t.rows.iter().map(|(p, _, _)| numeric(&p.values[k])).collect();
+        let xs: Vec<Option<f64>> = t
+            .rows
+            .iter()
+            .map(|(p, _, _)| numeric(&p.values[k]))
+            .collect();
         if xs.iter().any(Option::is_none) {
             continue;
         }
@@ -87,10 +138,18 @@ pub fn write(t: &Table, dir: &Path) -> Result<Vec<PathBuf>> {
                     .zip(&p.values)
                     .enumerate()
                     .filter(|(j, _)| *j != k)
-                    .map(|(_, (key, v))| format!("{} = {}", short(key), super::keys::text(v).trim_matches('"')))
+                    .map(|(_, (key, v))| {
+                        format!(
+                            "{} = {}",
+                            short(key),
+                            super::keys::text(v).trim_matches('"')
+                        )
+                    })
                     .collect();
                 let name = others.join(", ");
-                let (Some(x), y) = (xs[row], ys[row] * scale) else { continue };
+                let (Some(x), y) = (xs[row], ys[row] * scale) else {
+                    continue;
+                };
                 if !y.is_finite() {
                     continue;
                 }
@@ -104,7 +163,14 @@ pub fn write(t: &Table, dir: &Path) -> Result<Vec<PathBuf>> {
             for (c, (name, mut pts)) in curves.into_iter().enumerate() {
                 pts.sort_by(|a, b| a.0.total_cmp(&b.0));
                 let colour = Some(conbal_stats::plot::palette(c));
-                let mut dots = Series::new(if pts.len() < 2 { name.clone() } else { String::new() }, pts.clone());
+                let mut dots = Series::new(
+                    if pts.len() < 2 {
+                        name.clone()
+                    } else {
+                        String::new()
+                    },
+                    pts.clone(),
+                );
                 dots.marker = true;
                 dots.colour = colour;
                 if pts.len() >= 2 {

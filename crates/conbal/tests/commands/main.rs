@@ -7,6 +7,6 @@ mod fuzz_cli;
 mod loci;
 mod ranks;
 mod sand;
-mod study;
 #[cfg(unix)]
 mod stops;
+mod study;

@@ -150,3 +150,65 @@ fn a_cyclic_stage_stops_on_sigterm() {
         &["history.csv", "packing-final.csv"],
     );
 }
+
+/// A study interrupted while its two points run: exit 130 within two seconds, `study.csv` with
+/// both `interrupted`; the same command resumes them, and each point's history equals the run
+/// of its scenario never stopped, byte for byte.
+#[test]
+fn a_study_stops_on_sigint_and_the_next_call_resumes_its_points() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        common::here("study/base.toml"),
+        tmp.path().join("base.toml"),
+    )
+    .unwrap();
+    let sweep = tmp.path().join("sweep.toml");
+    std::fs::write(
+        &sweep,
+        "version = 1\nscenario = \"base.toml\"\n[vary]\n\"material.friction\" = [0.25, 0.45]\n",
+    )
+    .unwrap();
+    let out = tmp.path().join("s");
+    let mut child = conbal()
+        .args(["study", "--quiet", "--jobs", "2", "--out"])
+        .arg(&out)
+        .arg(&sweep)
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let started = |p: &str| {
+        out.join("points")
+            .join(p)
+            .join("stage-1-isotropic.ckpt")
+            .exists()
+    };
+    while !(started("friction=0.25") && started("friction=0.45")) {
+        assert!(t0.elapsed().as_secs() < 120, "the points never got going");
+        assert!(child.try_wait().unwrap().is_none(), "the study ended first");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // SAFETY: sending a signal to our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let t1 = Instant::now();
+    let code = child.wait().unwrap().code();
+    assert_eq!(code, Some(130));
+    assert!(t1.elapsed() < Duration::from_secs(2), "{:?}", t1.elapsed());
+    let csv = read(out.join("study.csv"));
+    assert_eq!(csv.matches(",interrupted,").count(), 2, "{csv}");
+    ok(conbal()
+        .args(["study", "--quiet", "--out"])
+        .arg(&out)
+        .arg(&sweep));
+    let csv = read(out.join("study.csv"));
+    assert_eq!(csv.matches(",done,").count(), 2, "{csv}");
+    for p in ["friction=0.25", "friction=0.45"] {
+        let dir = out.join("points").join(p);
+        let whole = tmp.path().join(format!("whole-{p}"));
+        run_file(&whole, "1", &[], &dir.join("scenario.toml"));
+        assert_eq!(
+            read(dir.join("history.csv")),
+            read(whole.join("history.csv")),
+            "{p}"
+        );
+    }
+}

@@ -29,7 +29,12 @@ fn table(path: &Path) -> Vec<std::collections::HashMap<String, String>> {
 }
 
 fn study(args: &[&str]) -> std::process::Output {
-    conbal().arg("study").arg("--quiet").args(args).output().unwrap()
+    conbal()
+        .arg("study")
+        .arg("--quiet")
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 /// A 2 × 2 sweep: every point done, its run bit-identical to `conbal run` of its own
@@ -43,7 +48,13 @@ fn a_sweep_runs_once_reuses_its_points_and_records_failures() {
     std::fs::copy(here("study/base.toml"), tmp.path().join("base.toml")).unwrap();
     std::fs::copy(here("study/sweep.toml"), &sweep).unwrap();
     let out = tmp.path().join("s");
-    let o = study(&["--jobs", "2", "--out", out.to_str().unwrap(), sweep.to_str().unwrap()]);
+    let o = study(&[
+        "--jobs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        sweep.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rows = table(&out.join("study.csv"));
     assert_eq!(rows.len(), 4);
@@ -60,23 +71,53 @@ fn a_sweep_runs_once_reuses_its_points_and_records_failures() {
     let first = out.join(&rows[0]["folder"]);
     let alone = tmp.path().join("alone");
     run_file(&alone, "1", &[], &first.join("scenario.toml"));
-    assert_eq!(read(first.join("history.csv")), read(alone.join("history.csv")));
-    assert!(out.join("plots").read_dir().unwrap().count() >= 2, "no plots");
+    assert_eq!(
+        read(first.join("history.csv")),
+        read(alone.join("history.csv"))
+    );
+    assert!(
+        out.join("plots").read_dir().unwrap().count() >= 2,
+        "no plots"
+    );
     // Again: everything reused, nothing rewritten.
-    let stamp = std::fs::metadata(first.join("history.csv")).unwrap().modified().unwrap();
+    let stamp = std::fs::metadata(first.join("history.csv"))
+        .unwrap()
+        .modified()
+        .unwrap();
     let o = study(&["--out", out.to_str().unwrap(), sweep.to_str().unwrap()]);
     assert!(o.status.success());
     let again = table(&out.join("study.csv"));
     assert!(again.iter().all(|r| r["status"] == "reused"), "{again:?}");
-    assert_eq!(std::fs::metadata(first.join("history.csv")).unwrap().modified().unwrap(), stamp);
+    assert_eq!(
+        std::fs::metadata(first.join("history.csv"))
+            .unwrap()
+            .modified()
+            .unwrap(),
+        stamp
+    );
     // A new friction value (one good, one refused): two points run, two fail, four reused.
     let text = read(sweep.clone()).replace("[0.2, 0.4]", "[0.2, 0.4, 0.3, -0.1]");
     std::fs::write(&sweep, text).unwrap();
-    let o = study(&["--jobs", "2", "--out", out.to_str().unwrap(), sweep.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = study(&[
+        "--jobs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        sweep.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let rows = table(&out.join("study.csv"));
     let count = |s: &str| rows.iter().filter(|r| r["status"] == s).count();
-    assert_eq!((count("reused"), count("done"), count("failed")), (4, 2, 2), "{rows:?}");
+    assert_eq!(
+        (count("reused"), count("done"), count("failed")),
+        (4, 2, 2),
+        "{rows:?}"
+    );
     for r in rows.iter().filter(|r| r["status"] == "failed") {
         assert!(r["error"].contains("friction"), "{r:?}");
         assert_eq!(r["material.friction"], "-0.1");
@@ -98,7 +139,13 @@ fn bad_study_and_calibration_files_are_refused() {
             _ => continue,
         };
         let text = read(path.clone());
-        let expect = text.lines().next().unwrap().strip_prefix("# expect: ").unwrap().trim();
+        let expect = text
+            .lines()
+            .next()
+            .unwrap()
+            .strip_prefix("# expect: ")
+            .unwrap()
+            .trim();
         let tmp = tempfile::tempdir().unwrap();
         let out = conbal()
             .args([cmd, "--quiet", "--out"])
@@ -108,10 +155,23 @@ fn bad_study_and_calibration_files_are_refused() {
             .unwrap();
         let err = String::from_utf8_lossy(&out.stderr).replace(text.lines().next().unwrap(), "");
         assert_eq!(out.status.code(), Some(2), "{name}: {err}");
-        assert!(err.contains(expect), "{name}: expected {expect:?} in {err:?}");
+        assert!(
+            err.contains(expect),
+            "{name}: expected {expect:?} in {err:?}"
+        );
         assert!(!err.contains("panicked"), "{name}: {err}");
-        assert!(!tmp.path().join("o").join("points").exists(), "{name}: something ran");
-        assert!(!tmp.path().join("o").join("evaluations").join("0001").exists(), "{name}: something ran");
+        assert!(
+            !tmp.path().join("o").join("points").exists(),
+            "{name}: something ran"
+        );
+        assert!(
+            !tmp.path()
+                .join("o")
+                .join("evaluations")
+                .join("0001")
+                .exists(),
+            "{name}: something ran"
+        );
         n += 1;
     }
     assert!(n >= 10, "only {n} bad files");
@@ -120,7 +180,10 @@ fn bad_study_and_calibration_files_are_refused() {
 /// calibration.csv's column `name` of the row marked best.
 fn best(out: &Path, name: &str) -> f64 {
     let rows = table(&out.join("calibration.csv"));
-    let b = rows.iter().find(|r| r["best"] == "yes").expect("a best row");
+    let b = rows
+        .iter()
+        .find(|r| r["best"] == "yes")
+        .expect("a best row");
     b[name].parse().unwrap()
 }
 
@@ -150,21 +213,42 @@ fn a_calibration_recovers_a_hidden_stress_and_replays() {
     )
     .unwrap();
     let out = tmp.path().join("c");
-    ok(conbal().args(["calibrate", "--quiet", "--jobs", "2", "--out"]).arg(&out).arg(&cal));
+    ok(conbal()
+        .args(["calibrate", "--quiet", "--jobs", "2", "--out"])
+        .arg(&out)
+        .arg(&cal));
     let got = best(&out, "stage.1.stress");
-    assert!((got / 130.0 - 1.0).abs() < 0.015, "recovered {got} kPa for 130");
+    assert!(
+        (got / 130.0 - 1.0).abs() < 0.015,
+        "recovered {got} kPa for 130"
+    );
     assert_eq!(table(&out.join("calibration.csv")).len(), 12);
     assert!(read(out.join("best.toml")).contains("stress = \""));
-    assert!(out.join("plots").join("misfit--stage.1.stress.png").exists());
+    assert!(out
+        .join("plots")
+        .join("misfit--stage.1.stress.png")
+        .exists());
     let before = read(out.join("calibration.csv"));
-    ok(conbal().args(["calibrate", "--quiet", "--out"]).arg(&out).arg(&cal));
+    ok(conbal()
+        .args(["calibrate", "--quiet", "--out"])
+        .arg(&out)
+        .arg(&cal));
     let after = read(out.join("calibration.csv"));
     let strip = |t: &str| -> Vec<String> {
         // Status and seconds differ (reused, 0 s); the candidates and misfits do not.
-        t.lines().skip(1).map(|l| { let c: Vec<&str> = l.split(',').collect(); format!("{},{},{}", c[0], c[6], c[9]) }).collect()
+        t.lines()
+            .skip(1)
+            .map(|l| {
+                let c: Vec<&str> = l.split(',').collect();
+                format!("{},{},{}", c[0], c[6], c[9])
+            })
+            .collect()
     };
     assert_eq!(strip(&before), strip(&after));
-    assert!(after.lines().skip(1).all(|l| l.contains(",reused,")), "{after}");
+    assert!(
+        after.lines().skip(1).all(|l| l.contains(",reused,")),
+        "{after}"
+    );
 }
 
 /// A hidden interparticle friction recovered from a laboratory-style curve (τ/p and εv against
@@ -174,7 +258,10 @@ fn a_calibration_recovers_a_hidden_stress_and_replays() {
 fn a_calibration_recovers_a_hidden_friction_from_a_curve() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::copy(here("study/base.toml"), tmp.path().join("base.toml")).unwrap();
-    let text = read(here("study/base.toml")).replace("preset = \"glass-beads\"", "preset = \"glass-beads\"\nfriction = 0.35");
+    let text = read(here("study/base.toml")).replace(
+        "preset = \"glass-beads\"",
+        "preset = \"glass-beads\"\nfriction = 0.35",
+    );
     std::fs::write(tmp.path().join("hidden.toml"), text).unwrap();
     let hidden = tmp.path().join("hidden");
     run_file(&hidden, "2", &[], &tmp.path().join("hidden.toml"));
@@ -183,9 +270,17 @@ fn a_calibration_recovers_a_hidden_friction_from_a_curve() {
     let col = |c: &str| head.iter().position(|h| *h == c).unwrap();
     let mut lab = String::from("shear_strain,stress_ratio,volumetric_strain\n");
     for l in h.lines().skip(1) {
-        let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        let v: Vec<f64> = l
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
         if v[col("stage")] == 2.0 {
-            lab.push_str(&format!("{},{},{}\n", v[col("stage_gamma")], v[col("tau_oct")] / v[col("p")], v[col("stage_ev")]));
+            lab.push_str(&format!(
+                "{},{},{}\n",
+                v[col("stage_gamma")],
+                v[col("tau_oct")] / v[col("p")],
+                v[col("stage_ev")]
+            ));
         }
     }
     std::fs::write(tmp.path().join("lab.csv"), lab).unwrap();
@@ -197,10 +292,17 @@ fn a_calibration_recovers_a_hidden_friction_from_a_curve() {
     )
     .unwrap();
     let out = tmp.path().join("c");
-    ok(conbal().args(["calibrate", "--quiet", "--jobs", "2", "--out"]).arg(&out).arg(&cal));
+    ok(conbal()
+        .args(["calibrate", "--quiet", "--jobs", "2", "--out"])
+        .arg(&out)
+        .arg(&cal));
     let got = best(&out, "material.friction");
     assert!((got - 0.35).abs() < 0.1, "recovered μ = {got} for 0.35");
-    for f in ["fit-stress_ratio.png", "fit-volumetric_strain.png", "misfit--material.friction.png"] {
+    for f in [
+        "fit-stress_ratio.png",
+        "fit-volumetric_strain.png",
+        "misfit--material.friction.png",
+    ] {
         assert!(out.join("plots").join(f).exists(), "{f}");
     }
     assert!(read(out.join("sensitivity.csv")).starts_with("parameter,best,misfit,below"));
@@ -216,7 +318,11 @@ fn slow_a_calibration_recovers_the_rolling_resistance_of_a_sand() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let base = read(here("sand-small.toml"));
-    std::fs::write(tmp.path().join("base.toml"), base.replace("rolling_resistance = 0.3", "rolling_resistance = 0.1")).unwrap();
+    std::fs::write(
+        tmp.path().join("base.toml"),
+        base.replace("rolling_resistance = 0.3", "rolling_resistance = 0.1"),
+    )
+    .unwrap();
     std::fs::write(tmp.path().join("hidden.toml"), &base).unwrap();
     let hidden = tmp.path().join("hidden");
     run_file(&hidden, "2", &[], &tmp.path().join("hidden.toml"));
@@ -225,9 +331,17 @@ fn slow_a_calibration_recovers_the_rolling_resistance_of_a_sand() {
     let col = |c: &str| head.iter().position(|h| *h == c).unwrap();
     let mut lab = String::from("axial_strain,stress_ratio,volumetric_strain\n");
     for l in h.lines().skip(1) {
-        let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        let v: Vec<f64> = l
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
         if v[col("stage")] == 2.0 {
-            lab.push_str(&format!("{},{},{}\n", v[col("stage_e11")], v[col("q")] / v[col("p")], v[col("stage_ev")]));
+            lab.push_str(&format!(
+                "{},{},{}\n",
+                v[col("stage_e11")],
+                v[col("q")] / v[col("p")],
+                v[col("stage_ev")]
+            ));
         }
     }
     std::fs::write(tmp.path().join("lab.csv"), lab).unwrap();
@@ -239,7 +353,10 @@ fn slow_a_calibration_recovers_the_rolling_resistance_of_a_sand() {
     )
     .unwrap();
     let out = tmp.path().join("c");
-    ok(conbal().args(["calibrate", "--quiet", "--jobs", "2", "--out"]).arg(&out).arg(&cal));
+    ok(conbal()
+        .args(["calibrate", "--quiet", "--jobs", "2", "--out"])
+        .arg(&out)
+        .arg(&cal));
     let got = best(&out, "contact.rolling_resistance");
     assert!((got - 0.3).abs() < 0.05, "recovered μr = {got} for 0.3");
 }
