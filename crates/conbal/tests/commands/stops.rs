@@ -151,9 +151,10 @@ fn a_cyclic_stage_stops_on_sigterm() {
     );
 }
 
-/// A study interrupted while its two points run: exit 130 within two seconds, `study.csv` with
-/// both `interrupted`; the same command resumes them, and each point's history equals the run
-/// of its scenario never stopped, byte for byte.
+/// A study interrupted while its two points shear: exit 130 within two seconds, `study.csv`
+/// with the points stopped `interrupted` (each either that or, had it just ended, `done`); the
+/// same command resumes them, and each point's history equals the run of its scenario never
+/// stopped, byte for byte.
 #[test]
 fn a_study_stops_on_sigint_and_the_next_call_resumes_its_points() {
     let tmp = tempfile::tempdir().unwrap();
@@ -165,7 +166,8 @@ fn a_study_stops_on_sigint_and_the_next_call_resumes_its_points() {
     let sweep = tmp.path().join("sweep.toml");
     std::fs::write(
         &sweep,
-        "version = 1\nscenario = \"base.toml\"\n[vary]\n\"material.friction\" = [0.25, 0.45]\n",
+        "version = 1\nscenario = \"base.toml\"\n[vary]\n\"material.friction\" = [0.25, 0.45]\n\
+         \"stage.shear.strain\" = [\"30 %\"]\n",
     )
     .unwrap();
     let out = tmp.path().join("s");
@@ -182,7 +184,7 @@ fn a_study_stops_on_sigint_and_the_next_call_resumes_its_points() {
             .join("stage-1-isotropic.ckpt")
             .exists()
     };
-    while !(started("friction=0.25") && started("friction=0.45")) {
+    while !(started("friction=0.25_strain=30_pct") && started("friction=0.45_strain=30_pct")) {
         assert!(t0.elapsed().as_secs() < 120, "the points never got going");
         assert!(child.try_wait().unwrap().is_none(), "the study ended first");
         std::thread::sleep(Duration::from_millis(10));
@@ -194,14 +196,23 @@ fn a_study_stops_on_sigint_and_the_next_call_resumes_its_points() {
     assert_eq!(code, Some(130));
     assert!(t1.elapsed() < Duration::from_secs(2), "{:?}", t1.elapsed());
     let csv = read(out.join("study.csv"));
-    assert_eq!(csv.matches(",interrupted,").count(), 2, "{csv}");
+    let stopped = csv.matches(",interrupted,").count();
+    assert!(
+        stopped >= 1 && stopped + csv.matches(",done,").count() == 2,
+        "{csv}"
+    );
     ok(conbal()
         .args(["study", "--quiet", "--out"])
         .arg(&out)
         .arg(&sweep));
     let csv = read(out.join("study.csv"));
-    assert_eq!(csv.matches(",done,").count(), 2, "{csv}");
-    for p in ["friction=0.25", "friction=0.45"] {
+    assert_eq!(
+        csv.matches(",done,").count() + csv.matches(",reused,").count(),
+        2,
+        "{csv}"
+    );
+    assert_eq!(csv.matches(",done,").count(), stopped, "{csv}");
+    for p in ["friction=0.25_strain=30_pct", "friction=0.45_strain=30_pct"] {
         let dir = out.join("points").join(p);
         let whole = tmp.path().join(format!("whole-{p}"));
         run_file(&whole, "1", &[], &dir.join("scenario.toml"));
