@@ -149,6 +149,10 @@ pub fn to_si(q: &Quantity, kind: Kind) -> Result<f64, String> {
 /// The SI value of a number with any of the units above ("70 %" → 0.7, "100 kPa" → 1e5), or
 /// `None` when `text` is not one (a name such as "toyoura"); a study's numeric columns.
 pub fn any_to_si(text: &str) -> Option<f64> {
+    // Per cent by a division, so that "70 %" shows as 0.7 (70 × 0.01 is 0.7000000000000001).
+    if let Some((v, "%")) = split_unit(text) {
+        return Some(v / 100.0);
+    }
     let q = Quantity::Text(text.to_string());
     Kind::ALL.iter().find_map(|&k| to_si(&q, k).ok())
 }
