@@ -32,7 +32,8 @@ pub struct Parameter {
 }
 
 impl Parameter {
-    /// The value at `u` ∈ [0, 1] of the (scaled) range.
+    /// The value at `u` ∈ [0, 1] of the (scaled) range, to 6 significant digits (what a
+    /// scenario file would say; the search's resolution is far coarser).
     pub fn at(&self, u: f64) -> f64 {
         let x = if self.log {
             (self.min.ln() + u * (self.max.ln() - self.min.ln())).exp()
@@ -42,8 +43,15 @@ impl Parameter {
         let x = x.clamp(self.min, self.max);
         if self.integer {
             x.round()
-        } else {
+        } else if x == 0.0 {
             x
+        } else {
+            let digits = 5 - x.abs().log10().floor() as i32;
+            let r: f64 = format!("{:.*}", digits.max(0) as usize, x)
+                .parse()
+                .unwrap_or(x);
+            // Rounding must not leave the bounds.
+            r.clamp(self.min, self.max)
         }
     }
 

@@ -257,7 +257,16 @@ fn plots(cal: &Calibration, done: &Done, b: usize) -> Result<()> {
             .map(|r| (r.values[k], r.misfit))
             .collect();
         line.sort_by(|a, c| a.0.total_cmp(&c.0));
-        let mut series = vec![every];
+        let mut modelled: Vec<(f64, f64)> = done
+            .records
+            .iter()
+            .filter(|r| r.modelled.is_finite())
+            .map(|r| (r.values[k], r.modelled))
+            .collect();
+        modelled.sort_by(|a, c| a.0.total_cmp(&c.0));
+        let mut model = Series::new("modelled misfit at each evaluation", modelled);
+        model.colour = Some([120, 120, 120]);
+        let mut series = vec![every, model];
         if line.len() >= 2 {
             series.push(Series::new(
                 "beside the best, along this parameter alone",
