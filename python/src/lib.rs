@@ -892,7 +892,7 @@ fn calibrate_run(
         }
     };
     let out = out.unwrap_or_else(|| PathBuf::from(&cal.name));
-    let opt = batch_options(jobs, 2 * cal.parameters.len() + 1, progress)?;
+    let opt = batch_options(jobs, cal.widest(), progress)?;
     let done = engine(py, None, || cal.run(&out, &opt))?.map_err(to_py)?;
     let stopped = done.records.iter().any(|r| {
         matches!(

@@ -135,15 +135,8 @@ enum Cmd {
     Study {
         /// Study file (TOML: `version`, `scenario`, `[vary]`).
         study: PathBuf,
-        /// Output folder (default: the study's name).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Points run at the same time (default: one per core, each on one thread).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// No progress display.
-        #[arg(long)]
-        quiet: bool,
+        #[command(flatten)]
+        batch: BatchArgs,
     },
     /// A calibration: the values of some keys of a base scenario (`[parameters]`, with bounds)
     /// that best fit a laboratory curve or scalar targets (`[target]`), by a seeded bounded
@@ -152,19 +145,26 @@ enum Cmd {
     Calibrate {
         /// Calibration file (TOML: `version`, `scenario`, `[parameters]`, `[target]`, `[search]`).
         calibration: PathBuf,
-        /// Output folder (default: the calibration's name).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Candidates run at the same time (default: one per core, at most a poll's 2 per
-        /// parameter).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// No progress display.
-        #[arg(long)]
-        quiet: bool,
+        #[command(flatten)]
+        batch: BatchArgs,
     },
     /// Speed benchmark: µs per contact-step on the reference 3D triaxial problem and the 2D quick start.
     Bench(cmd::bench::BenchArgs),
+}
+
+/// The options of the commands that run many runs (`study`, `calibrate`).
+#[derive(clap::Args)]
+struct BatchArgs {
+    /// Output folder (default: the file's `name`, else its stem).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Runs at the same time (default: one per core, at most as many as can run at once, each
+    /// on cores / jobs threads). Results do not depend on it.
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// No progress display.
+    #[arg(long)]
+    quiet: bool,
 }
 
 fn real_main(cli: Cli) -> Result<()> {
@@ -186,18 +186,11 @@ fn real_main(cli: Cli) -> Result<()> {
             stop_at,
         } => cmd::run::resume(&checkpoint, out, threads, quiet, stop_at),
         Cmd::Bench(args) => cmd::bench::run(args),
-        Cmd::Study {
-            study,
-            out,
-            jobs,
-            quiet,
-        } => cmd::study::run(&study, out, jobs, quiet),
+        Cmd::Study { study, batch: b } => cmd::study::run(&study, b.out, b.jobs, b.quiet),
         Cmd::Calibrate {
             calibration,
-            out,
-            jobs,
-            quiet,
-        } => cmd::calibrate::run(&calibration, out, jobs, quiet),
+            batch: b,
+        } => cmd::calibrate::run(&calibration, b.out, b.jobs, b.quiet),
         Cmd::Contact { path, out } => cmd::contact::run(&path, out),
         Cmd::Picture {
             checkpoint,

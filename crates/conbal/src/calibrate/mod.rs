@@ -179,27 +179,15 @@ fn parameter(key: &str, item: &toml_edit::Item, file: &Path) -> Result<Parameter
 }
 
 /// The parameters of `[parameters]`: dotted keys (quoted, or nested tables) to bounds.
-fn parameters(
-    t: &dyn toml_edit::TableLike,
-    at: &str,
-    file: &Path,
-    out: &mut Vec<Parameter>,
-) -> Result<()> {
-    for (k, item) in t.iter() {
-        let key = if at.is_empty() {
-            k.to_string()
-        } else {
-            format!("{at}.{k}")
-        };
-        let bounds = item
-            .as_table_like()
-            .is_some_and(|b| b.contains_key("min") || b.contains_key("max"));
-        match item.as_table_like() {
-            Some(inner) if !bounds => parameters(inner, &key, file, out)?,
-            _ => out.push(parameter(&key, item, file)?),
-        }
-    }
-    Ok(())
+fn parameters(t: &dyn toml_edit::TableLike, file: &Path) -> Result<Vec<Parameter>> {
+    let bounds = |i: &toml_edit::Item| {
+        i.as_table_like()
+            .is_some_and(|b| b.contains_key("min") || b.contains_key("max"))
+    };
+    study::dotted(t, &bounds)
+        .into_iter()
+        .map(|(key, item)| parameter(&key, item, file))
+        .collect()
 }
 
 fn target(doc: &toml_edit::DocumentMut, file: &Path) -> Result<Target> {
@@ -267,7 +255,7 @@ fn target(doc: &toml_edit::DocumentMut, file: &Path) -> Result<Target> {
     let mut values = Vec::new();
     if let Some(v) = t.get("values") {
         let v = v.as_table_like().ok_or_else(|| bad(file, "[target.values]: measures and their targets, e.g. \"drained.critical_state.friction_angle\" = 32".into()))?;
-        flat_values(v, "", file, &mut values)?;
+        values = flat_values(v, file)?;
     }
     if curve.is_none() && values.is_empty() {
         return Err(bad(
@@ -296,18 +284,12 @@ fn number(v: &toml_edit::Item) -> Option<f64> {
         .filter(|x| x.is_finite())
 }
 
-fn flat_values(
-    t: &dyn toml_edit::TableLike,
-    at: &str,
-    file: &Path,
-    out: &mut Vec<Value>,
-) -> Result<()> {
-    for (k, item) in t.iter() {
-        let key = if at.is_empty() {
-            k.to_string()
-        } else {
-            format!("{at}.{k}")
-        };
+fn flat_values(t: &dyn toml_edit::TableLike, file: &Path) -> Result<Vec<Value>> {
+    let leaf = |i: &toml_edit::Item| {
+        number(i).is_some() || i.as_table_like().is_some_and(|t| t.contains_key("value"))
+    };
+    let mut out = Vec::new();
+    for (key, item) in study::dotted(t, &leaf) {
         if let Some(x) = number(item) {
             out.push(Value {
                 measure: key,
@@ -317,7 +299,7 @@ fn flat_values(
             continue;
         }
         match item.as_table_like() {
-            Some(inner) if inner.contains_key("value") => {
+            Some(inner) => {
                 study::only_keys(
                     inner,
                     &["value", "scale"],
@@ -328,13 +310,8 @@ fn flat_values(
                     bad(file, format!("[target.values] {key:?}: value is a number"))
                 })?;
                 let scale = match inner.get("scale") {
-                    None => {
-                        if value != 0.0 {
-                            value.abs()
-                        } else {
-                            1.0
-                        }
-                    }
+                    None if value != 0.0 => value.abs(),
+                    None => 1.0,
                     Some(s) => number(s).filter(|s| *s > 0.0).ok_or_else(|| {
                         bad(
                             file,
@@ -348,7 +325,6 @@ fn flat_values(
                     scale,
                 });
             }
-            Some(inner) => flat_values(inner, &key, file, out)?,
             None => {
                 return Err(bad(
                     file,
@@ -360,7 +336,7 @@ fn flat_values(
             }
         }
     }
-    Ok(())
+    Ok(out)
 }
 
 fn search_spec(doc: &toml_edit::DocumentMut, file: &Path, d: usize) -> Result<SearchSpec> {
@@ -484,8 +460,7 @@ impl Calibration {
         let table = doc.get("parameters").and_then(|p| p.as_table_like()).ok_or_else(|| {
             bad(path, "[parameters] is required: the dotted keys to calibrate with their bounds, e.g. \"contact.rolling_resistance\" = { min = 0.05, max = 0.6 }".into())
         })?;
-        let mut params = Vec::new();
-        parameters(table, "", path, &mut params)?;
+        let params = parameters(table, path)?;
         if params.is_empty() {
             return Err(bad(path, "[parameters] names no key".into()));
         }
@@ -517,6 +492,22 @@ impl Calibration {
             )
         })?;
         Ok(cal)
+    }
+
+    /// The most candidates the search asks for at once (the design, or a batch): more jobs
+    /// would wait.
+    pub fn widest(&self) -> usize {
+        search::design_size(self.parameters.len()).max(self.search.batch)
+    }
+
+    /// The parameter values `values` as a scenario says them: `key = value, ...`.
+    pub fn said(&self, values: &[f64]) -> String {
+        self.parameters
+            .iter()
+            .zip(values)
+            .map(|(p, x)| format!("{} = {}", p.key, keys::text(&p.value(*x))))
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 
     /// The parameter values at `u` in the unit cube.
@@ -596,6 +587,7 @@ impl Calibration {
     /// Runs the search into `out` (reusing finished evaluations of an earlier call), then
     /// writes `calibration.csv`, `best.toml`, `sensitivity.csv` and the plots.
     pub fn run(&self, out: &Path, opt: &batch::Options) -> Result<Done> {
+        batch::own_folder(out, "calibration")?;
         std::fs::create_dir_all(out.join("evaluations")).map_err(|e| {
             anyhow::anyhow!("cannot create {}: {e}", out.join("evaluations").display())
         })?;

@@ -124,12 +124,6 @@ pub fn write_all(cal: &Calibration, done: &Done) -> Result<()> {
     let Some(b) = done.best else { return Ok(()) };
     let best = &done.records[b];
     let text = std::fs::read_to_string(best.dir.join("scenario.toml"))?;
-    let said: Vec<String> = cal
-        .parameters
-        .iter()
-        .zip(&best.values)
-        .map(|(p, x)| format!("{} = {}", p.key, crate::study::keys::text(&p.value(*x))))
-        .collect();
     write_atomic(
         &done.out.join("best.toml"),
         format!(
@@ -139,7 +133,7 @@ pub fn write_all(cal: &Calibration, done: &Done) -> Result<()> {
             best.misfit,
             best.modelled,
             best.number,
-            said.join(", ")
+            cal.said(&best.values)
         )
         .as_bytes(),
     )?;

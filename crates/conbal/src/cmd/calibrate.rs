@@ -5,7 +5,6 @@
 
 use crate::calibrate::Calibration;
 use crate::study::batch;
-use crate::InputError;
 use anyhow::Result;
 use std::path::{Path, PathBuf};
 
@@ -14,16 +13,7 @@ pub fn run(path: &Path, out: Option<PathBuf>, jobs: Option<usize>, quiet: bool) 
     let t0 = std::time::Instant::now();
     let cal = Calibration::read(path)?;
     let out = out.unwrap_or_else(|| PathBuf::from(&cal.name));
-    if out.join("scenario.toml").exists() {
-        return Err(InputError(format!(
-            "{}: holds a run, not a calibration; choose another folder with `--out`",
-            out.display()
-        ))
-        .into());
-    }
-    // The design asks for 2d + 1 candidates at once, a poll for 2d: more jobs would wait.
-    let widest = 2 * cal.parameters.len() + 1;
-    let opt = batch::Options::new(jobs, widest, quiet)?;
+    let opt = batch::Options::new(jobs, cal.widest(), quiet)?;
     let done = cal.run(&out, &opt)?;
     let outcomes: Vec<&batch::Outcome> = done.records.iter().map(|r| &r.outcome).collect();
     if !quiet {
@@ -40,12 +30,6 @@ pub fn run(path: &Path, out: Option<PathBuf>, jobs: Option<usize>, quiet: bool) 
         match done.best {
             Some(b) => {
                 let r = &done.records[b];
-                let said: Vec<String> = cal
-                    .parameters
-                    .iter()
-                    .zip(&r.values)
-                    .map(|(p, x)| format!("{} = {}", p.key, crate::study::keys::text(&p.value(*x))))
-                    .collect();
                 let end = if done.trace.converged {
                     "the model expects no further improvement".to_string()
                 } else {
@@ -54,7 +38,7 @@ pub fn run(path: &Path, out: Option<PathBuf>, jobs: Option<usize>, quiet: bool) 
                 eprintln!(
                     "conbal: best fit {} (misfit {:.4}, modelled {:.4}, evaluation {}); {end}; \
                      its scenario is {}",
-                    said.join(", "),
+                    cal.said(&r.values),
                     r.misfit,
                     r.modelled,
                     r.number,

@@ -2,8 +2,8 @@
 //! of its keys, in parallel; `study.csv` and the plots in the output folder. A second call
 //! reuses the finished points and runs only what is missing, interrupted or failed.
 
+use crate::interrupt;
 use crate::study::{batch, Study};
-use crate::{interrupt, InputError};
 use anyhow::Result;
 use std::path::{Path, PathBuf};
 
@@ -63,13 +63,6 @@ pub fn run(path: &Path, out: Option<PathBuf>, jobs: Option<usize>, quiet: bool) 
     let t0 = std::time::Instant::now();
     let study = Study::read(path)?;
     let out = out.unwrap_or_else(|| PathBuf::from(&study.name));
-    if out.join("scenario.toml").exists() {
-        return Err(InputError(format!(
-            "{}: holds a run, not a study; choose another folder with `--out`",
-            out.display()
-        ))
-        .into());
-    }
     let points = study.combinations().len();
     let opt = batch::Options::new(jobs, points, quiet)?;
     let done = study.run(&out, &opt)?;

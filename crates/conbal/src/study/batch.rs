@@ -140,6 +140,18 @@ fn found(dir: &Path, text: &str) -> Found {
     }
 }
 
+/// Refuses `out` as a study's or calibration's folder (`what`) when it holds a run itself.
+pub fn own_folder(out: &Path, what: &str) -> Result<()> {
+    if out.join("scenario.toml").exists() {
+        return Err(InputError(format!(
+            "{}: holds a run, not a {what}; choose another folder with `--out`",
+            out.display()
+        ))
+        .into());
+    }
+    Ok(())
+}
+
 /// Whether the point in `dir` is the finished run of `text` (to be reused as it is).
 pub fn is_finished(dir: &Path, text: &str) -> bool {
     matches!(found(dir, text), Found::Finished)

@@ -228,36 +228,53 @@ pub struct Study {
     pub zip: bool,
 }
 
-/// The leaves of `[vary]`: dotted keys (quoted, or nested tables) to lists of values.
-fn vary_leaves(
-    t: &dyn toml_edit::TableLike,
-    at: &str,
-    file: &Path,
-    out: &mut Vec<Varied>,
-) -> Result<()> {
-    for (k, item) in t.iter() {
-        let key = if at.is_empty() {
-            k.to_string()
-        } else {
-            format!("{at}.{k}")
-        };
+/// The leaves of a table of dotted keys, written quoted (`"material.friction" = ...`) or as
+/// nested tables (`[vary.material]` then `friction = ...`): each key path and its item. A table
+/// is walked into unless `leaf` says it is a value itself (bounds `{ min, max }`).
+pub fn dotted<'t>(
+    t: &'t dyn toml_edit::TableLike,
+    leaf: &dyn Fn(&toml_edit::Item) -> bool,
+) -> Vec<(String, &'t toml_edit::Item)> {
+    fn walk<'t>(
+        t: &'t dyn toml_edit::TableLike,
+        at: &str,
+        leaf: &dyn Fn(&toml_edit::Item) -> bool,
+        out: &mut Vec<(String, &'t toml_edit::Item)>,
+    ) {
+        for (k, item) in t.iter() {
+            let key = if at.is_empty() {
+                k.to_string()
+            } else {
+                format!("{at}.{k}")
+            };
+            match item.as_table_like() {
+                Some(inner) if !leaf(item) => walk(inner, &key, leaf, out),
+                _ => out.push((key, item)),
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(t, "", leaf, &mut out);
+    out
+}
+
+/// The varied keys of `[vary]`, each a non-empty list of values.
+fn vary_leaves(t: &dyn toml_edit::TableLike, file: &Path) -> Result<Vec<Varied>> {
+    let mut out = Vec::new();
+    for (key, item) in dotted(t, &|_| false) {
         match item {
-            toml_edit::Item::Value(toml_edit::Value::Array(a)) => {
-                if a.is_empty() {
-                    return Err(InputError(format!(
-                        "{}: [vary] {key:?} = []: give at least one value",
-                        file.display()
-                    ))
-                    .into());
-                }
+            toml_edit::Item::Value(toml_edit::Value::Array(a)) if !a.is_empty() => {
                 out.push(Varied {
                     key,
                     values: a.iter().cloned().collect(),
                 });
             }
-            toml_edit::Item::Table(t) => vary_leaves(t, &key, file, out)?,
-            toml_edit::Item::Value(toml_edit::Value::InlineTable(t)) => {
-                vary_leaves(t, &key, file, out)?
+            toml_edit::Item::Value(toml_edit::Value::Array(_)) => {
+                return Err(InputError(format!(
+                    "{}: [vary] {key:?} = []: give at least one value",
+                    file.display()
+                ))
+                .into());
             }
             other => {
                 return Err(InputError(format!(
@@ -270,7 +287,7 @@ fn vary_leaves(
             }
         }
     }
-    Ok(())
+    Ok(out)
 }
 
 impl Study {
@@ -322,8 +339,7 @@ impl Study {
                     path.display()
                 ))
             })?;
-        let mut vary = Vec::new();
-        vary_leaves(table, "", path, &mut vary)?;
+        let vary = vary_leaves(table, path)?;
         if vary.is_empty() {
             return Err(InputError(format!("{}: [vary] names no key", path.display())).into());
         }
@@ -566,6 +582,7 @@ impl Study {
     /// Runs the points missing from `out` (reusing finished ones, resuming interrupted ones),
     /// then writes `out/study.csv` and the plots in `out/plots`.
     pub fn run(&self, out: &Path, opt: &batch::Options) -> Result<Done> {
+        batch::own_folder(out, "study")?;
         let points = self.points(out)?;
         // A key or value every point refuses is the file's mistake: say it before running.
         let refused: Vec<String> = points

@@ -177,6 +177,61 @@ fn bad_study_and_calibration_files_are_refused() {
     assert!(n >= 10, "only {n} bad files");
 }
 
+/// A laboratory-style curve from every row of stage 2 of the run in `dir`: `strain` (from the
+/// history's column `from`), the stress ratio `stress` / p and the stage's volumetric strain.
+fn lab_curve(dir: &Path, strain: &str, from: &str, stress: &str) -> String {
+    let h = read(dir.join("history.csv"));
+    let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
+    let col = |c: &str| head.iter().position(|h| *h == c).unwrap();
+    let mut lab = format!("{strain},stress_ratio,volumetric_strain\n");
+    for l in h.lines().skip(1) {
+        let v: Vec<f64> = l
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
+        if v[col("stage")] == 2.0 {
+            let ratio = v[col(stress)] / v[col("p")];
+            lab.push_str(&format!(
+                "{},{ratio},{}\n",
+                v[col(from)],
+                v[col("stage_ev")]
+            ));
+        }
+    }
+    lab
+}
+
+/// Runs the scenario `hidden`, makes the laboratory curve `curve` of it ([`lab_curve`]), and
+/// calibrates `base` to it with the calibration file's `[parameters]` and what follows (`rest`)
+/// on two jobs; returns the folder holding it all and the calibration's output folder.
+fn fit_hidden(
+    base: &str,
+    hidden: &str,
+    curve: (&str, &str, &str),
+    rest: &str,
+) -> (tempfile::TempDir, std::path::PathBuf) {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("base.toml"), base).unwrap();
+    std::fs::write(tmp.path().join("hidden.toml"), hidden).unwrap();
+    let run = tmp.path().join("hidden");
+    run_file(&run, "2", &[], &tmp.path().join("hidden.toml"));
+    let (strain, from, stress) = curve;
+    std::fs::write(
+        tmp.path().join("lab.csv"),
+        lab_curve(&run, strain, from, stress),
+    )
+    .unwrap();
+    let cal = tmp.path().join("cal.toml");
+    let text = format!("version = 1\nscenario = \"base.toml\"\n[parameters]\n{rest}");
+    std::fs::write(&cal, text).unwrap();
+    let out = tmp.path().join("c");
+    ok(conbal()
+        .args(["calibrate", "--quiet", "--jobs", "2", "--out"])
+        .arg(&out)
+        .arg(&cal));
+    (tmp, out)
+}
+
 /// calibration.csv's column `name` of the row marked best.
 fn best(out: &Path, name: &str) -> f64 {
     let rows = table(&out.join("calibration.csv"));
@@ -256,46 +311,18 @@ fn a_calibration_recovers_a_hidden_stress_and_replays() {
 /// neighbouring frictions is about that) in 12 evaluations between 0.1 and 0.8.
 #[test]
 fn a_calibration_recovers_a_hidden_friction_from_a_curve() {
-    let tmp = tempfile::tempdir().unwrap();
-    std::fs::copy(here("study/base.toml"), tmp.path().join("base.toml")).unwrap();
-    let text = read(here("study/base.toml")).replace(
+    let base = read(here("study/base.toml"));
+    let hidden = base.replace(
         "preset = \"glass-beads\"",
         "preset = \"glass-beads\"\nfriction = 0.35",
     );
-    std::fs::write(tmp.path().join("hidden.toml"), text).unwrap();
-    let hidden = tmp.path().join("hidden");
-    run_file(&hidden, "2", &[], &tmp.path().join("hidden.toml"));
-    let h = read(hidden.join("history.csv"));
-    let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
-    let col = |c: &str| head.iter().position(|h| *h == c).unwrap();
-    let mut lab = String::from("shear_strain,stress_ratio,volumetric_strain\n");
-    for l in h.lines().skip(1) {
-        let v: Vec<f64> = l
-            .split(',')
-            .map(|x| x.parse().unwrap_or(f64::NAN))
-            .collect();
-        if v[col("stage")] == 2.0 {
-            lab.push_str(&format!(
-                "{},{},{}\n",
-                v[col("stage_gamma")],
-                v[col("tau_oct")] / v[col("p")],
-                v[col("stage_ev")]
-            ));
-        }
-    }
-    std::fs::write(tmp.path().join("lab.csv"), lab).unwrap();
-    let cal = tmp.path().join("cal.toml");
-    std::fs::write(
-        &cal,
-        "version = 1\nscenario = \"base.toml\"\n[parameters]\n\"material.friction\" = { min = 0.1, max = 0.8 }\n\
+    let (_tmp, out) = fit_hidden(
+        &base,
+        &hidden,
+        ("shear_strain", "stage_gamma", "tau_oct"),
+        "\"material.friction\" = { min = 0.1, max = 0.8 }\n\
          [target]\ncurve = \"lab.csv\"\nstage = \"shear\"\n[search]\nevaluations = 12\nseed = 1\n",
-    )
-    .unwrap();
-    let out = tmp.path().join("c");
-    ok(conbal()
-        .args(["calibrate", "--quiet", "--jobs", "2", "--out"])
-        .arg(&out)
-        .arg(&cal));
+    );
     let got = best(&out, "material.friction");
     assert!((got - 0.35).abs() < 0.1, "recovered μ = {got} for 0.35");
     for f in [
@@ -316,47 +343,15 @@ fn slow_a_calibration_recovers_the_rolling_resistance_of_a_sand() {
     if std::env::var_os("CONBAL_SLOW").is_none() {
         return;
     }
-    let tmp = tempfile::tempdir().unwrap();
-    let base = read(here("sand-small.toml"));
-    std::fs::write(
-        tmp.path().join("base.toml"),
-        base.replace("rolling_resistance = 0.3", "rolling_resistance = 0.1"),
-    )
-    .unwrap();
-    std::fs::write(tmp.path().join("hidden.toml"), &base).unwrap();
-    let hidden = tmp.path().join("hidden");
-    run_file(&hidden, "2", &[], &tmp.path().join("hidden.toml"));
-    let h = read(hidden.join("history.csv"));
-    let head: Vec<&str> = h.lines().next().unwrap().split(',').collect();
-    let col = |c: &str| head.iter().position(|h| *h == c).unwrap();
-    let mut lab = String::from("axial_strain,stress_ratio,volumetric_strain\n");
-    for l in h.lines().skip(1) {
-        let v: Vec<f64> = l
-            .split(',')
-            .map(|x| x.parse().unwrap_or(f64::NAN))
-            .collect();
-        if v[col("stage")] == 2.0 {
-            lab.push_str(&format!(
-                "{},{},{}\n",
-                v[col("stage_e11")],
-                v[col("q")] / v[col("p")],
-                v[col("stage_ev")]
-            ));
-        }
-    }
-    std::fs::write(tmp.path().join("lab.csv"), lab).unwrap();
-    let cal = tmp.path().join("cal.toml");
-    std::fs::write(
-        &cal,
-        "version = 1\nscenario = \"base.toml\"\n[parameters]\n\"contact.rolling_resistance\" = { min = 0.05, max = 0.6 }\n\
+    let hidden = read(here("sand-small.toml"));
+    let base = hidden.replace("rolling_resistance = 0.3", "rolling_resistance = 0.1");
+    let (_tmp, out) = fit_hidden(
+        &base,
+        &hidden,
+        ("axial_strain", "stage_e11", "q"),
+        "\"contact.rolling_resistance\" = { min = 0.05, max = 0.6 }\n\
          [target]\ncurve = \"lab.csv\"\n[search]\nevaluations = 14\nseed = 1\n",
-    )
-    .unwrap();
-    let out = tmp.path().join("c");
-    ok(conbal()
-        .args(["calibrate", "--quiet", "--jobs", "2", "--out"])
-        .arg(&out)
-        .arg(&cal));
+    );
     let got = best(&out, "contact.rolling_resistance");
     assert!((got - 0.3).abs() < 0.05, "recovered μr = {got} for 0.3");
 }
