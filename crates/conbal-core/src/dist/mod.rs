@@ -11,7 +11,10 @@
 //! sums see their pairs in the same order, and a pair with ends on two ranks is computed on both
 //! from the same inputs: a part steps to the same bits as the whole world.
 
+pub mod assemble;
+pub mod load;
 pub(crate) mod rebuild;
+pub mod stream;
 
 use crate::comm::Comm;
 use crate::contact::Pair;

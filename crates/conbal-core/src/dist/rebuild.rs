@@ -359,8 +359,6 @@ fn rebalance(w: &mut World) {
         .unwrap_or(0);
     let now = rank_work.iter().copied().max().unwrap_or(0);
     if (now as f64) > IMBALANCE * best as f64 {
-        // The whole world on rank 0 only, which cuts it again and sends the parts.
-        let whole = super::gather_to(w, Some(0));
-        *w = super::scatter(whole.as_ref().map(|w| (w, &())), comm).0;
+        super::assemble::recut(w, &cut);
     }
 }

@@ -157,6 +157,7 @@ fn check_with(w: World, steps: u64, what: &str, ranks: &[usize], change: impl Fn
     );
     for &ranks in ranks {
         let got = Threads::run(ranks, |comm| {
+            let root = comm.rank() == 0;
             // Parts as a run makes them (rank 0 alone holds the whole and sends them) on even
             // rank counts, as every rank cuts them from the whole on odd ones: the same parts.
             let part = if ranks % 2 == 0 {
@@ -170,9 +171,30 @@ fn check_with(w: World, steps: u64, what: &str, ranks: &[usize], change: impl Fn
             let start = dist::gather_to(&part, Some(0));
             let mut run = program(part, steps, 50.0);
             run.run(&mut Pipeline::new(), &mut Quiet).unwrap();
-            (start, dist::gather_to(&run.world, Some(0)))
+            // The world streamed to rank 0 in pieces, as checkpoints are written.
+            let mut bytes = Vec::new();
+            dist::stream::encode_world(&run.world, root.then_some(&mut bytes)).unwrap();
+            (start, dist::gather_to(&run.world, Some(0)), bytes)
         });
-        let (start, gathered) = got.into_iter().next().unwrap();
+        let (start, gathered, bytes) = got.into_iter().next().unwrap();
+        assert!(
+            bytes == postcard::to_allocvec(&whole.world).unwrap(),
+            "{what}, {ranks} ranks: the streamed encoding of the world"
+        );
+        // Read back in pieces on another number of ranks: the same world.
+        let m = ranks % 4 + 1;
+        let back = Threads::run(m, |comm| {
+            let (part, _) = dist::load::read_part(|| Ok(&bytes[..]), comm).unwrap();
+            dist::gather_to(&part, Some(0))
+        });
+        let back = back.into_iter().next().unwrap().unwrap();
+        assert_same(
+            &whole.world,
+            &back,
+            &format!("{what}, {ranks} ranks read on {m}"),
+        );
+        assert_eq!(back.whole(), whole.world.whole(), "{what}: sums");
+        assert_eq!(back.nb.disp, whole.world.nb.disp, "{what}: displacements");
         assert_same(&w, &start.unwrap(), &format!("{what}, {ranks} ranks, cut"));
         let gathered = gathered.unwrap();
         eprintln!("{what}: {ranks} ranks {:?}", t.elapsed());

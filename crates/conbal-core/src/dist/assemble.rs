@@ -1,0 +1,181 @@
+//! Parts made without a whole world anywhere: from each rank's owned particles and the pairs
+//! with an owned end, the ghosts asked of their owners. A packing made on the ranks, a
+//! checkpoint read in pieces and a re-cut all end here ([`assemble`]).
+
+use super::{decode, encode, set_bodies, Body, Part};
+use crate::comm::Comm;
+use crate::contact::Pair;
+use crate::domain::Partition;
+use crate::law::with_law;
+use crate::state::{Whole, World};
+use crate::CHUNK;
+use std::sync::Arc;
+
+/// The cut of `n` particles into `ranks` stretches of whole chunks by count alone: the cut of a
+/// world without a list (a packing just made or read), and of a checkpoint read in pieces
+/// before its pairs are known.
+pub fn count_cut(n: u64, ranks: usize) -> Partition {
+    let chunks = n.div_ceil(CHUNK as u64) as usize;
+    let work: Vec<u64> = (0..chunks)
+        .map(|c| (n - (c * CHUNK) as u64).min(CHUNK as u64))
+        .collect();
+    Partition::from_chunk_work(&work, ranks, CHUNK, n as usize)
+}
+
+/// Rank `comm.rank()`'s part under `cut`: `shell` (a world without particles or pairs: the
+/// cell, the law with the histories of `pairs`, the settings and the clock), `own` (the bodies
+/// of its stretch `cut.range(rank)`, in order), `pairs` (the pairs with an owned end in the
+/// whole list's order, ends by global index, parallel to the histories in `shell.law`) and
+/// `whole` (the whole world's sums). The other ends of the pairs become ghosts, asked of their
+/// owners together with the routing of their updates. Collective.
+pub(crate) fn assemble(
+    mut shell: World,
+    cut: &Partition,
+    comm: Arc<dyn Comm>,
+    own: Vec<Body>,
+    pairs: Vec<Pair>,
+    whole: Whole,
+) -> World {
+    let (rank, size) = (comm.rank(), comm.size());
+    let mine = cut.range(rank);
+    let (lo, hi) = (mine.start as u64, mine.end as u64);
+    debug_assert_eq!(own.len(), mine.len());
+    let mut ghosts: Vec<u64> = pairs
+        .iter()
+        .flat_map(|p| [p.i as u64, p.j as u64])
+        .filter(|g| !(lo..hi).contains(g))
+        .collect();
+    ghosts.sort_unstable();
+    ghosts.dedup();
+    // Ask each owner for its particles we hold as ghosts (ascending), and answer the others.
+    let mut asks = vec![Vec::<u64>::new(); size];
+    for &g in &ghosts {
+        asks[cut.owner(g as usize)].push(g);
+    }
+    let asked: Vec<Vec<u64>> = comm
+        .all_to_all(asks.iter().map(encode).collect())
+        .iter()
+        .map(|b| decode(b))
+        .collect();
+    let below = ghosts.partition_point(|&g| g < lo);
+    let mut send = Vec::new();
+    let mut replies = vec![encode(&Vec::<Body>::new()); size];
+    for (q, list) in asked.iter().enumerate() {
+        if q == rank || list.is_empty() {
+            continue;
+        }
+        let bodies: Vec<&Body> = list.iter().map(|&g| &own[(g - lo) as usize]).collect();
+        replies[q] = encode(&bodies);
+        send.push((
+            q,
+            list.iter()
+                .map(|&g| (below as u64 + g - lo) as u32)
+                .collect(),
+        ));
+    }
+    drop(asked);
+    let got: Vec<Vec<Body>> = comm.all_to_all(replies).iter().map(|b| decode(b)).collect();
+    let global: Vec<u64> = ghosts[..below]
+        .iter()
+        .copied()
+        .chain(lo..hi)
+        .chain(ghosts[below..].iter().copied())
+        .collect();
+    let local = |g: u64| global.binary_search(&g).expect("a listed end is local") as u32;
+    let mut recv: Vec<(usize, Vec<u32>)> = Vec::new();
+    for (q, list) in got.iter().enumerate() {
+        if !list.is_empty() {
+            recv.push((q, list.iter().map(|b| local(b.g)).collect()));
+        }
+    }
+    // Owners hold ascending stretches: their ghosts in rank order are in global order.
+    let mut theirs = got.into_iter().flatten();
+    let mut bodies: Vec<Body> = Vec::with_capacity(global.len());
+    bodies.extend(theirs.by_ref().take(below));
+    bodies.extend(own);
+    bodies.extend(theirs);
+    debug_assert!(bodies.iter().map(|b| b.g).eq(global.iter().copied()));
+    set_bodies(&mut shell, &bodies);
+    drop(bodies);
+    shell.nb.pairs = pairs
+        .iter()
+        .map(|p| Pair {
+            i: local(p.i as u64),
+            j: local(p.j as u64),
+            k: p.k,
+        })
+        .collect();
+    shell.part = Some(Part {
+        comm,
+        own: below..below + mine.len(),
+        global,
+        total: cut.range(size - 1).end as u64,
+        whole,
+        waited: Default::default(),
+        send,
+        recv,
+    });
+    shell
+}
+
+/// Cuts the part `w` again along `cut` (the same order and list: results do not change): each
+/// rank sends its owned particles to their new owners, and each pair whose first particle it
+/// owns, with its history, to the new owners of both ends; then the parts are assembled.
+/// Collective.
+pub(crate) fn recut(w: &mut World, cut: &Partition) {
+    let part = w.part.take().expect("a part to cut again");
+    let comm = part.comm.clone();
+    let (rank, size) = (comm.rank(), comm.size());
+    let mut by_owner: Vec<Vec<Body>> = (0..size).map(|_| Vec::new()).collect();
+    for i in part.own.clone() {
+        let g = part.global[i];
+        by_owner[cut.owner(g as usize)].push(Body::of(w, i, g));
+    }
+    let mut kept = std::mem::take(&mut by_owner[rank]);
+    let out = by_owner.iter().map(encode).collect();
+    drop(by_owner);
+    let mut own: Vec<Body> = Vec::new();
+    for (q, b) in comm.all_to_all(out).iter().enumerate() {
+        if q == rank {
+            own.append(&mut kept);
+        } else {
+            own.extend(decode::<Vec<Body>>(b));
+        }
+    }
+    // Each pair whose first particle is owned, to the new owners of its ends (once each).
+    let out: Vec<Vec<u8>> = with_law!(&w.law, |_l, hist| {
+        let mut lists: Vec<Vec<(Pair, _)>> = (0..size).map(|_| Vec::new()).collect();
+        for (p, h) in w.nb.pairs.iter().zip(hist.iter()) {
+            if !part.own.contains(&(p.i as usize)) {
+                continue;
+            }
+            let (gi, gj) = (part.global[p.i as usize], part.global[p.j as usize]);
+            let global = Pair {
+                i: gi as u32,
+                j: gj as u32,
+                k: p.k,
+            };
+            let (a, b) = (cut.owner(gi as usize), cut.owner(gj as usize));
+            lists[a].push((global, h));
+            if b != a {
+                lists[b].push((global, h));
+            }
+        }
+        lists.iter().map(encode).collect()
+    });
+    let got = comm.all_to_all(out);
+    let mut shell = super::shell(w);
+    *w = super::shell(&shell);
+    let mut pairs = Vec::new();
+    // Senders own ascending stretches, so their lists in rank order keep the whole list's order.
+    with_law!(&mut shell.law, |_l, hist| {
+        for b in &got {
+            for (p, h) in decode::<Vec<(Pair, _)>>(b) {
+                pairs.push(p);
+                hist.push(h);
+            }
+        }
+    });
+    drop(got);
+    *w = assemble(shell, cut, comm, own, pairs, part.whole);
+}

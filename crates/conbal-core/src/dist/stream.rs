@@ -1,0 +1,332 @@
+//! Outputs of a world spread over ranks without gathering it: each rank's share travels to
+//! rank 0 in pieces of bounded size, rank after rank ([`Part::stream`]), and sums that one
+//! process takes in one pass over the world are continued from rank to rank in the same order
+//! ([`Part::chain`]), so that every file has the bytes one process writes.
+
+use super::{decode, encode, Part};
+use crate::comm::Comm;
+use crate::law::with_law;
+use crate::state::World;
+use serde::{de::DeserializeOwned, Serialize};
+use std::io::{self, Write};
+use std::ops::Range;
+
+/// Largest piece a rank sends to rank 0 at a time (bytes, about): what rank 0 holds of another
+/// rank's share at once.
+pub const PIECE_BYTES: usize = 4 << 20;
+
+/// A writer that only counts: the size of an encoding without making it.
+struct Count(usize);
+
+impl Write for Count {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.0 += buf.len();
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+/// The size of the postcard encoding of `v` (bytes).
+fn encoded_len<T: Serialize + ?Sized>(v: &T) -> usize {
+    let mut c = Count(0);
+    postcard::to_io(v, &mut c).expect("counting does not fail");
+    c.0
+}
+
+/// Cuts `n` items into consecutive ranges of about `budget` bytes, `size(k)` the size of item k.
+pub fn pieces(n: usize, budget: usize, size: impl Fn(usize) -> usize) -> Vec<Range<usize>> {
+    let mut out = Vec::new();
+    let (mut start, mut bytes) = (0, 0);
+    for k in 0..n {
+        bytes += size(k);
+        if bytes >= budget {
+            out.push(start..k + 1);
+            start = k + 1;
+            bytes = 0;
+        }
+    }
+    if start < n {
+        out.push(start..n);
+    }
+    out
+}
+
+/// Pieces of `n` items of `each` bytes.
+pub fn even_pieces(n: usize, each: usize) -> Vec<Range<usize>> {
+    let per = (PIECE_BYTES / each.max(1)).max(1);
+    (0..n.div_ceil(per))
+        .map(|k| k * per..((k + 1) * per).min(n))
+        .collect()
+}
+
+/// What rank 0 does with the pieces: writes them, keeping the first error (the other ranks'
+/// pieces are still taken, so that no rank waits for a rank that gave up).
+struct Sink<'a, W: Write + ?Sized> {
+    out: Option<&'a mut W>,
+    error: Option<io::Error>,
+}
+
+impl<W: Write + ?Sized> Sink<'_, W> {
+    fn take(&mut self, bytes: &[u8]) {
+        if self.error.is_some() {
+            return;
+        }
+        if let Some(w) = self.out.as_deref_mut() {
+            if let Err(e) = w.write_all(bytes) {
+                self.error = Some(e);
+            }
+        }
+    }
+}
+
+impl Part {
+    /// Sends this rank's items to rank 0, rank after rank: `pieces` are the ranges of items in
+    /// each piece, `fill(range, buf)` appends a piece's bytes to `buf`; on rank 0, `out` gets
+    /// every rank's pieces in rank order (pass `None` on the other ranks). Rank 0 holds one
+    /// piece of another rank at a time. Returns rank 0's first write error there. Collective.
+    pub fn stream<W: Write + ?Sized>(
+        &self,
+        pieces: &[Range<usize>],
+        fill: impl Fn(Range<usize>, &mut Vec<u8>),
+        out: Option<&mut W>,
+    ) -> io::Result<()> {
+        let comm = &self.comm;
+        let rank = comm.rank();
+        let counts: Vec<u64> = comm
+            .all_gather(&(pieces.len() as u64).to_le_bytes())
+            .iter()
+            .map(|b| u64::from_le_bytes(b[..8].try_into().expect("8 bytes")))
+            .collect();
+        let mut sink = Sink { out, error: None };
+        let mut buf = Vec::new();
+        let mut own = pieces.iter().cloned();
+        for (r, &count) in counts.iter().enumerate() {
+            for _ in 0..count {
+                // Rank 0's own pieces need no message (and no rank takes part in one).
+                if r == 0 {
+                    if rank == 0 {
+                        buf.clear();
+                        fill(own.next().expect("a piece of this rank"), &mut buf);
+                        sink.take(&buf);
+                    }
+                    continue;
+                }
+                let (send, from) = if rank == r {
+                    buf.clear();
+                    fill(own.next().expect("a piece of this rank"), &mut buf);
+                    (vec![(0, std::mem::take(&mut buf))], Vec::new())
+                } else if rank == 0 {
+                    (Vec::new(), vec![r])
+                } else {
+                    (Vec::new(), Vec::new())
+                };
+                let got = self.timed(|| comm.exchange(send, &from));
+                if let Some(b) = got.first() {
+                    sink.take(b);
+                }
+            }
+        }
+        match sink.error {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// `f` applied rank after rank, in rank order, to an accumulator that starts as `init` on
+    /// rank 0, each rank continuing from the previous one's result: the value one sequential
+    /// pass over the whole world gives, bit for bit, on every rank. Collective.
+    pub fn chain<T: Serialize + DeserializeOwned>(&self, init: T, f: impl FnOnce(T) -> T) -> T {
+        self.timed(|| chain_on(&*self.comm, init, f))
+    }
+
+    /// The sum of every rank's `x` (exact). Collective.
+    pub fn sum_u64(&self, x: u64) -> u64 {
+        let word = |b: &[u8]| u64::from_le_bytes(b[..8].try_into().expect("8 bytes"));
+        let add = |a: Vec<u8>, b: Vec<u8>| (word(&a) + word(&b)).to_le_bytes().to_vec();
+        word(&self.timed(|| self.comm.all_reduce(x.to_le_bytes().to_vec(), &add)))
+    }
+
+    /// The pairs whose first particle this rank owns (each pair of the whole list is one such
+    /// pair on exactly one rank), by index in the part's list, in order.
+    pub fn own_pairs<'a>(&'a self, w: &'a World) -> impl Iterator<Item = usize> + 'a {
+        w.nb.pairs
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| self.own.contains(&(p.i as usize)))
+            .map(|(q, _)| q)
+    }
+}
+
+/// Appends the postcard encoding of `v` to `buf`.
+pub fn append<T: Serialize + ?Sized>(buf: &mut Vec<u8>, v: &T) {
+    *buf = postcard::to_extend(v, std::mem::take(buf)).expect("encoding to memory does not fail");
+}
+
+/// [`Part::chain`] on the ranks of `comm`. Collective.
+pub(crate) fn chain_on<T: Serialize + DeserializeOwned>(
+    comm: &dyn Comm,
+    init: T,
+    f: impl FnOnce(T) -> T,
+) -> T {
+    let (rank, size) = (comm.rank(), comm.size());
+    let mut f = Some(f);
+    let mut acc = if rank == 0 {
+        Some((f.take().expect("once"))(init))
+    } else {
+        None
+    };
+    for r in 1..size {
+        let send = if rank == r - 1 {
+            vec![(r, encode(acc.as_ref().expect("this rank's value")))]
+        } else {
+            Vec::new()
+        };
+        let from = if rank == r { vec![r - 1] } else { Vec::new() };
+        if let Some(b) = comm.exchange(send, &from).first() {
+            let g = f.take().expect("once");
+            acc = Some(g(decode(b)));
+        }
+    }
+    // The last rank's value to every rank.
+    let last = size - 1;
+    let out = (0..size)
+        .map(|_| {
+            if rank == last {
+                encode(acc.as_ref().expect("the last value"))
+            } else {
+                Vec::new()
+            }
+        })
+        .collect();
+    decode(&comm.all_to_all(out)[last])
+}
+
+/// The smallest of every rank's `lo` and the largest of their `hi` (exact). Collective.
+pub(crate) fn min_max_on(comm: &dyn Comm, lo: f64, hi: f64) -> (f64, f64) {
+    let words = |b: &[u8]| {
+        (
+            f64::from_le_bytes(b[..8].try_into().expect("8 bytes")),
+            f64::from_le_bytes(b[8..16].try_into().expect("8 bytes")),
+        )
+    };
+    let both = |(a, b): (f64, f64)| [a.to_le_bytes(), b.to_le_bytes()].concat();
+    let merge = |x: Vec<u8>, y: Vec<u8>| {
+        let (a, b) = (words(&x), words(&y));
+        both((a.0.min(b.0), a.1.max(b.1)))
+    };
+    words(&comm.all_reduce(both((lo, hi)), &merge))
+}
+
+/// The postcard length prefix of a sequence of `n` items.
+fn seq_len(n: u64) -> Vec<u8> {
+    encode(&(n as usize))
+}
+
+/// Writes the postcard encoding of the whole world of the part `w` — the bytes
+/// `postcard::to_io(&whole_world)` gives, particles in the global order, pairs with their
+/// global ends — into `out` on rank 0 (`None` on the others), streamed from the ranks in pieces
+/// of [`PIECE_BYTES`]: no rank holds more than its part and one piece. Collective.
+pub fn encode_world<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Result<()> {
+    let part = w.part.as_ref().expect("a part of a world");
+    let total = part.total;
+    let own = part.own.clone();
+    let base = own.start;
+    let n_own = own.len();
+    let own_pairs: Vec<usize> = part.own_pairs(w).collect();
+    let pair_total: u64 = part.sum_u64(own_pairs.len() as u64);
+    // The fields of `World` in their declared order (a test checks the bytes against postcard's
+    // encoding of the gathered world).
+    macro_rules! put {
+        ($v:expr) => {
+            if let Some(o) = out.as_deref_mut() {
+                o.write_all(&encode($v))?;
+            }
+        };
+    }
+    macro_rules! raw {
+        ($b:expr) => {
+            if let Some(o) = out.as_deref_mut() {
+                o.write_all(&$b)?;
+            }
+        };
+    }
+    macro_rules! per_particle {
+        ($arr:expr, $each:expr) => {{
+            raw!(seq_len(total));
+            let a = &$arr;
+            part.stream(
+                &even_pieces(n_own, $each),
+                |r, buf| {
+                    for i in r {
+                        append(buf, &a[base + i]);
+                    }
+                },
+                out.as_deref_mut(),
+            )?;
+        }};
+    }
+    put!(&w.cell);
+    let p = &w.particles;
+    per_particle!(p.pos, 24);
+    per_particle!(p.vel, 24);
+    per_particle!(p.spin, 24);
+    per_particle!(p.radius, 8);
+    per_particle!(p.id, 5);
+    per_particle!(w.mass, 8);
+    per_particle!(w.inertia, 8);
+    put!(&w.material);
+    // The law: its variant and parameters as postcard writes them with no histories (the
+    // empty sequence's length, the last byte, left out), then the histories of the own pairs.
+    let mut head = encode(&crate::law::ContactLaw::new(w.law.spec()));
+    head.pop();
+    raw!(head);
+    raw!(seq_len(pair_total));
+    with_law!(&w.law, |_l, hist| {
+        let sizes = |k: usize| encoded_len(&hist[own_pairs[k]]);
+        part.stream(
+            &pieces(own_pairs.len(), PIECE_BYTES, sizes),
+            |r, buf| {
+                for k in r {
+                    append(buf, &hist[own_pairs[k]]);
+                }
+            },
+            out.as_deref_mut(),
+        )?;
+    });
+    put!(&w.dynamics);
+    raw!(seq_len(pair_total));
+    let global = |q: usize| {
+        let pr = w.nb.pairs[q];
+        crate::contact::Pair {
+            i: part.global[pr.i as usize] as u32,
+            j: part.global[pr.j as usize] as u32,
+            k: pr.k,
+        }
+    };
+    part.stream(
+        &even_pieces(own_pairs.len(), 13),
+        |r, buf| {
+            for k in r {
+                append(buf, &global(own_pairs[k]));
+            }
+        },
+        out.as_deref_mut(),
+    )?;
+    per_particle!(w.nb.disp, 24);
+    put!(&w.nb.h_ref);
+    put!(&w.nb.pending);
+    put!(&w.nb.rebuilds);
+    put!(&w.control);
+    put!(&w.servo);
+    put!(&w.step);
+    put!(&w.time);
+    put!(&w.dt);
+    put!(&w.dt_prev);
+    put!(&w.strain);
+    put!(&w.energy);
+    put!(&w.measures);
+    put!(&w.void_ratio_limits);
+    Ok(())
+}
