@@ -59,7 +59,93 @@ pub struct ContactView {
     pub elastic_energy: f64,
 }
 
+/// Counts and sums over the contacts that the outputs report, of the whole world (for a part of
+/// a world spread over ranks, every rank gets the whole world's).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactTotals {
+    /// Particles.
+    pub particles: u64,
+    /// Pairs in contact.
+    pub contacts: u64,
+    /// Particles with at least d + 1 contacts (not rattlers).
+    pub coordinated: u64,
+    /// The contacts of those particles, summed.
+    pub coordinated_contacts: u64,
+    /// Elastic energy stored in the contacts (J), summed in pair order.
+    pub elastic_energy: f64,
+}
+
+impl ContactTotals {
+    /// Coordination number 2 Nc / Np.
+    pub fn cn(&self) -> f64 {
+        if self.particles > 0 {
+            2.0 * self.contacts as f64 / self.particles as f64
+        } else {
+            0.0
+        }
+    }
+
+    /// Mechanical coordination number: the mean over the particles with at least d + 1
+    /// contacts.
+    pub fn cn_mech(&self) -> f64 {
+        if self.coordinated > 0 {
+            self.coordinated_contacts as f64 / self.coordinated as f64
+        } else {
+            0.0
+        }
+    }
+}
+
 impl World {
+    /// The contact counts and sums of the outputs ([`ContactTotals`]); for a part, collective.
+    pub fn contact_totals(&self) -> ContactTotals {
+        let need = self.dim().n() as u32 + 1;
+        let n = self.particles.len();
+        let own = self.part.as_ref().map_or(0..n, |p| p.own.clone());
+        let mut per = vec![0u32; n];
+        let mut contacts = 0u64;
+        let mut energy = 0.0;
+        self.for_each_contact(|c| {
+            per[c.pair.i as usize] += 1;
+            per[c.pair.j as usize] += 1;
+            if own.contains(&(c.pair.i as usize)) {
+                contacts += 1;
+                energy += c.elastic_energy;
+            }
+        });
+        let (mut coordinated, mut coordinated_contacts) = (0u64, 0u64);
+        for &z in per[own.clone()].iter().filter(|&&z| z >= need) {
+            coordinated += 1;
+            coordinated_contacts += z as u64;
+        }
+        let Some(part) = &self.part else {
+            return ContactTotals {
+                particles: n as u64,
+                contacts,
+                coordinated,
+                coordinated_contacts,
+                elastic_energy: energy,
+            };
+        };
+        let sums = part.sum_u64s(&[contacts, coordinated, coordinated_contacts]);
+        // The energy summed in pair order across the ranks, as one process sums it.
+        let elastic_energy = part.chain(0.0, |mut e: f64| {
+            self.for_each_contact(|c| {
+                if own.contains(&(c.pair.i as usize)) {
+                    e += c.elastic_energy;
+                }
+            });
+            e
+        });
+        ContactTotals {
+            particles: part.total,
+            contacts: sums[0],
+            coordinated: sums[1],
+            coordinated_contacts: sums[2],
+            elastic_energy,
+        }
+    }
+
     /// Number of listed pairs in contact and, per particle, its contact count.
     pub fn contact_counts(&self) -> (usize, Vec<u32>) {
         let mut per = vec![0u32; self.particles.len()];

@@ -393,12 +393,7 @@ impl VoidRatioLimits {
 /// Writes a packing as CSV into `w` (give it a buffered writer), streamed: a comment line, three
 /// rows of H, then `x,y,z,radius` per particle (SI), in the order of the input labels.
 pub fn write_csv(cell: &Cell, p: &Particles, w: &mut impl std::io::Write) -> std::io::Result<()> {
-    w.write_all(b"# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n")?;
-    let h = cell.h;
-    for a in 0..3 {
-        let r = h.row(a);
-        writeln!(w, "{},{},{}", r.x, r.y, r.z)?;
-    }
+    write_csv_head(cell, w)?;
     for i in p.order() {
         let (x, r) = (p.pos[i], p.radius[i]);
         writeln!(w, "{},{},{},{}", x.x, x.y, x.z, r)?;
@@ -406,13 +401,39 @@ pub fn write_csv(cell: &Cell, p: &Particles, w: &mut impl std::io::Write) -> std
     Ok(())
 }
 
+/// The lines of a packing CSV before its particles: the comment and the rows of H.
+pub fn write_csv_head<W: std::io::Write + ?Sized>(cell: &Cell, w: &mut W) -> std::io::Result<()> {
+    w.write_all(b"# conbal packing: rows of the cell matrix H (m), then x,y,z,radius (m)\n")?;
+    let h = cell.h;
+    for a in 0..3 {
+        let r = h.row(a);
+        writeln!(w, "{},{},{}", r.x, r.y, r.z)?;
+    }
+    Ok(())
+}
+
 /// Parses the CSV of [`write_csv`] line by line from `r` (give it a buffered reader), without
 /// holding the text; `#` lines and an optional `x,y,z,radius` header are skipped. For 2D the
 /// third row of H gives the thickness (H33) and x3 must be zero.
-pub fn read_csv(mut r: impl std::io::BufRead, dim: Dim) -> Result<(Cell, Particles), PackingError> {
-    let mut rows: Vec<[f64; 3]> = Vec::new();
+pub fn read_csv(r: impl std::io::BufRead, dim: Dim) -> Result<(Cell, Particles), PackingError> {
     let mut pos = Vec::new();
     let mut radius = Vec::new();
+    let (cell, _) = read_csv_with(r, dim, |x, r| {
+        pos.push(x);
+        radius.push(r);
+    })?;
+    Ok((cell, Particles::at_rest(pos, radius)))
+}
+
+/// [`read_csv`] handing each particle's centre and radius to `visit` in file order instead of
+/// keeping them: the cell and the particle count.
+pub fn read_csv_with(
+    mut r: impl std::io::BufRead,
+    dim: Dim,
+    mut visit: impl FnMut(DVec3, f64),
+) -> Result<(Cell, usize), PackingError> {
+    let mut rows: Vec<[f64; 3]> = Vec::new();
+    let mut count = 0usize;
     let mut buf = String::new();
     let mut ln = 0;
     loop {
@@ -478,8 +499,8 @@ pub fn read_csv(mut r: impl std::io::BufRead, dim: Dim) -> Result<(Cell, Particl
                     msg: format!("a 2D packing needs z = 0, found {}", vals[2]),
                 });
             }
-            pos.push(DVec3::new(vals[0], vals[1], vals[2]));
-            radius.push(vals[3]);
+            visit(DVec3::new(vals[0], vals[1], vals[2]), vals[3]);
+            count += 1;
         }
     }
     if rows.len() < 3 {
@@ -488,7 +509,7 @@ pub fn read_csv(mut r: impl std::io::BufRead, dim: Dim) -> Result<(Cell, Particl
             msg: "missing the three rows of the cell matrix".into(),
         });
     }
-    if pos.is_empty() {
+    if count == 0 {
         return Err(PackingError::Csv {
             line: 0,
             msg: "no particles".into(),
@@ -510,7 +531,7 @@ pub fn read_csv(mut r: impl std::io::BufRead, dim: Dim) -> Result<(Cell, Particl
             l: DMat3::ZERO,
             thickness,
         },
-        Particles::at_rest(pos, radius),
+        count,
     ))
 }
 

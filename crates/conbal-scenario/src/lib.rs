@@ -342,63 +342,180 @@ impl Scenario {
 
     /// Builds the initial run: generates or imports the packing, then the world and its stages.
     pub fn build(&self) -> Result<Run, ScenarioError> {
+        let (cell, particles) = self.packing_whole()?;
+        let mut sums = Sums::default();
+        particles.radius.iter().for_each(|&r| sums.add(r));
+        Ok(self.finish(cell, particles, &sums, None))
+    }
+
+    /// The initial run of rank `comm.rank()` of a run spread over ranks: every rank makes or
+    /// reads the packing and keeps only its stretch of it (cut by count), so that no rank holds
+    /// the whole packing's state: a packing file is read twice (its sums, then the stretch), a
+    /// tiled one made from the small one. A generated packing is generated on every rank (random
+    /// sequential addition is sequential: its centres and radii, some 90 bytes a particle, for
+    /// the moment of the generation). The parts of the run [`Scenario::build`] makes.
+    pub fn build_part(
+        &self,
+        comm: std::sync::Arc<dyn conbal_core::comm::Comm>,
+    ) -> Result<Run, ScenarioError> {
+        let mut sums = Sums::default();
+        let stretch = |n: usize| {
+            conbal_core::dist::assemble::count_cut(n as u64, comm.size()).range(comm.rank())
+        };
+        let (cell, own) = match &self.packing {
+            PackingSource::File(path) if self.tile == [1, 1, 1] => {
+                let (_, n) = self.read_packing(path, |_, r| sums.add(r))?;
+                self.radius_ratio(path, sums.whole.r_min, sums.whole.r_max)?;
+                let keep = stretch(n);
+                let (mut pos, mut radius, mut k) = (Vec::new(), Vec::new(), 0usize);
+                let (cell, _) = self.read_packing(path, |x, r| {
+                    if keep.contains(&k) {
+                        pos.push(x);
+                        radius.push(r);
+                    }
+                    k += 1;
+                })?;
+                let mut own = conbal_core::state::Particles::at_rest(pos, radius);
+                own.id = (keep.start as u32..keep.end as u32).collect();
+                (cell, own)
+            }
+            PackingSource::File(path) => {
+                let (cell, base) = self.read_packing_whole(path)?;
+                let copies = self.tiled_count(&base)?;
+                for _ in 0..copies {
+                    base.radius.iter().for_each(|&r| sums.add(r));
+                }
+                let cx = Ctx { file: &self.file };
+                let t = self.tile;
+                conbal_core::state::tile_range(&cell, &base, t, stretch(base.len() * copies))
+                    .map_err(|e| cx.bad("packing.tile", format!("{t:?}"), &e.to_string()))?
+            }
+            PackingSource::Generate { .. } => {
+                let (cell, all) = self.packing_whole()?;
+                all.radius.iter().for_each(|&r| sums.add(r));
+                let keep = stretch(all.len());
+                let own = conbal_core::state::Particles {
+                    pos: all.pos[keep.clone()].to_vec(),
+                    vel: all.vel[keep.clone()].to_vec(),
+                    spin: all.spin[keep.clone()].to_vec(),
+                    radius: all.radius[keep.clone()].to_vec(),
+                    id: all.id[keep].to_vec(),
+                };
+                (cell, own)
+            }
+        };
+        Ok(self.finish(cell, own, &sums, Some(comm)))
+    }
+
+    /// The whole packing: generated, or read (and tiled).
+    fn packing_whole(
+        &self,
+    ) -> Result<(conbal_core::state::Cell, conbal_core::state::Particles), ScenarioError> {
         let cx = Ctx { file: &self.file };
-        let (mut cell, particles) = match &self.packing {
+        let (cell, particles) = match &self.packing {
             PackingSource::Generate { spec, .. } => packing::generate(spec)
                 .map_err(|e| cx.bad("packing", "(generation)", &e.to_string()))?,
             PackingSource::File(path) => {
-                let file = std::fs::File::open(path).map_err(|e| ScenarioError::MissingFile {
-                    file: self.file.clone(),
-                    key: "packing.file".into(),
-                    path: path.display().to_string(),
-                    msg: e.to_string(),
-                })?;
-                let text = std::io::BufReader::with_capacity(1 << 20, file);
-                let (cell, parts) = packing::read_csv(text, self.dim).map_err(|e| {
-                    cx.bad(
-                        "packing.file",
-                        format!("{:?}", path.display().to_string()),
-                        &format!("a packing CSV ({e})"),
-                    )
-                })?;
-                let (lo, hi) = parts
-                    .radius
-                    .iter()
-                    .fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
-                let max = sections::packing::MAX_RADIUS_RATIO;
-                if hi > max * lo {
-                    return Err(cx.bad(
-                        "packing.file",
-                        format!(
-                            "{:?} (largest / smallest radius = {})",
-                            path.display().to_string(),
-                            (hi / lo * 1e3).round() / 1e3
-                        ),
-                        &format!("a packing whose radii are within a ratio of {max}"),
-                    ));
-                }
+                let (cell, parts) = self.read_packing_whole(path)?;
                 if self.tile == [1, 1, 1] {
                     (cell, parts)
                 } else {
+                    self.tiled_count(&parts)?;
                     let t = self.tile;
-                    let total = parts.len().saturating_mul(t.iter().product());
-                    if total > 50_000_000 {
-                        return Err(cx.bad(
-                            "packing.tile",
-                            format!(
-                                "{t:?} ({} particles × {} = {total})",
-                                parts.len(),
-                                t.iter().product::<usize>()
-                            ),
-                            "at most 5e7 particles in the tiled packing",
-                        ));
-                    }
                     conbal_core::state::tile_packing(&cell, &parts, t)
                         .map_err(|e| cx.bad("packing.tile", format!("{t:?}"), &e.to_string()))?
                 }
             }
         };
-        let mean_d = 2.0 * particles.radius.iter().sum::<f64>() / particles.len() as f64;
+        Ok((cell, particles))
+    }
+
+    /// Reads the packing file `path`, each particle handed to `visit`: its cell and count.
+    fn read_packing(
+        &self,
+        path: &Path,
+        visit: impl FnMut(conbal_core::glam::DVec3, f64),
+    ) -> Result<(conbal_core::state::Cell, usize), ScenarioError> {
+        let cx = Ctx { file: &self.file };
+        let file = std::fs::File::open(path).map_err(|e| ScenarioError::MissingFile {
+            file: self.file.clone(),
+            key: "packing.file".into(),
+            path: path.display().to_string(),
+            msg: e.to_string(),
+        })?;
+        let text = std::io::BufReader::with_capacity(1 << 20, file);
+        packing::read_csv_with(text, self.dim, visit).map_err(|e| {
+            cx.bad(
+                "packing.file",
+                format!("{:?}", path.display().to_string()),
+                &format!("a packing CSV ({e})"),
+            )
+        })
+    }
+
+    /// The whole packing of the file `path`, its radii checked.
+    fn read_packing_whole(
+        &self,
+        path: &Path,
+    ) -> Result<(conbal_core::state::Cell, conbal_core::state::Particles), ScenarioError> {
+        let (mut pos, mut radius) = (Vec::new(), Vec::new());
+        let (cell, _) = self.read_packing(path, |x, r| {
+            pos.push(x);
+            radius.push(r);
+        })?;
+        let parts = conbal_core::state::Particles::at_rest(pos, radius);
+        let (lo, hi) = parts
+            .radius
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &r| (a.min(r), b.max(r)));
+        self.radius_ratio(path, lo, hi)?;
+        Ok((cell, parts))
+    }
+
+    /// Refuses a packing file whose radii `lo` to `hi` are too far apart.
+    fn radius_ratio(&self, path: &Path, lo: f64, hi: f64) -> Result<(), ScenarioError> {
+        let cx = Ctx { file: &self.file };
+        let max = sections::packing::MAX_RADIUS_RATIO;
+        if hi > max * lo {
+            return Err(cx.bad(
+                "packing.file",
+                format!(
+                    "{:?} (largest / smallest radius = {})",
+                    path.display().to_string(),
+                    (hi / lo * 1e3).round() / 1e3
+                ),
+                &format!("a packing whose radii are within a ratio of {max}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The copies of `parts` that `packing.tile` makes, refused above 5 × 10⁷ particles.
+    fn tiled_count(&self, parts: &conbal_core::state::Particles) -> Result<usize, ScenarioError> {
+        let cx = Ctx { file: &self.file };
+        let t = self.tile;
+        let copies: usize = t.iter().product();
+        let total = parts.len().saturating_mul(copies);
+        if total > 50_000_000 {
+            return Err(cx.bad(
+                "packing.tile",
+                format!("{t:?} ({} particles × {copies} = {total})", parts.len()),
+                "at most 5e7 particles in the tiled packing",
+            ));
+        }
+        Ok(copies)
+    }
+
+    /// The run of the packing `particles` (this rank's stretch of it under `comm`, with the whole
+    /// packing's `sums`): the world and the stages.
+    fn finish(
+        &self,
+        mut cell: conbal_core::state::Cell,
+        particles: conbal_core::state::Particles,
+        sums: &Sums,
+        comm: Option<std::sync::Arc<dyn conbal_core::comm::Comm>>,
+    ) -> Run {
+        let mean_d = 2.0 * sums.radius / sums.whole.count as f64;
         if self.dim == Dim::Two {
             cell.thickness = self.thickness.unwrap_or(
                 if matches!(self.packing, PackingSource::File(_)) && cell.thickness > 0.0 {
@@ -410,21 +527,56 @@ impl Scenario {
             cell.h.z_axis = conbal_core::glam::DVec3::new(0.0, 0.0, cell.thickness);
         }
         let mut dynamics = self.dynamics.clone();
-        let r_min = particles
-            .radius
-            .iter()
-            .cloned()
-            .fold(f64::INFINITY, f64::min);
-        dynamics.skin *= r_min;
+        dynamics.skin *= sums.whole.r_min;
         let mut world = World::new(cell, particles, self.material, self.law, dynamics);
         if let PackingSource::Generate { limits, .. } = &self.packing {
             world.void_ratio_limits = *limits;
         }
+        if let Some(comm) = comm {
+            world = conbal_core::dist::assemble::fresh(world, comm, sums.whole);
+        }
         let stages = self.stages(mean_d);
-        Ok(Run {
+        Run {
             world,
             stages,
             progress: Progress::default(),
-        })
+        }
+    }
+}
+
+/// Sums over a packing's particles in label order, as one process takes them from the whole
+/// packing: the count, the radii, the volumes and areas, the extremes.
+struct Sums {
+    whole: conbal_core::state::Whole,
+    /// Σ r (m).
+    radius: f64,
+}
+
+impl Default for Sums {
+    fn default() -> Sums {
+        Sums {
+            whole: conbal_core::state::Whole {
+                count: 0,
+                volume: 0.0,
+                area: 0.0,
+                r_min: f64::INFINITY,
+                r_max: 0.0,
+            },
+            radius: 0.0,
+        }
+    }
+}
+
+impl Sums {
+    /// Counts the next particle, of radius `r` (m).
+    fn add(&mut self, r: f64) {
+        let pi = std::f64::consts::PI;
+        let w = &mut self.whole;
+        w.count += 1;
+        w.volume += 4.0 / 3.0 * pi * r * r * r;
+        w.area += pi * r * r;
+        w.r_min = w.r_min.min(r);
+        w.r_max = w.r_max.max(r);
+        self.radius += r;
     }
 }

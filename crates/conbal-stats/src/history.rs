@@ -2,7 +2,6 @@
 //! plots read their columns by it, so the two cannot drift apart. Values are SI (strains as
 //! numbers, stresses in Pa, energies in J); the definitions are those of `docs/physics.md`.
 
-use crate::coordination;
 use conbal_core::math::{gamma_invariant, get, mean_normal, tau_invariant, Dim, VOIGT};
 use conbal_core::program::Run;
 
@@ -265,7 +264,8 @@ pub fn row_of_stage(run: &Run, index: usize) -> String {
     let dim = w.dim();
     let e = &w.strain;
     let s = &w.measures.stress;
-    let (cn, cn_mech) = coordination(w);
+    let totals = w.contact_totals();
+    let (cn, cn_mech) = (totals.cn(), totals.cn_mech());
     let contacts = w.measures.contacts;
     let en = &w.energy;
     let (e0, p0) = run.stage_start(index + 1);
@@ -312,7 +312,7 @@ pub fn row_of_stage(run: &Run, index: usize) -> String {
             Column::Unbalanced => Cell::Real(w.measures.unbalanced),
             Column::Dt => Cell::Real(w.dt),
             Column::WBoundary => Cell::Real(en.boundary_work),
-            Column::EElastic => Cell::Real(w.elastic_energy()),
+            Column::EElastic => Cell::Real(totals.elastic_energy),
             Column::EKinetic => Cell::Real(en.kinetic),
             Column::DFriction => Cell::Real(en.friction),
             Column::DDamping => Cell::Real(en.local_damping),

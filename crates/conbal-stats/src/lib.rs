@@ -132,8 +132,40 @@ fn angle_of(n: DVec3, dim: Dim) -> f64 {
     }
 }
 
-/// Computes the statistics of the current state of `w`.
+/// The sums of the statistics over the contacts, taken in pair order (for a part of a world
+/// spread over ranks, continued rank after rank: the sums one process takes).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Tally {
+    nc: u64,
+    fsum: f64,
+    fab: [[f64; 3]; 3],
+    acount: Vec<u64>,
+    aforce: Vec<f64>,
+    mcount: Vec<u64>,
+    sliding: u64,
+}
+
+/// The indices of the particles this rank owns (every particle of a whole world).
+fn owned(w: &World) -> std::ops::Range<usize> {
+    w.part
+        .as_ref()
+        .map_or(0..w.particles.len(), |p| p.own.clone())
+}
+
+/// Adds `add` to `into`, entry by entry, `into` lengthened as needed.
+fn add_counts(into: &mut Vec<u64>, add: &[u64]) {
+    if into.len() < add.len() {
+        into.resize(add.len(), 0);
+    }
+    for (a, b) in into.iter_mut().zip(add) {
+        *a += b;
+    }
+}
+
+/// Computes the statistics of the current state of `w` (of the whole world: for a part of one
+/// spread over ranks, collective).
 pub fn stats(w: &World, o: &Options) -> Stats {
+    use conbal_core::dist::stream::fold_in_order;
     let dim = w.dim();
     let d = dim.n();
     let mu = w.law.friction();
@@ -142,28 +174,65 @@ pub fn stats(w: &World, o: &Options) -> Stats {
         o.mobilized_bins.max(1),
         o.force_bins.max(1),
     );
-    let np = w.particles.len();
+    let np = w.whole().count as usize;
+    let own = owned(w);
+    let first = |c: &conbal_core::measures::ContactView| own.contains(&(c.pair.i as usize));
     // The contacts are visited once per measure, never collected: at 10⁶ particles a list of
     // them would be a second copy of the state.
-    let mut per = vec![0u32; np];
-    let (mut nc, mut fsum) = (0usize, 0.0f64);
-    w.for_each_contact(|c| {
-        per[c.pair.i as usize] += 1;
-        per[c.pair.j as usize] += 1;
-        nc += 1;
-        fsum += c.fn_el;
-    });
-    let mean_fn = if nc > 0 { fsum / nc as f64 } else { 0.0 };
-    // Fabric.
-    let mut fab = [[0.0; 3]; 3];
-    w.for_each_contact(|c| {
-        let n = c.normal.to_array();
-        for (a, row) in fab.iter_mut().enumerate() {
-            for (b, v) in row.iter_mut().enumerate() {
-                *v += n[a] * n[b];
+    let (alo, ahi) = match dim {
+        Dim::Two => (0.0, 180.0),
+        Dim::Three => (0.0, 90.0),
+    };
+    let (mlo, mhi) = match dim {
+        Dim::Two => (-1.0, 1.0),
+        Dim::Three => (0.0, 1.0),
+    };
+    let start = Tally {
+        nc: 0,
+        fsum: 0.0,
+        fab: [[0.0; 3]; 3],
+        acount: vec![0; ka],
+        aforce: vec![0.0; ka],
+        mcount: vec![0; km],
+        sliding: 0,
+    };
+    let t = fold_in_order(w, start, |mut t| {
+        w.for_each_contact(|c| {
+            if !first(&c) {
+                return;
             }
-        }
+            t.nc += 1;
+            t.fsum += c.fn_el;
+            let n = c.normal.to_array();
+            for (a, row) in t.fab.iter_mut().enumerate() {
+                for (b, v) in row.iter_mut().enumerate() {
+                    *v += n[a] * n[b];
+                }
+            }
+            let k = bin(angle_of(c.normal, dim), alo, ahi, ka);
+            t.acount[k] += 1;
+            t.aforce[k] += c.fn_el;
+            t.sliding += c.sliding as u64;
+            let ft = c.ft.length();
+            let mut m = if mu > 0.0 && c.fn_el > 0.0 {
+                ((ft / c.fn_el).atan() / mu.atan()).min(1.0)
+            } else {
+                0.0
+            };
+            if dim == Dim::Two {
+                let tan = DVec3::new(-c.normal.y, c.normal.x, 0.0);
+                if c.ft.dot(tan) < 0.0 {
+                    m = -m;
+                }
+            }
+            t.mcount[bin(m, mlo, mhi, km)] += 1;
+        });
+        t
     });
+    let nc = t.nc as usize;
+    let mean_fn = if nc > 0 { t.fsum / nc as f64 } else { 0.0 };
+    // Fabric.
+    let mut fab = t.fab;
     if nc > 0 {
         for row in fab.iter_mut() {
             for v in row.iter_mut() {
@@ -177,17 +246,7 @@ pub fn stats(w: &World, o: &Options) -> Stats {
         row[a] -= tr / d as f64;
     }
     // Contact angles.
-    let (alo, ahi) = match dim {
-        Dim::Two => (0.0, 180.0),
-        Dim::Three => (0.0, 90.0),
-    };
-    let mut acount = vec![0u64; ka];
-    let mut aforce = vec![0.0; ka];
-    w.for_each_contact(|c| {
-        let k = bin(angle_of(c.normal, dim), alo, ahi, ka);
-        acount[k] += 1;
-        aforce[k] += c.fn_el;
-    });
+    let (acount, aforce) = (t.acount, t.aforce);
     let aedges = edges(alo, ahi, ka);
     let adensity: Vec<f64> = (0..ka)
         .map(|k| {
@@ -213,36 +272,43 @@ pub fn stats(w: &World, o: &Options) -> Stats {
             }
         })
         .collect();
-    // Mobilized angle.
-    let (mlo, mhi) = match dim {
-        Dim::Two => (-1.0, 1.0),
-        Dim::Three => (0.0, 1.0),
-    };
-    let mut mcount = vec![0u64; km];
-    let mut sliding = 0;
+    let (mcount, sliding) = (t.mcount, t.sliding as usize);
+    // Normal forces, against the mean, and the contacts per particle.
+    let mut per = vec![0u32; w.particles.len()];
     w.for_each_contact(|c| {
-        sliding += c.sliding as usize;
-        let ft = c.ft.length();
-        let mut m = if mu > 0.0 && c.fn_el > 0.0 {
-            ((ft / c.fn_el).atan() / mu.atan()).min(1.0)
-        } else {
-            0.0
-        };
-        if dim == Dim::Two {
-            let t = DVec3::new(-c.normal.y, c.normal.x, 0.0);
-            if c.ft.dot(t) < 0.0 {
-                m = -m;
-            }
-        }
-        mcount[bin(m, mlo, mhi, km)] += 1;
+        per[c.pair.i as usize] += 1;
+        per[c.pair.j as usize] += 1;
     });
-    // Normal forces.
-    let mut fcount = vec![0u64; kf];
-    if mean_fn > 0.0 {
-        w.for_each_contact(|c| {
-            fcount[bin(c.fn_el / mean_fn, 0.0, o.force_max, kf)] += 1;
-        });
-    }
+    let need = d as u32 + 1;
+    let (fcount, coordination, zsum, zcount) = fold_in_order(
+        w,
+        (vec![0u64; kf], Vec::<u64>::new(), 0u64, 0u64),
+        |(mut fcount, mut coordination, mut zsum, mut zcount)| {
+            if mean_fn > 0.0 {
+                w.for_each_contact(|c| {
+                    if first(&c) {
+                        fcount[bin(c.fn_el / mean_fn, 0.0, o.force_max, kf)] += 1;
+                    }
+                });
+            }
+            let zmax = per[own.clone()].iter().copied().max().unwrap_or(0) as usize;
+            let mut mine = vec![0u64; zmax + 1];
+            for &z in &per[own.clone()] {
+                mine[z as usize] += 1;
+                if z >= need {
+                    zsum += z as u64;
+                    zcount += 1;
+                }
+            }
+            add_counts(&mut coordination, &mine);
+            (fcount, coordination, zsum, zcount)
+        },
+    );
+    let coordination = if coordination.is_empty() {
+        vec![0]
+    } else {
+        coordination
+    };
     let pdf = |counts: &[u64], lo: f64, hi: f64| -> Vec<f64> {
         let w = (hi - lo) / counts.len() as f64;
         counts
@@ -256,18 +322,6 @@ pub fn stats(w: &World, o: &Options) -> Stats {
             })
             .collect()
     };
-    // Coordination.
-    let need = d as u32 + 1;
-    let zmax = per.iter().copied().max().unwrap_or(0) as usize;
-    let mut coordination = vec![0u64; zmax + 1];
-    let (mut zsum, mut zcount) = (0u64, 0u64);
-    for &z in &per {
-        coordination[z as usize] += 1;
-        if z >= need {
-            zsum += z as u64;
-            zcount += 1;
-        }
-    }
     Stats {
         dimension: d,
         particles: np,
@@ -313,29 +367,39 @@ pub fn stats(w: &World, o: &Options) -> Stats {
     }
 }
 
+/// The characteristic diameters of the grains, by mass (of the whole world; for a part of one
+/// spread over ranks, collective: the diameters travel to rank 0 in pieces, `None` on the other
+/// ranks).
+pub fn grading(w: &World) -> Option<conbal_core::packing::GradingStats> {
+    let own = owned(w);
+    let root = w.part.as_ref().is_none_or(|p| p.rank() == 0);
+    let mut bytes: Vec<u8> = Vec::new();
+    conbal_core::dist::stream::emit(
+        w,
+        own.len(),
+        8,
+        |r, buf| {
+            for i in r {
+                buf.extend_from_slice(&(2.0 * w.particles.radius[own.start + i]).to_le_bytes());
+            }
+        },
+        root.then_some(&mut bytes),
+    )
+    .expect("writing to memory does not fail");
+    root.then(|| {
+        let d: Vec<f64> = bytes
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect();
+        conbal_core::packing::GradingStats::of(&d)
+    })
+}
+
 /// Coordination number 2Nc/Np and the mechanical one (mean over particles with at least d + 1
 /// contacts), without the rest of [`stats`].
 pub fn coordination(w: &World) -> (f64, f64) {
-    let (nc, per) = w.contact_counts();
-    let np = w.particles.len();
-    let need = w.dim().n() as u32 + 1;
-    let (mut sum, mut count) = (0u64, 0u64);
-    for &z in per.iter().filter(|&&z| z >= need) {
-        sum += z as u64;
-        count += 1;
-    }
-    (
-        if np > 0 {
-            2.0 * nc as f64 / np as f64
-        } else {
-            0.0
-        },
-        if count > 0 {
-            sum as f64 / count as f64
-        } else {
-            0.0
-        },
-    )
+    let t = w.contact_totals();
+    (t.cn(), t.cn_mech())
 }
 
 /// A histogram as CSV: `lower, upper, count, density[, mean_force]`.

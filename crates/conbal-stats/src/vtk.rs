@@ -17,15 +17,17 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// One `DataArray` of `count` values of `ty` ("Float64" or "UInt64"), `comps` per tuple, whose
-/// little-endian bytes `fill` hands to its writer (`count` × 8 of them).
-fn data_array(
-    out: &mut dyn Write,
+/// little-endian bytes `fill` hands to its writer (`count` × 8 of them; `None` on the ranks that
+/// do not write: `fill` still runs there, as the values of a part are collective).
+fn data_array<W: Write + ?Sized>(
+    out: Option<&mut W>,
     ty: &str,
     name: Option<&str>,
     comps: usize,
     count: usize,
-    fill: &mut dyn FnMut(&mut dyn Write) -> std::io::Result<()>,
+    fill: impl FnOnce(Option<&mut dyn Write>) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
+    let Some(out) = out else { return fill(None) };
     let name = name.map(|n| format!(" Name=\"{n}\"")).unwrap_or_default();
     write!(
         out,
@@ -34,30 +36,43 @@ fn data_array(
     {
         let mut b = EncoderWriter::new(&mut *out, &STANDARD);
         b.write_all(&(8 * count as u64).to_le_bytes())?;
-        fill(&mut b)?;
+        fill(Some(&mut b as &mut dyn Write))?;
         b.finish()?;
     }
     out.write_all(b"</DataArray>\n")
 }
 
-/// Float64 values from a visit of them: `visit` calls its argument once per value.
-fn floats(
-    visit: impl Fn(&mut dyn FnMut(f64)),
-) -> impl FnMut(&mut dyn Write) -> std::io::Result<()> {
-    move |w: &mut dyn Write| {
-        let mut err = Ok(());
-        visit(&mut |x: f64| {
-            if err.is_ok() {
-                err = w.write_all(&x.to_le_bytes());
-            }
-        });
-        err
+/// The Float64 values of this rank's `n` items, `per` each (`item(k, push)` gives item k's),
+/// into `out`: the whole world's items in order ([`conbal_core::dist::stream::emit`]).
+fn floats<'a>(
+    w: &'a World,
+    n: usize,
+    per: usize,
+    item: impl Fn(usize, &mut dyn FnMut(f64)) + 'a,
+) -> impl FnOnce(Option<&mut dyn Write>) -> std::io::Result<()> + 'a {
+    move |out| {
+        conbal_core::dist::stream::emit(
+            w,
+            n,
+            8 * per,
+            |r, buf| {
+                for k in r {
+                    item(k, &mut |x: f64| buf.extend_from_slice(&x.to_le_bytes()));
+                }
+            },
+            out,
+        )
     }
 }
 
 /// UInt64 values 0, 1, 2, … or k, 2k, 3k, …: the connectivity and offsets of vertices and lines.
-fn counting(count: usize, from: u64, by: u64) -> impl FnMut(&mut dyn Write) -> std::io::Result<()> {
-    move |w: &mut dyn Write| {
+fn counting(
+    count: usize,
+    from: u64,
+    by: u64,
+) -> impl FnOnce(Option<&mut dyn Write>) -> std::io::Result<()> {
+    move |w: Option<&mut dyn Write>| {
+        let Some(w) = w else { return Ok(()) };
         for k in 0..count as u64 {
             w.write_all(&(from + by * k).to_le_bytes())?;
         }
@@ -65,30 +80,34 @@ fn counting(count: usize, from: u64, by: u64) -> impl FnMut(&mut dyn Write) -> s
     }
 }
 
-fn vectors(v: &[DVec3]) -> impl Fn(&mut dyn FnMut(f64)) + '_ {
-    move |f: &mut dyn FnMut(f64)| {
-        for x in v {
-            f(x.x);
-            f(x.y);
-            f(x.z);
-        }
-    }
-}
-
-/// Writes `path` with `body` through a buffered writer, atomically (a temporary file renamed).
+/// Writes `path` with `body` through a buffered writer, atomically (a temporary file renamed),
+/// on the rank that writes (`root`); `body` runs on every rank (with `None` elsewhere, and where
+/// the file cannot be made), so that every rank takes part in the pieces.
 fn write_file(
+    root: bool,
     path: &Path,
-    body: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+    body: impl FnOnce(Option<&mut Out>) -> std::io::Result<()>,
 ) -> Result<(), StatsError> {
+    if !root {
+        return body(None).map_err(|e| StatsError::Output {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        });
+    }
     let tmp = path.with_extension("vtp.tmp");
-    let done = (|| -> std::io::Result<()> {
-        let f = std::fs::File::create(&tmp)?;
-        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-        body(&mut w)?;
-        w.flush()?;
-        w.get_ref().sync_all()?;
-        Ok(())
-    })()
+    let done = match std::fs::File::create(&tmp) {
+        Err(e) => {
+            body(None).ok();
+            Err(e)
+        }
+        Ok(f) => (|| -> std::io::Result<()> {
+            let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
+            body(Some(&mut w))?;
+            w.flush()?;
+            w.get_ref().sync_all()?;
+            Ok(())
+        })(),
+    }
     .and_then(|()| std::fs::rename(&tmp, path));
     done.map_err(|e| {
         std::fs::remove_file(&tmp).ok();
@@ -99,184 +118,222 @@ fn write_file(
     })
 }
 
+/// The writer of a VTK file.
+type Out = std::io::BufWriter<std::fs::File>;
+
+/// The three components of `v[o + k]`, item by item.
+fn vector(v: &[DVec3], o: usize) -> impl Fn(usize, &mut dyn FnMut(f64)) + '_ {
+    move |k: usize, f: &mut dyn FnMut(f64)| {
+        let x = v[o + k];
+        f(x.x);
+        f(x.y);
+        f(x.z);
+    }
+}
+
 const HEAD: &str = "<VTKFile type=\"PolyData\" version=\"1.0\" byte_order=\"LittleEndian\" \
                     header_type=\"UInt64\">\n<PolyData>\n";
 const TAIL: &str = "</Piece>\n</PolyData>\n</VTKFile>\n";
 
-/// Writes `DIR/STEM-particles.vtp` and `DIR/STEM-contacts.vtp` for the state of `w`.
-pub fn write_state(w: &World, dir: &Path, stem: &str) -> Result<[PathBuf; 2], StatsError> {
+/// Writes `DIR/STEM-particles.vtp` and `DIR/STEM-contacts.vtp` for the state of `w`; for a part
+/// of a world spread over ranks, collective: `root` (rank 0) writes, every rank's particles and
+/// contacts streamed to it in order.
+pub fn write_state(
+    w: &World,
+    dir: &Path,
+    stem: &str,
+    root: bool,
+) -> Result<[PathBuf; 2], StatsError> {
     let p = &w.particles;
-    let n = p.len();
+    let n_all = p.len();
+    let own = w.part.as_ref().map_or(0..n_all, |q| q.own.clone());
+    let (o, n_own) = (own.start, own.len());
+    let n = w.whole().count as usize;
     let h_inv = w.cell.h.inverse();
     let wrapped = |i: usize| w.cell.wrap(&h_inv, p.pos[i]).0;
-    let (_, per) = w.contact_counts();
+    let mut per = vec![0u32; n_all];
+    w.for_each_contact(|c| {
+        per[c.pair.i as usize] += 1;
+        per[c.pair.j as usize] += 1;
+    });
     let pp = dir.join(format!("{stem}-particles.vtp"));
-    write_file(&pp, |out| {
-        out.write_all(HEAD.as_bytes())?;
-        writeln!(
-            out,
-            "<Piece NumberOfPoints=\"{n}\" NumberOfLines=\"0\" NumberOfStrips=\"0\" \
-             NumberOfPolys=\"0\" NumberOfVerts=\"{n}\">\n<PointData Scalars=\"radius\" \
-             Vectors=\"velocity\">"
-        )?;
+    write_file(root, &pp, |mut out| {
+        if let Some(out) = out.as_deref_mut() {
+            out.write_all(HEAD.as_bytes())?;
+            writeln!(
+                out,
+                "<Piece NumberOfPoints=\"{n}\" NumberOfLines=\"0\" NumberOfStrips=\"0\" \
+                 NumberOfPolys=\"0\" NumberOfVerts=\"{n}\">\n<PointData Scalars=\"radius\" \
+                 Vectors=\"velocity\">"
+            )?;
+        }
         let f64s = "Float64";
+        let radius = |k: usize, f: &mut dyn FnMut(f64)| f(p.radius[o + k]);
         data_array(
-            out,
+            out.as_deref_mut(),
             f64s,
             Some("radius"),
             1,
             n,
-            &mut floats(|f| p.radius.iter().for_each(|&r| f(r))),
+            floats(w, n_own, 1, radius),
         )?;
+        let vel = floats(w, n_own, 3, vector(&p.vel, o));
+        data_array(out.as_deref_mut(), f64s, Some("velocity"), 3, 3 * n, vel)?;
+        let spin = floats(w, n_own, 3, vector(&p.spin, o));
+        data_array(out.as_deref_mut(), f64s, Some("spin"), 3, 3 * n, spin)?;
+        let z = |k: usize, f: &mut dyn FnMut(f64)| f(per[o + k] as f64);
         data_array(
-            out,
-            f64s,
-            Some("velocity"),
-            3,
-            3 * n,
-            &mut floats(vectors(&p.vel)),
-        )?;
-        data_array(
-            out,
-            f64s,
-            Some("spin"),
-            3,
-            3 * n,
-            &mut floats(vectors(&p.spin)),
-        )?;
-        data_array(
-            out,
+            out.as_deref_mut(),
             f64s,
             Some("contacts"),
             1,
             n,
-            &mut floats(|f| per.iter().for_each(|&z| f(z as f64))),
+            floats(w, n_own, 1, z),
         )?;
+        let id = |k: usize, f: &mut dyn FnMut(f64)| f(p.id[o + k] as f64);
         data_array(
-            out,
+            out.as_deref_mut(),
             f64s,
             Some("id"),
             1,
             n,
-            &mut floats(|f| p.id.iter().for_each(|&i| f(i as f64))),
+            floats(w, n_own, 1, id),
         )?;
-        out.write_all(b"</PointData>\n<CellData/>\n<Points>\n")?;
+        if let Some(out) = out.as_deref_mut() {
+            out.write_all(b"</PointData>\n<CellData/>\n<Points>\n")?;
+        }
+        let at = |k: usize, f: &mut dyn FnMut(f64)| {
+            let x = wrapped(o + k);
+            f(x.x);
+            f(x.y);
+            f(x.z);
+        };
         data_array(
-            out,
+            out.as_deref_mut(),
             f64s,
             None,
             3,
             3 * n,
-            &mut floats(|f| {
-                for i in 0..n {
-                    let x = wrapped(i);
-                    f(x.x);
-                    f(x.y);
-                    f(x.z);
-                }
-            }),
+            floats(w, n_own, 3, at),
         )?;
-        out.write_all(b"</Points>\n<Verts>\n")?;
-        data_array(
-            out,
-            "UInt64",
-            Some("connectivity"),
-            1,
-            n,
-            &mut counting(n, 0, 1),
-        )?;
-        data_array(out, "UInt64", Some("offsets"), 1, n, &mut counting(n, 1, 1))?;
-        out.write_all(b"</Verts>\n")?;
-        out.write_all(TAIL.as_bytes())
+        if let Some(out) = out {
+            out.write_all(b"</Points>\n<Verts>\n")?;
+            data_array(
+                Some(out),
+                "UInt64",
+                Some("connectivity"),
+                1,
+                n,
+                counting(n, 0, 1),
+            )?;
+            data_array(
+                Some(out),
+                "UInt64",
+                Some("offsets"),
+                1,
+                n,
+                counting(n, 1, 1),
+            )?;
+            out.write_all(b"</Verts>\n")?;
+            out.write_all(TAIL.as_bytes())?;
+        }
+        Ok(())
     })?;
-    let mut m = 0;
-    w.for_each_contact(|_| m += 1);
+    // The contacts whose first particle is this rank's, in pair order: each contact once.
+    type View = conbal_core::measures::ContactView;
+    let column = |per: usize, g: &dyn Fn(&View, &mut Vec<f64>)| -> Vec<f64> {
+        let mut v = Vec::new();
+        w.for_each_contact(|c| {
+            if own.contains(&(c.pair.i as usize)) {
+                g(&c, &mut v);
+            }
+        });
+        debug_assert!(v.len().is_multiple_of(per));
+        v
+    };
+    let m_own = column(1, &|_, v| v.push(0.0)).len();
+    let m = match &w.part {
+        Some(q) => q.sum_u64(m_own as u64) as usize,
+        None => m_own,
+    };
+    let from = |v: Vec<f64>, per: usize| {
+        move |out: Option<&mut dyn Write>| {
+            floats(w, v.len() / per, per, |k, f| {
+                for x in &v[per * k..per * (k + 1)] {
+                    f(*x);
+                }
+            })(out)
+        }
+    };
     let pc = dir.join(format!("{stem}-contacts.vtp"));
-    write_file(&pc, |out| {
-        out.write_all(HEAD.as_bytes())?;
-        writeln!(
-            out,
-            "<Piece NumberOfPoints=\"{}\" NumberOfLines=\"{m}\" NumberOfStrips=\"0\" \
-             NumberOfPolys=\"0\" NumberOfVerts=\"0\">\n<PointData/>\n<CellData \
-             Scalars=\"normal_force\" Vectors=\"normal\">",
-            2 * m
-        )?;
-        // One value, or the three components of a vector, of each contact.
-        type View = conbal_core::measures::ContactView;
-        let scalar = |g: fn(&View) -> f64| floats(move |f| w.for_each_contact(|c| f(g(&c))));
-        let vector = |g: fn(&View) -> DVec3| {
-            floats(move |f| {
-                w.for_each_contact(|c| {
-                    let v = g(&c);
-                    f(v.x);
-                    f(v.y);
-                    f(v.z);
-                })
-            })
-        };
+    write_file(root, &pc, |mut out| {
+        if let Some(out) = out.as_deref_mut() {
+            out.write_all(HEAD.as_bytes())?;
+            writeln!(
+                out,
+                "<Piece NumberOfPoints=\"{}\" NumberOfLines=\"{m}\" NumberOfStrips=\"0\" \
+                 NumberOfPolys=\"0\" NumberOfVerts=\"0\">\n<PointData/>\n<CellData \
+                 Scalars=\"normal_force\" Vectors=\"normal\">",
+                2 * m
+            )?;
+        }
+        let three = |x: DVec3, v: &mut Vec<f64>| v.extend_from_slice(&[x.x, x.y, x.z]);
         let f64s = "Float64";
+        let fnv = column(1, &|c, v| v.push(c.fn_el));
         data_array(
-            out,
+            out.as_deref_mut(),
             f64s,
             Some("normal_force"),
             1,
             m,
-            &mut scalar(|c| c.fn_el),
+            from(fnv, 1),
         )?;
+        let nv = column(3, &|c, v| three(c.normal, v));
         data_array(
-            out,
+            out.as_deref_mut(),
             f64s,
             Some("normal"),
             3,
             3 * m,
-            &mut vector(|c| c.normal),
+            from(nv, 3),
         )?;
+        let tv = column(3, &|c, v| three(c.ft, v));
         data_array(
-            out,
+            out.as_deref_mut(),
             f64s,
             Some("tangential_force"),
             3,
             3 * m,
-            &mut vector(|c| c.ft),
+            from(tv, 3),
         )?;
-        data_array(
-            out,
-            f64s,
-            Some("sliding"),
-            1,
-            m,
-            &mut scalar(|c| c.sliding as u8 as f64),
-        )?;
-        out.write_all(b"</CellData>\n<Points>\n")?;
+        let sv = column(1, &|c, v| v.push(c.sliding as u8 as f64));
+        data_array(out.as_deref_mut(), f64s, Some("sliding"), 1, m, from(sv, 1))?;
+        if let Some(out) = out.as_deref_mut() {
+            out.write_all(b"</CellData>\n<Points>\n")?;
+        }
         // A segment from the centre of i (wrapped into the cell) along the branch vector.
-        data_array(
-            out,
-            f64s,
-            None,
-            3,
-            6 * m,
-            &mut floats(|f| {
-                w.for_each_contact(|c| {
-                    let a = wrapped(c.pair.i as usize);
-                    let b = a + c.branch;
-                    for x in [a.x, a.y, a.z, b.x, b.y, b.z] {
-                        f(x);
-                    }
-                })
-            }),
-        )?;
-        out.write_all(b"</Points>\n<Lines>\n")?;
-        data_array(
-            out,
-            "UInt64",
-            Some("connectivity"),
-            1,
-            2 * m,
-            &mut counting(2 * m, 0, 1),
-        )?;
-        data_array(out, "UInt64", Some("offsets"), 1, m, &mut counting(m, 2, 2))?;
-        out.write_all(b"</Lines>\n")?;
-        out.write_all(TAIL.as_bytes())
+        let seg = column(6, &|c, v| {
+            let a = wrapped(c.pair.i as usize);
+            let b = a + c.branch;
+            v.extend_from_slice(&[a.x, a.y, a.z, b.x, b.y, b.z]);
+        });
+        data_array(out.as_deref_mut(), f64s, None, 3, 6 * m, from(seg, 6))?;
+        if let Some(out) = out {
+            out.write_all(b"</Points>\n<Lines>\n")?;
+            let conn = counting(2 * m, 0, 1);
+            data_array(Some(out), "UInt64", Some("connectivity"), 1, 2 * m, conn)?;
+            data_array(
+                Some(out),
+                "UInt64",
+                Some("offsets"),
+                1,
+                m,
+                counting(m, 2, 2),
+            )?;
+            out.write_all(b"</Lines>\n")?;
+            out.write_all(TAIL.as_bytes())?;
+        }
+        Ok(())
     })?;
     Ok([pp, pc])
 }

@@ -1,13 +1,10 @@
-//! Runs spread over several ranks (docs/parallel.md): rank 0 builds the run (or reads its
-//! checkpoint) and sends every rank its part of the world ([`spread`]), which it steps; rank 0
-//! alone writes the run folder, from the whole world gathered whenever an output needs it, so
-//! that every file is the one a single process writes.
+//! Runs spread over several ranks (docs/parallel.md): every rank builds or reads its own part
+//! of the world and steps it; every rank drives its own [`crate::io::writer::Writer`], whose
+//! outputs are collective (rank 0 writes the files from the pieces the others send), so that
+//! every file is the one a single process writes and no rank holds the whole state.
 
-use crate::io::writer::Writer;
 use anyhow::Result;
 use conbal_core::comm::Comm;
-use conbal_core::dist;
-use conbal_core::program::{Flow, Observer, Run};
 use std::cell::RefCell;
 use std::sync::Arc;
 
@@ -70,20 +67,6 @@ pub fn from_root<T: serde::Serialize + serde::de::DeserializeOwned>(
     postcard::from_bytes(&comm.all_to_all(out)[0]).expect("rank 0's value, from the same build")
 }
 
-/// The run rank 0 built or read (`Some` there, `None` on the other ranks), spread over the
-/// ranks: each gets its part of the world and the program, and only rank 0 ever holds the whole
-/// world. Collective.
-pub fn spread(comm: Arc<dyn Comm>, run: Option<Run>) -> Run {
-    let program = run.as_ref().map(|r| (r.stages.clone(), r.progress.clone()));
-    let whole = run.as_ref().map(|r| &r.world).zip(program.as_ref());
-    let (world, (stages, progress)) = dist::scatter(whole, comm);
-    Run {
-        world,
-        stages,
-        progress,
-    }
-}
-
 /// What one rank held at the end of a spread run and what its steps cost: the load balance
 /// (`summary.json` `rank_load`).
 #[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
@@ -134,167 +117,4 @@ pub fn loads(
         .iter()
         .map(|b| postcard::from_bytes(b).expect("a load from the same build"))
         .collect()
-}
-
-/// The run `run` with the whole world `world` in place of its part.
-fn view(run: &Run, world: conbal_core::state::World) -> Run {
-    Run {
-        world,
-        stages: run.stages.clone(),
-        progress: run.progress.clone(),
-    }
-}
-
-/// The observer of every rank of a spread run: on rank 0 it drives the [`Writer`] with the whole
-/// world whenever the writer needs one (gathered from every rank), and every rank stops where
-/// rank 0 stops.
-pub struct Spread<'a> {
-    comm: Arc<dyn Comm>,
-    writer: Option<&'a mut Writer>,
-    probes: Option<crate::io::loci::ProbesOnly>,
-}
-
-impl<'a> Spread<'a> {
-    /// The observer of rank `comm.rank()`: `writer` on rank 0; on the others, `probes` writes the
-    /// branches of the yield-locus probes they run.
-    pub fn new(
-        comm: Arc<dyn Comm>,
-        writer: Option<&'a mut Writer>,
-        probes: Option<crate::io::loci::ProbesOnly>,
-    ) -> Spread<'a> {
-        Spread {
-            comm,
-            writer,
-            probes,
-        }
-    }
-
-    /// Calls `f` with the whole run when `whole` (gathered) or the part, on rank 0; then every
-    /// rank agrees on how to go on.
-    fn call(
-        &mut self,
-        run: &Run,
-        whole: bool,
-        f: impl FnOnce(&mut Writer, &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>>,
-    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        let gathered = if whole {
-            dist::gather_to(&run.world, Some(0))
-        } else {
-            None
-        };
-        let mut status = 0u8;
-        let mut error = None;
-        if let Some(w) = self.writer.as_deref_mut() {
-            let r = match gathered {
-                Some(g) => f(w, &view(run, g)),
-                None => f(w, run),
-            };
-            match r {
-                Ok(Flow::Stop) => status = 1,
-                Ok(Flow::Continue) => {}
-                Err(e) => {
-                    status = 2;
-                    error = Some(e);
-                }
-            }
-        }
-        if crate::interrupt::received().is_some() {
-            status = status.max(1);
-        }
-        match agree(&*self.comm, status) {
-            2 => Err(error.unwrap_or_else(|| "rank 0 could not write the outputs".into())),
-            1 => Ok(Flow::Stop),
-            _ => Ok(Flow::Continue),
-        }
-    }
-}
-
-impl Spread<'_> {
-    /// `f` on rank 0's writer with `run` (the whole run: experiments get it on every rank); then
-    /// every rank agrees whether it succeeded.
-    fn on_root(
-        &mut self,
-        run: &Run,
-        f: impl FnOnce(&mut Writer, &Run) -> Result<(), Box<dyn std::error::Error + Send + Sync>>,
-    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        let r = match self.writer.as_deref_mut() {
-            Some(w) => f(w, run),
-            None => Ok(()),
-        };
-        match (agree(&*self.comm, r.is_err() as u8), r) {
-            (_, Err(e)) => Err(e),
-            (0, Ok(())) => Ok(()),
-            _ => Err("rank 0 could not write the outputs".into()),
-        }
-    }
-}
-
-/// The test suite's fault on one rank alone: with `CONBAL_TEST_FAIL_RANK=R` (the MPI tests
-/// only), rank R panics after step 100, so that a failure the other ranks do not share can be
-/// checked to end every rank instead of leaving them waiting.
-fn fail_point(comm: &dyn Comm, step: u64) {
-    static RANK: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
-    let fail = RANK.get_or_init(|| {
-        std::env::var("CONBAL_TEST_FAIL_RANK")
-            .ok()
-            .and_then(|v| v.parse().ok())
-    });
-    if *fail == Some(comm.rank()) && step > 100 {
-        panic!(
-            "CONBAL_TEST_FAIL_RANK: a failure on rank {} alone",
-            comm.rank()
-        );
-    }
-}
-
-impl Observer for Spread<'_> {
-    fn stop(&self) -> conbal_core::program::Stop {
-        crate::interrupt::STOP
-    }
-
-    fn branches(&self) -> Option<&dyn conbal_core::program::locus::LocusObserver> {
-        match self.writer.as_deref() {
-            Some(w) => w.branches(),
-            None => self
-                .probes
-                .as_ref()
-                .map(|p| p as &dyn conbal_core::program::locus::LocusObserver),
-        }
-    }
-
-    fn experiment(
-        &mut self,
-        run: &Run,
-        index: usize,
-        result: &conbal_core::program::Experiment,
-    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        self.on_root(run, |w, r| w.experiment(r, index, result))
-    }
-
-    fn loci(
-        &mut self,
-        run: &Run,
-        index: usize,
-        loci: &[conbal_core::program::locus::Locus],
-    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        self.on_root(run, |w, r| w.loci(r, index, loci))
-    }
-
-    fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        fail_point(&*self.comm, run.world.step);
-        let wants = self
-            .writer
-            .as_deref_mut()
-            .is_some_and(|w| w.wants_world(run));
-        let whole = agree(&*self.comm, wants as u8) > 0;
-        self.call(run, whole, |w, r| w.step(r))
-    }
-
-    fn stage_end(
-        &mut self,
-        run: &Run,
-        index: usize,
-    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        self.call(run, true, |w, r| w.stage_end(r, index))
-    }
 }

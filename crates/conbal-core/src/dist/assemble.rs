@@ -22,6 +22,34 @@ pub fn count_cut(n: u64, ranks: usize) -> Partition {
     Partition::from_chunk_work(&work, ranks, CHUNK, n as usize)
 }
 
+/// A world of this rank's stretch of a packing without a list (made or read on every rank, each
+/// keeping `count_cut(whole.count, ranks)`'s range of it, in order): `w` holds those particles
+/// and no pairs, `whole` the whole packing's sums. The time step is that of the whole packing's
+/// smallest sphere. Not collective.
+pub fn fresh(mut w: World, comm: Arc<dyn Comm>, whole: Whole) -> World {
+    let cut = count_cut(whole.count, comm.size());
+    let r = cut.range(comm.rank());
+    assert_eq!(
+        w.particles.len(),
+        r.len(),
+        "this rank's stretch of the packing"
+    );
+    assert!(w.nb.pairs.is_empty(), "a packing without a list");
+    w.nb.pending = true;
+    w.part = Some(Part {
+        comm,
+        own: 0..r.len(),
+        global: (r.start as u64..r.end as u64).collect(),
+        total: whole.count,
+        whole,
+        waited: Default::default(),
+        send: Vec::new(),
+        recv: Vec::new(),
+    });
+    w.dt = w.rayleigh_cap();
+    w
+}
+
 /// Rank `comm.rank()`'s part under `cut`: `shell` (a world without particles or pairs: the
 /// cell, the law with the histories of `pairs`, the settings and the clock), `own` (the bodies
 /// of its stretch `cut.range(rank)`, in order), `pairs` (the pairs with an owned end in the

@@ -32,9 +32,14 @@ fn bad(what: &str, e: impl std::fmt::Display) -> io::Error {
 impl<R: Read> Stream<R> {
     /// Reads values from `inner` (give it a buffered reader).
     pub fn new(inner: R) -> Stream<R> {
+        Stream::with_scratch(inner, SCRATCH)
+    }
+
+    /// Reads values from `inner`, none longer than `scratch` bytes (strings are decoded there).
+    pub fn with_scratch(inner: R, scratch: usize) -> Stream<R> {
         Stream {
             inner,
-            scratch: vec![0u8; SCRATCH],
+            scratch: vec![0u8; scratch],
         }
     }
 
@@ -237,7 +242,7 @@ pub fn read_part<R: Read>(
         })
         .collect();
     drop(own);
-    let whole = whole_by_label(&*comm, &bodies, n);
+    let whole = whole_by_label(&*comm, &bodies, n)?;
     Ok((assemble(shell, &cut, comm, bodies, pairs, whole), s))
 }
 
@@ -326,7 +331,7 @@ fn skip_to_histories<R: Read>(s: &mut Stream<R>, n: u64) -> io::Result<()> {
 /// The whole world's sums ([`World::whole`]) from the ranks' bodies: the labels are dealt into
 /// consecutive ranges, one per rank, each sorted, and the sums continued rank after rank in label
 /// order, as one process sums them. Collective.
-pub(crate) fn whole_by_label(comm: &dyn Comm, bodies: &[Body], n: u64) -> Whole {
+pub(crate) fn whole_by_label(comm: &dyn Comm, bodies: &[Body], n: u64) -> io::Result<Whole> {
     let size = comm.size();
     let bucket = |id: u32| ((id as u128 * size as u128) / n.max(1) as u128) as usize;
     let mut out: Vec<Vec<(u32, f64)>> = (0..size).map(|_| Vec::new()).collect();
@@ -339,6 +344,20 @@ pub(crate) fn whole_by_label(comm: &dyn Comm, bodies: &[Body], n: u64) -> Whole 
         .flat_map(|b| super::decode::<Vec<(u32, f64)>>(b))
         .collect();
     mine.sort_unstable_by_key(|e| e.0);
+    // This rank's labels: exactly those that fall in its range, each once.
+    let first = (rank_start(comm.rank(), size, n)) as u32;
+    let last = rank_start(comm.rank() + 1, size, n) as u32;
+    let ok = mine.len() == (last - first) as usize
+        && mine
+            .iter()
+            .enumerate()
+            .all(|(k, e)| e.0 == first + k as u32);
+    if super::stream::any_on(comm, !ok) {
+        return Err(bad(
+            "the labels",
+            format!("labels must be 0..{n}, each once"),
+        ));
+    }
     let pi = std::f64::consts::PI;
     let sums = super::stream::chain_on(comm, (0.0f64, 0.0f64), |(mut v, mut a)| {
         for &(_, r) in &mine {
@@ -350,11 +369,17 @@ pub(crate) fn whole_by_label(comm: &dyn Comm, bodies: &[Body], n: u64) -> Whole 
     let lo = mine.iter().map(|e| e.1).fold(f64::INFINITY, f64::min);
     let hi = mine.iter().map(|e| e.1).fold(0.0, f64::max);
     let (r_min, r_max) = super::stream::min_max_on(comm, lo, hi);
-    Whole {
+    Ok(Whole {
         count: n,
         volume: sums.0,
         area: sums.1,
         r_min,
         r_max,
-    }
+    })
+}
+
+/// The first label of rank `r`'s range of `n` labels over `size` ranks: ⌈r n / size⌉, the
+/// smallest label l with ⌊l size / n⌋ = r.
+fn rank_start(r: usize, size: usize, n: u64) -> u64 {
+    ((r as u128 * n as u128).div_ceil(size as u128)) as u64
 }

@@ -138,8 +138,14 @@ impl Part {
         crate::reduce::root(&all, n, f)
     }
 
+    /// The largest of every rank's `mine`. Collective.
+    pub fn max_u8(&self, mine: u8) -> u8 {
+        let max = |a: Vec<u8>, b: Vec<u8>| vec![a[0].max(b[0])];
+        self.timed(|| self.comm.all_reduce(vec![mine], &max))[0]
+    }
+
     /// Whether `mine` holds on any rank. Collective.
-    pub(crate) fn any(&self, mine: bool) -> bool {
+    pub fn any(&self, mine: bool) -> bool {
         let or = |a: Vec<u8>, b: Vec<u8>| vec![a[0] | b[0]];
         self.timed(|| self.comm.all_reduce(vec![mine as u8], &or))[0] == 1
     }

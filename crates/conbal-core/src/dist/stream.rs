@@ -148,6 +148,15 @@ impl Part {
         word(&self.timed(|| self.comm.all_reduce(x.to_le_bytes().to_vec(), &add)))
     }
 
+    /// The sums of every rank's `xs`, entry by entry (exact). Collective.
+    pub fn sum_u64s(&self, xs: &[u64]) -> Vec<u64> {
+        let add = |a: Vec<u8>, b: Vec<u8>| -> Vec<u8> {
+            let (a, b): (Vec<u64>, Vec<u64>) = (decode(&a), decode(&b));
+            encode(&a.iter().zip(&b).map(|(x, y)| x + y).collect::<Vec<u64>>())
+        };
+        decode(&self.timed(|| self.comm.all_reduce(encode(&xs.to_vec()), &add)))
+    }
+
     /// The pairs whose first particle this rank owns (each pair of the whole list is one such
     /// pair on exactly one rank), by index in the part's list, in order.
     pub fn own_pairs<'a>(&'a self, w: &'a World) -> impl Iterator<Item = usize> + 'a {
@@ -162,6 +171,97 @@ impl Part {
 /// Appends the postcard encoding of `v` to `buf`.
 pub fn append<T: Serialize + ?Sized>(buf: &mut Vec<u8>, v: &T) {
     *buf = postcard::to_extend(v, std::mem::take(buf)).expect("encoding to memory does not fail");
+}
+
+/// This rank's items `0..n` as `fill` encodes them (`each`: about the bytes of one), into
+/// `out`: in one process straight through a piece buffer; for a part, every rank's items in rank
+/// order into rank 0's `out` ([`Part::stream`], collective).
+pub fn emit<W: Write + ?Sized>(
+    w: &World,
+    n: usize,
+    each: usize,
+    fill: impl Fn(Range<usize>, &mut Vec<u8>),
+    out: Option<&mut W>,
+) -> io::Result<()> {
+    let pieces = even_pieces(n, each);
+    match &w.part {
+        Some(part) => part.stream(&pieces, fill, out),
+        None => {
+            let Some(out) = out else { return Ok(()) };
+            let mut buf = Vec::new();
+            for r in pieces {
+                buf.clear();
+                fill(r, &mut buf);
+                out.write_all(&buf)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+/// `f` on an accumulator starting at `init`: applied once in one process; for a part, rank
+/// after rank ([`Part::chain`], collective). Give `f` the world's own items: a pass over the
+/// whole world in its order.
+pub fn fold_in_order<T: Serialize + DeserializeOwned>(
+    w: &World,
+    init: T,
+    f: impl FnOnce(T) -> T,
+) -> T {
+    match &w.part {
+        Some(part) => part.chain(init, f),
+        None => f(init),
+    }
+}
+
+/// The packing CSV of [`crate::packing::write_csv`] (particles in label order) of the world
+/// `w` into `out`: for a part, collective: the labels are dealt to the ranks in consecutive
+/// ranges, each rank sorts its own, and the lines travel to rank 0's `out` in rank order.
+pub fn write_packing_csv<W: Write + ?Sized>(w: &World, out: Option<&mut W>) -> io::Result<()> {
+    let Some(part) = &w.part else {
+        return match out {
+            Some(o) => {
+                let mut b = io::BufWriter::with_capacity(1 << 20, o);
+                crate::packing::write_csv(&w.cell, &w.particles, &mut b)?;
+                b.flush()
+            }
+            None => Ok(()),
+        };
+    };
+    let mut out = out.map(|o| Keep {
+        inner: o,
+        error: None,
+    });
+    if let Some(o) = out.as_mut() {
+        crate::packing::write_csv_head(&w.cell, o)?;
+    }
+    let (size, n) = (part.ranks(), part.total);
+    let p = &w.particles;
+    let mut deal: Vec<Vec<(u32, glam::DVec3, f64)>> = (0..size).map(|_| Vec::new()).collect();
+    for i in part.own.clone() {
+        let r = ((p.id[i] as u128 * size as u128) / n.max(1) as u128) as usize;
+        deal[r.min(size - 1)].push((p.id[i], p.pos[i], p.radius[i]));
+    }
+    let got = part.timed(|| part.comm.all_to_all(deal.iter().map(encode).collect()));
+    drop(deal);
+    let mut mine: Vec<(u32, glam::DVec3, f64)> = got
+        .iter()
+        .flat_map(|b| decode::<Vec<(u32, glam::DVec3, f64)>>(b))
+        .collect();
+    drop(got);
+    mine.sort_unstable_by_key(|e| e.0);
+    part.stream(
+        &even_pieces(mine.len(), 80),
+        |r, buf| {
+            for (_, x, rad) in &mine[r] {
+                writeln!(buf, "{},{},{},{}", x.x, x.y, x.z, rad).expect("to memory");
+            }
+        },
+        out.as_mut(),
+    )?;
+    match out.and_then(|k| k.error) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 /// [`Part::chain`] on the ranks of `comm`. Collective.
@@ -203,6 +303,12 @@ pub(crate) fn chain_on<T: Serialize + DeserializeOwned>(
     decode(&comm.all_to_all(out)[last])
 }
 
+/// Whether `mine` holds on any rank. Collective.
+pub(crate) fn any_on(comm: &dyn Comm, mine: bool) -> bool {
+    let or = |a: Vec<u8>, b: Vec<u8>| vec![a[0] | b[0]];
+    comm.all_reduce(vec![mine as u8], &or)[0] == 1
+}
+
 /// The smallest of every rank's `lo` and the largest of their `hi` (exact). Collective.
 pub(crate) fn min_max_on(comm: &dyn Comm, lo: f64, hi: f64) -> (f64, f64) {
     let words = |b: &[u8]| {
@@ -228,7 +334,46 @@ fn seq_len(n: u64) -> Vec<u8> {
 /// `postcard::to_io(&whole_world)` gives, particles in the global order, pairs with their
 /// global ends — into `out` on rank 0 (`None` on the others), streamed from the ranks in pieces
 /// of [`PIECE_BYTES`]: no rank holds more than its part and one piece. Collective.
-pub fn encode_world<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Result<()> {
+pub fn encode_world<W: Write + ?Sized>(w: &World, out: Option<&mut W>) -> io::Result<()> {
+    // Rank 0 keeps going through a failed write (keeping its error), so that every rank takes
+    // part in every piece.
+    let mut keeper = out.map(|o| Keep {
+        inner: o,
+        error: None,
+    });
+    encode_parts(w, keeper.as_mut())?;
+    match keeper.and_then(|k| k.error) {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// A writer that keeps its first error and takes (drops) everything after it.
+struct Keep<'a, W: Write + ?Sized> {
+    inner: &'a mut W,
+    error: Option<io::Error>,
+}
+
+impl<W: Write + ?Sized> Write for Keep<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if self.error.is_none() {
+            if let Err(e) = self.inner.write_all(buf) {
+                self.error = Some(e);
+            }
+        }
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        if self.error.is_none() {
+            if let Err(e) = self.inner.flush() {
+                self.error = Some(e);
+            }
+        }
+        Ok(())
+    }
+}
+
+fn encode_parts<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Result<()> {
     let part = w.part.as_ref().expect("a part of a world");
     let total = part.total;
     let own = part.own.clone();

@@ -51,7 +51,10 @@ impl World {
                 return fail(format!("{len} {what} for {n} particles"));
             }
         }
-        let mut seen = vec![false; n];
+        // A part's labels run over the whole world's (their uniqueness is checked as the part is
+        // read, across the ranks).
+        let labels = self.part.as_ref().map_or(n, |p| p.total as usize);
+        let mut seen = vec![false; if self.part.is_some() { 0 } else { n }];
         for i in 0..n {
             if !(finite3(p.pos[i]) && finite3(p.vel[i]) && finite3(p.spin[i])) {
                 return fail(format!("particle {i}: a non-finite position or velocity"));
@@ -63,12 +66,14 @@ impl World {
                 return fail(format!("particle {i}: a mass or inertia not positive"));
             }
             let id = p.id[i] as usize;
-            if id >= n || seen[id] {
+            if id >= labels || seen.get(id).copied().unwrap_or(false) {
                 return fail(format!(
-                    "particle {i}: label {id} (labels must be 0..{n}, each once)"
+                    "particle {i}: label {id} (labels must be 0..{labels}, each once)"
                 ));
             }
-            seen[id] = true;
+            if let Some(s) = seen.get_mut(id) {
+                *s = true;
+            }
             if !finite3(self.nb.disp[i]) {
                 return fail(format!("particle {i}: a non-finite displacement"));
             }

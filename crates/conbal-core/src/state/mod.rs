@@ -13,7 +13,7 @@ pub mod tile;
 pub use cell::Cell;
 pub use check::InvalidState;
 pub use particles::Particles;
-pub use tile::{tile_packing, TileError};
+pub use tile::{tile_packing, tile_range, TileError};
 
 use crate::contact::Neighbours;
 use crate::control::{ControlSpec, ServoMemory};

@@ -91,6 +91,32 @@ pub fn tile_packing(
     Ok((tiled_cell(cell, k), t))
 }
 
+/// The particles of global indices `range` of [`tile_packing`]'s tiling (the same order and
+/// labels), without making the others: a rank's stretch of a tiled packing.
+pub fn tile_range(
+    cell: &Cell,
+    p: &Particles,
+    k: [usize; 3],
+    range: std::ops::Range<usize>,
+) -> Result<(Cell, Particles), TileError> {
+    let n = p.len();
+    check(cell.dim, n, k)?;
+    let mut t = Particles::default();
+    for (c, _, s) in copies(cell, k) {
+        let lo = range.start.max(c * n);
+        let hi = range.end.min((c + 1) * n);
+        for q in lo..hi {
+            let i = q - c * n;
+            t.pos.push(p.pos[i] + s);
+            t.vel.push(p.vel[i]);
+            t.spin.push(p.spin[i]);
+            t.radius.push(p.radius[i]);
+            t.id.push((c * n) as u32 + p.id[i]);
+        }
+    }
+    Ok((tiled_cell(cell, k), t))
+}
+
 /// The pairs of a state tiled K times and their histories: pair (i, j, k) of copy c joins copy c
 /// of i to copy c + k (modulo K) of j, whose image in the large cell is ⌊(c + k) / K⌋; sorted and
 /// canonical, a history mirrored where the pair's ends swap.

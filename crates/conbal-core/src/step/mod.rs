@@ -184,10 +184,6 @@ impl Pipeline {
             *slot += (now - clock).as_secs_f64();
             clock = now;
         };
-        // A part's ghosts take their owners' state of the last step (the rebuild needs it too).
-        if let Some(part) = &w.part {
-            part.update_ghosts(&mut w.particles);
-        }
         let rebuilt = w.nb.pending;
         if rebuilt {
             // The per-pair scratch is made again for the new list: free it first, so that the
@@ -235,6 +231,11 @@ impl Pipeline {
         let body = self
             .integrator
             .run(w, &self.csr, &self.forces.out, &self.forces.moments);
+        // A part's ghosts take their owners' new state at once: the outputs between two steps
+        // see every pair as one process does, and the next step (and its rebuild) starts from it.
+        if let Some(part) = &w.part {
+            part.update_ghosts(&mut w.particles);
+        }
         lap(&mut self.profile.integrate);
         self.finish(w, &sums, &body, l);
         lap(&mut self.profile.finish);

@@ -19,7 +19,7 @@ fn particles_and_contacts_read_back() {
     w.particles.vel[1] = DVec3::new(1e-3, -2e-3, 0.0);
     let dir = std::env::temp_dir().join(format!("conbal-vtk-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let [pp, pc] = conbal_stats::vtk::write_state(&w, &dir, "hex").unwrap();
+    let [pp, pc] = conbal_stats::vtk::write_state(&w, &dir, "hex", true).unwrap();
     let piece = |path: &std::path::Path| match Vtk::import(path).unwrap().data {
         DataSet::PolyData { pieces, .. } => match pieces.into_iter().next().unwrap() {
             Piece::Inline(p) => *p,

@@ -65,47 +65,57 @@ fn threads(n: Option<usize>) -> Result<usize> {
     Ok(n)
 }
 
-/// Writes the packing of `run` as CSV to `path`, atomically and streamed.
-fn write_packing(path: &Path, run: &conbal_core::program::Run) -> Result<()> {
-    crate::io::write_atomic_with(path, |f| {
-        let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-        conbal_core::packing::write_csv(&run.world.cell, &run.world.particles, &mut w)?;
-        Ok(std::io::Write::flush(&mut w)?)
-    })
+/// Writes the packing of `run` as CSV to `path`, atomically and streamed; for a part of a world
+/// spread over ranks, collective (`root`: this rank writes the file).
+fn write_packing(path: &Path, run: &conbal_core::program::Run, root: bool) -> Result<()> {
+    use conbal_core::dist::stream::write_packing_csv;
+    if !root {
+        write_packing_csv(&run.world, None::<&mut std::fs::File>)?;
+        return Ok(());
+    }
+    let mut pieces_taken = false;
+    let r = crate::io::write_atomic_with(path, |f| {
+        pieces_taken = true;
+        Ok(write_packing_csv(&run.world, Some(f))?)
+    });
+    if !pieces_taken {
+        // The file could not be made: take the other ranks' pieces all the same.
+        write_packing_csv(&run.world, None::<&mut std::fs::File>)?;
+    }
+    r
 }
 
-/// Runs `run` with its outputs through `writer`: the run-folder files, the interrupt and failure
-/// checkpoints; `announce` prints the closing line. Spread over the ranks of
-/// [`crate::ranks::comm`] when there are several (`writer` on rank 0 only).
+/// `r` on this rank, agreed by every rank of the run of `w`: an error anywhere is an error
+/// everywhere (this rank's message where it failed here). Collective.
+fn agreed<T>(w: &conbal_core::state::World, r: Result<T>) -> Result<T> {
+    let Some(part) = &w.part else { return r };
+    match (part.any(r.is_err()), r) {
+        (_, Err(e)) => Err(e),
+        (false, Ok(v)) => Ok(v),
+        (true, Ok(_)) => Err(anyhow::anyhow!(
+            "another rank could not write the outputs (rank 0 says why)"
+        )),
+    }
+}
+
+/// Runs `run` (the whole world, or this rank's part of one spread over ranks) with its outputs
+/// through `writer` (every rank drives its own; rank 0's writes the files): the run-folder
+/// files, the interrupt and failure checkpoints; `announce` prints the closing line.
 fn execute(
-    run: Option<conbal_core::program::Run>,
-    mut writer: Option<Writer>,
-    probes: Option<crate::io::loci::ProbesOnly>,
+    mut run: conbal_core::program::Run,
+    mut writer: Writer,
     threads: usize,
     announce: bool,
 ) -> Result<()> {
     let t0 = std::time::Instant::now();
-    let comm = crate::ranks::comm();
-    let mut run = match &comm {
-        Some(c) => {
-            let start = match (writer.as_mut(), &run) {
-                (Some(w), Some(r)) if r.world.step == 0 => initial_outputs(w, r),
-                _ => Ok(()),
-            };
-            crate::ranks::agree_ok(&**c, start)?;
-            crate::ranks::spread(c.clone(), run)
-        }
-        None => {
-            let run = run.expect("one process builds its run");
-            if let Some(w) = writer.as_mut().filter(|_| run.world.step == 0) {
-                initial_outputs(w, &run)?;
-            }
-            run
-        }
-    };
+    if run.world.step == 0 {
+        let r = initial_outputs(&mut writer, &run);
+        agreed(&run.world, r)?;
+    }
     let mut pipe = Pipeline::new();
     crate::interrupt::install();
-    if writer.as_ref().is_some_and(|w| !w.quiet())
+    if writer.is_root()
+        && !writer.quiet()
         && conbal_core::program::density::needs_limits(&run, run.progress.stage)
         && !writer_quiet()
     {
@@ -114,54 +124,53 @@ fn execute(
              loose packing, without progress rows); give `packing.void_ratio_limits` to skip it"
         );
     }
-    let res = match &comm {
-        Some(c) => {
-            let mut obs = crate::ranks::Spread::new(c.clone(), writer.as_mut(), probes);
-            run.run(&mut pipe, &mut obs)
-        }
-        None => {
-            let w = writer.as_mut().expect("one process writes its outputs");
-            run.run(&mut pipe, w)
-        }
-    };
+    let res = run.run(&mut pipe, &mut writer);
     let wall = t0.elapsed().as_secs_f64();
-    if let Some(c) = &comm {
-        let loads = crate::ranks::loads(&**c, &run.world, &pipe.profile);
-        if let Some(w) = writer.as_mut() {
-            w.rank_load = Some(loads);
-        }
-        // The whole world on rank 0, for the closing outputs; the other ranks are done.
-        match conbal_core::dist::gather_to(&run.world, Some(0)) {
-            Some(world) => run.world = world,
-            None => return res.map_err(|e| anyhow::anyhow!("{e}")),
-        }
+    let ranks = run.world.part.as_ref().map(|p| p.ranks());
+    if let Some(part) = &run.world.part {
+        writer.rank_load = Some(crate::ranks::loads(
+            &**part.comm(),
+            &run.world,
+            &pipe.profile,
+        ));
     }
-    let mut writer = writer.expect("rank 0 writes the outputs");
-    if let Some(sig) = crate::interrupt::received().filter(|_| !run.finished()) {
+    let signal = crate::interrupt::received();
+    let interrupted = !run.finished()
+        && run
+            .world
+            .part
+            .as_ref()
+            .map_or(signal.is_some(), |p| p.any(signal.is_some()));
+    if interrupted {
+        let sig = signal.unwrap_or(libc_sigterm());
         // After a whole step (or, inside a yield-locus stage, at its start): resumable.
-        let path = writer.checkpoint(&run, "interrupted.ckpt")?;
-        writer.summary(&run, wall, threads, &pipe.profile, true)?;
-        let at = match run.stages.get(run.progress.stage) {
-            Some(st) if run.progress.stage_steps == 0 && is_experiment(st) => format!(
-                "in stage {} ({}), an experiment on copies of the state, which `conbal resume` \
-                 redoes from its start",
-                run.number(run.progress.stage),
-                st.name
-            ),
-            _ => format!("at step {}", run.world.step),
-        };
-        eprintln!(
-            "conbal: interrupted {at} (signal {sig}); the state is in {}; continue with `conbal resume {}`",
-            path.display(),
-            path.display()
-        );
+        let r = writer.checkpoint(&run, "interrupted.ckpt");
+        let path = agreed(&run.world, r)?;
+        let r = writer.summary(&run, wall, threads, &pipe.profile, true);
+        agreed(&run.world, r)?;
+        if writer.is_root() {
+            let at = match run.stages.get(run.progress.stage) {
+                Some(st) if run.progress.stage_steps == 0 && is_experiment(st) => format!(
+                    "in stage {} ({}), an experiment on copies of the state, which `conbal \
+                     resume` redoes from its start",
+                    run.number(run.progress.stage),
+                    st.name
+                ),
+                _ => format!("at step {}", run.world.step),
+            };
+            eprintln!(
+                "conbal: interrupted {at} (signal {sig}); the state is in {}; continue with `conbal resume {}`",
+                path.display(),
+                path.display()
+            );
+        }
         return Err(crate::interrupt::Interrupted(sig).into());
     }
     if let Err(e) = res {
-        let path = writer.checkpoint(&run, "failed.ckpt").ok();
-        writer
-            .summary(&run, wall, threads, &pipe.profile, false)
-            .ok();
+        let path = writer.checkpoint(&run, "failed.ckpt");
+        let path = agreed(&run.world, path).ok();
+        let r = writer.summary(&run, wall, threads, &pipe.profile, false);
+        agreed(&run.world, r).ok();
         return Err(anyhow::anyhow!("{e}")).with_context(|| {
             format!(
                 "run stopped at step {}{}",
@@ -171,22 +180,31 @@ fn execute(
             )
         });
     }
-    if run.finished() {
-        write_packing(&writer.dir.join("packing-final.csv"), &run)?;
+    let r = if run.finished() {
+        write_packing(
+            &writer.dir.join("packing-final.csv"),
+            &run,
+            writer.is_root(),
+        )
     } else {
-        writer.checkpoint(&run, &format!("step-{}.ckpt", run.world.step))?;
-    }
+        writer
+            .checkpoint(&run, &format!("step-{}.ckpt", run.world.step))
+            .map(|_| ())
+    };
+    agreed(&run.world, r)?;
     // A state this run went past (it was resumed from there, or continued beyond it).
     let stale = writer.dir.join("interrupted.ckpt");
-    if stale.exists() {
+    let r = if writer.is_root() && stale.exists() {
         std::fs::remove_file(&stale)
-            .with_context(|| format!("cannot remove the stale {}", stale.display()))?;
-    }
-    writer.summary(&run, wall, threads, &pipe.profile, false)?;
-    if announce && !writer_quiet() {
-        let ranks = comm
-            .map(|c| format!(" on {} ranks", c.size()))
-            .unwrap_or_default();
+            .with_context(|| format!("cannot remove the stale {}", stale.display()))
+    } else {
+        Ok(())
+    };
+    agreed(&run.world, r)?;
+    let r = writer.summary(&run, wall, threads, &pipe.profile, false);
+    agreed(&run.world, r)?;
+    if announce && writer.is_root() && !writer_quiet() {
+        let ranks = ranks.map(|n| format!(" on {n} ranks")).unwrap_or_default();
         eprintln!(
             "conbal: {} steps in {:.1} s{ranks}; outputs in {}",
             run.world.step,
@@ -195,6 +213,11 @@ fn execute(
         );
     }
     Ok(())
+}
+
+/// SIGTERM's number: the signal a rank that saw none reports when another rank was signalled.
+fn libc_sigterm() -> i32 {
+    15
 }
 
 /// Whether a stage is an experiment on copies of the state (it takes no steps of the run).
@@ -206,10 +229,16 @@ fn is_experiment(st: &conbal_core::program::Stage) -> bool {
     )
 }
 
-/// The first history row and `packing-initial.csv` of a run that starts at step 0.
+/// The first history row and `packing-initial.csv` of a run that starts at step 0 (collective
+/// for a part).
 fn initial_outputs(writer: &mut Writer, run: &conbal_core::program::Run) -> Result<()> {
-    writer.row(run)?;
-    write_packing(&writer.dir.join("packing-initial.csv"), run)
+    let row = writer.row(run);
+    let packing = write_packing(
+        &writer.dir.join("packing-initial.csv"),
+        run,
+        writer.is_root(),
+    );
+    row.and(packing)
 }
 
 fn writer_quiet() -> bool {
@@ -296,13 +325,15 @@ pub fn run_scenario(
     announce: bool,
 ) -> Result<PathBuf> {
     let dir = out.unwrap_or_else(|| PathBuf::from(&sc.name));
-    // Rank 0 alone builds the packing (the others get their parts of it).
-    let build = || -> Result<conbal_core::program::Run> {
-        Ok(sc.build().map_err(|e| InputError(e.to_string()))?)
-    };
+    // Every rank makes its own part of the packing; every rank learns whether all could.
     let run = match crate::ranks::comm() {
-        None => Some(build()?),
-        Some(c) => crate::ranks::agree_ok(&*c, (c.rank() == 0).then(build).transpose())?,
+        None => sc.build().map_err(|e| InputError(e.to_string()))?,
+        Some(c) => {
+            let run = sc
+                .build_part(c.clone())
+                .map_err(|e| InputError(e.to_string()).into());
+            crate::ranks::agree_ok(&*c, run)?
+        }
     };
     // Rank 0 alone owns the folder; every rank learns whether it could.
     let setup = || -> Result<Writer> {
@@ -319,32 +350,30 @@ pub fn run_scenario(
         w.stop_at = stop_at;
         Ok(w)
     };
-    let (w, probes) = outputs_on_root(setup, &dir, &sc.output, &sc.name, text)?;
-    execute(run, w, probes, threads, announce)?;
+    let w = writers(setup, &dir, &sc.output, &sc.name, text)?;
+    execute(run, w, threads, announce)?;
     Ok(dir)
 }
 
-/// The writer of the run folder `dir`, made by `setup` on the rank that writes (every rank
-/// learns whether it could); on the other ranks of a spread run, the sink of the yield-locus
-/// probes they run.
-fn outputs_on_root(
+/// This rank's writer of the run folder `dir`: made by `setup` on the rank that writes (every
+/// rank learns whether it could); on the other ranks of a spread run, a follower.
+fn writers(
     setup: impl FnOnce() -> Result<Writer>,
     dir: &Path,
     output: &conbal_scenario::OutputConfig,
     name: &str,
     scenario: &str,
-) -> Result<(Option<Writer>, Option<crate::io::loci::ProbesOnly>)> {
-    let w = match crate::ranks::comm() {
-        None => Some(setup()?),
+) -> Result<Writer> {
+    match crate::ranks::comm() {
+        None => setup(),
         Some(c) => {
             let w = (c.rank() == 0).then(setup).transpose();
-            crate::ranks::agree_ok(&*c, w)?
+            let w = crate::ranks::agree_ok(&*c, w)?;
+            Ok(w.unwrap_or_else(|| {
+                Writer::follower(dir, output.clone(), name.to_string(), scenario.to_string())
+            }))
         }
-    };
-    let probes = w.is_none().then(|| {
-        crate::io::loci::ProbesOnly(crate::io::loci::LociSink::new(dir, output, name, scenario))
-    });
-    Ok((w, probes))
+    }
 }
 
 /// What every rank of a resumed run needs of its checkpoint besides the state.
@@ -396,19 +425,21 @@ pub fn resume_into(
     let read = || -> Result<crate::io::checkpoint::Checkpoint> {
         Ok(read_checkpoint(checkpoint).map_err(|e| InputError(format!("{e:#}")))?)
     };
-    // Rank 0 alone reads the state; every rank learns the run's name, outputs and scenario.
-    let (ck, meta) = match crate::ranks::comm() {
-        None => {
-            let ck = read()?;
-            let meta = Meta::of(&ck);
-            (Some(ck), meta)
-        }
+    // Every rank reads its own part of the state (rank 0 checks the file's checksum first).
+    let ck = match crate::ranks::comm() {
+        None => read()?,
         Some(c) => {
-            let ck = crate::ranks::agree_ok(&*c, (c.rank() == 0).then(read).transpose())?;
-            let meta = crate::ranks::from_root(&*c, ck.as_ref().map(Meta::of).as_ref());
-            (ck, meta)
+            let verify = || -> Result<()> {
+                Ok(crate::io::checkpoint::verify(checkpoint)
+                    .map_err(|e| InputError(format!("{e:#}")))?)
+            };
+            crate::ranks::agree_ok(&*c, (c.rank() == 0).then(verify).transpose())?;
+            let ck = crate::io::checkpoint::read_part(checkpoint, c.clone())
+                .map_err(|e| InputError(format!("{e:#}")).into());
+            crate::ranks::agree_ok(&*c, ck)?
         }
     };
+    let meta = Meta::of(&ck);
     let home = checkpoint
         .parent()
         .map(Path::to_path_buf)
@@ -472,7 +503,7 @@ pub fn resume_into(
         w.stop_at = stop_at;
         Ok(w)
     };
-    let (w, probes) = outputs_on_root(setup, &dir, &meta.output, &meta.name, &meta.scenario)?;
-    execute(ck.map(|c| c.run), w, probes, n, announce)?;
+    let w = writers(setup, &dir, &meta.output, &meta.name, &meta.scenario)?;
+    execute(ck.run, w, n, announce)?;
     Ok(dir)
 }

@@ -16,7 +16,7 @@ pub fn run(checkpoint: &Path, out: Option<PathBuf>) -> Result<()> {
             .unwrap_or_default()
             .join("stats")
     });
-    let st = write_stats(&ck.run.world, &dir)?;
+    let st = write_stats(&ck.run.world, &dir, true)?;
     println!(
         "conbal stats: {} contacts, cn {:.3}, cn_mech {:.3}, sliding {:.3}; {}",
         st.contacts,

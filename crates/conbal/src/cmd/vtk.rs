@@ -17,7 +17,7 @@ pub fn run(checkpoints: &[PathBuf], out: &Path) -> Result<()> {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "state".into());
-        let [pp, pc] = conbal_stats::vtk::write_state(&c.run.world, out, &stem)?;
+        let [pp, pc] = conbal_stats::vtk::write_state(&c.run.world, out, &stem, true)?;
         let name = |p: &Path| {
             p.file_name()
                 .unwrap_or_default()

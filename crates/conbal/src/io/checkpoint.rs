@@ -98,6 +98,118 @@ pub fn write_ref(path: &Path, c: &CheckpointRef) -> Result<()> {
     })
 }
 
+/// Writes a checkpoint of `c.run`, whose world is a part of one spread over ranks, to `path`:
+/// every rank streams its share through rank 0 ([`conbal_core::dist::stream`]), which writes
+/// the file atomically (`root`: this is rank 0); the bytes are those of one process's
+/// checkpoint. Rank 0 takes every piece even when it cannot write (then it returns the error),
+/// so that no rank waits for it. Collective.
+pub fn write_part(path: &Path, c: &CheckpointRef, root: bool) -> Result<()> {
+    let world = &c.run.world;
+    if !root {
+        conbal_core::dist::stream::encode_world(world, None::<&mut std::fs::File>)?;
+        return Ok(());
+    }
+    let tmp = path.with_extension("ckpt.tmp");
+    let mut file = match std::fs::File::create(&tmp) {
+        Ok(f) => f,
+        Err(e) => {
+            conbal_core::dist::stream::encode_world(world, None::<&mut std::fs::File>)?;
+            return Err(e).with_context(|| format!("cannot write {}", tmp.display()));
+        }
+    };
+    let done = (|| -> Result<()> {
+        file.write_all(&[0u8; HEADER])?;
+        let (len, crc) = {
+            let mut out = Summing {
+                inner: std::io::BufWriter::with_capacity(BUFFER, &mut file),
+                len: 0,
+                crc: crc32fast::Hasher::new(),
+            };
+            let head = (c.name, c.output, c.scenario);
+            let written = postcard::to_io(&head, &mut out)
+                .map(|_| ())
+                .map_err(anyhow::Error::from);
+            // The world's pieces are taken whatever happened above.
+            let world_done = conbal_core::dist::stream::encode_world(world, Some(&mut out));
+            written.context("cannot encode checkpoint")?;
+            world_done?;
+            postcard::to_io(&(&c.run.stages, &c.run.progress), &mut out)
+                .context("cannot encode checkpoint")?;
+            out.flush()?;
+            (out.len, out.crc.clone().finalize())
+        };
+        let mut head = Vec::with_capacity(HEADER);
+        head.extend_from_slice(MAGIC);
+        head.extend_from_slice(&FORMAT.to_le_bytes());
+        head.extend_from_slice(&len.to_le_bytes());
+        head.extend_from_slice(&crc.to_le_bytes());
+        file.seek(SeekFrom::Start(0))?;
+        file.write_all(&head)?;
+        file.sync_all()?;
+        Ok(())
+    })();
+    if let Err(e) = done {
+        std::fs::remove_file(&tmp).ok();
+        return Err(e).with_context(|| format!("cannot write {}", tmp.display()));
+    }
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+}
+
+/// Checks a checkpoint's header and the checksum of its contents without decoding them.
+pub fn verify(path: &Path) -> Result<()> {
+    let open = || {
+        std::fs::File::open(path)
+            .with_context(|| format!("cannot read checkpoint {}", path.display()))
+    };
+    check_sum(open()?).with_context(|| format!("{}: not a usable checkpoint", path.display()))
+}
+
+/// The checkpoint `path` read on the ranks of `comm`, each rank its part of the world
+/// ([`conbal_core::dist::load`]; the header and checksum checked by [`verify`] first). The
+/// run's structure is checked on every rank. Collective.
+pub fn read_part(
+    path: &Path,
+    comm: std::sync::Arc<dyn conbal_core::comm::Comm>,
+) -> Result<Checkpoint> {
+    use conbal_core::dist::load::Stream;
+    let at_world = || -> std::io::Result<(std::io::BufReader<std::fs::File>, Meta)> {
+        let mut f = std::fs::File::open(path)?;
+        f.seek(SeekFrom::Start(HEADER as u64))?;
+        let mut s = Stream::with_scratch(std::io::BufReader::with_capacity(BUFFER, f), SCRATCH);
+        let name: String = s.value("the name")?;
+        let output: OutputConfig = s.value("the output settings")?;
+        let scenario: String = s.value("the scenario")?;
+        Ok((s.into_inner(), (name, output, scenario)))
+    };
+    let read = || -> std::io::Result<Checkpoint> {
+        let (_, (name, output, scenario)) = at_world()?;
+        let (world, mut rest) =
+            conbal_core::dist::load::read_part(|| at_world().map(|(r, _)| r), comm.clone())?;
+        let stages = rest.value("the stages")?;
+        let progress = rest.value("the progress")?;
+        Ok(Checkpoint {
+            name,
+            output,
+            scenario,
+            run: Run {
+                world,
+                stages,
+                progress,
+            },
+        })
+    };
+    let c = read().with_context(|| format!("{}: not a usable checkpoint", path.display()))?;
+    c.run
+        .check()
+        .context("the state is inconsistent")
+        .with_context(|| format!("{}: not a usable checkpoint", path.display()))?;
+    Ok(c)
+}
+
+/// The name, output settings and scenario at the head of a checkpoint's contents.
+type Meta = (String, OutputConfig, String);
+
 /// Reads a checkpoint file: the header, then the checksum of the contents in one pass, then the
 /// contents decoded in a second, both streamed (memory beyond the state is one buffer).
 pub fn read_checkpoint(path: &Path) -> Result<Checkpoint> {
@@ -110,10 +222,22 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint> {
 
 /// Checks the header and checksum of the checkpoint read by `first`, then decodes the one
 /// `again` opens at its start.
-fn decode(
-    mut first: std::fs::File,
-    again: impl Fn() -> Result<std::fs::File>,
-) -> Result<Checkpoint> {
+fn decode(first: std::fs::File, again: impl Fn() -> Result<std::fs::File>) -> Result<Checkpoint> {
+    check_sum(first)?;
+    let mut f = again()?;
+    f.seek(SeekFrom::Start(HEADER as u64))?;
+    // Room for the longest string the state holds (the scenario text): zeroed pages the system
+    // maps only when they are written, so only what a string uses is ever resident.
+    let mut scratch = vec![0u8; SCRATCH];
+    let (c, _): (Checkpoint, _) =
+        postcard::from_io((std::io::BufReader::with_capacity(BUFFER, f), &mut scratch))
+            .context("the contents do not decode (damaged or foreign)")?;
+    c.run.check().context("the state is inconsistent")?;
+    Ok(c)
+}
+
+/// Checks the header of the checkpoint `first` reads and the checksum of its contents.
+fn check_sum(mut first: std::fs::File) -> Result<()> {
     let size = first.metadata()?.len();
     let mut head = [0u8; HEADER];
     let got = read_up_to(&mut first, &mut head)?;
@@ -153,17 +277,7 @@ fn decode(
     if want != got {
         bail!("damaged: checksum {got:08x} of the contents, {want:08x} recorded");
     }
-    drop(buf);
-    let mut f = again()?;
-    f.seek(SeekFrom::Start(HEADER as u64))?;
-    // Room for the longest string the state holds (the scenario text): zeroed pages the system
-    // maps only when they are written, so only what a string uses is ever resident.
-    let mut scratch = vec![0u8; SCRATCH];
-    let (c, _): (Checkpoint, _) =
-        postcard::from_io((std::io::BufReader::with_capacity(BUFFER, f), &mut scratch))
-            .context("the contents do not decode (damaged or foreign)")?;
-    c.run.check().context("the state is inconsistent")?;
-    Ok(c)
+    Ok(())
 }
 
 /// Reads into `buf` until it is full or the file ends; the bytes read.

@@ -133,7 +133,7 @@ impl LocusObserver for LociSink {
     ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         let here = self.dir.join(format!("locus-{locus}"));
         if self.stats {
-            write_stats(&run.world, &here.join(format!("stats-{label}")))
+            write_stats(&run.world, &here.join(format!("stats-{label}")), true)
                 .map_err(|e| e.to_string())?;
         }
         // The states at points 1, 2 and O′, for pictures (`conbal picture`) and later analysis.

@@ -5,9 +5,18 @@ use anyhow::{Context, Result};
 use std::path::Path;
 
 /// Statistics of a state into `dir`: `stats.json`, one CSV per distribution, `stats.png`/`.svg`.
-pub fn write_stats(w: &conbal_core::state::World, dir: &Path) -> Result<conbal_stats::Stats> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+/// For a part of a world spread over ranks, the statistics are collective and `root` (rank 0)
+/// alone writes.
+pub fn write_stats(
+    w: &conbal_core::state::World,
+    dir: &Path,
+    root: bool,
+) -> Result<conbal_stats::Stats> {
     let st = conbal_stats::stats(w, &conbal_stats::Options::default());
+    if !root {
+        return Ok(st);
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_atomic(
         &dir.join("stats.json"),
         serde_json::to_string_pretty(&st)?.as_bytes(),

@@ -15,7 +15,10 @@ use conbal_stats::history;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// Writes outputs as the run goes.
+/// Writes outputs as the run goes. In a run spread over ranks every rank drives its own writer
+/// through the same calls (each output's sums and pieces are collective); the rank that holds
+/// the folder (rank 0, or the only process) writes the files, the others only the branches of
+/// the yield-locus probes they run.
 pub struct Writer {
     /// Output folder.
     pub dir: PathBuf,
@@ -25,7 +28,8 @@ pub struct Writer {
     pub name: String,
     /// Scenario text.
     pub scenario: String,
-    history: std::io::BufWriter<std::fs::File>,
+    /// `history.csv`, open on the rank that writes the folder; `None` on the others.
+    history: Option<std::io::BufWriter<std::fs::File>>,
     bar: Bar,
     /// When the last wall-time checkpoint was written (or the writer made).
     last_autosave: std::time::Instant,
@@ -33,15 +37,43 @@ pub struct Writer {
     autosaves: std::collections::VecDeque<PathBuf>,
     /// Stop after this step (tests of resume).
     pub stop_at: Option<u64>,
-    loci: LociSink,
+    loci: Branches,
     /// Under mpirun: what each rank held and spent at the end (`summary.json` `rank_load`).
     pub rank_load: Option<Vec<crate::ranks::Load>>,
-    /// Whether the next step's wall-time checkpoint is due, decided ahead by
-    /// [`Writer::wants_world`] (a run spread over ranks gathers the world for it); `None`: by
-    /// the clock at the step.
-    autosave_due: Option<bool>,
     /// Where the fraction of the run done goes, for a study's display ([`crate::progress::sharing`]).
     share: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
+}
+
+/// Where the branches of yield-locus probes go: every branch (the rank that writes the folder),
+/// or only those of the probes this rank runs.
+enum Branches {
+    All(LociSink),
+    Probes(super::loci::ProbesOnly),
+}
+
+type BoxError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Whether `mine` holds on any rank of the run of `w` (itself in one process). Collective.
+fn any(w: &conbal_core::state::World, mine: bool) -> bool {
+    w.part.as_ref().map_or(mine, |p| p.any(mine))
+}
+
+/// How every rank goes on after an output call that gave `mine` on this one: an error on any
+/// rank is an error on every rank (with this rank's message where it failed here), a stop on
+/// any rank stops every rank. Collective.
+fn settle(w: &conbal_core::state::World, mine: Result<Flow, BoxError>) -> Result<Flow, BoxError> {
+    let code = match &mine {
+        Ok(Flow::Continue) => 0,
+        Ok(Flow::Stop) => 1,
+        Err(_) => 2,
+    };
+    let all = w.part.as_ref().map_or(code, |p| p.max_u8(code));
+    match (all, mine) {
+        (_, Err(e)) => Err(e),
+        (2, Ok(_)) => Err("another rank could not write the outputs (rank 0 says why)".into()),
+        (1, Ok(_)) => Ok(Flow::Stop),
+        (_, Ok(f)) => Ok(f),
+    }
 }
 
 impl Writer {
@@ -82,8 +114,8 @@ impl Writer {
             .append(true)
             .open(&path)
             .with_context(|| format!("cannot write {}", path.display()))?;
-        let history = std::io::BufWriter::new(f);
-        let loci = LociSink::new(dir, &cfg, &name, &scenario);
+        let history = Some(std::io::BufWriter::new(f));
+        let loci = Branches::All(LociSink::new(dir, &cfg, &name, &scenario));
         Ok(Writer {
             dir: dir.to_path_buf(),
             cfg,
@@ -96,26 +128,45 @@ impl Writer {
             autosaves: std::collections::VecDeque::new(),
             stop_at: None,
             loci,
-            autosave_due: None,
             rank_load: None,
         })
+    }
+
+    /// The writer of a rank that does not write the folder `dir` of a run spread over ranks: it
+    /// takes part in every output and writes only the branches of the probes it runs.
+    pub fn follower(dir: &Path, cfg: OutputConfig, name: String, scenario: String) -> Writer {
+        let probes = super::loci::ProbesOnly(LociSink::new(dir, &cfg, &name, &scenario));
+        Writer {
+            dir: dir.to_path_buf(),
+            cfg,
+            name,
+            scenario,
+            history: None,
+            bar: Bar::new(true),
+            share: None,
+            last_autosave: std::time::Instant::now(),
+            autosaves: std::collections::VecDeque::new(),
+            stop_at: None,
+            loci: Branches::Probes(probes),
+            rank_load: None,
+        }
+    }
+
+    /// Whether this rank writes the folder.
+    pub fn is_root(&self) -> bool {
+        self.history.is_some()
+    }
+
+    /// Prints `msg` on the rank that writes the folder (under the progress bar).
+    pub fn println(&self, msg: &str) {
+        if self.is_root() {
+            self.bar.println(msg);
+        }
     }
 
     /// Whether the run is quiet (no progress bar, no notices on the terminal).
     pub fn quiet(&self) -> bool {
         self.bar.quiet()
-    }
-
-    /// Whether the outputs after this step of `run` read the whole state (a history row, a
-    /// checkpoint, a wall-time checkpoint now due); the wall-time decision is kept for the
-    /// step's call.
-    pub fn wants_world(&mut self, run: &Run) -> bool {
-        let step = run.world.step;
-        let every = self.cfg.checkpoint_minutes * 60.0;
-        let due = every > 0.0 && self.last_autosave.elapsed().as_secs_f64() >= every;
-        self.autosave_due = Some(due);
-        due || self.row_due(run)
-            || (self.cfg.checkpoint_every > 0 && step.is_multiple_of(self.cfg.checkpoint_every))
     }
 
     /// Whether this step writes a history row: every `output.every` steps, and in a cyclic
@@ -135,15 +186,21 @@ impl Writer {
         per > 0.0 && cyclic && (now * per).floor() > (before * per).floor()
     }
 
-    /// Writes a history row now.
+    /// Writes a history row now (its sums are collective).
     pub fn row(&mut self, run: &Run) -> Result<()> {
-        self.history.write_all(history::row(run).as_bytes())?;
+        let text = history::row(run);
+        if let Some(h) = self.history.as_mut() {
+            h.write_all(text.as_bytes())?;
+        }
         Ok(())
     }
 
-    /// Writes a checkpoint `file` in the output folder.
+    /// Writes a checkpoint `file` in the output folder (and its VTK pair); for a part,
+    /// collective, streamed through rank 0.
     pub fn checkpoint(&mut self, run: &Run, file: &str) -> Result<PathBuf> {
-        self.history.flush()?;
+        if let Some(h) = self.history.as_mut() {
+            h.flush()?;
+        }
         let c = CheckpointRef {
             name: &self.name,
             output: &self.cfg,
@@ -151,7 +208,11 @@ impl Writer {
             run,
         };
         let path = self.dir.join(file);
-        checkpoint::write_ref(&path, &c)?;
+        if run.world.part.is_some() {
+            checkpoint::write_part(&path, &c, self.is_root())?;
+        } else {
+            checkpoint::write_ref(&path, &c)?;
+        }
         if self.cfg.vtk {
             self.vtk(run, file.trim_end_matches(".ckpt"))?;
         }
@@ -162,8 +223,13 @@ impl Writer {
     /// (entries of an earlier, resumed run are kept up to the current time).
     fn vtk(&mut self, run: &Run, stem: &str) -> Result<()> {
         let dir = self.dir.join("vtk");
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let [pp, pc] = conbal_stats::vtk::write_state(&run.world, &dir, stem)?;
+        if self.is_root() {
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        let [pp, pc] = conbal_stats::vtk::write_state(&run.world, &dir, stem, self.is_root())?;
+        if !self.is_root() {
+            return Ok(());
+        }
         let pvd = dir.join("run.pvd");
         let t = run.world.time;
         let mut entries: Vec<(f64, String, String)> = Vec::new();
@@ -201,17 +267,18 @@ impl Writer {
     /// the last one; the two most recent are kept.
     fn autosave(&mut self, run: &Run) -> Result<()> {
         let every = self.cfg.checkpoint_minutes * 60.0;
-        let due = self
-            .autosave_due
-            .take()
-            .unwrap_or_else(|| every > 0.0 && self.last_autosave.elapsed().as_secs_f64() >= every);
-        if !due {
+        if every <= 0.0 {
+            return Ok(());
+        }
+        // Due on every rank when due on any (each rank's clock).
+        let due = self.last_autosave.elapsed().as_secs_f64() >= every;
+        if !any(&run.world, due) {
             return Ok(());
         }
         let path = self.checkpoint(run, &format!("autosave-{}.ckpt", run.world.step))?;
         self.autosaves.push_back(path);
         while self.autosaves.len() > 2 {
-            if let Some(old) = self.autosaves.pop_front() {
+            if let Some(old) = self.autosaves.pop_front().filter(|_| self.is_root()) {
                 std::fs::remove_file(&old).ok();
             }
         }
@@ -228,11 +295,19 @@ impl Writer {
         profile: &conbal_core::step::Profile,
         interrupted: bool,
     ) -> Result<()> {
-        self.history.flush()?;
+        if let Some(h) = self.history.as_mut() {
+            h.flush()?;
+        }
         self.bar.finish();
         let w = &run.world;
         let dim = w.dim();
-        let (cn, cn_mech) = conbal_stats::coordination(w);
+        // The collective sums first, on every rank; then rank 0 alone writes.
+        let totals = w.contact_totals();
+        let (cn, cn_mech) = (totals.cn(), totals.cn_mech());
+        let grading = conbal_stats::grading(w);
+        if !self.is_root() {
+            return Ok(());
+        }
         let ranks = crate::ranks::comm().map_or(1, |c| c.size());
         // The triaxial stages' peaks and critical states come from their rows of history.csv.
         let table = std::fs::read_to_string(self.dir.join("history.csv"))
@@ -284,14 +359,12 @@ impl Writer {
         let j = serde_json::json!({
             "name": self.name,
             "dimension": dim.n(),
-            "particles": w.particles.len(),
+            "particles": w.whole().count,
             "contacts": w.measures.contacts,
             "porosity": w.porosity(),
             "void_ratio": w.void_ratio(),
             "void_ratio_limits": w.void_ratio_limits,
-            "grading": conbal_core::packing::GradingStats::of(
-                &w.particles.radius.iter().map(|r| 2.0 * r).collect::<Vec<_>>()
-            ),
+            "grading": grading,
             "p": mean_normal(&w.measures.stress, dim),
             "tau_oct": tau_invariant(&w.measures.stress, dim),
             "cn": cn,
@@ -317,7 +390,7 @@ impl Writer {
             "stages": stages,
             "energy": {
                 "boundary_work": en.boundary_work,
-                "elastic": w.elastic_energy(),
+                "elastic": totals.elastic_energy,
                 "kinetic": en.kinetic,
                 "friction": en.friction,
                 "local_damping": en.local_damping,
@@ -454,8 +527,34 @@ fn stage_info(st: &conbal_core::program::Stage) -> serde_json::Value {
     j
 }
 
-impl Observer for Writer {
-    fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+/// The test suite's fault on one rank alone: with `CONBAL_TEST_FAIL_RANK=R` (the MPI tests
+/// only), rank R panics after step 100, so that a failure the other ranks do not share can be
+/// checked to end every rank instead of leaving them waiting.
+fn fail_point(run: &Run) {
+    static RANK: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
+    let Some(part) = &run.world.part else { return };
+    let fail = RANK.get_or_init(|| {
+        std::env::var("CONBAL_TEST_FAIL_RANK")
+            .ok()
+            .and_then(|v| v.parse().ok())
+    });
+    if *fail == Some(part.rank()) && run.world.step > 100 {
+        panic!(
+            "CONBAL_TEST_FAIL_RANK: a failure on rank {} alone",
+            part.rank()
+        );
+    }
+}
+
+impl Writer {
+    /// Whether the run stops after this step: the step `stop_at` asked for was reached, or a
+    /// signal came (on any rank: agreed by [`settle`]).
+    fn stop_due(&self, run: &Run) -> bool {
+        self.stop_at.is_some_and(|s| run.world.step >= s) || crate::interrupt::received().is_some()
+    }
+
+    /// The outputs after a step.
+    fn after_step(&mut self, run: &Run) -> Result<()> {
         let step = run.world.step;
         if self.row_due(run) {
             self.row(run)?;
@@ -463,56 +562,23 @@ impl Observer for Writer {
         if self.cfg.checkpoint_every > 0 && step.is_multiple_of(self.cfg.checkpoint_every) {
             self.checkpoint(run, &format!("step-{step}.ckpt"))?;
         }
-        if step.is_multiple_of(100) {
+        if step.is_multiple_of(100) && self.is_root() {
             self.bar.update(run);
             if let Some(s) = &self.share {
                 let f = crate::progress::run_fraction(run);
                 s.store(f.to_bits(), std::sync::atomic::Ordering::Relaxed);
             }
         }
-        if self.stop_at.is_some_and(|s| step >= s) || crate::interrupt::received().is_some() {
-            return Ok(Flow::Stop);
-        }
-        self.autosave(run)?;
-        Ok(Flow::Continue)
-    }
-
-    fn stop(&self) -> conbal_core::program::Stop {
-        crate::interrupt::STOP
-    }
-
-    fn branches(&self) -> Option<&dyn LocusObserver> {
-        Some(&self.loci)
-    }
-
-    fn loci(
-        &mut self,
-        run: &Run,
-        _index: usize,
-        loci: &[Locus],
-    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        write_loci(&self.dir, run.world.dim(), loci)?;
         Ok(())
     }
 
-    fn experiment(
-        &mut self,
-        run: &Run,
-        index: usize,
-        result: &conbal_core::program::Experiment,
-    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        super::experiment::write(&self.dir, run, index, result)?;
-        Ok(())
-    }
-
-    fn stage_end(
-        &mut self,
-        run: &Run,
-        index: usize,
-    ) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
+    /// The outputs at the end of stage `index`.
+    fn after_stage(&mut self, run: &Run, index: usize) -> Result<()> {
         // The row of a stage's final state is labelled with that stage.
         let row = history::row_of_stage(run, index);
-        self.history.write_all(row.as_bytes())?;
+        if let Some(h) = self.history.as_mut() {
+            h.write_all(row.as_bytes())?;
+        }
         let name = run.stages[index].name.replace(
             |c: char| !c.is_ascii_alphanumeric() && c != '-' && c != '_',
             "_",
@@ -520,19 +586,83 @@ impl Observer for Writer {
         let number = run.number(index);
         self.checkpoint(run, &format!("stage-{number}-{name}.ckpt"))?;
         if let Some(msg) = compaction_report(run, index) {
-            self.bar.println(&msg);
+            self.println(&msg);
         }
         if self.cfg.stats {
             write_stats(
                 &run.world,
                 &self.dir.join(format!("stats-stage-{number}-{name}")),
+                self.is_root(),
             )?;
         }
-        if self.stop_at.is_some_and(|s| run.world.step >= s)
-            || crate::interrupt::received().is_some()
-        {
+        Ok(())
+    }
+
+    /// `f` on the rank that writes the folder; then every rank agrees whether it succeeded.
+    fn on_root(
+        &mut self,
+        run: &Run,
+        f: impl FnOnce(&mut Writer) -> Result<(), BoxError>,
+    ) -> Result<(), BoxError> {
+        let r = if self.is_root() { f(self) } else { Ok(()) };
+        settle(&run.world, r.map(|()| Flow::Continue)).map(|_| ())
+    }
+}
+
+impl Observer for Writer {
+    fn step(&mut self, run: &Run) -> Result<Flow, BoxError> {
+        fail_point(run);
+        let r = self.after_step(run).map_err(BoxError::from);
+        let flow = r.map(|()| {
+            if self.stop_due(run) {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        });
+        if let Flow::Stop = settle(&run.world, flow)? {
             return Ok(Flow::Stop);
         }
-        Ok(Flow::Continue)
+        let r = self.autosave(run).map_err(BoxError::from);
+        settle(&run.world, r.map(|()| Flow::Continue))
+    }
+
+    fn stop(&self) -> conbal_core::program::Stop {
+        crate::interrupt::STOP
+    }
+
+    fn branches(&self) -> Option<&dyn LocusObserver> {
+        Some(match &self.loci {
+            Branches::All(l) => l,
+            Branches::Probes(p) => p,
+        })
+    }
+
+    fn loci(&mut self, run: &Run, _index: usize, loci: &[Locus]) -> Result<(), BoxError> {
+        let dim = run.world.dim();
+        self.on_root(run, |w| Ok(write_loci(&w.dir, dim, loci)?))
+    }
+
+    fn experiment(
+        &mut self,
+        run: &Run,
+        index: usize,
+        result: &conbal_core::program::Experiment,
+    ) -> Result<(), BoxError> {
+        self.on_root(run, |w| {
+            Ok(super::experiment::write(&w.dir, run, index, result)?)
+        })
+    }
+
+    fn stage_end(&mut self, run: &Run, index: usize) -> Result<Flow, BoxError> {
+        let r = self.after_stage(run, index).map_err(BoxError::from);
+        let flow = r.map(|()| {
+            if self.stop_due(run) {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        });
+        settle(&run.world, flow)
     }
 }
