@@ -2,12 +2,12 @@
 //! it after the current step, stops the run cleanly, and the caller writes `interrupted.ckpt` and
 //! `summary.json` and exits with 128 + the signal (130, 143).
 
-use std::sync::atomic::{AtomicI32, AtomicU64, Ordering};
-use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, LazyLock, OnceLock};
 use std::time::{Duration, Instant};
 
-/// The signal received, 0 for none.
-static SIGNAL: AtomicI32 = AtomicI32::new(0);
+/// The signal received, 0 for none (set by the handlers signal-hook installs).
+static SIGNAL: LazyLock<Arc<AtomicUsize>> = LazyLock::new(|| Arc::new(AtomicUsize::new(0)));
 
 /// A run ended by a signal: exit code 128 + `0`.
 #[derive(Debug)]
@@ -21,21 +21,31 @@ impl std::fmt::Display for Interrupted {
 
 impl std::error::Error for Interrupted {}
 
-#[cfg(unix)]
-extern "C" fn record(sig: libc::c_int) {
-    // Async-signal-safe: one atomic store.
-    SIGNAL.store(sig, Ordering::SeqCst);
-}
-
-/// Installs the handlers for SIGINT and SIGTERM (the run stops after its current step).
+/// Installs the handlers for SIGINT and SIGTERM (the run stops after its current step): each
+/// only stores the signal's number (signal-hook's flag handlers, async-signal-safe).
 pub fn install() {
     #[cfg(unix)]
-    // SAFETY: `record` only stores to an atomic, which is async-signal-safe; installed before the
-    // run's threads start their work.
-    unsafe {
-        let handler = record as extern "C" fn(libc::c_int) as libc::sighandler_t;
-        libc::signal(libc::SIGINT, handler);
-        libc::signal(libc::SIGTERM, handler);
+    {
+        use signal_hook::consts::{SIGINT, SIGTERM};
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            for sig in [SIGINT, SIGTERM] {
+                // A handler that cannot be installed leaves that signal's default action.
+                signal_hook::flag::register_usize(sig, SIGNAL.clone(), sig as usize).ok();
+            }
+        });
+    }
+}
+
+/// Output piped into a program that stops reading (`conbal bench | head`) ends conbal quietly,
+/// as for other command-line tools, instead of a panic on the failed write: SIGPIPE takes its
+/// default action again (Rust's runtime ignores it).
+pub fn end_on_broken_pipe() {
+    #[cfg(unix)]
+    {
+        let always = Arc::new(std::sync::atomic::AtomicBool::new(true));
+        signal_hook::flag::register_conditional_default(signal_hook::consts::SIGPIPE, always)
+            .ok();
     }
 }
 
@@ -70,7 +80,7 @@ fn stop_now() -> bool {
 /// The signal received since [`install`] (or reported by the host's poll), if any.
 pub fn received() -> Option<i32> {
     if let s @ 1.. = SIGNAL.load(Ordering::SeqCst) {
-        return Some(s);
+        return Some(s as i32);
     }
     let poll = POLL.get()?;
     let now = START.get_or_init(Instant::now).elapsed().as_micros() as u64;

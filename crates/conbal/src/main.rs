@@ -226,11 +226,7 @@ fn launched_ranks() -> Option<usize> {
 fn main() -> ExitCode {
     // Output piped into a program that stops reading (`conbal bench | head`) ends conbal quietly,
     // as for other command-line tools, instead of a panic on the failed write.
-    #[cfg(unix)]
-    // SAFETY: restoring the default action of SIGPIPE before any thread starts.
-    unsafe {
-        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-    }
+    conbal::interrupt::end_on_broken_pipe();
     let cli = Cli::parse();
     // Under mpirun (the MPI build): every rank runs this program; MPI ends when `_mpi` drops.
     #[cfg(feature = "mpi")]

@@ -94,6 +94,10 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         })
         .collect();
     drop(records);
+    drop(work);
+    // The old arrays and list now live in the travellers: free them before the exchanges (the
+    // new ones are made from the travellers).
+    release(w);
     let order = |t: &Traveller| (t.key, t.body.g);
     mine.sort_by_key(order);
 
@@ -113,16 +117,9 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         }
         starts.push(at);
     }
-    let mut out: Vec<Vec<Traveller>> = (0..size).map(|_| Vec::new()).collect();
-    for t in mine {
-        let r = starts.partition_point(|s| *s <= order(&t)).max(1) - 1;
-        out[r].push(t);
-    }
-    let mut mine: Vec<Traveller> = comm
-        .all_to_all(out.iter().map(encode).collect())
-        .iter()
-        .flat_map(|b| decode::<Vec<Traveller>>(b))
-        .collect();
+    let mut mine = exchange_travellers(&*comm, mine, |t| {
+        starts.partition_point(|s| *s <= order(t)).max(1) - 1
+    });
     mine.sort_by_key(order);
     let counts: Vec<u64> = comm
         .all_gather(&(mine.len() as u64).to_le_bytes())
@@ -152,16 +149,8 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         }
     }
     let cut = Partition::from_chunk_work(&chunk_work, size, CHUNK, total as usize);
-    let mut out: Vec<Vec<Traveller>> = (0..size).map(|_| Vec::new()).collect();
-    for t in mine {
-        out[cut.owner(t.body.g as usize)].push(t);
-    }
     // Ranks hold ascending ranges: the concatenation in rank order is in global order.
-    let mine: Vec<Traveller> = comm
-        .all_to_all(out.iter().map(encode).collect())
-        .iter()
-        .flat_map(|b| decode::<Vec<Traveller>>(b))
-        .collect();
+    let mine = exchange_travellers(&*comm, mine, |t| cut.owner(t.body.g as usize));
 
     // 4. Ghosts: every rank's key range, and the particles within the cutoff of each.
     let range = match (mine.first(), mine.last()) {
@@ -201,16 +190,30 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         .map(|b| decode(b))
         .collect();
 
-    // The part's particles: owned and ghosts in global order.
-    let mut bodies: Vec<(Body, u32)> = mine.iter().map(|t| (t.body.clone(), rank as u32)).collect();
-    for (q, list) in got.iter().enumerate() {
-        bodies.extend(list.iter().map(|b| (b.clone(), q as u32)));
+    // The part's particles: owned and ghosts in global order (the owned moved out of the
+    // travellers, which keep their records).
+    let own_count = mine.len();
+    let ghost_ids: Vec<(usize, Vec<u64>)> = got
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| !l.is_empty())
+        .map(|(q, l)| (q, l.iter().map(|b| b.g).collect()))
+        .collect();
+    let mut records_of: Vec<Vec<Record>> = Vec::with_capacity(own_count);
+    let mut bodies: Vec<(Body, u32)> =
+        Vec::with_capacity(own_count + got.iter().map(Vec::len).sum::<usize>());
+    for t in mine {
+        records_of.push(t.records);
+        bodies.push((t.body, rank as u32));
+    }
+    for (q, list) in got.into_iter().enumerate() {
+        bodies.extend(list.into_iter().map(|b| (b, q as u32)));
     }
     bodies.sort_by_key(|(b, _)| b.g);
     let global: Vec<u64> = bodies.iter().map(|(b, _)| b.g).collect();
     let owner: Vec<u32> = bodies.iter().map(|(_, o)| *o).collect();
     let start = owner.partition_point(|&o| (o as usize) < rank);
-    let own = start..start + mine.len();
+    let own = start..start + own_count;
     debug_assert!(owner[own.clone()].iter().all(|&o| o as usize == rank));
     let local = |g: u64| global.binary_search(&g).expect("a local particle") as u32;
     for (_, list) in send.iter_mut() {
@@ -218,11 +221,9 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
             *o = (start + *o as usize) as u32;
         }
     }
-    let recv: Vec<(usize, Vec<u32>)> = got
-        .iter()
-        .enumerate()
-        .filter(|(_, l)| !l.is_empty())
-        .map(|(q, l)| (q, l.iter().map(|b| local(b.g)).collect()))
+    let recv: Vec<(usize, Vec<u32>)> = ghost_ids
+        .into_iter()
+        .map(|(q, l)| (q, l.into_iter().map(local).collect()))
         .collect();
     let plain: Vec<Body> = bodies.into_iter().map(|(b, _)| b).collect();
     set_bodies(w, &plain);
@@ -243,59 +244,64 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
     pairs.retain(|q| owned(q.i) || owned(q.j));
 
     // 5. Histories by key: ours, then those of pairs whose record is on the other end's owner.
-    let mut held: HashMap<(u32, u32, [i8; 3]), Record> = HashMap::new();
-    for t in mine {
-        for r in t.records {
-            held.insert((r.a, r.b, r.k), r);
-        }
-    }
-    let find = |held: &HashMap<(u32, u32, [i8; 3]), Record>, q: &Pair| -> Option<(Vec<u8>, bool)> {
-        let (a, b) = (p.id[q.i as usize], p.id[q.j as usize]);
-        // Same orientation and image: the pair as it was; else its ends swapped (for a pair
-        // with its own image: the image changed sign), and the history is mirrored.
-        if let Some(r) = held.get(&(a, b, q.k)) {
-            return Some((r.hist.clone(), false));
-        }
-        let swapped = held.get(&(b, a, [-q.k[0], -q.k[1], -q.k[2]]))?;
-        Some((swapped.hist.clone(), true))
+    // Records stay where they are; the maps and the matches hold their indices.
+    type Key = (u32, u32, [i8; 3]);
+    let ours: Vec<Record> = records_of.into_iter().flatten().collect();
+    let index = |rs: &[Record]| -> HashMap<Key, u32> {
+        rs.iter()
+            .enumerate()
+            .map(|(x, r)| ((r.a, r.b, r.k), x as u32))
+            .collect()
     };
-    let mut found: Vec<Option<(Vec<u8>, bool)>> = Vec::with_capacity(pairs.len());
-    let mut out = vec![Vec::<Record>::new(); size];
+    let held = index(&ours);
+    // Same orientation and image: the pair as it was; else its ends swapped (for a pair with
+    // its own image: the image changed sign), and the history is mirrored.
+    let find = |map: &HashMap<Key, u32>, q: &Pair| -> Option<(u32, bool)> {
+        let (a, b) = (p.id[q.i as usize], p.id[q.j as usize]);
+        if let Some(&x) = map.get(&(a, b, q.k)) {
+            return Some((x, false));
+        }
+        let x = *map.get(&(b, a, [-q.k[0], -q.k[1], -q.k[2]]))?;
+        Some((x, true))
+    };
+    // Per pair: (from the other ranks' records, index, mirrored).
+    let mut found: Vec<Option<(bool, u32, bool)>> = Vec::with_capacity(pairs.len());
+    let mut out = vec![Vec::<&Record>::new(); size];
     for q in &pairs {
         let f = find(&held, q);
-        if f.is_some() {
+        if let Some((x, _)) = f {
             // The other end's owner lists the pair too: send it the record.
             for e in [q.i, q.j] {
                 let o = owner[e as usize] as usize;
                 if o != rank {
-                    let (a, b) = (p.id[q.i as usize], p.id[q.j as usize]);
-                    let r = held
-                        .get(&(a, b, q.k))
-                        .or_else(|| held.get(&(b, a, [-q.k[0], -q.k[1], -q.k[2]])))
-                        .expect("found above");
-                    out[o].push(r.clone());
+                    out[o].push(&ours[x as usize]);
                 }
             }
         }
-        found.push(f);
+        found.push(f.map(|(x, swap)| (false, x, swap)));
     }
-    let mut theirs: HashMap<(u32, u32, [i8; 3]), Record> = HashMap::new();
-    for b in comm.all_to_all(out.iter().map(encode).collect()) {
-        for r in decode::<Vec<Record>>(&b) {
-            theirs.insert((r.a, r.b, r.k), r);
-        }
-    }
+    let bytes: Vec<Vec<u8>> = out.iter().map(encode).collect();
+    drop(out);
+    drop(held);
+    let theirs: Vec<Record> = comm
+        .all_to_all(bytes)
+        .iter()
+        .flat_map(|b| decode::<Vec<Record>>(b))
+        .collect();
+    let map = index(&theirs);
     for (q, f) in pairs.iter().zip(found.iter_mut()) {
         if f.is_none() {
-            *f = find(&theirs, q);
+            *f = find(&map, q).map(|(x, swap)| (true, x, swap));
         }
     }
+    drop(map);
     with_law!(&mut w.law, |law, hist| {
         *hist = found
             .into_iter()
             .map(|f| match f {
-                Some((bytes, swap)) => {
-                    let mut h = decode(&bytes);
+                Some((other, x, swap)) => {
+                    let r = if other { &theirs[x as usize] } else { &ours[x as usize] };
+                    let mut h = decode(&r.hist);
                     if swap {
                         law.mirror(&mut h);
                     }
@@ -305,6 +311,7 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
             })
             .collect();
     });
+    drop(ours);
     w.nb.install(pairs, w.particles.len(), w.cell.h);
     w.part = Some(Part {
         own,
@@ -315,6 +322,49 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         ..part
     });
     rebalance(w);
+}
+
+/// Frees the particle arrays, the list and the histories of `w` (all held by the travellers of
+/// a rebuild by then).
+fn release(w: &mut World) {
+    w.particles = Default::default();
+    w.mass = Vec::new();
+    w.inertia = Vec::new();
+    w.nb.pairs = Vec::new();
+    w.nb.disp = Vec::new();
+    with_law!(&mut w.law, |_l, hist| *hist = Vec::new());
+}
+
+/// Sends each traveller to the rank `to` gives it and returns what this rank receives, in rank
+/// order (its own kept in place, not encoded). Collective.
+fn exchange_travellers(
+    comm: &dyn crate::comm::Comm,
+    mine: Vec<Traveller>,
+    to: impl Fn(&Traveller) -> usize,
+) -> Vec<Traveller> {
+    let (rank, size) = (comm.rank(), comm.size());
+    let mut kept = Vec::new();
+    let mut out: Vec<Vec<Traveller>> = (0..size).map(|_| Vec::new()).collect();
+    for t in mine {
+        let r = to(&t);
+        if r == rank {
+            kept.push(t);
+        } else {
+            out[r].push(t);
+        }
+    }
+    let bytes: Vec<Vec<u8>> = out.iter().map(encode).collect();
+    drop(out);
+    let got = comm.all_to_all(bytes);
+    let mut all = Vec::with_capacity(kept.len());
+    for (q, b) in got.into_iter().enumerate() {
+        if q == rank {
+            all.append(&mut kept);
+        } else {
+            all.extend(decode::<Vec<Traveller>>(&b));
+        }
+    }
+    all
 }
 
 /// Work of a rank above this factor of the best cut's makes the parts be cut again.
