@@ -44,8 +44,7 @@ pub fn end_on_broken_pipe() {
     #[cfg(unix)]
     {
         let always = Arc::new(std::sync::atomic::AtomicBool::new(true));
-        signal_hook::flag::register_conditional_default(signal_hook::consts::SIGPIPE, always)
-            .ok();
+        signal_hook::flag::register_conditional_default(signal_hook::consts::SIGPIPE, always).ok();
     }
 }
 

@@ -300,7 +300,11 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
             .into_iter()
             .map(|f| match f {
                 Some((other, x, swap)) => {
-                    let r = if other { &theirs[x as usize] } else { &ours[x as usize] };
+                    let r = if other {
+                        &theirs[x as usize]
+                    } else {
+                        &ours[x as usize]
+                    };
                     let mut h = decode(&r.hist);
                     if swap {
                         law.mirror(&mut h);

@@ -21,7 +21,6 @@ use super::{
 use crate::math::mean_normal;
 use crate::step::Pipeline;
 use glam::DMat3;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// A modulus-reduction and damping stage.
@@ -153,21 +152,17 @@ pub fn run_stage(run: &Run, index: usize, stop: Stop) -> Result<DynamicResult, R
     };
     let dim = run.world.dim();
     let p0 = mean_normal(&run.world.measures.stress, dim);
-    let mut points = spec
-        .amplitudes
-        .par_iter()
-        .map(|&a| {
-            one_amplitude(
-                run,
-                stage,
-                spec,
-                a,
-                a / REFERENCE_AMPLITUDE * spec.rate,
-                p0,
-                stop,
-            )
-        })
-        .collect::<Result<Vec<_>, RunError>>()?;
+    let mut points = super::on_copies(&run.world, &spec.amplitudes, |&a| {
+        one_amplitude(
+            run,
+            stage,
+            spec,
+            a,
+            a / REFERENCE_AMPLITUDE * spec.rate,
+            p0,
+            stop,
+        )
+    })?;
     let gmax = points
         .iter()
         .zip(&spec.amplitudes)

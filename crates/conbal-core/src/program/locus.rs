@@ -22,7 +22,6 @@
 //! prestrain level was a separate specimen prestrained monotonically from the isotropic state (the
 //! prestrain path here is one monotonic path passing through every level, which is the same thing).
 
-use crate::comm::Comm;
 use crate::math::{ddot, deviator, Dim};
 use crate::program::{
     normalize_direction, strain_along, EndRule, Flow, Observer, Progress, Run, RunError, Shear,
@@ -31,7 +30,6 @@ use crate::program::{
 use crate::state::World;
 use crate::step::Pipeline;
 use glam::DMat3;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Error type of observers.
@@ -265,77 +263,54 @@ fn go(run: &mut Run, obs: &mut dyn Observer, stop: Stop) -> Result<(), RunError>
     super::run_copy(run, &mut Pipeline::new(), obs, stop)
 }
 
-/// Runs the K probes from `start` for locus `id`; spread over `ranks` (probe k on rank
-/// k mod ranks, every rank given every result) when there are several.
+/// Runs the K probes from `start` for locus `id` (in parallel on a whole world, one after the
+/// other on a part).
 fn probes(
     start: &World,
     stage: &Stage,
     spec: &LocusSpec,
     id: usize,
     sink: &dyn LocusObserver,
-    ranks: Option<&dyn Comm>,
     stop: Stop,
 ) -> Result<Vec<YieldPoint>, RunError> {
     let dim = start.dim();
-    let mine = |k: &usize| ranks.is_none_or(|c| k % c.size() == c.rank());
-    let local: Result<Vec<YieldPoint>, RunError> = (0..spec.probes)
-        .into_par_iter()
-        .filter(mine)
-        .map(|k| {
-            let name = format!("probe-{}", k + 1);
-            let d = spec.probe_direction(k);
-            let mut run = leg(start, stage, spec, &name, d, spec.increment);
-            let mut inner = sink.branch(id, &name);
-            let y0 = spec.coords(&start.measures.stress, dim);
-            let p0 = crate::math::mean_normal(&start.measures.stress, dim);
-            let mut t = Tracker {
-                inner: inner.as_mut(),
-                samples: [(0.0, y0, p0); 2],
-                spec,
-                direction: d,
-                start: start.strain,
-                dim,
-            };
-            go(&mut run, &mut t, stop)?;
-            let [(x0, y0, p0), (x1, y1, p1)] = t.samples;
-            // Linear interpolation to exactly Δγ between the two bracketing steps.
-            let f = if x1 > x0 {
-                ((spec.increment - x0) / (x1 - x0)).clamp(0.0, 1.0)
-            } else {
-                1.0
-            };
-            let lerp = |a: f64, b: f64| a + f * (b - a);
-            sink.point(id, &name, &run).map_err(RunError::Observer)?;
-            let de = run.world.strain - start.strain;
-            let reached = spec.coords(&de, dim);
-            let scale = if x1 > 0.0 { lerp(x0, x1) / x1 } else { 1.0 };
-            Ok(YieldPoint {
-                probe: k,
-                angle: spec.angle(k),
-                strain: [reached[0] * scale, reached[1] * scale],
-                stress: [lerp(y0[0], y1[0]), lerp(y0[1], y1[1])],
-                p: lerp(p0, p1),
-            })
+    let ks: Vec<usize> = (0..spec.probes).collect();
+    super::on_copies(start, &ks, |&k| {
+        let name = format!("probe-{}", k + 1);
+        let d = spec.probe_direction(k);
+        let mut run = leg(start, stage, spec, &name, d, spec.increment);
+        let mut inner = sink.branch(id, &name);
+        let y0 = spec.coords(&start.measures.stress, dim);
+        let p0 = crate::math::mean_normal(&start.measures.stress, dim);
+        let mut t = Tracker {
+            inner: inner.as_mut(),
+            samples: [(0.0, y0, p0); 2],
+            spec,
+            direction: d,
+            start: start.strain,
+            dim,
+        };
+        go(&mut run, &mut t, stop)?;
+        let [(x0, y0, p0), (x1, y1, p1)] = t.samples;
+        // Linear interpolation to exactly Δγ between the two bracketing steps.
+        let f = if x1 > x0 {
+            ((spec.increment - x0) / (x1 - x0)).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let lerp = |a: f64, b: f64| a + f * (b - a);
+        sink.point(id, &name, &run).map_err(RunError::Observer)?;
+        let de = run.world.strain - start.strain;
+        let reached = spec.coords(&de, dim);
+        let scale = if x1 > 0.0 { lerp(x0, x1) / x1 } else { 1.0 };
+        Ok(YieldPoint {
+            probe: k,
+            angle: spec.angle(k),
+            strain: [reached[0] * scale, reached[1] * scale],
+            stress: [lerp(y0[0], y1[0]), lerp(y0[1], y1[1])],
+            p: lerp(p0, p1),
         })
-        .collect();
-    let Some(c) = ranks else { return local };
-    // Every rank's points (or that it failed or stopped), so that every rank goes on alike.
-    let bytes = postcard::to_allocvec(&local.as_ref().ok()).expect("encoding to memory");
-    let mut all = Vec::with_capacity(spec.probes);
-    for b in c.all_gather(&bytes) {
-        let theirs: Option<Vec<YieldPoint>> =
-            postcard::from_bytes(&b).expect("points from the same build");
-        match theirs {
-            Some(points) => all.extend(points),
-            None => {
-                local?;
-                return Err(RunError::Observer("a probe failed on another rank".into()));
-            }
-        }
-    }
-    local?;
-    all.sort_by_key(|p| p.probe);
-    Ok(all)
+    })
 }
 
 /// Runs the yield-locus stage `index` of `run` (which is not changed); `first_id` numbers its
@@ -346,18 +321,16 @@ pub fn run_stage(
     first_id: usize,
     sink: &dyn LocusObserver,
 ) -> Result<Vec<Locus>, RunError> {
-    run_stage_on(run, index, first_id, sink, None, Stop::NEVER)
+    run_stage_on(run, index, first_id, sink, Stop::NEVER)
 }
 
-/// [`run_stage`] with the probes spread over `ranks` (each rank holds the whole `run`, runs the
-/// legs to the probes' start as every other rank does, and its share of the probes, through
-/// `sink`); every rank returns every locus. [`RunError::Stopped`] when `stop` asks for it.
+/// [`run_stage`], asked to stop by `stop` ([`RunError::Stopped`]). On a part of a world spread
+/// over ranks every rank runs every leg and probe of its part, together.
 pub fn run_stage_on(
     run: &Run,
     index: usize,
     first_id: usize,
     sink: &dyn LocusObserver,
-    ranks: Option<&dyn Comm>,
     stop: Stop,
 ) -> Result<Vec<Locus>, RunError> {
     let stage = &run.stages[index];
@@ -367,7 +340,7 @@ pub fn run_stage_on(
     let dim = run.world.dim();
     let Some(pre) = &spec.prestrain else {
         sink.point(first_id, "O", run).map_err(RunError::Observer)?;
-        let points = probes(&run.world, stage, spec, first_id, sink, ranks, stop)?;
+        let points = probes(&run.world, stage, spec, first_id, sink, stop)?;
         return Ok(vec![Locus {
             id: first_id,
             level: None,
@@ -417,7 +390,7 @@ pub fn run_stage_on(
         );
         go(&mut o, sink.branch(id, "reload").as_mut(), stop)?;
         sink.point(id, "O", &o).map_err(RunError::Observer)?;
-        let points = probes(&o.world, stage, spec, id, sink, ranks, stop)?;
+        let points = probes(&o.world, stage, spec, id, sink, stop)?;
         loci.push(Locus {
             id,
             level: Some(level),

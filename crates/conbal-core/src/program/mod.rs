@@ -226,6 +226,22 @@ impl Stop {
     }
 }
 
+/// `f` on each of `items`, in parallel for a whole world, one after the other for a part of one
+/// spread over ranks (each copy of a part steps collectively, so every rank must run the copies
+/// in the same order); the results in the order of `items`.
+pub(crate) fn on_copies<T: Sync, R: Send>(
+    w: &World,
+    items: &[T],
+    f: impl Fn(&T) -> Result<R, RunError> + Sync + Send,
+) -> Result<Vec<R>, RunError> {
+    use rayon::prelude::*;
+    if w.part.is_some() {
+        items.iter().map(f).collect()
+    } else {
+        items.par_iter().map(f).collect()
+    }
+}
+
 /// Runs `copy` (a leg of an experiment on a copy of the state) to its end through `obs`, polling
 /// `stop` after each step: [`RunError::Stopped`] when it asked to stop.
 pub fn run_copy(
@@ -241,7 +257,9 @@ pub fn run_copy(
     }
     impl Observer for Polled<'_> {
         fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-            if self.stop.now() {
+            // A copy of a part stops on every rank when asked on any.
+            let asked = self.stop.now();
+            if run.world.part.as_ref().map_or(asked, |p| p.any(asked)) {
                 self.stopped = true;
                 return Ok(Flow::Stop);
             }
@@ -555,14 +573,9 @@ impl Run {
     }
 
     /// Runs experiment stage `idx` (dynamic properties, stiffness, yield loci) on copies of this
-    /// run's state, and gives its result to the observer; the probes of yield loci spread over
-    /// `ranks` when given.
-    fn experiment_stage(
-        &self,
-        idx: usize,
-        obs: &mut dyn Observer,
-        ranks: Option<&dyn crate::comm::Comm>,
-    ) -> Result<(), RunError> {
+    /// run's state (of this rank's part, every rank alike), and gives its result to the
+    /// observer.
+    fn experiment_stage(&self, idx: usize, obs: &mut dyn Observer) -> Result<(), RunError> {
         let stop = obs.stop();
         match &self.stages[idx].kind {
             StageKind::DynamicProperties(_) => {
@@ -576,20 +589,10 @@ impl Run {
             _ => {
                 let first = self.first_locus_id(idx);
                 let sink = obs.branches().unwrap_or(&locus::NoBranches);
-                let loci = locus::run_stage_on(self, idx, first, sink, ranks, stop)?;
+                let loci = locus::run_stage_on(self, idx, first, sink, stop)?;
                 obs.loci(self, idx, &loci).map_err(RunError::Observer)
             }
         }
-    }
-
-    /// For a part of a world spread over ranks, a copy of the run with the whole world gathered
-    /// on every rank (what work on copies of the state runs on); `None` for a whole world.
-    fn whole_copy(&self) -> Option<Run> {
-        self.world.part.as_ref().map(|_| Run {
-            world: crate::dist::gather_to(&self.world, None).expect("gathered on every rank"),
-            stages: self.stages.clone(),
-            progress: self.progress.clone(),
-        })
     }
 
     /// Whether work on copies that gave `r` was asked to stop, on this rank or any other.
@@ -605,11 +608,9 @@ impl Run {
     /// experiment stage, which then stays the current stage and is redone from its start).
     pub fn run(&mut self, pipe: &mut Pipeline, obs: &mut dyn Observer) -> Result<(), RunError> {
         if !self.progress.started && density::needs_limits(self, self.progress.stage) {
-            // A compaction to a relative density first finds the limits, on copies of the whole
-            // state (every rank alike); asked to stop, nothing has changed.
-            let whole = self.whole_copy();
-            let on = whole.as_ref().unwrap_or(self);
-            let r = density::find_limits(on, self.progress.stage, obs.stop());
+            // A compaction to a relative density first finds the limits, on copies of the state
+            // (of every rank's part, collectively); asked to stop, nothing has changed.
+            let r = density::find_limits(self, self.progress.stage, obs.stop());
             if self.stopped_anywhere(&r) {
                 return Ok(());
             }
@@ -628,17 +629,9 @@ impl Run {
                     | StageKind::Stiffness(_)
                     | StageKind::YieldLocus(_)
             );
-            // An experiment runs on copies of the whole state: a part of a world spread over
-            // ranks gathers it on every rank first, and every rank runs the experiment alike.
-            let whole = if experimental {
-                self.whole_copy()
-            } else {
-                None
-            };
-            let on = whole.as_ref().unwrap_or(self);
+            // An experiment runs on copies of the state: of the parts, on every rank alike.
             let ended = if experimental {
-                let ranks = self.world.part.as_ref().map(|p| p.comm().clone());
-                let r = on.experiment_stage(idx, obs, ranks.as_deref());
+                let r = self.experiment_stage(idx, obs);
                 // Asked to stop (on any rank): the stage stays current, to be redone.
                 if self.stopped_anywhere(&r) {
                     return Ok(());

@@ -11,7 +11,6 @@ use crate::control::{Component, ControlSpec};
 use crate::math::{get, Dim, VOIGT};
 use crate::state::{TimeStep, World};
 use crate::step::Pipeline;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// A stiffness stage.
@@ -103,10 +102,7 @@ pub fn measure(world: &World, spec: &StiffnessSpec, stop: Stop) -> Result<Stiffn
         .iter()
         .flat_map(|&c| [(c, spec.increment), (c, -spec.increment)])
         .collect();
-    let results = jobs
-        .par_iter()
-        .map(|&(c, e)| probe(world, spec, c, e, stop))
-        .collect::<Result<Vec<_>, RunError>>()?;
+    let results = super::on_copies(world, &jobs, |&(c, e)| probe(world, spec, c, e, stop))?;
     let n = comps.len();
     let mut m = vec![vec![0.0; n]; n];
     let mut worst = 0.0f64;

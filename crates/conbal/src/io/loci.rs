@@ -25,12 +25,15 @@ pub struct LociSink {
     pub(super) name: String,
     pub(super) output: OutputConfig,
     pub(super) scenario: String,
+    /// Whether this rank writes the files (rank 0, or the only process); the others take part
+    /// in the collective sums and pieces of the parts' outputs.
+    pub(super) root: bool,
 }
 
 impl LociSink {
     /// The sink of the run folder `dir` (its `loci/`), with the run's output settings, name and
-    /// scenario text.
-    pub fn new(dir: &Path, cfg: &OutputConfig, name: &str, scenario: &str) -> LociSink {
+    /// scenario text; `root`: this rank writes the files.
+    pub fn new(dir: &Path, cfg: &OutputConfig, name: &str, scenario: &str, root: bool) -> LociSink {
         LociSink {
             dir: dir.join("loci"),
             every: cfg.every.clamp(1, 10),
@@ -38,33 +41,7 @@ impl LociSink {
             name: name.to_string(),
             output: cfg.clone(),
             scenario: scenario.to_string(),
-        }
-    }
-}
-
-/// The sink of a rank other than 0 in a run spread over ranks: the branches and yield points of
-/// the probes it runs (into the same folder: it must be one every rank sees), nothing else (rank 0
-/// writes the legs every rank runs alike).
-pub struct ProbesOnly(pub LociSink);
-
-impl LocusObserver for ProbesOnly {
-    fn branch(&self, locus: usize, name: &str) -> Box<dyn Observer + Send> {
-        if name.starts_with("probe-") {
-            self.0.branch(locus, name)
-        } else {
-            Box::new(conbal_core::program::locus::NoBranches)
-        }
-    }
-    fn point(
-        &self,
-        locus: usize,
-        label: &str,
-        run: &Run,
-    ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        if label.starts_with("probe-") {
-            self.0.point(locus, label, run)
-        } else {
-            Ok(())
+            root,
         }
     }
 }
@@ -73,10 +50,18 @@ struct BranchWriter {
     path: PathBuf,
     every: u64,
     out: Option<std::io::BufWriter<std::fs::File>>,
+    /// Whether the first row was made (on every rank: a part's rows are collective).
+    started: bool,
+    root: bool,
 }
 
 impl BranchWriter {
     fn write(&mut self, run: &Run) -> Result<()> {
+        self.started = true;
+        let row = history::row(run);
+        if !self.root {
+            return Ok(());
+        }
         if self.out.is_none() {
             if let Some(d) = self.path.parent() {
                 std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
@@ -88,7 +73,7 @@ impl BranchWriter {
             self.out = Some(w);
         }
         if let Some(w) = self.out.as_mut() {
-            w.write_all(history::row(run).as_bytes())?;
+            w.write_all(row.as_bytes())?;
         }
         Ok(())
     }
@@ -96,7 +81,7 @@ impl BranchWriter {
 
 impl Observer for BranchWriter {
     fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
-        if self.out.is_none() || run.progress.stage_steps.is_multiple_of(self.every) {
+        if !self.started || run.progress.stage_steps.is_multiple_of(self.every) {
             self.write(run)?;
         }
         Ok(Flow::Continue)
@@ -123,6 +108,8 @@ impl LocusObserver for LociSink {
                 .join(format!("{name}.csv")),
             every: self.every,
             out: None,
+            started: false,
+            root: self.root,
         })
     }
     fn point(
@@ -133,20 +120,26 @@ impl LocusObserver for LociSink {
     ) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         let here = self.dir.join(format!("locus-{locus}"));
         if self.stats {
-            write_stats(&run.world, &here.join(format!("stats-{label}")), true)
+            write_stats(&run.world, &here.join(format!("stats-{label}")), self.root)
                 .map_err(|e| e.to_string())?;
         }
         // The states at points 1, 2 and O′, for pictures (`conbal picture`) and later analysis.
         if matches!(label, "1" | "2" | "O") {
-            std::fs::create_dir_all(&here).map_err(|e| e.to_string())?;
+            if self.root {
+                std::fs::create_dir_all(&here).map_err(|e| e.to_string())?;
+            }
             let c = CheckpointRef {
                 name: &self.name,
                 output: &self.output,
                 scenario: &self.scenario,
                 run,
             };
-            checkpoint::write_ref(&here.join(format!("point-{label}.ckpt")), &c)
-                .map_err(|e| e.to_string())?;
+            let path = here.join(format!("point-{label}.ckpt"));
+            if run.world.part.is_some() {
+                checkpoint::write_part(&path, &c, self.root).map_err(|e| e.to_string())?;
+            } else {
+                checkpoint::write_ref(&path, &c).map_err(|e| e.to_string())?;
+            }
         }
         Ok(())
     }

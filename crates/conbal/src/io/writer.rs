@@ -17,8 +17,7 @@ use std::path::{Path, PathBuf};
 
 /// Writes outputs as the run goes. In a run spread over ranks every rank drives its own writer
 /// through the same calls (each output's sums and pieces are collective); the rank that holds
-/// the folder (rank 0, or the only process) writes the files, the others only the branches of
-/// the yield-locus probes they run.
+/// the folder (rank 0, or the only process) writes the files.
 pub struct Writer {
     /// Output folder.
     pub dir: PathBuf,
@@ -37,18 +36,11 @@ pub struct Writer {
     autosaves: std::collections::VecDeque<PathBuf>,
     /// Stop after this step (tests of resume).
     pub stop_at: Option<u64>,
-    loci: Branches,
+    loci: LociSink,
     /// Under mpirun: what each rank held and spent at the end (`summary.json` `rank_load`).
     pub rank_load: Option<Vec<crate::ranks::Load>>,
     /// Where the fraction of the run done goes, for a study's display ([`crate::progress::sharing`]).
     share: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
-}
-
-/// Where the branches of yield-locus probes go: every branch (the rank that writes the folder),
-/// or only those of the probes this rank runs.
-enum Branches {
-    All(LociSink),
-    Probes(super::loci::ProbesOnly),
 }
 
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
@@ -115,7 +107,7 @@ impl Writer {
             .open(&path)
             .with_context(|| format!("cannot write {}", path.display()))?;
         let history = Some(std::io::BufWriter::new(f));
-        let loci = Branches::All(LociSink::new(dir, &cfg, &name, &scenario));
+        let loci = LociSink::new(dir, &cfg, &name, &scenario, true);
         Ok(Writer {
             dir: dir.to_path_buf(),
             cfg,
@@ -133,9 +125,9 @@ impl Writer {
     }
 
     /// The writer of a rank that does not write the folder `dir` of a run spread over ranks: it
-    /// takes part in every output and writes only the branches of the probes it runs.
+    /// takes part in every output (their sums and pieces are collective) and writes nothing.
     pub fn follower(dir: &Path, cfg: OutputConfig, name: String, scenario: String) -> Writer {
-        let probes = super::loci::ProbesOnly(LociSink::new(dir, &cfg, &name, &scenario));
+        let loci = LociSink::new(dir, &cfg, &name, &scenario, false);
         Writer {
             dir: dir.to_path_buf(),
             cfg,
@@ -147,7 +139,7 @@ impl Writer {
             last_autosave: std::time::Instant::now(),
             autosaves: std::collections::VecDeque::new(),
             stop_at: None,
-            loci: Branches::Probes(probes),
+            loci,
             rank_load: None,
         }
     }
@@ -632,10 +624,7 @@ impl Observer for Writer {
     }
 
     fn branches(&self) -> Option<&dyn LocusObserver> {
-        Some(match &self.loci {
-            Branches::All(l) => l,
-            Branches::Probes(p) => p,
-        })
+        Some(&self.loci)
     }
 
     fn loci(&mut self, run: &Run, _index: usize, loci: &[Locus]) -> Result<(), BoxError> {

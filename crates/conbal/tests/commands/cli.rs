@@ -680,8 +680,7 @@ fn interrupted_run(dir: &Path, signal: i32) -> Option<i32> {
         );
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
-    // SAFETY: sending a signal to our own child process.
-    unsafe { libc::kill(child.id() as i32, signal) };
+    common::signal(&child, signal);
     child.wait().unwrap().code()
 }
 
@@ -694,7 +693,7 @@ fn interrupts_leave_a_resumable_state() {
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
     run_file(&whole, "1", &[], &here("interrupt.toml"));
-    for (signal, code) in [(libc::SIGINT, 130), (libc::SIGTERM, 143)] {
+    for (signal, code) in [(common::SIGINT, 130), (common::SIGTERM, 143)] {
         let dir = tmp.path().join(format!("sig{signal}"));
         assert_eq!(interrupted_run(&dir, signal), Some(code));
         let ck = common::assert_interrupted(&dir, &format!("signal {signal}"));

@@ -72,8 +72,7 @@ fn signalled(dir: &Path, file: &Path, signal: i32) -> (Option<i32>, Duration) {
         child.try_wait().unwrap().is_none(),
         "the stage ended before the signal: make it longer"
     );
-    // SAFETY: sending a signal to our own child process.
-    unsafe { libc::kill(child.id() as i32, signal) };
+    common::signal(&child, signal);
     let t1 = Instant::now();
     let code = child.wait().unwrap().code();
     (code, t1.elapsed())
@@ -111,7 +110,7 @@ fn a_dynamic_properties_stage_stops_on_sigint() {
     stops_and_resumes(
         "dynamic",
         "type = \"dynamic-properties\"\namplitudes = [1e-6, 1e-5, 1e-4, 1e-3]\ncycles = 4",
-        libc::SIGINT,
+        common::SIGINT,
         &[
             "history.csv",
             "dynamic_properties.csv",
@@ -126,7 +125,7 @@ fn a_stiffness_stage_stops_on_sigterm() {
     stops_and_resumes(
         "stiffness",
         "type = \"stiffness\"\nincrement = 1e-3\nunbalanced = 1e-7\nmax_steps = 300000",
-        libc::SIGTERM,
+        common::SIGTERM,
         &["history.csv", "stiffness.csv", "packing-final.csv"],
     );
 }
@@ -136,7 +135,7 @@ fn a_yield_locus_stage_stops_on_sigint() {
     stops_and_resumes(
         "locus",
         "type = \"yield-locus\"\nprobes = 8\nprestrain = { direction = \"compression\", levels = [\"1 %\", \"3 %\"] }",
-        libc::SIGINT,
+        common::SIGINT,
         &["history.csv", "loci.csv", "packing-final.csv"],
     );
 }
@@ -146,7 +145,7 @@ fn a_cyclic_stage_stops_on_sigterm() {
     stops_and_resumes(
         "cyclic",
         "type = \"cyclic\"\ndirection = \"shear\"\namplitude = \"0.5 %\"\ncycles = 6",
-        libc::SIGTERM,
+        common::SIGTERM,
         &["history.csv", "packing-final.csv"],
     );
 }
@@ -189,8 +188,7 @@ fn a_study_stops_on_sigint_and_the_next_call_resumes_its_points() {
         assert!(child.try_wait().unwrap().is_none(), "the study ended first");
         std::thread::sleep(Duration::from_millis(10));
     }
-    // SAFETY: sending a signal to our own child process.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    common::signal(&child, common::SIGINT);
     let t1 = Instant::now();
     let code = child.wait().unwrap().code();
     assert_eq!(code, Some(130));

@@ -51,3 +51,18 @@ pub fn assert_interrupted(dir: &Path, what: &str) -> PathBuf {
     assert_eq!(last, "Interrupted", "{what}: {summary}");
     ck
 }
+
+/// SIGINT's number.
+pub const SIGINT: i32 = 2;
+/// SIGTERM's number.
+pub const SIGTERM: i32 = 15;
+
+/// Sends signal `signal` to the child process `child` (with the system's `kill`).
+pub fn signal(child: &std::process::Child, signal: i32) {
+    let done = Command::new("kill")
+        .arg(format!("-{signal}"))
+        .arg(child.id().to_string())
+        .status()
+        .expect("kill runs");
+    assert!(done.success(), "kill -{signal} {}", child.id());
+}
