@@ -1,11 +1,11 @@
 //! `conbal._conbal`: the Python module over the conbal library. Nothing is implemented twice:
 //! scenarios are parsed and validated by `conbal-scenario`, runs are written by the command
-//! line's own writer (`conbal::cmd::run`), the engine is `conbal-core`, statistics are
+//! line's own writer (`conbal::run`), the engine is `conbal-core`, statistics are
 //! `conbal-stats`. The GIL is released while the engine steps; a pending KeyboardInterrupt is
 //! polled every 20 ms and stops the work after the current step.
 
-use conbal::cmd::run::{parse_scenario, run_scenario, thread_count};
 use conbal::io::checkpoint;
+use conbal::run::{parse_scenario, run_scenario, thread_count};
 use conbal_core::program::{Flow, Observer, Run};
 use conbal_core::step::Pipeline;
 use glam_shim::{m3, v3};
@@ -271,7 +271,7 @@ impl Scenario {
     #[staticmethod]
     fn quickstart() -> PyResult<Scenario> {
         Ok(Scenario {
-            doc: document(conbal::cmd::run::QUICKSTART, "Scenario.quickstart()")?,
+            doc: document(conbal::run::QUICKSTART, "Scenario.quickstart()")?,
             file: "Scenario.quickstart()".into(),
             base: PathBuf::from("."),
         })
@@ -357,7 +357,7 @@ fn resume_folder(
 ) -> PyResult<PathBuf> {
     let n = thread_count(threads).map_err(to_py)?;
     engine(py, threads, || {
-        conbal::cmd::run::resume_into(&checkpoint, out, n, !progress, None, progress)
+        conbal::run::resume_into(&checkpoint, out, n, !progress, None, progress)
     })?
     .map_err(|e| in_python_terms(to_py(e), py))
 }

@@ -14,6 +14,7 @@
 #![warn(missing_docs)]
 #![deny(unsafe_code)]
 
+pub mod cell;
 pub mod comm;
 pub mod contact;
 pub mod control;
@@ -25,7 +26,9 @@ pub mod material;
 pub mod math;
 pub mod measures;
 pub mod packing;
+pub mod particles;
 pub mod program;
+pub mod ranks;
 pub mod reduce;
 pub mod simd;
 pub mod state;

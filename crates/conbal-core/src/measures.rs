@@ -3,36 +3,9 @@
 
 use crate::contact::Pair;
 use crate::law::{with_law, Law, PairConst};
+pub use crate::state::Measures;
 use crate::state::World;
-use glam::{DMat3, DVec3};
-use serde::{Deserialize, Serialize};
-
-/// Measurements of the last step.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Measures {
-    /// Love–Weber stress (Pa), compression positive, symmetric part.
-    pub stress: DMat3,
-    /// Unbalanced-force ratio: mean |ΣF| per particle / mean contact force.
-    pub unbalanced: f64,
-    /// Contacts (pairs with overlap).
-    pub contacts: usize,
-    /// Sliding contacts.
-    pub sliding: usize,
-    /// Servo stiffness per Voigt component (Pa per unit strain), Σ k_n l_a l_b ... / V.
-    pub stiffness: [f64; 6],
-}
-
-impl Default for Measures {
-    fn default() -> Measures {
-        Measures {
-            stress: DMat3::ZERO,
-            unbalanced: 1.0,
-            contacts: 0,
-            sliding: 0,
-            stiffness: [0.0; 6],
-        }
-    }
-}
+use glam::DVec3;
 
 /// One contact as seen by measurements and statistics.
 #[derive(Clone, Copy, Debug)]
@@ -101,16 +74,14 @@ impl World {
     pub fn contact_totals(&self) -> ContactTotals {
         let need = self.dim().n() as u32 + 1;
         let n = self.particles.len();
-        let own = self.part.as_ref().map_or(0..n, |p| p.own.clone());
+        let own = self.ranks.own(n);
         let mut per = vec![0u32; n];
         let mut contacts = 0u64;
-        let mut energy = 0.0;
         self.for_each_contact(|c| {
             per[c.pair.i as usize] += 1;
             per[c.pair.j as usize] += 1;
             if own.contains(&(c.pair.i as usize)) {
                 contacts += 1;
-                energy += c.elastic_energy;
             }
         });
         let (mut coordinated, mut coordinated_contacts) = (0u64, 0u64);
@@ -118,18 +89,10 @@ impl World {
             coordinated += 1;
             coordinated_contacts += z as u64;
         }
-        let Some(part) = &self.part else {
-            return ContactTotals {
-                particles: n as u64,
-                contacts,
-                coordinated,
-                coordinated_contacts,
-                elastic_energy: energy,
-            };
-        };
-        let sums = part.sum_u64s(&[contacts, coordinated, coordinated_contacts]);
+        let ranks = &self.ranks;
+        let sums = ranks.sum_u64s(&[contacts, coordinated, coordinated_contacts]);
         // The energy summed in pair order across the ranks, as one process sums it.
-        let elastic_energy = part.chain(0.0, |mut e: f64| {
+        let elastic_energy = ranks.chain(0.0, |mut e: f64| {
             self.for_each_contact(|c| {
                 if own.contains(&(c.pair.i as usize)) {
                     e += c.elastic_energy;
@@ -138,7 +101,7 @@ impl World {
             e
         });
         ContactTotals {
-            particles: part.total,
+            particles: ranks.total(n),
             contacts: sums[0],
             coordinated: sums[1],
             coordinated_contacts: sums[2],

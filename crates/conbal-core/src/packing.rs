@@ -3,9 +3,9 @@
 //! program stage), the grading statistics of a packing (D10 … D60 by mass), and the CSV packing
 //! format (cell matrix, then x, y, z, radius per particle).
 
+use crate::cell::Cell;
 use crate::math::Dim;
-use crate::state::Cell;
-use crate::state::Particles;
+use crate::particles::Particles;
 use glam::{DMat3, DVec3};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;

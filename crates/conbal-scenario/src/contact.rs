@@ -6,7 +6,7 @@ use crate::ScenarioError;
 use conbal_core::lab::{Normal, Segment, Tangential};
 use conbal_core::law::mindlin_deresiewicz::MdLaw;
 use conbal_core::law::LawSpec;
-use conbal_core::law::{LawName, NormalModel, PairConst, SpringLaw, TangentialModel};
+use conbal_core::law::{LawName, NormalModel, PairConst, Resistance, SpringLaw, TangentialModel};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -160,6 +160,24 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
     let e_star = 1.0 / ((1.0 - s1.2 * s1.2) / e(s1) + (1.0 - s2.2 * s2.2) / e(s2));
     let g_star = 1.0 / ((2.0 - s1.2) / s1.1 + (2.0 - s2.2) / s2.1);
     let pair = PairConst::new(s1.0, s2.0, 1.0, 1.0);
+    let (law, resistance) = contact_law(&cx, &raw, e_star, g_star)?;
+    let segments = segments(&cx, &raw, resistance)?;
+    Ok(ContactLab {
+        law,
+        pair,
+        segments,
+    })
+}
+
+/// The law of a laboratory file, from the pair's E* and G* (Pa), with its rolling and twisting
+/// resistance, which the segments' rotations need.
+fn contact_law(
+    cx: &Cx,
+    raw: &Raw,
+    e_star: f64,
+    g_star: f64,
+) -> Result<(LawSpec, Option<Resistance>), ScenarioError> {
+    let file = cx.file;
     let mu = raw.friction;
     let name = LawName::parse(&raw.law).ok_or_else(|| {
         cx.bad(
@@ -244,7 +262,17 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
             twisting_stiffness: raw.twisting_stiffness,
         },
     )?;
-    let law = law.with_resistance(resistance);
+    Ok((law.with_resistance(resistance), resistance))
+}
+
+/// The `[[segment]]`s of a laboratory file: each one's increments, its normal and tangential
+/// targets (the tangential one held from the segment before when not given) and its rolling and
+/// twisting rotations (the same).
+fn segments(
+    cx: &Cx,
+    raw: &Raw,
+    resistance: Option<Resistance>,
+) -> Result<Vec<Segment>, ScenarioError> {
     if raw.segment.is_empty() {
         return Err(cx.bad("segment", "(none)", "at least one [[segment]]"));
     }
@@ -332,9 +360,5 @@ pub fn parse_contact(text: &str, file: &str) -> Result<ContactLab, ScenarioError
             twisting: last_twist,
         });
     }
-    Ok(ContactLab {
-        law,
-        pair,
-        segments,
-    })
+    Ok(segments)
 }

@@ -12,7 +12,8 @@ pub mod stage;
 pub mod units;
 
 pub use sections::control::Control;
-pub use stage::{Rate, StageSpec, StageType};
+pub use sections::dynamics::DynamicsSection;
+pub use stage::{Rate, StageSpec};
 
 /// Servo gain of the compaction of a generated packing, proportional only: the sample
 /// preparation of every conbal version so far (the packing a seed gives), whatever `[control]`
@@ -25,7 +26,7 @@ use conbal_core::material::Material;
 use conbal_core::math::Dim;
 use conbal_core::packing::{self, PackingSpec};
 use conbal_core::program::{Compact, EndRule, Progress, Run, Stage, StageKind};
-use conbal_core::state::{Dynamics, World};
+use conbal_core::state::World;
 use ctx::Ctx;
 use std::path::{Path, PathBuf};
 use units::{to_si, Kind, Quantity};
@@ -131,7 +132,7 @@ pub struct Scenario {
     /// Contact law.
     pub law: LawSpec,
     /// Integration.
-    pub dynamics: Dynamics,
+    pub dynamics: DynamicsSection,
     /// Particles.
     pub packing: PackingSource,
     /// Copies of an imported packing per cell vector (`packing.tile`; [1, 1, 1]: as it is).
@@ -526,8 +527,7 @@ impl Scenario {
             );
             cell.h.z_axis = conbal_core::glam::DVec3::new(0.0, 0.0, cell.thickness);
         }
-        let mut dynamics = self.dynamics.clone();
-        dynamics.skin *= sums.whole.r_min;
+        let dynamics = self.dynamics.dynamics(sums.whole.r_min);
         let mut world = World::new(cell, particles, self.material, self.law, dynamics);
         if let PackingSource::Generate { limits, .. } = &self.packing {
             world.void_ratio_limits = *limits;

@@ -9,7 +9,7 @@
 //! 3η/(6 − η) in extension (η = |q|/p′), the inverse of M = 6 sin φ / (3 ∓ sin φ).
 
 use crate::history::Column;
-use crate::plot::Table;
+use crate::table::Table;
 use crate::StatsError;
 use serde::Serialize;
 

@@ -13,6 +13,7 @@ pub mod figure;
 pub mod history;
 pub mod picture;
 pub mod plot;
+pub mod table;
 pub mod vtk;
 
 /// An error of the statistics, figures, pictures or VTK files.
@@ -147,9 +148,7 @@ struct Tally {
 
 /// The indices of the particles this rank owns (every particle of a whole world).
 fn owned(w: &World) -> std::ops::Range<usize> {
-    w.part
-        .as_ref()
-        .map_or(0..w.particles.len(), |p| p.own.clone())
+    w.ranks.own(w.particles.len())
 }
 
 /// Adds `add` to `into`, entry by entry, `into` lengthened as needed.
@@ -162,31 +161,15 @@ fn add_counts(into: &mut Vec<u64>, add: &[u64]) {
     }
 }
 
-/// Computes the statistics of the current state of `w` (of the whole world: for a part of one
-/// spread over ranks, collective).
-pub fn stats(w: &World, o: &Options) -> Stats {
-    use conbal_core::dist::stream::fold_in_order;
+/// The first pass over the contacts this rank owns (the first particle of the pair): counts,
+/// the sum of normal forces, the fabric's sum, the contact-angle and mobilized-friction counts
+/// over `ka` and `km` bins of the ranges `angles` (degrees) and `mobilized`, the sliding ones.
+fn tally(w: &World, angles: (f64, f64), mobilized: (f64, f64), ka: usize, km: usize) -> Tally {
     let dim = w.dim();
-    let d = dim.n();
     let mu = w.law.friction();
-    let (ka, km, kf) = (
-        o.angle_bins.max(1),
-        o.mobilized_bins.max(1),
-        o.force_bins.max(1),
-    );
-    let np = w.whole().count as usize;
     let own = owned(w);
     let first = |c: &conbal_core::measures::ContactView| own.contains(&(c.pair.i as usize));
-    // The contacts are visited once per measure, never collected: at 10⁶ particles a list of
-    // them would be a second copy of the state.
-    let (alo, ahi) = match dim {
-        Dim::Two => (0.0, 180.0),
-        Dim::Three => (0.0, 90.0),
-    };
-    let (mlo, mhi) = match dim {
-        Dim::Two => (-1.0, 1.0),
-        Dim::Three => (0.0, 1.0),
-    };
+    let ((alo, ahi), (mlo, mhi)) = (angles, mobilized);
     let start = Tally {
         nc: 0,
         fsum: 0.0,
@@ -196,7 +179,7 @@ pub fn stats(w: &World, o: &Options) -> Stats {
         mcount: vec![0; km],
         sliding: 0,
     };
-    let t = fold_in_order(w, start, |mut t| {
+    w.ranks.chain(start, |mut t| {
         w.for_each_contact(|c| {
             if !first(&c) {
                 return;
@@ -228,11 +211,13 @@ pub fn stats(w: &World, o: &Options) -> Stats {
             t.mcount[bin(m, mlo, mhi, km)] += 1;
         });
         t
-    });
-    let nc = t.nc as usize;
-    let mean_fn = if nc > 0 { t.fsum / nc as f64 } else { 0.0 };
-    // Fabric.
-    let mut fab = t.fab;
+    })
+}
+
+/// The fabric tensor ⟨n ⊗ n⟩ from its sum over `nc` contacts, and its deviator in `d`
+/// dimensions.
+fn fabric(sum: [[f64; 3]; 3], nc: usize, d: usize) -> ([[f64; 3]; 3], [[f64; 3]; 3]) {
+    let mut fab = sum;
     if nc > 0 {
         for row in fab.iter_mut() {
             for v in row.iter_mut() {
@@ -245,8 +230,22 @@ pub fn stats(w: &World, o: &Options) -> Stats {
     for (a, row) in dev.iter_mut().enumerate().take(d) {
         row[a] -= tr / d as f64;
     }
-    // Contact angles.
-    let (acount, aforce) = (t.acount, t.aforce);
+    (fab, dev)
+}
+
+/// The contact-angle histogram from its counts and force sums over the range `angles`
+/// (degrees): the density against an isotropic fabric's and the mean normal force of each bin
+/// against the mean `mean_fn` (N) over `nc` contacts.
+fn angle_histogram(
+    dim: Dim,
+    angles: (f64, f64),
+    acount: Vec<u64>,
+    aforce: Vec<f64>,
+    nc: usize,
+    mean_fn: f64,
+) -> Histogram {
+    let ka = acount.len();
+    let (alo, ahi) = angles;
     let aedges = edges(alo, ahi, ka);
     let adensity: Vec<f64> = (0..ka)
         .map(|k| {
@@ -272,16 +271,33 @@ pub fn stats(w: &World, o: &Options) -> Stats {
             }
         })
         .collect();
-    let (mcount, sliding) = (t.mcount, t.sliding as usize);
-    // Normal forces, against the mean, and the contacts per particle.
+    Histogram {
+        edges: aedges,
+        counts: acount,
+        density: adensity,
+        mean_force: amean,
+    }
+}
+
+/// The second pass: the counts of normal forces over `kf` bins of fn / ⟨fn⟩ up to
+/// `o.force_max`, the counts of particles by their contacts, and the sum and count of the
+/// contacts of the particles with at least d + 1 (the mechanical coordination number's).
+fn forces_and_coordination(
+    w: &World,
+    mean_fn: f64,
+    o: &Options,
+    kf: usize,
+) -> (Vec<u64>, Vec<u64>, u64, u64) {
+    let own = owned(w);
+    let first = |c: &conbal_core::measures::ContactView| own.contains(&(c.pair.i as usize));
+    let d = w.dim().n();
     let mut per = vec![0u32; w.particles.len()];
     w.for_each_contact(|c| {
         per[c.pair.i as usize] += 1;
         per[c.pair.j as usize] += 1;
     });
     let need = d as u32 + 1;
-    let (fcount, coordination, zsum, zcount) = fold_in_order(
-        w,
+    w.ranks.chain(
         (vec![0u64; kf], Vec::<u64>::new(), 0u64, 0u64),
         |(mut fcount, mut coordination, mut zsum, mut zcount)| {
             if mean_fn > 0.0 {
@@ -303,7 +319,39 @@ pub fn stats(w: &World, o: &Options) -> Stats {
             add_counts(&mut coordination, &mine);
             (fcount, coordination, zsum, zcount)
         },
+    )
+}
+
+/// Computes the statistics of the current state of `w` (of the whole world: for a part of one
+/// spread over ranks, collective).
+pub fn stats(w: &World, o: &Options) -> Stats {
+    let dim = w.dim();
+    let d = dim.n();
+    let (ka, km, kf) = (
+        o.angle_bins.max(1),
+        o.mobilized_bins.max(1),
+        o.force_bins.max(1),
     );
+    let np = w.whole().count as usize;
+    // The contacts are visited once per measure, never collected: at 10⁶ particles a list of
+    // them would be a second copy of the state.
+    let (alo, ahi) = match dim {
+        Dim::Two => (0.0, 180.0),
+        Dim::Three => (0.0, 90.0),
+    };
+    let (mlo, mhi) = match dim {
+        Dim::Two => (-1.0, 1.0),
+        Dim::Three => (0.0, 1.0),
+    };
+    let t = tally(w, (alo, ahi), (mlo, mhi), ka, km);
+    let nc = t.nc as usize;
+    let mean_fn = if nc > 0 { t.fsum / nc as f64 } else { 0.0 };
+    let (fab, dev) = fabric(t.fab, nc, d);
+    // Contact angles.
+    let (acount, aforce) = (t.acount, t.aforce);
+    let contact_angle = angle_histogram(dim, (alo, ahi), acount, aforce, nc, mean_fn);
+    let (mcount, sliding) = (t.mcount, t.sliding as usize);
+    let (fcount, coordination, zsum, zcount) = forces_and_coordination(w, mean_fn, o, kf);
     let coordination = if coordination.is_empty() {
         vec![0]
     } else {
@@ -346,12 +394,7 @@ pub fn stats(w: &World, o: &Options) -> Stats {
         mean_normal_force: mean_fn,
         fabric: fab,
         fabric_deviator: dev,
-        contact_angle: Histogram {
-            edges: aedges,
-            counts: acount,
-            density: adensity,
-            mean_force: amean,
-        },
+        contact_angle,
         mobilized: Histogram {
             edges: edges(mlo, mhi, km),
             density: pdf(&mcount, mlo, mhi),
@@ -372,7 +415,7 @@ pub fn stats(w: &World, o: &Options) -> Stats {
 /// ranks).
 pub fn grading(w: &World) -> Option<conbal_core::packing::GradingStats> {
     let own = owned(w);
-    let root = w.part.as_ref().is_none_or(|p| p.rank() == 0);
+    let root = w.ranks.is_root();
     let mut bytes: Vec<u8> = Vec::new();
     conbal_core::dist::stream::emit(
         w,

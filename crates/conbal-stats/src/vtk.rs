@@ -144,9 +144,19 @@ pub fn write_state(
     stem: &str,
     root: bool,
 ) -> Result<[PathBuf; 2], StatsError> {
+    let pp = dir.join(format!("{stem}-particles.vtp"));
+    write_particles(w, &pp, root)?;
+    let pc = dir.join(format!("{stem}-contacts.vtp"));
+    write_contacts(w, &pc, root)?;
+    Ok([pp, pc])
+}
+
+/// The particles' file: radius, velocity, spin, contacts and id of each, at its centre wrapped
+/// into the cell.
+fn write_particles(w: &World, pp: &Path, root: bool) -> Result<(), StatsError> {
     let p = &w.particles;
     let n_all = p.len();
-    let own = w.part.as_ref().map_or(0..n_all, |q| q.own.clone());
+    let own = w.ranks.own(n_all);
     let (o, n_own) = (own.start, own.len());
     let n = w.whole().count as usize;
     let h_inv = w.cell.h.inverse();
@@ -156,8 +166,7 @@ pub fn write_state(
         per[c.pair.i as usize] += 1;
         per[c.pair.j as usize] += 1;
     });
-    let pp = dir.join(format!("{stem}-particles.vtp"));
-    write_file(root, &pp, |mut out| {
+    write_file(root, pp, |mut out| {
         if let Some(out) = out.as_deref_mut() {
             out.write_all(HEAD.as_bytes())?;
             writeln!(
@@ -238,7 +247,16 @@ pub fn write_state(
             out.write_all(TAIL.as_bytes())?;
         }
         Ok(())
-    })?;
+    })
+}
+
+/// The contacts' file: each contact a segment from the centre of its first particle (wrapped
+/// into the cell) along the branch vector, with its normal force, normal, tangential force and
+/// sliding flag.
+fn write_contacts(w: &World, pc: &Path, root: bool) -> Result<(), StatsError> {
+    let own = w.ranks.own(w.particles.len());
+    let h_inv = w.cell.h.inverse();
+    let wrapped = |i: usize| w.cell.wrap(&h_inv, w.particles.pos[i]).0;
     // The contacts whose first particle is this rank's, in pair order: each contact once.
     type View = conbal_core::measures::ContactView;
     let column = |per: usize, g: &dyn Fn(&View, &mut Vec<f64>)| -> Vec<f64> {
@@ -252,10 +270,7 @@ pub fn write_state(
         v
     };
     let m_own = column(1, &|_, v| v.push(0.0)).len();
-    let m = match &w.part {
-        Some(q) => q.sum_u64(m_own as u64) as usize,
-        None => m_own,
-    };
+    let m = w.ranks.sum_u64s(&[m_own as u64])[0] as usize;
     let from = |v: Vec<f64>, per: usize| {
         move |out: Option<&mut dyn Write>| {
             floats(w, v.len() / per, per, |k, f| {
@@ -265,8 +280,7 @@ pub fn write_state(
             })(out)
         }
     };
-    let pc = dir.join(format!("{stem}-contacts.vtp"));
-    write_file(root, &pc, |mut out| {
+    write_file(root, pc, |mut out| {
         if let Some(out) = out.as_deref_mut() {
             out.write_all(HEAD.as_bytes())?;
             writeln!(
@@ -334,8 +348,28 @@ pub fn write_state(
             out.write_all(TAIL.as_bytes())?;
         }
         Ok(())
-    })?;
-    Ok([pp, pc])
+    })
+}
+
+/// The pairs a `.pvd` collection of [`pvd`] lists: (time in s, particles file, contacts file),
+/// in order; none when the text is not such a collection (a pair with a part missing is left
+/// out).
+pub fn read_pvd(text: &str) -> Vec<(f64, String, String)> {
+    let Ok(doc) = roxmltree::Document::parse(text) else {
+        return Vec::new();
+    };
+    let sets: Vec<(f64, String)> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("DataSet"))
+        .filter_map(|n| {
+            let t = n.attribute("timestep")?.parse::<f64>().ok()?;
+            Some((t, n.attribute("file")?.to_string()))
+        })
+        .collect();
+    sets.chunks(2)
+        .filter(|p| p.len() == 2 && p[0].0 == p[1].0)
+        .map(|p| (p[0].0, p[0].1.clone(), p[1].1.clone()))
+        .collect()
 }
 
 /// The text of a `.pvd` collection: each (time in s, file name) as a dataset; particles and

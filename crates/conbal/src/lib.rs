@@ -3,12 +3,14 @@
 
 pub mod calibrate;
 pub mod cmd;
+pub mod control;
 pub mod interrupt;
 pub mod io;
 #[cfg(feature = "mpi")]
 pub mod mpi_comm;
 pub mod progress;
 pub mod ranks;
+pub mod run;
 pub mod study;
 
 /// Bad user input: exit code 2 on the command line, `ScenarioError` / `ValueError` in Python.

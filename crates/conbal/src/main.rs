@@ -169,7 +169,7 @@ struct BatchArgs {
 
 fn real_main(cli: Cli) -> Result<()> {
     match cli.cmd {
-        Cmd::Check { scenario } => cmd::run::check(&scenario),
+        Cmd::Check { scenario } => conbal::run::check(&scenario),
         Cmd::Run {
             scenario,
             out,
@@ -177,14 +177,14 @@ fn real_main(cli: Cli) -> Result<()> {
             quiet,
             force,
             stop_at,
-        } => cmd::run::run(scenario.as_deref(), out, threads, quiet, force, stop_at),
+        } => conbal::run::run(scenario.as_deref(), out, threads, quiet, force, stop_at),
         Cmd::Resume {
             checkpoint,
             out,
             threads,
             quiet,
             stop_at,
-        } => cmd::run::resume(&checkpoint, out, threads, quiet, stop_at),
+        } => conbal::run::resume(&checkpoint, out, threads, quiet, stop_at),
         Cmd::Bench(args) => cmd::bench::run(args),
         Cmd::Study { study, batch: b } => cmd::study::run(&study, b.out, b.jobs, b.quiet),
         Cmd::Calibrate {

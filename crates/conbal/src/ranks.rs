@@ -94,10 +94,7 @@ pub fn loads(
     w: &conbal_core::state::World,
     profile: &conbal_core::step::Profile,
 ) -> Vec<Load> {
-    let own = w
-        .part
-        .as_ref()
-        .map_or(0..w.particles.len(), |p| p.own.clone());
+    let own = w.ranks.own(w.particles.len());
     let mine = Load {
         particles: own.len(),
         ghosts: w.particles.len() - own.len(),
@@ -110,7 +107,7 @@ pub fn loads(
             .count(),
         seconds: profile.total(),
         forces: profile.forces,
-        exchange: w.part.as_ref().map_or(0.0, |p| p.exchange_seconds()),
+        exchange: w.ranks.exchange_seconds(),
     };
     let bytes = postcard::to_allocvec(&mine).expect("encoding to memory");
     comm.all_gather(&bytes)

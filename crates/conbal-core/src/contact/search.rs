@@ -9,8 +9,8 @@
 //! its own images).
 
 use super::{canonical_self_image, Pair};
+use crate::cell::Cell;
 use crate::math::Dim;
-use crate::state::Cell;
 use crate::LEAF;
 use glam::{DMat3, DVec3, IVec3};
 use rayon::prelude::*;
@@ -59,8 +59,7 @@ pub fn search_within(
 ) -> Vec<Pair> {
     let cut = 2.0 * r_max + skin;
     let widths = cell.widths();
-    let dim = cell.dim;
-    let nd = dim.n();
+    let nd = cell.dim.n();
     let mut nbin = [1usize; 3];
     let mut small = false;
     for a in 0..nd {
@@ -71,25 +70,44 @@ pub fn search_within(
         }
         nbin[a] = b.clamp(1.0, 2048.0) as usize;
     }
-    let n = pos.len();
-    // Within the cutoff of their sum of radii plus the skin; `shift` = H k, the image of j.
-    let close = |i: usize, j: usize, shift: DVec3| -> bool {
-        let l = pos[j] + shift - pos[i];
-        let c = rad[i] + rad[j] + skin;
-        l.length_squared() < c * c
-    };
-    let push = |pairs: &mut Vec<Pair>, i: usize, j: usize, k: IVec3| {
-        pairs.push(Pair {
-            i: i as u32,
-            j: j as u32,
-            k: [k.x as i8, k.y as i8, k.z as i8],
-        })
+    let near = Near {
+        cell,
+        pos,
+        rad,
+        skin,
     };
     if small {
+        return near.every_image(cut);
+    }
+    let bins = Bins::fill(cell, h_inv, pos, nbin, s);
+    near.in_bins(&bins, s)
+}
+
+/// The particles searched, and when two of them are a pair.
+struct Near<'a> {
+    cell: &'a Cell,
+    pos: &'a [DVec3],
+    rad: &'a [f64],
+    skin: f64,
+}
+
+impl Near<'_> {
+    /// Whether j's image at `shift` = H k is within the sum of the radii plus the skin of i.
+    fn close(&self, i: usize, j: usize, shift: DVec3) -> bool {
+        let l = self.pos[j] + shift - self.pos[i];
+        let c = self.rad[i] + self.rad[j] + self.skin;
+        l.length_squared() < c * c
+    }
+
+    /// Every pair over every image within the cutoff `cut` (m): the search of a cell of fewer
+    /// than three bins along an axis.
+    fn every_image(&self, cut: f64) -> Vec<Pair> {
+        let widths = self.cell.widths();
         let mut range = IVec3::ZERO;
-        for a in 0..nd {
+        for a in 0..self.cell.dim.n() {
             range[a] = (cut / widths[a]).ceil() as i32 + 1;
         }
+        let n = self.pos.len();
         let mut pairs = Vec::new();
         for i in 0..n {
             for j in i..n {
@@ -100,8 +118,8 @@ pub fn search_within(
                             if i == j && !canonical_self_image(k) {
                                 continue;
                             }
-                            if close(i, j, cell.shift(k)) {
-                                push(&mut pairs, i, j, k);
+                            if self.close(i, j, self.cell.shift(k)) {
+                                pairs.push(pair(i, j, k));
                             }
                         }
                     }
@@ -109,114 +127,161 @@ pub fn search_within(
             }
         }
         pairs.sort_unstable();
-        return pairs;
+        pairs
     }
-    // Bin particles by fractional coordinate.
-    let total = nbin[0] * nbin[1] * nbin[2];
-    let index = |c: [usize; 3]| c[0] + nbin[0] * (c[1] + nbin[1] * c[2]);
-    let mut coords = Vec::with_capacity(n);
-    for x in pos {
-        let f = *h_inv * *x;
-        let mut b = [0usize; 3];
-        for a in 0..nd {
-            b[a] = ((f[a] * nbin[a] as f64).floor().max(0.0) as usize).min(nbin[a] - 1);
-        }
-        coords.push(b);
-    }
-    let sparse = s
-        .sparse
-        .unwrap_or(total > SPARSE_BINS_PER_PARTICLE * n.max(1));
-    // Dense: the start of every bin of the cell (counting sort). Sparse: the occupied bins,
-    // sorted, each with its start, found by binary search. Either way a bin's particles are in
-    // ascending order.
-    let mut occupied: Vec<u64> = Vec::new();
-    s.bin_start.clear();
-    s.order.clear();
-    if sparse {
-        let mut keyed: Vec<(u64, u32)> = coords
-            .iter()
+
+    /// Every pair from the particles' bins and their neighbours: particles in parallel blocks;
+    /// the list is the same set whatever the blocks, and sorted.
+    fn in_bins(&self, bins: &Bins, s: &Scratch) -> Vec<Pair> {
+        let zr: i32 = if self.cell.dim == Dim::Three { 1 } else { 0 };
+        let (order, bin_start) = (&s.order, &s.bin_start);
+        let nbin = bins.nbin;
+        let found: Vec<Vec<Pair>> = bins
+            .coords
+            .par_chunks(LEAF)
             .enumerate()
-            .map(|(i, &b)| (index(b) as u64, i as u32))
-            .collect();
-        keyed.par_sort_unstable();
-        for (q, &(b, i)) in keyed.iter().enumerate() {
-            if occupied.last() != Some(&b) {
-                occupied.push(b);
-                s.bin_start.push(q as u32);
-            }
-            s.order.push(i);
-        }
-        s.bin_start.push(n as u32);
-    } else {
-        s.bin_of.clear();
-        s.bin_of.extend(coords.iter().map(|&b| index(b) as u32));
-        s.bin_start.resize(total + 1, 0);
-        for &b in &s.bin_of {
-            s.bin_start[b as usize + 1] += 1;
-        }
-        for b in 0..total {
-            s.bin_start[b + 1] += s.bin_start[b];
-        }
-        let mut fill = s.bin_start.clone();
-        s.order.resize(n, 0);
-        for (i, &b) in s.bin_of.iter().enumerate() {
-            s.order[fill[b as usize] as usize] = i as u32;
-            fill[b as usize] += 1;
-        }
-    }
-    let zr: i32 = if dim == Dim::Three { 1 } else { 0 };
-    let (order, bin_start) = (&s.order, &s.bin_start);
-    // Particles in parallel blocks; the list is the same set whatever the blocks, and sorted.
-    let found: Vec<Vec<Pair>> = coords
-        .par_chunks(LEAF)
-        .enumerate()
-        .map(|(ci, block)| {
-            let mut pairs = Vec::new();
-            for (k0, &b) in block.iter().enumerate() {
-                let i = ci * LEAF + k0;
-                for dz in -zr..=zr {
-                    for dy in -1i32..=1 {
-                        for dx in -1i32..=1 {
-                            let off = [dx, dy, dz];
-                            let mut k = IVec3::ZERO;
-                            let mut c = [0usize; 3];
-                            for a in 0..3 {
-                                let nb = nbin[a] as i32;
-                                let v = b[a] as i32 + off[a];
-                                k[a] = v.div_euclid(nb);
-                                c[a] = v.rem_euclid(nb) as usize;
-                            }
-                            let bin = index(c);
-                            let q = if sparse {
-                                match occupied.binary_search(&(bin as u64)) {
-                                    Ok(q) => q,
-                                    Err(_) => continue,
+            .map(|(ci, block)| {
+                let mut pairs = Vec::new();
+                for (k0, &b) in block.iter().enumerate() {
+                    let i = ci * LEAF + k0;
+                    for dz in -zr..=zr {
+                        for dy in -1i32..=1 {
+                            for dx in -1i32..=1 {
+                                let off = [dx, dy, dz];
+                                let mut k = IVec3::ZERO;
+                                let mut c = [0usize; 3];
+                                for a in 0..3 {
+                                    let nb = nbin[a] as i32;
+                                    let v = b[a] as i32 + off[a];
+                                    k[a] = v.div_euclid(nb);
+                                    c[a] = v.rem_euclid(nb) as usize;
                                 }
-                            } else {
-                                bin
-                            };
-                            let shift = cell.shift(k);
-                            let (lo, hi) = (bin_start[q] as usize, bin_start[q + 1] as usize);
-                            for &j in &order[lo..hi] {
-                                let j = j as usize;
-                                if j > i && close(i, j, shift) {
-                                    push(&mut pairs, i, j, k);
+                                let Some(q) = bins.slot(c) else { continue };
+                                let shift = self.cell.shift(k);
+                                let (lo, hi) = (bin_start[q] as usize, bin_start[q + 1] as usize);
+                                for &j in &order[lo..hi] {
+                                    let j = j as usize;
+                                    if j > i && self.close(i, j, shift) {
+                                        pairs.push(pair(i, j, k));
+                                    }
                                 }
                             }
                         }
                     }
                 }
-            }
-            pairs
-        })
-        .collect();
-    // Each block's list is freed as soon as it is copied: never two whole lists at once.
-    let mut pairs: Vec<Pair> = Vec::with_capacity(found.iter().map(Vec::len).sum());
-    for block in found {
-        pairs.extend(block);
+                pairs
+            })
+            .collect();
+        // Each block's list is freed as soon as it is copied: never two whole lists at once.
+        let mut pairs: Vec<Pair> = Vec::with_capacity(found.iter().map(Vec::len).sum());
+        for block in found {
+            pairs.extend(block);
+        }
+        pairs.par_sort_unstable();
+        pairs
     }
-    pairs.par_sort_unstable();
-    pairs
+}
+
+/// The pair of i and j's image k.
+fn pair(i: usize, j: usize, k: IVec3) -> Pair {
+    Pair {
+        i: i as u32,
+        j: j as u32,
+        k: [k.x as i8, k.y as i8, k.z as i8],
+    }
+}
+
+/// The particles binned by fractional coordinate: each one's bin, and the bins' particles in
+/// the scratch's `order` from each bin's start in `bin_start`.
+struct Bins {
+    nbin: [usize; 3],
+    coords: Vec<[usize; 3]>,
+    /// Sparse: the occupied bins, sorted, each with its start, found by binary search (empty
+    /// when dense: the start of every bin of the cell).
+    occupied: Vec<u64>,
+    sparse: bool,
+}
+
+impl Bins {
+    /// Bins `pos` (`h_inv` = H⁻¹) on `nbin` bins per axis. Dense: the start of every bin of the
+    /// cell (counting sort); sparse: the occupied bins only. Either way a bin's particles are in
+    /// ascending order.
+    fn fill(cell: &Cell, h_inv: &DMat3, pos: &[DVec3], nbin: [usize; 3], s: &mut Scratch) -> Bins {
+        let nd = cell.dim.n();
+        let n = pos.len();
+        let total = nbin[0] * nbin[1] * nbin[2];
+        let mut coords = Vec::with_capacity(n);
+        for x in pos {
+            let f = *h_inv * *x;
+            let mut b = [0usize; 3];
+            for a in 0..nd {
+                b[a] = ((f[a] * nbin[a] as f64).floor().max(0.0) as usize).min(nbin[a] - 1);
+            }
+            coords.push(b);
+        }
+        let sparse = s
+            .sparse
+            .unwrap_or(total > SPARSE_BINS_PER_PARTICLE * n.max(1));
+        let mut bins = Bins {
+            nbin,
+            coords,
+            occupied: Vec::new(),
+            sparse,
+        };
+        s.bin_start.clear();
+        s.order.clear();
+        if sparse {
+            let mut keyed: Vec<(u64, u32)> = bins
+                .coords
+                .iter()
+                .enumerate()
+                .map(|(i, &b)| (bins.index(b) as u64, i as u32))
+                .collect();
+            keyed.par_sort_unstable();
+            for (q, &(b, i)) in keyed.iter().enumerate() {
+                if bins.occupied.last() != Some(&b) {
+                    bins.occupied.push(b);
+                    s.bin_start.push(q as u32);
+                }
+                s.order.push(i);
+            }
+            s.bin_start.push(n as u32);
+        } else {
+            s.bin_of.clear();
+            s.bin_of
+                .extend(bins.coords.iter().map(|&b| bins.index(b) as u32));
+            s.bin_start.resize(total + 1, 0);
+            for &b in &s.bin_of {
+                s.bin_start[b as usize + 1] += 1;
+            }
+            for b in 0..total {
+                s.bin_start[b + 1] += s.bin_start[b];
+            }
+            let mut fill = s.bin_start.clone();
+            s.order.resize(n, 0);
+            for (i, &b) in s.bin_of.iter().enumerate() {
+                s.order[fill[b as usize] as usize] = i as u32;
+                fill[b as usize] += 1;
+            }
+        }
+        bins
+    }
+
+    /// The bin's index in the cell.
+    fn index(&self, c: [usize; 3]) -> usize {
+        c[0] + self.nbin[0] * (c[1] + self.nbin[1] * c[2])
+    }
+
+    /// Where the bin's start is in `bin_start`: its index when dense, its place among the
+    /// occupied bins when sparse (`None`: empty).
+    fn slot(&self, c: [usize; 3]) -> Option<usize> {
+        let bin = self.index(c);
+        if self.sparse {
+            self.occupied.binary_search(&(bin as u64)).ok()
+        } else {
+            Some(bin)
+        }
+    }
 }
 
 #[cfg(test)]

@@ -36,7 +36,7 @@ pub fn fresh(mut w: World, comm: Arc<dyn Comm>, whole: Whole) -> World {
     );
     assert!(w.nb.pairs.is_empty(), "a packing without a list");
     w.nb.pending = true;
-    w.part = Some(Part {
+    w.ranks = super::Ranks::of(Part {
         comm,
         own: 0..r.len(),
         global: (r.start as u64..r.end as u64).collect(),
@@ -133,7 +133,7 @@ pub(crate) fn assemble(
             k: p.k,
         })
         .collect();
-    shell.part = Some(Part {
+    shell.ranks = super::Ranks::of(Part {
         comm,
         own: below..below + mine.len(),
         global,
@@ -151,7 +151,7 @@ pub(crate) fn assemble(
 /// owns, with its history, to the new owners of both ends; then the parts are assembled.
 /// Collective.
 pub(crate) fn recut(w: &mut World, cut: &Partition) {
-    let part = w.part.take().expect("a part to cut again");
+    let part = w.ranks.take().expect("a part to cut again");
     let comm = part.comm.clone();
     let (rank, size) = (comm.rank(), comm.size());
     let mut by_owner: Vec<Vec<Body>> = (0..size).map(|_| Vec::new()).collect();

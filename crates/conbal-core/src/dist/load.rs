@@ -218,7 +218,7 @@ pub fn read_part<R: Read>(
         energy: s.value("the energy")?,
         measures: s.value("the measures")?,
         void_ratio_limits: s.value("the void-ratio limits")?,
-        part: None,
+        ranks: Default::default(),
     };
     // Second pass: the histories of the kept pairs.
     let mut again = Stream::new(open()?);
@@ -352,14 +352,14 @@ pub(crate) fn whole_by_label(comm: &dyn Comm, bodies: &[Body], n: u64) -> io::Re
             .iter()
             .enumerate()
             .all(|(k, e)| e.0 == first + k as u32);
-    if super::stream::any_on(comm, !ok) {
+    if crate::ranks::any_on(comm, !ok) {
         return Err(bad(
             "the labels",
             format!("labels must be 0..{n}, each once"),
         ));
     }
     let pi = std::f64::consts::PI;
-    let sums = super::stream::chain_on(comm, (0.0f64, 0.0f64), |(mut v, mut a)| {
+    let sums = crate::ranks::chain_on(comm, (0.0f64, 0.0f64), |(mut v, mut a)| {
         for &(_, r) in &mine {
             v += 4.0 / 3.0 * pi * r * r * r;
             a += pi * r * r;
@@ -368,7 +368,7 @@ pub(crate) fn whole_by_label(comm: &dyn Comm, bodies: &[Body], n: u64) -> io::Re
     });
     let lo = mine.iter().map(|e| e.1).fold(f64::INFINITY, f64::min);
     let hi = mine.iter().map(|e| e.1).fold(0.0, f64::max);
-    let (r_min, r_max) = super::stream::min_max_on(comm, lo, hi);
+    let (r_min, r_max) = crate::ranks::min_max_on(comm, lo, hi);
     Ok(Whole {
         count: n,
         volume: sums.0,

@@ -13,13 +13,14 @@
 
 pub mod assemble;
 pub mod load;
-pub(crate) mod rebuild;
+pub mod rebuild;
 pub mod stream;
 
 use crate::comm::Comm;
 use crate::contact::Pair;
 use crate::domain::Partition;
 use crate::law::with_law;
+use crate::ranks::{decode, encode};
 use crate::state::{Particles, World};
 use crate::CHUNK;
 use glam::DVec3;
@@ -27,177 +28,7 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use std::ops::Range;
 use std::sync::Arc;
 
-/// What the part of a world held by one rank knows about the whole (not saved: a checkpoint
-/// holds the whole world).
-#[derive(Clone)]
-pub struct Part {
-    comm: Arc<dyn Comm>,
-    /// Local indices of the particles this rank owns (the others are ghosts).
-    pub own: Range<usize>,
-    /// Global index (position in the whole world's order) of each local particle, ascending.
-    pub global: Vec<u64>,
-    /// Particles in the whole world.
-    pub total: u64,
-    /// Sums and extremes over the whole world's particles.
-    pub whole: crate::state::Whole,
-    /// Wall time spent in the steps' exchanges with other ranks, waiting for them included
-    /// (ns; shared by the copies of this part).
-    waited: Arc<std::sync::atomic::AtomicU64>,
-    /// Per rank that holds ghosts of ours: the local indices of the owned particles it holds, in
-    /// the order they are sent.
-    send: Vec<(usize, Vec<u32>)>,
-    /// Per rank whose particles we hold as ghosts: their local indices, in the order it sends.
-    recv: Vec<(usize, Vec<u32>)>,
-}
-
-impl std::fmt::Debug for Part {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Part")
-            .field("rank", &self.comm.rank())
-            .field("ranks", &self.comm.size())
-            .field("own", &self.own)
-            .field("particles", &self.global.len())
-            .field("total", &self.total)
-            .finish()
-    }
-}
-
-/// A reduction message or record could not be decoded: a bug or a mismatched build on another
-/// rank, never user input.
-fn decode<T: DeserializeOwned>(b: &[u8]) -> T {
-    postcard::from_bytes(b).expect("a message from another rank of the same build decodes")
-}
-
-fn encode<T: Serialize>(v: &T) -> Vec<u8> {
-    postcard::to_allocvec(v).expect("encoding to memory does not fail")
-}
-
-impl Part {
-    /// This rank.
-    pub fn rank(&self) -> usize {
-        self.comm.rank()
-    }
-
-    /// Number of ranks.
-    pub fn ranks(&self) -> usize {
-        self.comm.size()
-    }
-
-    /// The communicator.
-    pub fn comm(&self) -> &Arc<dyn Comm> {
-        &self.comm
-    }
-
-    /// Wall time spent in the steps' exchanges with other ranks so far (s), waiting for them
-    /// included: what the other ranks' extra work and the network cost this one.
-    pub fn exchange_seconds(&self) -> f64 {
-        self.waited.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9
-    }
-
-    /// Runs `f` (an exchange) and counts its wall time.
-    fn timed<T>(&self, f: impl FnOnce() -> T) -> T {
-        let t = std::time::Instant::now();
-        let r = f();
-        let ns = t.elapsed().as_nanos() as u64;
-        self.waited
-            .fetch_add(ns, std::sync::atomic::Ordering::Relaxed);
-        r
-    }
-
-    /// Index of the first chunk this rank owns.
-    /// The global index of the first owned piece of `len` particles (a divisor of [`CHUNK`]).
-    fn first_piece(&self, len: usize) -> u64 {
-        self.global
-            .get(self.own.start)
-            .map_or(0, |g| g / len as u64)
-    }
-
-    /// Folds the values of the owned pieces of `len` particles ([`CHUNK`] or [`crate::LEAF`]),
-    /// in order, with those of every other rank along the tree of [`crate::reduce`]: the value
-    /// [`crate::reduce::fold`] gives over every piece of the whole world. Collective.
-    pub(crate) fn fold<T>(&self, own: &[T], len: usize, f: impl Fn(T, T) -> T + Copy) -> Option<T>
-    where
-        T: Copy + Serialize + DeserializeOwned,
-    {
-        let n = self.total.div_ceil(len as u64);
-        let nodes = if own.is_empty() {
-            Vec::new()
-        } else {
-            crate::reduce::nodes(own, self.first_piece(len), n, f)
-        };
-        let merge = |a: Vec<u8>, b: Vec<u8>| {
-            encode(&crate::reduce::merge(
-                decode::<Vec<crate::reduce::Node<T>>>(&a),
-                decode(&b),
-                n,
-                f,
-            ))
-        };
-        let all: Vec<crate::reduce::Node<T>> =
-            decode(&self.timed(|| self.comm.all_reduce(encode(&nodes), &merge)));
-        crate::reduce::root(&all, n, f)
-    }
-
-    /// The largest of every rank's `mine`. Collective.
-    pub fn max_u8(&self, mine: u8) -> u8 {
-        let max = |a: Vec<u8>, b: Vec<u8>| vec![a[0].max(b[0])];
-        self.timed(|| self.comm.all_reduce(vec![mine], &max))[0]
-    }
-
-    /// Whether `mine` holds on any rank. Collective.
-    pub fn any(&self, mine: bool) -> bool {
-        let or = |a: Vec<u8>, b: Vec<u8>| vec![a[0] | b[0]];
-        self.timed(|| self.comm.all_reduce(vec![mine as u8], &or))[0] == 1
-    }
-
-    /// The smallest of every rank's `x` (exact, whatever the order). Collective.
-    pub(crate) fn min(&self, x: f64) -> f64 {
-        let word = |b: &[u8]| f64::from_le_bytes(b[..8].try_into().expect("8 bytes"));
-        let min = |a: Vec<u8>, b: Vec<u8>| word(&a).min(word(&b)).to_le_bytes().to_vec();
-        word(&self.timed(|| self.comm.all_reduce(x.to_le_bytes().to_vec(), &min)))
-    }
-
-    /// Sends the positions, velocities and spins of the owned particles to the ranks that hold
-    /// them as ghosts, and updates the ghosts from their owners. Collective among neighbours.
-    pub(crate) fn update_ghosts(&self, p: &mut Particles) {
-        let out = self
-            .send
-            .iter()
-            .map(|(r, list)| {
-                let mut b = Vec::with_capacity(list.len() * 72);
-                for &i in list {
-                    let i = i as usize;
-                    for v in [p.pos[i], p.vel[i], p.spin[i]] {
-                        for c in v.to_array() {
-                            b.extend_from_slice(&c.to_le_bytes());
-                        }
-                    }
-                }
-                (*r, b)
-            })
-            .collect();
-        let from: Vec<usize> = self.recv.iter().map(|(r, _)| *r).collect();
-        let got = self.timed(|| self.comm.exchange(out, &from));
-        for ((_, list), b) in self.recv.iter().zip(got) {
-            let mut words = b
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
-            let mut next = || {
-                DVec3::new(
-                    words.next().expect("ghost data"),
-                    words.next().expect("ghost data"),
-                    words.next().expect("ghost data"),
-                )
-            };
-            for &i in list {
-                let i = i as usize;
-                p.pos[i] = next();
-                p.vel[i] = next();
-                p.spin[i] = next();
-            }
-        }
-    }
-}
+pub use crate::ranks::{Part, Ranks};
 
 /// One particle's whole state, as it travels between ranks.
 #[derive(Clone, Serialize, Deserialize)]
@@ -271,7 +102,7 @@ fn shell(w: &World) -> World {
         energy: w.energy,
         measures: w.measures,
         void_ratio_limits: w.void_ratio_limits,
-        part: None,
+        ranks: Default::default(),
     }
 }
 
@@ -302,7 +133,7 @@ impl Piece {
     /// The part's world, on the ranks of `comm`.
     fn attach(self, comm: Arc<dyn Comm>) -> World {
         let mut w = self.world;
-        w.part = Some(Part {
+        w.ranks = Ranks::of(Part {
             comm,
             own: self.own,
             global: self.global,
@@ -529,7 +360,7 @@ fn assemble<H: DeserializeOwned>(shares: Vec<Share>, whole: &mut World, hist: &m
 /// particles in the global order, the pairs sorted, their histories. Collective. A world that is
 /// not a part is returned as it is, on every rank.
 pub fn gather_to(w: &World, root: Option<usize>) -> Option<World> {
-    let Some(part) = &w.part else {
+    let Some(part) = w.ranks.part() else {
         return Some(w.clone());
     };
     let share = with_law!(&w.law, |_l, hist| encode(&share_of(w, part, hist)));

@@ -1,5 +1,10 @@
-//! The neighbour-list rebuild of a part (docs/parallel.md): the same list, order and histories as
-//! the rebuild of the whole world ([`crate::step`]), found by the ranks together.
+//! The neighbour-list rebuild (steps 3–4 of the flow of [`crate::step`], when the skin has been
+//! used up): a cell sheared past ½ of a cell vector gets a reduced basis of the same lattice
+//! ([`Cell::reduce`](crate::state::Cell::reduce)), particles are wrapped into the cell and
+//! renumbered along a Morton (Z-order) curve of their fractional coordinates, so that neighbours
+//! in space are neighbours in memory; the pure [`search`] lists the pairs and the histories are
+//! carried over by key. On one rank that is all ([`rebuild`] with no part); on several the ranks
+//! find the same list, order and histories together (docs/parallel.md):
 //!
 //! 1. Every rank wraps its particles and ghosts (the cell and its reduced basis are the same on
 //!    every rank) and turns the history of each pair whose first particle it owns into a record
@@ -17,12 +22,14 @@
 //!    that holds it when its other end is a ghost there.
 
 use super::{decode, encode, set_bodies, Body, Part};
-use crate::contact::carry::carried_image;
+use crate::comm::Comm;
+use crate::contact::carry::{self, carried_image};
 use crate::contact::{search, Pair};
 use crate::domain::{morton_key, Ghosts, Partition};
 use crate::law::{with_law, Law};
 use crate::state::World;
 use crate::CHUNK;
+use glam::{DMat3, IVec3};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -46,19 +53,133 @@ struct Traveller {
     records: Vec<Record>,
 }
 
-/// Rebuilds the list of the part `w` (module docs). Collective.
-pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
-    let part = w.part.take().expect("the rebuild of a part");
-    let comm = part.comm.clone();
-    let (rank, size) = (comm.rank(), comm.size());
+/// Reusable buffers of a rebuild.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    shifts: Vec<IVec3>,
+    search: search::Scratch,
+}
+
+/// Rebuilds the neighbour list of `w`, keeping the history of every pair that stays listed: on
+/// one rank ([`one_rank`]) the steps of the module docs with nothing to send, on several the
+/// rebuild of the part (collective).
+pub(crate) fn rebuild(w: &mut World, scratch: &mut Scratch) {
+    match w.ranks.take() {
+        None => one_rank(w, scratch),
+        Some(part) => {
+            spread(w, part, &mut scratch.search);
+            rebalance(w);
+        }
+    }
+}
+
+/// The rebuild on one rank: the wrap, the renumbering along the Morton curve (keyed by (Morton
+/// key, old index), the order of step 2), the pure search over the whole cell, and the histories
+/// carried by key ([`carry`]: step 5 with every record at hand, matched in the old list's order
+/// instead of by bytes).
+fn one_rank(w: &mut World, s: &mut Scratch) {
+    let n = w.particles.len();
     let basis = w.cell.reduce();
     let h_inv = w.cell.h.inverse();
-    let n = w.particles.len();
-
-    // 1. Wrap, and the records of the pairs whose first particle is owned.
-    let mut shifts = Vec::with_capacity(n);
+    s.shifts.clear();
     for x in w.particles.pos.iter_mut() {
         let (xw, m) = w.cell.wrap(&h_inv, *x);
+        *x = xw;
+        s.shifts.push(m);
+    }
+    let inv = renumber(w, &h_inv);
+    let old = carry::old_keys(&w.nb.pairs, basis, &s.shifts, &inv);
+    let p = &w.particles;
+    let pairs = search::search(
+        &w.cell,
+        &h_inv,
+        &p.pos,
+        &p.radius,
+        w.dynamics.skin,
+        &mut s.search,
+    );
+    with_law!(&mut w.law, |law, hist| *hist =
+        carry::carry_over(law, &old, hist, &pairs));
+    w.nb.install(pairs, n, w.cell.h);
+}
+
+/// Renumbers the particles of `w` along a Morton curve of their (wrapped) fractional coordinates
+/// on a 2^21 grid per axis; ties keep the old order, so the result depends only on the state.
+/// Returns the new index of each old index.
+fn renumber(w: &mut World, h_inv: &DMat3) -> Vec<u32> {
+    let n = w.particles.len();
+    let key: Vec<u64> = w
+        .particles
+        .pos
+        .iter()
+        .map(|x| morton_key(*h_inv * *x))
+        .collect();
+    let mut perm: Vec<u32> = (0..n as u32).collect();
+    perm.sort_by_key(|&i| (key[i as usize], i));
+    let mut inv = vec![0u32; n];
+    for (new, &old) in perm.iter().enumerate() {
+        inv[old as usize] = new as u32;
+    }
+    fn apply<T: Copy>(v: &mut Vec<T>, perm: &[u32]) {
+        *v = perm.iter().map(|&o| v[o as usize]).collect();
+    }
+    let p = &mut w.particles;
+    apply(&mut p.pos, &perm);
+    apply(&mut p.vel, &perm);
+    apply(&mut p.spin, &perm);
+    apply(&mut p.radius, &perm);
+    apply(&mut p.id, &perm);
+    apply(&mut w.mass, &perm);
+    apply(&mut w.inertia, &perm);
+    inv
+}
+
+/// The rebuild of the part `w` (module docs): its phases in turn. Collective.
+fn spread(w: &mut World, part: Part, scratch: &mut search::Scratch) {
+    let comm = part.comm.clone();
+    let basis = w.cell.reduce();
+    let h_inv = w.cell.h.inverse();
+    let mine = travellers(w, &part, basis, &h_inv);
+    let (mine, total) = sort_across(&*comm, mine);
+    let mine = move_to_owners(&*comm, mine, total);
+    let cutoff = 2.0 * part.whole.r_max + w.dynamics.skin;
+    let (send, got) = find_ghosts(w, &*comm, &mine, cutoff, &h_inv);
+    let layout = install_bodies(w, comm.rank(), mine, got, send);
+    let p = &w.particles;
+    let own = layout.own.clone();
+    let owned = |i: u32| own.contains(&(i as usize));
+    let mut pairs = search::search_within(
+        &w.cell,
+        &h_inv,
+        &p.pos,
+        &p.radius,
+        w.dynamics.skin,
+        part.whole.r_max,
+        scratch,
+    );
+    pairs.retain(|q| owned(q.i) || owned(q.j));
+    carry_records(w, &*comm, &pairs, layout.records, &layout.owner);
+    w.nb.install(pairs, w.particles.len(), w.cell.h);
+    w.ranks = super::Ranks::of(Part {
+        own: layout.own,
+        global: layout.global,
+        total,
+        send: layout.send,
+        recv: layout.recv,
+        ..part
+    });
+}
+
+/// Step 1: wraps the particles and ghosts of `w` into the cell (`h_inv` the inverse of its
+/// reduced matrix, `basis` the change of basis [`Cell::reduce`](crate::cell::Cell::reduce)
+/// made) and makes a traveller of each owned particle, with the records of the pairs it is the
+/// first particle of, sorted by (key, global index); the old arrays and list are freed (the
+/// travellers hold them).
+fn travellers(w: &mut World, part: &Part, basis: [[i32; 3]; 3], h_inv: &DMat3) -> Vec<Traveller> {
+    let n = w.particles.len();
+    let mut shifts = Vec::with_capacity(n);
+    for x in w.particles.pos.iter_mut() {
+        let (xw, m) = w.cell.wrap(h_inv, *x);
         *x = xw;
         shifts.push(m);
     }
@@ -87,7 +208,7 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         .own
         .clone()
         .map(|i| Traveller {
-            key: morton_key(h_inv * w.particles.pos[i]),
+            key: morton_key(*h_inv * w.particles.pos[i]),
             body: Body::of(w, i, part.global[i]),
             work: work[i],
             records: std::mem::take(&mut records[i]),
@@ -98,10 +219,20 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
     // The old arrays and list now live in the travellers: free them before the exchanges (the
     // new ones are made from the travellers).
     release(w);
-    let order = |t: &Traveller| (t.key, t.body.g);
     mine.sort_by_key(order);
+    mine
+}
 
-    // 2. The sort across ranks: rank r takes the keys from the largest first key of ranks ≤ r.
+/// The order of the sort: (Morton key, old global index).
+fn order(t: &Traveller) -> (u64, u64) {
+    (t.key, t.body.g)
+}
+
+/// Step 2: the sort across ranks (rank r takes the keys from the largest first key of ranks
+/// ≤ r), and each particle's new global index. Returns this rank's sorted travellers and the
+/// whole world's count. Collective.
+fn sort_across(comm: &dyn Comm, mine: Vec<Traveller>) -> (Vec<Traveller>, u64) {
+    let (rank, size) = (comm.rank(), comm.size());
     let firsts: Vec<Option<(u64, u64)>> = comm
         .all_gather(&encode(&mine.first().map(order)))
         .iter()
@@ -117,7 +248,7 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         }
         starts.push(at);
     }
-    let mut mine = exchange_travellers(&*comm, mine, |t| {
+    let mut mine = exchange_travellers(comm, mine, |t| {
         starts.partition_point(|s| *s <= order(t)).max(1) - 1
     });
     mine.sort_by_key(order);
@@ -131,8 +262,13 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
     for (q, t) in mine.iter_mut().enumerate() {
         t.body.g = offset + q as u64;
     }
+    (mine, total)
+}
 
-    // 3. The cut by work, and the move to the new owners.
+/// Step 3: the cut of the new order by work at whole chunks, and the move of every particle to
+/// its new owner. Ranks hold ascending ranges: the concatenation in rank order is in global
+/// order. Collective.
+fn move_to_owners(comm: &dyn Comm, mine: Vec<Traveller>, total: u64) -> Vec<Traveller> {
     let chunks = total.div_ceil(CHUNK as u64) as usize;
     let mut partial: Vec<(u64, u64)> = Vec::new();
     for t in &mine {
@@ -148,11 +284,24 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
             chunk_work[c as usize] += wsum;
         }
     }
-    let cut = Partition::from_chunk_work(&chunk_work, size, CHUNK, total as usize);
-    // Ranks hold ascending ranges: the concatenation in rank order is in global order.
-    let mine = exchange_travellers(&*comm, mine, |t| cut.owner(t.body.g as usize));
+    let cut = Partition::from_chunk_work(&chunk_work, comm.size(), CHUNK, total as usize);
+    exchange_travellers(comm, mine, |t| cut.owner(t.body.g as usize))
+}
 
-    // 4. Ghosts: every rank's key range, and the particles within the cutoff of each.
+/// The lists of a ghost exchange: per neighbour rank, the indices of the particles sent to it.
+type Lists = Vec<(usize, Vec<u32>)>;
+
+/// Step 4: every rank's key range, and the owned particles within `cutoff` of each other rank's
+/// boxes. Returns, per rank that gets some, the indices in `mine` of those sent, and the bodies
+/// every rank sent this one, in rank order. Collective.
+fn find_ghosts(
+    w: &World,
+    comm: &dyn Comm,
+    mine: &[Traveller],
+    cutoff: f64,
+    h_inv: &DMat3,
+) -> (Lists, Vec<Vec<Body>>) {
+    let (rank, size) = (comm.rank(), comm.size());
     let range = match (mine.first(), mine.last()) {
         (Some(a), Some(b)) => Some((a.key, b.key)),
         _ => None,
@@ -162,10 +311,9 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         .iter()
         .map(|b| decode(b))
         .collect();
-    let cutoff = 2.0 * part.whole.r_max + w.dynamics.skin;
     let widths = w.cell.widths();
     let dim = w.dim();
-    let mut send: Vec<(usize, Vec<u32>)> = Vec::new();
+    let mut send = Vec::new();
     let mut out = vec![Vec::<Body>::new(); size];
     for (q, r) in ranges.iter().enumerate() {
         let Some((lo, hi)) = *r else { continue };
@@ -175,7 +323,7 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         let rule = Ghosts::new(lo..hi + 1, cutoff, widths, dim);
         let mut list = Vec::new();
         for (o, t) in mine.iter().enumerate() {
-            if rule.images_of(h_inv * t.body.pos).next().is_some() {
+            if rule.images_of(*h_inv * t.body.pos).next().is_some() {
                 list.push(o as u32);
                 out[q].push(t.body.clone());
             }
@@ -184,14 +332,35 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
             send.push((q, list));
         }
     }
-    let got: Vec<Vec<Body>> = comm
+    let got = comm
         .all_to_all(out.iter().map(encode).collect())
         .iter()
         .map(|b| decode(b))
         .collect();
+    (send, got)
+}
 
-    // The part's particles: owned and ghosts in global order (the owned moved out of the
-    // travellers, which keep their records).
+/// What the new part is made of: the owned range, the global index and owner of each local
+/// particle, the ghost lists, and the records the owned particles brought.
+struct Layout {
+    own: std::ops::Range<usize>,
+    global: Vec<u64>,
+    owner: Vec<u32>,
+    send: Lists,
+    recv: Lists,
+    records: Vec<Vec<Record>>,
+}
+
+/// The part's particles, owned and ghosts in global order (the owned moved out of the
+/// travellers, which keep their records), set in `w`; `send` from indices in the travellers to
+/// local indices.
+fn install_bodies(
+    w: &mut World,
+    rank: usize,
+    mine: Vec<Traveller>,
+    got: Vec<Vec<Body>>,
+    mut send: Lists,
+) -> Layout {
     let own_count = mine.len();
     let ghost_ids: Vec<(usize, Vec<u64>)> = got
         .iter()
@@ -199,11 +368,11 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
         .filter(|(_, l)| !l.is_empty())
         .map(|(q, l)| (q, l.iter().map(|b| b.g).collect()))
         .collect();
-    let mut records_of: Vec<Vec<Record>> = Vec::with_capacity(own_count);
+    let mut records = Vec::with_capacity(own_count);
     let mut bodies: Vec<(Body, u32)> =
         Vec::with_capacity(own_count + got.iter().map(Vec::len).sum::<usize>());
     for t in mine {
-        records_of.push(t.records);
+        records.push(t.records);
         bodies.push((t.body, rank as u32));
     }
     for (q, list) in got.into_iter().enumerate() {
@@ -221,32 +390,36 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
             *o = (start + *o as usize) as u32;
         }
     }
-    let recv: Vec<(usize, Vec<u32>)> = ghost_ids
+    let recv = ghost_ids
         .into_iter()
         .map(|(q, l)| (q, l.into_iter().map(local).collect()))
         .collect();
     let plain: Vec<Body> = bodies.into_iter().map(|(b, _)| b).collect();
     set_bodies(w, &plain);
-    drop(plain);
+    Layout {
+        own,
+        global,
+        owner,
+        send,
+        recv,
+        records,
+    }
+}
 
-    // The search over the part, and the pairs with an owned end.
-    let p = &w.particles;
-    let owned = |i: u32| own.contains(&(i as usize));
-    let mut pairs = search::search_within(
-        &w.cell,
-        &h_inv,
-        &p.pos,
-        &p.radius,
-        w.dynamics.skin,
-        part.whole.r_max,
-        scratch,
-    );
-    pairs.retain(|q| owned(q.i) || owned(q.j));
-
-    // 5. Histories by key: ours, then those of pairs whose record is on the other end's owner.
-    // Records stay where they are; the maps and the matches hold their indices.
+/// Step 5: the history of each new pair from the record of its key (mirrored if its ends
+/// swapped): ours, or from the rank that holds it when the other end is a ghost here. Records
+/// stay where they are; the maps and the matches hold their indices. Collective.
+fn carry_records(
+    w: &mut World,
+    comm: &dyn Comm,
+    pairs: &[Pair],
+    records: Vec<Vec<Record>>,
+    owner: &[u32],
+) {
+    let (rank, size) = (comm.rank(), comm.size());
+    let id = &w.particles.id;
     type Key = (u32, u32, [i8; 3]);
-    let ours: Vec<Record> = records_of.into_iter().flatten().collect();
+    let ours: Vec<Record> = records.into_iter().flatten().collect();
     let index = |rs: &[Record]| -> HashMap<Key, u32> {
         rs.iter()
             .enumerate()
@@ -257,7 +430,7 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
     // Same orientation and image: the pair as it was; else its ends swapped (for a pair with
     // its own image: the image changed sign), and the history is mirrored.
     let find = |map: &HashMap<Key, u32>, q: &Pair| -> Option<(u32, bool)> {
-        let (a, b) = (p.id[q.i as usize], p.id[q.j as usize]);
+        let (a, b) = (id[q.i as usize], id[q.j as usize]);
         if let Some(&x) = map.get(&(a, b, q.k)) {
             return Some((x, false));
         }
@@ -267,7 +440,7 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
     // Per pair: (from the other ranks' records, index, mirrored).
     let mut found: Vec<Option<(bool, u32, bool)>> = Vec::with_capacity(pairs.len());
     let mut out = vec![Vec::<&Record>::new(); size];
-    for q in &pairs {
+    for q in pairs {
         let f = find(&held, q);
         if let Some((x, _)) = f {
             // The other end's owner lists the pair too: send it the record.
@@ -315,17 +488,6 @@ pub(crate) fn rebuild(w: &mut World, scratch: &mut search::Scratch) {
             })
             .collect();
     });
-    drop(ours);
-    w.nb.install(pairs, w.particles.len(), w.cell.h);
-    w.part = Some(Part {
-        own,
-        global,
-        total,
-        send,
-        recv,
-        ..part
-    });
-    rebalance(w);
 }
 
 /// Frees the particle arrays, the list and the histories of `w` (all held by the travellers of
@@ -342,7 +504,7 @@ fn release(w: &mut World) {
 /// Sends each traveller to the rank `to` gives it and returns what this rank receives, in rank
 /// order (its own kept in place, not encoded). Collective.
 fn exchange_travellers(
-    comm: &dyn crate::comm::Comm,
+    comm: &dyn Comm,
     mine: Vec<Traveller>,
     to: impl Fn(&Traveller) -> usize,
 ) -> Vec<Traveller> {
@@ -379,7 +541,7 @@ const IMBALANCE: f64 = 1.05;
 /// pairs of the list before it, which may be empty (a packing just read) or stale (a band
 /// forming). The order and the lists stay as they are, so results do not change. Collective.
 fn rebalance(w: &mut World) {
-    let Some(part) = &w.part else { return };
+    let Some(part) = w.ranks.part() else { return };
     let comm = part.comm.clone();
     let size = comm.size();
     let mut degree = vec![0u64; w.particles.len()];

@@ -3,11 +3,11 @@
 //! process takes in one pass over the world are continued from rank to rank in the same order
 //! ([`Part::chain`]), so that every file has the bytes one process writes.
 
-use super::{decode, encode, Part};
-use crate::comm::Comm;
+use super::Part;
 use crate::law::with_law;
+use crate::ranks::{decode, encode};
 use crate::state::World;
-use serde::{de::DeserializeOwned, Serialize};
+use serde::Serialize;
 use std::io::{self, Write};
 use std::ops::Range;
 
@@ -134,29 +134,6 @@ impl Part {
         }
     }
 
-    /// `f` applied rank after rank, in rank order, to an accumulator that starts as `init` on
-    /// rank 0, each rank continuing from the previous one's result: the value one sequential
-    /// pass over the whole world gives, bit for bit, on every rank. Collective.
-    pub fn chain<T: Serialize + DeserializeOwned>(&self, init: T, f: impl FnOnce(T) -> T) -> T {
-        self.timed(|| chain_on(&*self.comm, init, f))
-    }
-
-    /// The sum of every rank's `x` (exact). Collective.
-    pub fn sum_u64(&self, x: u64) -> u64 {
-        let word = |b: &[u8]| u64::from_le_bytes(b[..8].try_into().expect("8 bytes"));
-        let add = |a: Vec<u8>, b: Vec<u8>| (word(&a) + word(&b)).to_le_bytes().to_vec();
-        word(&self.timed(|| self.comm.all_reduce(x.to_le_bytes().to_vec(), &add)))
-    }
-
-    /// The sums of every rank's `xs`, entry by entry (exact). Collective.
-    pub fn sum_u64s(&self, xs: &[u64]) -> Vec<u64> {
-        let add = |a: Vec<u8>, b: Vec<u8>| -> Vec<u8> {
-            let (a, b): (Vec<u64>, Vec<u64>) = (decode(&a), decode(&b));
-            encode(&a.iter().zip(&b).map(|(x, y)| x + y).collect::<Vec<u64>>())
-        };
-        decode(&self.timed(|| self.comm.all_reduce(encode(&xs.to_vec()), &add)))
-    }
-
     /// The pairs whose first particle this rank owns (each pair of the whole list is one such
     /// pair on exactly one rank), by index in the part's list, in order.
     pub fn own_pairs<'a>(&'a self, w: &'a World) -> impl Iterator<Item = usize> + 'a {
@@ -184,7 +161,7 @@ pub fn emit<W: Write + ?Sized>(
     out: Option<&mut W>,
 ) -> io::Result<()> {
     let pieces = even_pieces(n, each);
-    match &w.part {
+    match w.ranks.part() {
         Some(part) => part.stream(&pieces, fill, out),
         None => {
             let Some(out) = out else { return Ok(()) };
@@ -199,25 +176,11 @@ pub fn emit<W: Write + ?Sized>(
     }
 }
 
-/// `f` on an accumulator starting at `init`: applied once in one process; for a part, rank
-/// after rank ([`Part::chain`], collective). Give `f` the world's own items: a pass over the
-/// whole world in its order.
-pub fn fold_in_order<T: Serialize + DeserializeOwned>(
-    w: &World,
-    init: T,
-    f: impl FnOnce(T) -> T,
-) -> T {
-    match &w.part {
-        Some(part) => part.chain(init, f),
-        None => f(init),
-    }
-}
-
 /// The packing CSV of [`crate::packing::write_csv`] (particles in label order) of the world
 /// `w` into `out`: for a part, collective: the labels are dealt to the ranks in consecutive
 /// ranges, each rank sorts its own, and the lines travel to rank 0's `out` in rank order.
 pub fn write_packing_csv<W: Write + ?Sized>(w: &World, out: Option<&mut W>) -> io::Result<()> {
-    let Some(part) = &w.part else {
+    let Some(part) = w.ranks.part() else {
         return match out {
             Some(o) => {
                 let mut b = io::BufWriter::with_capacity(1 << 20, o);
@@ -262,67 +225,6 @@ pub fn write_packing_csv<W: Write + ?Sized>(w: &World, out: Option<&mut W>) -> i
         Some(e) => Err(e),
         None => Ok(()),
     }
-}
-
-/// [`Part::chain`] on the ranks of `comm`. Collective.
-pub(crate) fn chain_on<T: Serialize + DeserializeOwned>(
-    comm: &dyn Comm,
-    init: T,
-    f: impl FnOnce(T) -> T,
-) -> T {
-    let (rank, size) = (comm.rank(), comm.size());
-    let mut f = Some(f);
-    let mut acc = if rank == 0 {
-        Some((f.take().expect("once"))(init))
-    } else {
-        None
-    };
-    for r in 1..size {
-        let send = if rank == r - 1 {
-            vec![(r, encode(acc.as_ref().expect("this rank's value")))]
-        } else {
-            Vec::new()
-        };
-        let from = if rank == r { vec![r - 1] } else { Vec::new() };
-        if let Some(b) = comm.exchange(send, &from).first() {
-            let g = f.take().expect("once");
-            acc = Some(g(decode(b)));
-        }
-    }
-    // The last rank's value to every rank.
-    let last = size - 1;
-    let out = (0..size)
-        .map(|_| {
-            if rank == last {
-                encode(acc.as_ref().expect("the last value"))
-            } else {
-                Vec::new()
-            }
-        })
-        .collect();
-    decode(&comm.all_to_all(out)[last])
-}
-
-/// Whether `mine` holds on any rank. Collective.
-pub(crate) fn any_on(comm: &dyn Comm, mine: bool) -> bool {
-    let or = |a: Vec<u8>, b: Vec<u8>| vec![a[0] | b[0]];
-    comm.all_reduce(vec![mine as u8], &or)[0] == 1
-}
-
-/// The smallest of every rank's `lo` and the largest of their `hi` (exact). Collective.
-pub(crate) fn min_max_on(comm: &dyn Comm, lo: f64, hi: f64) -> (f64, f64) {
-    let words = |b: &[u8]| {
-        (
-            f64::from_le_bytes(b[..8].try_into().expect("8 bytes")),
-            f64::from_le_bytes(b[8..16].try_into().expect("8 bytes")),
-        )
-    };
-    let both = |(a, b): (f64, f64)| [a.to_le_bytes(), b.to_le_bytes()].concat();
-    let merge = |x: Vec<u8>, y: Vec<u8>| {
-        let (a, b) = (words(&x), words(&y));
-        both((a.0.min(b.0), a.1.max(b.1)))
-    };
-    words(&comm.all_reduce(both((lo, hi)), &merge))
 }
 
 /// The postcard length prefix of a sequence of `n` items.
@@ -374,7 +276,7 @@ impl<W: Write + ?Sized> Write for Keep<'_, W> {
 }
 
 fn encode_parts<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Result<()> {
-    let part = w.part.as_ref().expect("a part of a world");
+    let part = w.ranks.part().expect("a part of a world");
     let total = part.total;
     let own = part.own.clone();
     let base = own.start;

@@ -152,7 +152,7 @@ pub fn run_stage(run: &Run, index: usize, stop: Stop) -> Result<DynamicResult, R
     };
     let dim = run.world.dim();
     let p0 = mean_normal(&run.world.measures.stress, dim);
-    let mut points = super::on_copies(&run.world, &spec.amplitudes, |&a| {
+    let mut points = run.world.ranks.each(&spec.amplitudes, |&a| {
         one_amplitude(
             run,
             stage,

@@ -275,7 +275,7 @@ fn probes(
 ) -> Result<Vec<YieldPoint>, RunError> {
     let dim = start.dim();
     let ks: Vec<usize> = (0..spec.probes).collect();
-    super::on_copies(start, &ks, |&k| {
+    start.ranks.each(&ks, |&k| {
         let name = format!("probe-{}", k + 1);
         let d = spec.probe_direction(k);
         let mut run = leg(start, stage, spec, &name, d, spec.increment);

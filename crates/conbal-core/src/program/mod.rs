@@ -1,6 +1,7 @@
 //! Loading programs: stages that drive the controller and decide when they end, and [`Run`], the
 //! whole resumable simulation (world + stages + progress), which is what a checkpoint holds.
 
+mod check;
 pub mod density;
 pub mod dynamic;
 pub mod locus;
@@ -51,6 +52,58 @@ pub enum StageKind {
 }
 
 impl StageKind {
+    /// The type's name as scenario files and summary.json write it (`compaction` for the
+    /// preparation of a generated packing).
+    pub fn name(&self) -> &'static str {
+        match self {
+            StageKind::Compact(_) => "compaction",
+            StageKind::Isotropic(_) => "isotropic",
+            StageKind::Anisotropic(_) => "anisotropic",
+            StageKind::Oedometer(_) => "oedometer",
+            StageKind::Shear(_) => "shear",
+            StageKind::Triaxial(_) => "triaxial",
+            StageKind::Strain(_) => "strain",
+            StageKind::Cyclic(_) => "cyclic",
+            StageKind::YieldLocus(_) => "yield-locus",
+            StageKind::DynamicProperties(_) => "dynamic-properties",
+            StageKind::Stiffness(_) => "stiffness",
+        }
+    }
+
+    /// Whether the stage is an experiment on copies of the state, which takes no steps of the
+    /// run and leaves its state unchanged.
+    pub fn is_experiment(&self) -> bool {
+        self.stepped().is_none()
+    }
+
+    /// Whether the stage consolidates to stress targets with no shear (its end states a K0).
+    pub fn is_consolidation(&self) -> bool {
+        matches!(
+            self,
+            StageKind::Isotropic(_) | StageKind::Anisotropic(_) | StageKind::Oedometer(_)
+        )
+    }
+
+    /// Sets the strain rate `r` (1/s) of a strain-driven stage and returns the cap on its servo
+    /// rates (1/s): 10 r where a strain is driven at r (the servo must outrun it), r itself for
+    /// a consolidation stage, a compaction or stiffness probes, where r is only the cap.
+    pub fn set_rate(&mut self, r: f64) -> f64 {
+        match self {
+            StageKind::Shear(k) => k.rate = r,
+            StageKind::Triaxial(k) => k.rate = r,
+            StageKind::Strain(k) => k.rate = r,
+            StageKind::Cyclic(k) => k.rate = r,
+            StageKind::YieldLocus(k) => k.rate = r,
+            StageKind::DynamicProperties(k) => k.rate = r,
+            StageKind::Compact(_)
+            | StageKind::Isotropic(_)
+            | StageKind::Anisotropic(_)
+            | StageKind::Oedometer(_)
+            | StageKind::Stiffness(_) => return r,
+        }
+        10.0 * r
+    }
+
     /// The stage's behaviour; `None` for an experiment on copies of the state, which is not
     /// stepped (yield-locus probing).
     fn stepped(&self) -> Option<&dyn Kind> {
@@ -226,22 +279,6 @@ impl Stop {
     }
 }
 
-/// `f` on each of `items`, in parallel for a whole world, one after the other for a part of one
-/// spread over ranks (each copy of a part steps collectively, so every rank must run the copies
-/// in the same order); the results in the order of `items`.
-pub(crate) fn on_copies<T: Sync, R: Send>(
-    w: &World,
-    items: &[T],
-    f: impl Fn(&T) -> Result<R, RunError> + Sync + Send,
-) -> Result<Vec<R>, RunError> {
-    use rayon::prelude::*;
-    if w.part.is_some() {
-        items.iter().map(f).collect()
-    } else {
-        items.par_iter().map(f).collect()
-    }
-}
-
 /// Runs `copy` (a leg of an experiment on a copy of the state) to its end through `obs`, polling
 /// `stop` after each step: [`RunError::Stopped`] when it asked to stop.
 pub fn run_copy(
@@ -259,7 +296,7 @@ pub fn run_copy(
         fn step(&mut self, run: &Run) -> Result<Flow, Box<dyn std::error::Error + Send + Sync>> {
             // A copy of a part stops on every rank when asked on any.
             let asked = self.stop.now();
-            if run.world.part.as_ref().map_or(asked, |p| p.any(asked)) {
+            if run.world.ranks.any(asked) {
                 self.stopped = true;
                 return Ok(Flow::Stop);
             }
@@ -598,10 +635,7 @@ impl Run {
     /// Whether work on copies that gave `r` was asked to stop, on this rank or any other.
     fn stopped_anywhere<T>(&self, r: &Result<T, RunError>) -> bool {
         let stopped = matches!(r, Err(RunError::Stopped));
-        match &self.world.part {
-            Some(part) => part.any(stopped),
-            None => stopped,
-        }
+        self.world.ranks.any(stopped)
     }
 
     /// Runs the program to its end (or until the observer stops it: after a step, or inside an
@@ -637,13 +671,10 @@ impl Run {
                     return Ok(());
                 }
                 // Every rank goes on or stops alike (only rank 0 writes, and may fail to).
-                if let Some(part) = &self.world.part {
-                    let failed = part.any(r.is_err());
-                    if failed && r.is_ok() {
-                        return Err(RunError::Observer(
-                            "another rank failed in the experiment stage".into(),
-                        ));
-                    }
+                if self.world.ranks.any(r.is_err()) && r.is_ok() {
+                    return Err(RunError::Observer(
+                        "another rank failed in the experiment stage".into(),
+                    ));
                 }
                 r?;
                 Some(EndReason::Experiment)

@@ -102,7 +102,9 @@ pub fn measure(world: &World, spec: &StiffnessSpec, stop: Stop) -> Result<Stiffn
         .iter()
         .flat_map(|&c| [(c, spec.increment), (c, -spec.increment)])
         .collect();
-    let results = super::on_copies(world, &jobs, |&(c, e)| probe(world, spec, c, e, stop))?;
+    let results = world
+        .ranks
+        .each(&jobs, |&(c, e)| probe(world, spec, c, e, stop))?;
     let n = comps.len();
     let mut m = vec![vec![0.0; n]; n];
     let mut worst = 0.0f64;

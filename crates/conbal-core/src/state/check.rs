@@ -5,7 +5,6 @@
 
 use super::World;
 use crate::law::{ContactLaw, Law, MdHistory, SpringHistory};
-use crate::program::{Run, StageKind};
 use glam::{DMat3, DVec3};
 
 /// What is wrong with a state.
@@ -33,6 +32,15 @@ fn finite_m(m: &DMat3) -> bool {
 impl World {
     /// Checks the structure of the state (see the module docs).
     pub fn check(&self) -> Result<(), InvalidState> {
+        self.check_particles()?;
+        self.check_cell_and_pairs()?;
+        self.check_law()?;
+        self.check_scalars()
+    }
+
+    /// Every per-particle array of the particles' length, each value finite and in its domain,
+    /// each label once.
+    fn check_particles(&self) -> Result<(), InvalidState> {
         let p = &self.particles;
         let n = p.len();
         if n == 0 {
@@ -53,8 +61,8 @@ impl World {
         }
         // A part's labels run over the whole world's (their uniqueness is checked as the part is
         // read, across the ranks).
-        let labels = self.part.as_ref().map_or(n, |p| p.total as usize);
-        let mut seen = vec![false; if self.part.is_some() { 0 } else { n }];
+        let labels = self.ranks.total(n) as usize;
+        let mut seen = vec![false; if labels == n { n } else { 0 }];
         for i in 0..n {
             if !(finite3(p.pos[i]) && finite3(p.vel[i]) && finite3(p.spin[i])) {
                 return fail(format!("particle {i}: a non-finite position or velocity"));
@@ -78,6 +86,12 @@ impl World {
                 return fail(format!("particle {i}: a non-finite displacement"));
             }
         }
+        Ok(())
+    }
+
+    /// The cell's matrices invertible, the pair list sorted and in range, one history per pair.
+    fn check_cell_and_pairs(&self) -> Result<(), InvalidState> {
+        let n = self.particles.len();
         let c = &self.cell;
         let det = c.h.determinant();
         if !(finite_m(&c.h) && finite_m(&c.l) && positive(det)) {
@@ -105,6 +119,11 @@ impl World {
                 pairs.len()
             ));
         }
+        Ok(())
+    }
+
+    /// The law's parameters in their domains and every history consistent.
+    fn check_law(&self) -> Result<(), InvalidState> {
         let spring_law_ok = |law: &crate::law::SpringLaw| -> Result<(), InvalidState> {
             if law.friction >= 0.0 && law.friction.is_finite() {
                 Ok(())
@@ -153,6 +172,11 @@ impl World {
                 }))?;
             }
         }
+        Ok(())
+    }
+
+    /// Time, strain, stress, servo memory and energies finite.
+    fn check_scalars(&self) -> Result<(), InvalidState> {
         for (what, v) in [
             ("time step", self.dt),
             ("previous time step", self.dt_prev),
@@ -238,45 +262,5 @@ impl MdHistory {
                 && self.line.len() <= crate::law::mindlin_deresiewicz::LINE_PIECES + 1
         };
         numbers && sizes
-    }
-}
-
-impl Run {
-    /// Checks the structure of the whole run: the world, and the programme's position in its
-    /// stages.
-    pub fn check(&self) -> Result<(), InvalidState> {
-        self.world.check()?;
-        let pr = &self.progress;
-        if pr.stage > self.stages.len() {
-            return fail(format!(
-                "at stage {} of a programme of {}",
-                pr.stage + 1,
-                self.stages.len()
-            ));
-        }
-        for (k, st) in self.stages.iter().enumerate() {
-            let ok = st.max_rate.is_finite()
-                && st.max_rate >= 0.0
-                && st.gain.is_finite()
-                && st.integral_gain.is_finite()
-                && match &st.kind {
-                    StageKind::YieldLocus(l) => l.probes >= 1 && l.rate > 0.0,
-                    StageKind::Cyclic(c) => c.cycles >= 1,
-                    _ => true,
-                };
-            if !ok {
-                return fail(format!("stage {}: invalid parameters", self.number(k)));
-            }
-        }
-        if let Some(StageKind::Cyclic(c)) = self.stages.get(pr.stage).map(|s| &s.kind) {
-            if pr.leg > 2 * c.cycles as usize || !pr.reversal_strain.is_finite() {
-                return fail(format!(
-                    "cyclic stage at leg {} of {}",
-                    pr.leg,
-                    2 * c.cycles
-                ));
-            }
-        }
-        Ok(())
     }
 }

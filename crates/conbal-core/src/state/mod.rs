@@ -5,14 +5,13 @@
 //! (v + L x) dt and the cell by dH = L H dt, so a particle with zero fluctuation follows the cell
 //! exactly.
 
-pub mod cell;
 pub mod check;
-pub mod particles;
 pub mod tile;
 
-pub use cell::Cell;
+pub use crate::cell::Cell;
+pub use crate::particles::Particles;
+pub use crate::ranks::Whole;
 pub use check::InvalidState;
-pub use particles::Particles;
 pub use tile::{tile_packing, tile_range, TileError};
 
 use crate::contact::Neighbours;
@@ -20,7 +19,6 @@ use crate::control::{ControlSpec, ServoMemory};
 use crate::law::{ContactLaw, LawSpec};
 use crate::material::Material;
 use crate::math::Dim;
-use crate::measures::Measures;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -114,25 +112,37 @@ pub struct World {
     /// The limiting void ratios of the packing's grains, when known: the reference of its
     /// relative density.
     pub void_ratio_limits: Option<crate::packing::VoidRatioLimits>,
-    /// When this world is the part of a world spread over several ranks that one rank holds:
-    /// what it knows of the whole (docs/parallel.md). Never saved: checkpoints hold whole worlds.
+    /// The ranks the world is stepped on: one, or several of which this holds a part and knows
+    /// the whole through (docs/parallel.md). Never saved: checkpoints hold whole worlds.
     #[serde(skip)]
-    pub part: Option<crate::dist::Part>,
+    pub ranks: crate::ranks::Ranks,
 }
 
-/// Sums and extremes over every particle of a world (of the whole world, for a part of one).
+/// Measurements of the last step.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Whole {
-    /// Particles.
-    pub count: u64,
-    /// Σ 4/3 π r³ in label order (m³).
-    pub volume: f64,
-    /// Σ π r² in label order (m²): the area on the plane x3 = 0 of a 2D monolayer.
-    pub area: f64,
-    /// Smallest radius (m).
-    pub r_min: f64,
-    /// Largest radius (m).
-    pub r_max: f64,
+pub struct Measures {
+    /// Love–Weber stress (Pa), compression positive, symmetric part.
+    pub stress: DMat3,
+    /// Unbalanced-force ratio: mean |ΣF| per particle / mean contact force.
+    pub unbalanced: f64,
+    /// Contacts (pairs with overlap).
+    pub contacts: usize,
+    /// Sliding contacts.
+    pub sliding: usize,
+    /// Servo stiffness per Voigt component (Pa per unit strain), Σ k_n l_a l_b ... / V.
+    pub stiffness: [f64; 6],
+}
+
+impl Default for Measures {
+    fn default() -> Measures {
+        Measures {
+            stress: DMat3::ZERO,
+            unbalanced: 1.0,
+            contacts: 0,
+            sliding: 0,
+            stiffness: [0.0; 6],
+        }
+    }
 }
 
 impl World {
@@ -187,7 +197,7 @@ impl World {
             energy: Energy::default(),
             measures: Measures::default(),
             void_ratio_limits: None,
-            part: None,
+            ranks: Default::default(),
         };
         w.dt = w.rayleigh_cap();
         w
@@ -201,57 +211,17 @@ impl World {
     /// Sums and extremes over every particle (of the whole world, for a part of one). The
     /// sums run in label order, so that they do not change when particles are renumbered.
     pub fn whole(&self) -> Whole {
-        if let Some(p) = &self.part {
-            return p.whole;
-        }
-        let r = &self.particles.radius;
-        let mut order = vec![usize::MAX; r.len()];
-        for (i, &id) in self.particles.id.iter().enumerate() {
-            if let Some(o) = order.get_mut(id as usize) {
-                *o = i;
-            }
-        }
-        let pi = std::f64::consts::PI;
-        let (mut volume, mut area) = (0.0, 0.0);
-        // Labels are 0..n each once in a valid state; any others are summed after.
-        let stray = (0..r.len()).filter(|&i| order.get(self.particles.id[i] as usize) != Some(&i));
-        for i in order
-            .iter()
-            .copied()
-            .filter(|&i| i != usize::MAX)
-            .chain(stray)
-        {
-            volume += 4.0 / 3.0 * pi * r[i] * r[i] * r[i];
-            area += pi * r[i] * r[i];
-        }
-        Whole {
-            count: r.len() as u64,
-            volume,
-            area,
-            r_min: r.iter().cloned().fold(f64::INFINITY, f64::min),
-            r_max: r.iter().cloned().fold(0.0, f64::max),
-        }
+        self.ranks.whole(&self.particles)
     }
 
     /// Smallest radius (m).
     pub fn r_min(&self) -> f64 {
-        match &self.part {
-            Some(p) => p.whole.r_min,
-            None => self
-                .particles
-                .radius
-                .iter()
-                .cloned()
-                .fold(f64::INFINITY, f64::min),
-        }
+        self.ranks.r_min(&self.particles.radius)
     }
 
     /// Largest radius (m).
     pub fn r_max(&self) -> f64 {
-        match &self.part {
-            Some(p) => p.whole.r_max,
-            None => self.particles.radius.iter().cloned().fold(0.0, f64::max),
-        }
+        self.ranks.r_max(&self.particles.radius)
     }
 
     /// The Rayleigh step of the smallest sphere (s) under the time-step rule: the cap of every

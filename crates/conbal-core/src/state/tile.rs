@@ -227,7 +227,7 @@ impl World {
             energy,
             measures,
             void_ratio_limits: self.void_ratio_limits,
-            part: None,
+            ranks: Default::default(),
         })
     }
 }

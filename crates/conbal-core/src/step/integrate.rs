@@ -75,10 +75,7 @@ impl Integrator {
         let inertia = &w.inertia;
         let inv_mass = &self.inv_mass;
         let inv_inertia = &self.inv_inertia;
-        let own = w
-            .part
-            .as_ref()
-            .map_or(0..w.particles.len(), |p| p.own.clone());
+        let own = w.ranks.own(w.particles.len());
         let first = own.start;
         let p = &mut w.particles;
         let radius = &p.radius;
@@ -173,11 +170,9 @@ impl Integrator {
                 s
             })
             .collect_into_vec(&mut self.sums);
-        match &w.part {
-            Some(part) => part.fold(&self.sums, LEAF, BodySums::add),
-            None => crate::reduce::fold(&self.sums, BodySums::add),
-        }
-        .unwrap_or_default()
+        w.ranks
+            .fold(&self.sums, LEAF, BodySums::add)
+            .unwrap_or_default()
     }
 }
 

@@ -1,8 +1,8 @@
 //! The step pipeline: [`Pipeline::step`] advances a [`World`] by one explicit time step, as the list
 //! of its stages, each in its own module with its own scratch:
 //!
-//! 1. [`rebuild`]: the neighbour list when the skin has been used up (lattice reduction, Morton
-//!    renumbering, the pure search, history carry-over);
+//! 1. [`crate::dist::rebuild`]: the neighbour list when the skin has been used up (lattice
+//!    reduction, Morton renumbering, the pure search, history carry-over; on one rank or several);
 //! 2. [`retune`]: the time step and the servo stiffnesses from the current contacts;
 //! 3. [`accumulate`]: the per-particle views of the pair list (with the list);
 //! 4. [`forces`]: kinematics, the contact law and the forces of every pair, and the stress;
@@ -17,7 +17,6 @@
 mod accumulate;
 mod forces;
 mod integrate;
-mod rebuild;
 mod retune;
 
 use crate::law::with_law;
@@ -27,7 +26,6 @@ use accumulate::Csr;
 use forces::{pair_forces, PairOut, PairSums};
 use glam::DMat3;
 use integrate::{BodySums, Integrator};
-use rebuild::Rebuild;
 use retune::Retune;
 
 /// Error raised by a step.
@@ -151,7 +149,7 @@ impl ForceScratch {
 pub struct Pipeline {
     /// Where the time of the steps went.
     pub profile: Profile,
-    rebuild: Rebuild,
+    rebuild: crate::dist::rebuild::Scratch,
     retune: Retune,
     csr: Csr,
     forces: ForceScratch,
@@ -173,7 +171,7 @@ impl Pipeline {
     /// Rebuilds the neighbour list of `w` now (a step rebuilds it itself when the skin has been
     /// used up), carrying over the history of every pair that stays listed.
     pub fn rebuild(&mut self, w: &mut World) {
-        self.rebuild.run(w);
+        crate::dist::rebuild::rebuild(w, &mut self.rebuild);
     }
 
     /// Advances the world by one step (the stages of the module docs).
@@ -189,7 +187,7 @@ impl Pipeline {
             // The per-pair scratch is made again for the new list: free it first, so that the
             // rebuild's own buffers do not come on top of it (at 10⁶ particles, 260 MB).
             self.forces.release();
-            self.rebuild.run(w);
+            crate::dist::rebuild::rebuild(w, &mut self.rebuild);
         }
         lap(&mut self.profile.rebuild);
         if rebuilt || w.step.is_multiple_of(w.dynamics.retune_every.max(1)) {
@@ -233,9 +231,7 @@ impl Pipeline {
             .run(w, &self.csr, &self.forces.out, &self.forces.moments);
         // A part's ghosts take their owners' new state at once: the outputs between two steps
         // see every pair as one process does, and the next step (and its rebuild) starts from it.
-        if let Some(part) = &w.part {
-            part.update_ghosts(&mut w.particles);
-        }
+        w.ranks.update_ghosts(&mut w.particles);
         lap(&mut self.profile.integrate);
         self.finish(w, &sums, &body, l);
         lap(&mut self.profile.finish);
@@ -268,10 +264,7 @@ impl Pipeline {
             self.csr.build(w);
             // The pairs of each owned leaf of particles, between those whose first particle is
             // a ghost before and after the owned ones (a part's; none in a whole world).
-            let own = w
-                .part
-                .as_ref()
-                .map_or(0..w.particles.len(), |p| p.own.clone());
+            let own = w.ranks.own(w.particles.len());
             let starts = &self.csr.i_start;
             let b = &mut self.forces.bounds;
             b.clear();
@@ -315,11 +308,7 @@ impl Pipeline {
         // The first and last entries hold the pairs whose first particle is a ghost.
         let own = &chunks[1..chunks.len() - 1];
         let add = |a: PairSums, b: PairSums| a.add(&b);
-        let sums = match &w.part {
-            Some(p) => p.fold(own, crate::LEAF, add),
-            None => crate::reduce::fold(own, add),
-        }
-        .unwrap_or_default();
+        let sums = w.ranks.fold(own, crate::LEAF, add).unwrap_or_default();
         if let Some((i, j)) = sums.bad {
             return Err(StepError::NonFinite { i, j, step: w.step });
         }
@@ -337,11 +326,7 @@ impl Pipeline {
     /// clock, and the skin criterion for the next rebuild.
     fn finish(&mut self, w: &mut World, sums: &PairSums, body: &BodySums, l: DMat3) {
         let vol = w.cell.volume();
-        let np = w
-            .part
-            .as_ref()
-            .map_or(w.particles.len() as u64, |p| p.total)
-            .max(1) as f64;
+        let np = w.ranks.total(w.particles.len()).max(1) as f64;
         let mean_contact = if sums.contacts > 0 {
             sums.fsum / sums.contacts as f64
         } else {

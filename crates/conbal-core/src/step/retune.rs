@@ -68,7 +68,7 @@ impl World {
         k_trans.resize(n, 0.0);
         k_rot.clear();
         k_rot.resize(n, 0.0);
-        let own = self.part.as_ref().map_or(0..n, |p| p.own.clone());
+        let own = self.ranks.own(n);
         parts.clear();
         parts.resize(own.len().div_ceil(CHUNK), [0.0; 6]);
         let radius = &self.particles.radius;
@@ -110,11 +110,7 @@ impl World {
                 }
             }
         }
-        let mut stiff = match &self.part {
-            Some(p) => p.fold(parts, CHUNK, add6),
-            None => crate::reduce::fold(parts, add6),
-        }
-        .unwrap_or([0.0; 6]);
+        let mut stiff = self.ranks.fold(parts, CHUNK, add6).unwrap_or([0.0; 6]);
         let v = self.cell.volume();
         for s in stiff.iter_mut() {
             *s /= v;
@@ -134,10 +130,7 @@ impl World {
                         t2 = t2.min(self.inertia[i] / k_rot[i]);
                     }
                 }
-                if let Some(p) = &self.part {
-                    t2 = p.min(t2);
-                }
-                (safety * t2.sqrt()).min(cap)
+                (safety * self.ranks.min(t2).sqrt()).min(cap)
             }
         };
     }

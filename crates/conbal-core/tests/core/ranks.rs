@@ -315,7 +315,7 @@ fn uneven_packings_are_balanced_by_work() {
     let got = Threads::run(2, |comm| {
         let mut run = program(dist::split(&w, comm), 100, 50.0);
         run.run(&mut Pipeline::new(), &mut Quiet).unwrap();
-        let part = run.world.part.clone().unwrap();
+        let part = run.world.ranks.part().cloned().unwrap();
         let mut deg = vec![1u64; run.world.particles.len()];
         for p in &run.world.nb.pairs {
             deg[p.i as usize] += 1;

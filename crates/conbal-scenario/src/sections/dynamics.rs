@@ -6,9 +6,44 @@ use crate::units::Kind;
 use crate::ScenarioError;
 use conbal_core::state::{Dynamics, TimeStep};
 
-/// The integration settings of `[dynamics]` (the skin as a fraction of the smallest radius) and
-/// the contact friction: the material's `mu`, or the reduced friction of a rotation-free run.
-pub(crate) fn parse(cx: &Ctx, rd: &RawDynamics, mu: f64) -> Result<(Dynamics, f64), ScenarioError> {
+/// `[dynamics]` validated: the engine's integration settings, but for the Verlet skin, which a
+/// scenario gives as a fraction of the smallest radius and which becomes metres once the packing
+/// is known ([`DynamicsSection::dynamics`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DynamicsSection {
+    /// Particles rotate.
+    pub rotation: bool,
+    /// Cundall's local non-viscous damping coefficient α in [0, 1).
+    pub local_damping: f64,
+    /// Mass scaling factor (≥ 1).
+    pub density_scaling: f64,
+    /// Time-step rule.
+    pub time_step: TimeStep,
+    /// Verlet skin as a fraction of the packing's smallest radius (1).
+    pub skin_fraction: f64,
+}
+
+impl DynamicsSection {
+    /// The engine's settings for a packing whose smallest radius is `r_min` (m).
+    pub fn dynamics(&self, r_min: f64) -> Dynamics {
+        Dynamics {
+            rotation: self.rotation,
+            local_damping: self.local_damping,
+            density_scaling: self.density_scaling,
+            time_step: self.time_step,
+            skin: self.skin_fraction * r_min,
+            retune_every: 100,
+        }
+    }
+}
+
+/// The integration settings of `[dynamics]` and the contact friction: the material's `mu`, or
+/// the reduced friction of a rotation-free run.
+pub(crate) fn parse(
+    cx: &Ctx,
+    rd: &RawDynamics,
+    mu: f64,
+) -> Result<(DynamicsSection, f64), ScenarioError> {
     let rotation = rd.rotation.unwrap_or(true);
     let mu_contact = match rd.friction_without_rotation {
         Some(v) => {
@@ -74,7 +109,7 @@ pub(crate) fn parse(cx: &Ctx, rd: &RawDynamics, mu: f64) -> Result<(Dynamics, f6
             }
         },
     };
-    let skin_frac = cx.range(
+    let skin_fraction = cx.range(
         "dynamics.skin",
         rd.skin.unwrap_or(0.1),
         1e-3,
@@ -83,13 +118,12 @@ pub(crate) fn parse(cx: &Ctx, rd: &RawDynamics, mu: f64) -> Result<(Dynamics, f6
     )?;
 
     Ok((
-        Dynamics {
+        DynamicsSection {
             rotation,
             local_damping,
             density_scaling,
             time_step,
-            skin: skin_frac,
-            retune_every: 100,
+            skin_fraction,
         },
         mu_contact,
     ))

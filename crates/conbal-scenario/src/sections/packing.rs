@@ -213,33 +213,7 @@ pub(crate) fn parse(
         None => None,
     };
     let packing = if let Some(f) = &rp.file {
-        for (k, given) in [
-            ("count", rp.count.is_some()),
-            ("radii", rp.radii.is_some()),
-            ("fractions", rp.fractions.is_some()),
-            ("target_porosity", rp.target_porosity.is_some()),
-            ("grading", rp.grading.is_some()),
-            ("target_void_ratio", rp.target_void_ratio.is_some()),
-            ("relative_density", rp.relative_density.is_some()),
-        ] {
-            if given {
-                return Err(cx.bad(
-                    &format!("packing.{k}"),
-                    "(given)",
-                    "not with `packing.file` (an imported packing is used as it is)",
-                ));
-            }
-        }
-        let path = base.join(f);
-        if let Err(e) = std::fs::metadata(&path) {
-            return Err(ScenarioError::MissingFile {
-                file: cx.file.into(),
-                key: "packing.file".into(),
-                path: path.display().to_string(),
-                msg: e.to_string(),
-            });
-        }
-        PackingSource::File(path)
+        file_source(cx, rp, base, f)?
     } else {
         let count = rp.count.ok_or_else(|| {
             cx.bad(
@@ -289,86 +263,7 @@ pub(crate) fn parse(
             (Dim::Three, 1) => 0.2595,
             (Dim::Three, _) => 0.2,
         };
-        let porosity = |key: &str, n: f64, given: &str| {
-            if n > floor && n < init {
-                Ok(n)
-            } else {
-                Err(cx.bad(
-                    key,
-                    given,
-                    &format!(
-                        "a density reachable by compaction: porosity above {floor} (densest \
-                         packing of these sizes) and below the initial {init}, void ratio from \
-                         {:.4} to {:.4}",
-                        floor / (1.0 - floor),
-                        init / (1.0 - init)
-                    ),
-                ))
-            }
-        };
-        let given = [
-            ("packing.target_porosity", rp.target_porosity.is_some()),
-            ("packing.target_void_ratio", rp.target_void_ratio.is_some()),
-            ("packing.relative_density", rp.relative_density.is_some()),
-        ];
-        if given.iter().filter(|g| g.1).count() > 1 {
-            let keys: Vec<&str> = given.iter().filter(|g| g.1).map(|g| g.0).collect();
-            return Err(cx.bad(
-                keys[1],
-                "(given)",
-                &format!("one density target only, not with `{}`", keys[0]),
-            ));
-        }
-        let limits = match rp.void_ratio_limits {
-            Some(l) => {
-                let ok = |x: f64| x.is_finite() && x > 0.0 && x < 10.0;
-                if !(ok(l.e_min) && ok(l.e_max) && l.e_min < l.e_max) {
-                    return Err(cx.bad(
-                        "packing.void_ratio_limits",
-                        format!("{{ e_min = {}, e_max = {} }}", l.e_min, l.e_max),
-                        "void ratios 0 < e_min < e_max < 10",
-                    ));
-                }
-                Some(VoidRatioLimits {
-                    e_min: l.e_min,
-                    e_max: l.e_max,
-                    simulated: false,
-                })
-            }
-            None => None,
-        };
-        let target = if let Some(t) = rp.target_porosity {
-            Some(Density::Porosity(porosity(
-                "packing.target_porosity",
-                t,
-                &t.to_string(),
-            )?))
-        } else if let Some(e) = rp.target_void_ratio {
-            if !(e > 0.0 && e.is_finite()) {
-                return Err(cx.bad("packing.target_void_ratio", e, "a void ratio > 0"));
-            }
-            Some(Density::Porosity(porosity(
-                "packing.target_void_ratio",
-                e / (1.0 + e),
-                &e.to_string(),
-            )?))
-        } else if let Some(q) = &rp.relative_density {
-            let dr = cx.q("packing.relative_density", q, Kind::Ratio)?;
-            if !(0.0..=1.0).contains(&dr) {
-                return Err(cx.bad(
-                    "packing.relative_density",
-                    show(q),
-                    "a relative density from \"0 %\" (loosest) to \"100 %\" (densest)",
-                ));
-            }
-            if let Some(l) = limits {
-                let e = l.void_ratio(dr);
-                porosity("packing.relative_density", e / (1.0 + e), &show(q))?;
-            }
-            Some(Density::Relative(dr))
-        } else {
-            None
-        };
+        let (target, limits) = density_target(cx, rp, floor, init)?;
         let cf = cx.range(
             "packing.compaction_friction",
             rp.compaction_friction.unwrap_or(mu_contact),
@@ -398,6 +293,137 @@ pub(crate) fn parse(
         }
     };
     Ok((packing, thickness))
+}
+
+/// An imported packing, `packing.file` resolved against `base`: none of the keys of a generated
+/// one may be given with it, and the file must exist.
+fn file_source(
+    cx: &Ctx,
+    rp: &RawPacking,
+    base: &Path,
+    f: &str,
+) -> Result<PackingSource, ScenarioError> {
+    for (k, given) in [
+        ("count", rp.count.is_some()),
+        ("radii", rp.radii.is_some()),
+        ("fractions", rp.fractions.is_some()),
+        ("target_porosity", rp.target_porosity.is_some()),
+        ("grading", rp.grading.is_some()),
+        ("target_void_ratio", rp.target_void_ratio.is_some()),
+        ("relative_density", rp.relative_density.is_some()),
+    ] {
+        if given {
+            return Err(cx.bad(
+                &format!("packing.{k}"),
+                "(given)",
+                "not with `packing.file` (an imported packing is used as it is)",
+            ));
+        }
+    }
+    let path = base.join(f);
+    if let Err(e) = std::fs::metadata(&path) {
+        return Err(ScenarioError::MissingFile {
+            file: cx.file.into(),
+            key: "packing.file".into(),
+            path: path.display().to_string(),
+            msg: e.to_string(),
+        });
+    }
+    Ok(PackingSource::File(path))
+}
+
+/// The density a generated packing is compacted to (`target_porosity`, `target_void_ratio` or
+/// `relative_density`, one at most) and the void-ratio limits that define the relative density;
+/// a porosity must lie between `floor`, the densest packing of the sizes, and `init`, the
+/// loose gas's.
+#[allow(clippy::type_complexity)]
+fn density_target(
+    cx: &Ctx,
+    rp: &RawPacking,
+    floor: f64,
+    init: f64,
+) -> Result<(Option<Density>, Option<VoidRatioLimits>), ScenarioError> {
+    let porosity = |key: &str, n: f64, given: &str| {
+        if n > floor && n < init {
+            Ok(n)
+        } else {
+            Err(cx.bad(
+                key,
+                given,
+                &format!(
+                    "a density reachable by compaction: porosity above {floor} (densest \
+                     packing of these sizes) and below the initial {init}, void ratio from \
+                     {:.4} to {:.4}",
+                    floor / (1.0 - floor),
+                    init / (1.0 - init)
+                ),
+            ))
+        }
+    };
+    let given = [
+        ("packing.target_porosity", rp.target_porosity.is_some()),
+        ("packing.target_void_ratio", rp.target_void_ratio.is_some()),
+        ("packing.relative_density", rp.relative_density.is_some()),
+    ];
+    if given.iter().filter(|g| g.1).count() > 1 {
+        let keys: Vec<&str> = given.iter().filter(|g| g.1).map(|g| g.0).collect();
+        return Err(cx.bad(
+            keys[1],
+            "(given)",
+            &format!("one density target only, not with `{}`", keys[0]),
+        ));
+    }
+    let limits = match rp.void_ratio_limits {
+        Some(l) => {
+            let ok = |x: f64| x.is_finite() && x > 0.0 && x < 10.0;
+            if !(ok(l.e_min) && ok(l.e_max) && l.e_min < l.e_max) {
+                return Err(cx.bad(
+                    "packing.void_ratio_limits",
+                    format!("{{ e_min = {}, e_max = {} }}", l.e_min, l.e_max),
+                    "void ratios 0 < e_min < e_max < 10",
+                ));
+            }
+            Some(VoidRatioLimits {
+                e_min: l.e_min,
+                e_max: l.e_max,
+                simulated: false,
+            })
+        }
+        None => None,
+    };
+    let target = if let Some(t) = rp.target_porosity {
+        Some(Density::Porosity(porosity(
+            "packing.target_porosity",
+            t,
+            &t.to_string(),
+        )?))
+    } else if let Some(e) = rp.target_void_ratio {
+        if !(e > 0.0 && e.is_finite()) {
+            return Err(cx.bad("packing.target_void_ratio", e, "a void ratio > 0"));
+        }
+        Some(Density::Porosity(porosity(
+            "packing.target_void_ratio",
+            e / (1.0 + e),
+            &e.to_string(),
+        )?))
+    } else if let Some(q) = &rp.relative_density {
+        let dr = cx.q("packing.relative_density", q, Kind::Ratio)?;
+        if !(0.0..=1.0).contains(&dr) {
+            return Err(cx.bad(
+                "packing.relative_density",
+                show(q),
+                "a relative density from \"0 %\" (loosest) to \"100 %\" (densest)",
+            ));
+        }
+        if let Some(l) = limits {
+            let e = l.void_ratio(dr);
+            porosity("packing.relative_density", e / (1.0 + e), &show(q))?;
+        }
+        Some(Density::Relative(dr))
+    } else {
+        None
+    };
+    Ok((target, limits))
 }
 
 /// `packing.radii` and `packing.fractions`: one to three radii within [`MAX_RADIUS_RATIO`] and

@@ -2,9 +2,9 @@
 //! scenario gives them has unit largest shear strain (the Mohr circle's diameter), in 3D too.
 
 use conbal_core::math::get;
-use conbal_scenario::stage::StageType;
+use conbal_core::program::StageKind;
 
-fn stages(dim: u32, body: &str) -> Vec<StageType> {
+fn stages(dim: u32, body: &str) -> Vec<StageKind> {
     let text = format!(
         "version = 1\ndimension = {dim}\n[material]\npreset = \"glass-beads\"\n[contact]\n\
          law = \"hertz-mindlin\"\n[packing]\ncount = 100\nradii = [\"0.5 mm\"]\n\
@@ -26,17 +26,18 @@ fn directions_have_unit_largest_shear_strain() {
         (2, "\"compression\"", (0, 0, 0.5)),
     ] {
         let k = stages(dim, &format!("{cyc}{dir}\n"));
-        let Some(StageType::Cyclic { direction, .. }) = k.last() else {
+        let Some(StageKind::Cyclic(c)) = k.last() else {
             panic!("not a cyclic stage")
         };
         let (a, b, want) = check;
         assert!(
-            (get(direction, a, b) - want).abs() < 1e-12,
-            "{dim}D {dir}: {direction:?}"
+            (get(&c.direction, a, b) - want).abs() < 1e-12,
+            "{dim}D {dir}: {:?}",
+            c.direction
         );
     }
     let k = stages(3, "[[stage]]\ntype = \"dynamic-properties\"\n");
-    let Some(StageType::DynamicProperties(spec)) = k.last() else {
+    let Some(StageKind::DynamicProperties(spec)) = k.last() else {
         panic!("not a dynamic-properties stage")
     };
     assert!((get(&spec.direction, 0, 1) - 0.5).abs() < 1e-12);

@@ -53,3 +53,26 @@ fn particles_and_contacts_read_back() {
     let pvd = conbal_stats::vtk::pvd(&[(1e-3, "a.vtp".into(), "b.vtp".into())]);
     assert!(pvd.contains("timestep=\"1e-3\" part=\"0\" file=\"a.vtp\""));
 }
+
+/// A collection is read back as it was written, times to the last bit (`{:e}` is the shortest
+/// representation that parses back to the same f64), and a file that is not one gives nothing.
+#[test]
+fn a_collection_reads_back_as_written() {
+    let entries: Vec<(f64, String, String)> = vec![
+        (0.0, "s0-particles.vtp".into(), "s0-contacts.vtp".into()),
+        (
+            0.1 + 0.2,
+            "s1-particles.vtp".into(),
+            "s1-contacts.vtp".into(),
+        ),
+        (
+            1.0 / 3.0 * 1e-7,
+            "s2-particles.vtp".into(),
+            "s2-contacts.vtp".into(),
+        ),
+    ];
+    let text = conbal_stats::vtk::pvd(&entries);
+    assert_eq!(conbal_stats::vtk::read_pvd(&text), entries);
+    assert!(conbal_stats::vtk::read_pvd("not xml <").is_empty());
+    assert!(conbal_stats::vtk::read_pvd("").is_empty());
+}

@@ -484,13 +484,15 @@ impl Calibration {
         };
         // The middle of the box must be a valid scenario: a key's type or unit is checked here.
         let mid = cal.candidate(&vec![0.5; cal.parameters.len()], None)?;
-        crate::cmd::run::parse_scenario(&mid, "the middle of the parameters' box", &cal.base.dir)
+        crate::run::parse_scenario(&mid, "the middle of the parameters' box", &cal.base.dir)
             .map_err(|e| {
-            bad(
-                path,
-                format!("[parameters] at the middle of their bounds the scenario is refused: {e}"),
-            )
-        })?;
+                bad(
+                    path,
+                    format!(
+                        "[parameters] at the middle of their bounds the scenario is refused: {e}"
+                    ),
+                )
+            })?;
         Ok(cal)
     }
 

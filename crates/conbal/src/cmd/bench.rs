@@ -549,10 +549,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
     )?;
     if !args.no_2d {
         // The quick start with the chosen law (its own default is `hertz-mindlin`).
-        if !super::run::QUICKSTART.contains("law = \"hertz-mindlin\"") {
+        if !crate::run::QUICKSTART.contains("law = \"hertz-mindlin\"") {
             anyhow::bail!("bench: the quick start's law line is not `law = \"hertz-mindlin\"`");
         }
-        let text = super::run::QUICKSTART.replace(
+        let text = crate::run::QUICKSTART.replace(
             "law = \"hertz-mindlin\"",
             &format!("law = \"{}\"", args.law),
         );

@@ -6,7 +6,6 @@ pub mod contact;
 pub mod picture;
 pub mod plot;
 pub mod report;
-pub mod run;
 pub mod stats;
 pub mod study;
 pub mod vtk;

@@ -7,6 +7,7 @@ use crate::io::loci::loci_figure;
 use crate::io::{read_table, run_meta};
 use crate::InputError;
 use anyhow::{Context, Result};
+use conbal_core::math::Dim;
 use conbal_stats::plot;
 use std::path::{Path, PathBuf};
 
@@ -76,29 +77,8 @@ pub fn run(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes `DIR/report.html`; returns its path.
-pub fn write(dir: &Path) -> Result<PathBuf> {
-    let table = read_table(&dir.join("history.csv"))?;
-    let (dim, names) = run_meta(dir, &table);
-    let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|s| serde_json::from_str(&s).ok())
-        .unwrap_or(serde_json::Value::Null);
-    // Figures are drawn here, inlined, and the folder removed: report.html is one file.
-    let work = dir.join(".report-work");
-    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    let mut html = String::new();
-    let title = summary["name"].as_str().unwrap_or("conbal run").to_string();
-    html.push_str(&format!(
-        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>{t}</title><style>\
-         body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em;color:#222}}\
-         svg{{max-width:100%;height:auto}} table{{border-collapse:collapse}}\
-         td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}}\
-         pre{{background:#f4f4f4;padding:8px;overflow:auto}} .grid{{display:flex;flex-wrap:wrap;gap:8px}}\
-         .grid>div{{flex:1 1 100%}}</style></head><body><h1>{t}</h1>",
-        t = escape(&title)
-    ));
-    // Summary, with units.
+/// The summary table of a run, with units, and its stages' table.
+fn summary_section(summary: &serde_json::Value, html: &mut String) {
     html.push_str("<h2>Summary</h2><table>");
     let num = |k: &str| summary.get(k).and_then(|v| v.as_f64());
     let rows: [(&str, Option<String>); 9] = [
@@ -149,17 +129,12 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
         }
         html.push_str("</table>");
     }
-    // Plots.
-    html.push_str("<h2>Response</h2><div class=\"grid\">");
-    for f in plot::run_figures(&table, dim, &names)? {
-        let files = plot::write(&f, &work)?;
-        let svg = std::fs::read_to_string(&files[1])?;
-        html.push_str(&format!("<div>{svg}</div>"));
-    }
-    html.push_str("</div>");
-    // Yield loci, with their widths.
+}
+
+/// The yield loci of a run, with the table of their widths.
+fn loci_section(dir: &Path, dim: Dim, work: &Path, html: &mut String) -> Result<()> {
     if let Some(f) = loci_figure(dir, dim)? {
-        let files = plot::write(&f, &work)?;
+        let files = plot::write(&f, work)?;
         html.push_str(&format!(
             "<h2>Yield loci</h2><div>{}</div>",
             std::fs::read_to_string(&files[1])?
@@ -184,7 +159,11 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
             html.push_str("</table>");
         }
     }
-    // Modulus reduction and damping, and stiffness.
+    Ok(())
+}
+
+/// The modulus-reduction and damping figures and the stiffness matrices of a run's experiments.
+fn experiment_sections(dir: &Path, html: &mut String) -> Result<()> {
     for f in experiment_files(dir, "dynamic_properties", "svg") {
         let svg = std::fs::read_to_string(dir.join("plots").join(&f))?;
         html.push_str(&format!(
@@ -227,7 +206,11 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
             j["poisson_ratio"].as_f64().unwrap_or(0.0)
         ));
     }
-    // Final state of each stage.
+    Ok(())
+}
+
+/// The final state of each stage: its force-chain picture and its statistics.
+fn stage_sections(dir: &Path, work: &Path, html: &mut String) -> Result<()> {
     for (k, label, ck) in stage_checkpoints(dir) {
         let c = read_checkpoint(&ck)?;
         let w = &c.run.world;
@@ -272,6 +255,43 @@ pub fn write(dir: &Path) -> Result<PathBuf> {
             std::fs::read_to_string(sub.join("stats.svg"))?
         ));
     }
+    Ok(())
+}
+
+/// Writes `DIR/report.html`; returns its path.
+pub fn write(dir: &Path) -> Result<PathBuf> {
+    let table = read_table(&dir.join("history.csv"))?;
+    let (dim, names) = run_meta(dir, &table);
+    let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or(serde_json::Value::Null);
+    // Figures are drawn here, inlined, and the folder removed: report.html is one file.
+    let work = dir.join(".report-work");
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let mut html = String::new();
+    let title = summary["name"].as_str().unwrap_or("conbal run").to_string();
+    html.push_str(&format!(
+        "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>{t}</title><style>\
+         body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em;color:#222}}\
+         svg{{max-width:100%;height:auto}} table{{border-collapse:collapse}}\
+         td,th{{border:1px solid #bbb;padding:2px 8px;text-align:right}}\
+         pre{{background:#f4f4f4;padding:8px;overflow:auto}} .grid{{display:flex;flex-wrap:wrap;gap:8px}}\
+         .grid>div{{flex:1 1 100%}}</style></head><body><h1>{t}</h1>",
+        t = escape(&title)
+    ));
+    summary_section(&summary, &mut html);
+    // Plots.
+    html.push_str("<h2>Response</h2><div class=\"grid\">");
+    for f in plot::run_figures(&table, dim, &names)? {
+        let files = plot::write(&f, &work)?;
+        let svg = std::fs::read_to_string(&files[1])?;
+        html.push_str(&format!("<div>{svg}</div>"));
+    }
+    html.push_str("</div>");
+    loci_section(dir, dim, &work, &mut html)?;
+    experiment_sections(dir, &mut html)?;
+    stage_sections(dir, &work, &mut html)?;
     // Scenario.
     if let Ok(sc) = std::fs::read_to_string(dir.join("scenario.toml")) {
         html.push_str(&format!("<h2>Scenario</h2><pre>{}</pre>", escape(&sc)));

@@ -98,6 +98,17 @@ pub fn write_ref(path: &Path, c: &CheckpointRef) -> Result<()> {
     })
 }
 
+/// Writes a checkpoint of `c.run` to `path` (atomically; on every rank of a run spread over
+/// several, rank 0 writing, `root` on it): [`write_ref`] for a whole world, [`write_part`]
+/// for a part. Collective.
+pub fn write(path: &Path, c: &CheckpointRef, root: bool) -> Result<()> {
+    if c.run.world.ranks.part().is_some() {
+        write_part(path, c, root)
+    } else {
+        write_ref(path, c)
+    }
+}
+
 /// Writes a checkpoint of `c.run`, whose world is a part of one spread over ranks, to `path`:
 /// every rank streams its share through rank 0 ([`conbal_core::dist::stream`]), which writes
 /// the file atomically (`root`: this is rank 0); the bytes are those of one process's

@@ -135,11 +135,7 @@ impl LocusObserver for LociSink {
                 run,
             };
             let path = here.join(format!("point-{label}.ckpt"));
-            if run.world.part.is_some() {
-                checkpoint::write_part(&path, &c, self.root).map_err(|e| e.to_string())?;
-            } else {
-                checkpoint::write_ref(&path, &c).map_err(|e| e.to_string())?;
-            }
+            checkpoint::write(&path, &c, self.root).map_err(|e| e.to_string())?;
         }
         Ok(())
     }

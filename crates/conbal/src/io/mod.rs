@@ -1,12 +1,18 @@
-//! Everything conbal writes and reads back: atomic writes, checkpoints, the run's outputs
-//! (`history.csv` from the schema in [`conbal_stats::history`], which the plots read by too;
-//! `summary.json`; VTK), the loci tables and the statistics folders.
+//! Everything conbal writes and reads back: atomic writes, checkpoints, the run's outputs (one
+//! module each, driven by [`writer::Writer`]: `history.csv` from the schema in
+//! [`conbal_stats::history`], which the plots read by too; the terminal; the checkpoints and
+//! their VTK series; `summary.json`), the loci tables and the statistics folders.
 
 pub mod checkpoint;
+pub mod checkpoints;
 pub mod experiment;
 pub mod folder;
+pub mod history;
 pub mod loci;
 pub mod stats;
+pub mod summary;
+pub mod terminal;
+pub mod vtk;
 pub mod writer;
 
 use anyhow::{Context, Result};

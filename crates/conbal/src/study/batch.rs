@@ -5,7 +5,7 @@
 //! is run afresh; a point that fails is recorded with its message and the others go on.
 
 use crate::io::folder;
-use crate::{cmd, interrupt, InputError};
+use crate::{interrupt, InputError};
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -91,7 +91,7 @@ impl Options {
     /// `jobs` (default: every core, at most `points`) and the threads of each (the cores
     /// shared among the jobs, at least one each); `--jobs 0` is refused.
     pub fn new(jobs: Option<usize>, points: usize, quiet: bool) -> Result<Options> {
-        let cores = cmd::run::thread_count(None)?;
+        let cores = crate::run::thread_count(None)?;
         let jobs = match jobs {
             Some(0) => {
                 return Err(
@@ -162,12 +162,13 @@ fn run_one(p: &Point, threads: usize) -> Result<()> {
     match found(&p.dir, &p.text) {
         Found::Finished => Ok(()),
         Found::Resumable(ck) => {
-            cmd::run::resume_into(&ck, Some(p.dir.clone()), threads, true, None, false).map(|_| ())
+            crate::run::resume_into(&ck, Some(p.dir.clone()), threads, true, None, false)
+                .map(|_| ())
         }
         Found::Nothing => {
             let file = p.dir.join("scenario.toml").display().to_string();
-            let sc = cmd::run::parse_scenario(&p.text, &file, &p.base)?;
-            cmd::run::run_scenario(
+            let sc = crate::run::parse_scenario(&p.text, &file, &p.base)?;
+            crate::run::run_scenario(
                 &sc,
                 &p.text,
                 Some(p.dir.clone()),

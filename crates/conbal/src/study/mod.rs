@@ -53,7 +53,7 @@ impl Base {
     /// `dir`.
     pub fn with_dir(text: String, file: PathBuf, dir: PathBuf) -> Result<Base> {
         // The scenario's own check first: its message is the one `conbal check` gives.
-        crate::cmd::run::parse_scenario(&text, &file.display().to_string(), &dir)?;
+        crate::run::parse_scenario(&text, &file.display().to_string(), &dir)?;
         let doc = text
             .parse::<toml_edit::DocumentMut>()
             .map_err(|e| InputError(format!("{}: {e}", file.display())))?;
@@ -589,7 +589,7 @@ impl Study {
             .iter()
             .filter(|p| !batch::is_finished(&p.point.dir, &p.point.text))
             .map(|p| {
-                crate::cmd::run::parse_scenario(&p.point.text, &p.point.label, &p.point.base)
+                crate::run::parse_scenario(&p.point.text, &p.point.label, &p.point.base)
                     .err()
                     .map(|e| e.to_string())
             })

@@ -3,7 +3,7 @@
 //! checkpoints byte for byte, for 1, 2 and 3 ranks, and a checkpoint written on 3 ranks resumes
 //! on 1 and on 2 to the same bytes as the run never stopped.
 
-use conbal::cmd::run::{parse_scenario, resume, run_scenario};
+use conbal::run::{parse_scenario, resume, run_scenario};
 use conbal_core::comm::Threads;
 use std::path::{Path, PathBuf};
 

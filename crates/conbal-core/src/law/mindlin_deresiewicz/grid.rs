@@ -205,26 +205,7 @@ impl MdLaw {
         let grid = Grid { du, lambda, d, c3 };
         let mut idx = first;
         if !COARSE && !lazy_ok {
-            while idx < full {
-                let lim = grid.lim(idx);
-                let u = &mut h.u[idx];
-                let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], lim);
-                *u = v;
-                t = [t[0] + v[0], t[1] + v[1]];
-                idx += 1;
-                if let Some(w) = work {
-                    slip_work += w;
-                    break;
-                }
-                stuck += 1;
-                let room = lim - floor;
-                if room > 0.0 && v[0] * v[0] + v[1] * v[1] <= room * room {
-                    h.lazy = idx as u32;
-                    h.lazy_sum = [h.lazy_sum[0] + v[0], h.lazy_sum[1] + v[1]];
-                } else {
-                    break;
-                }
-            }
+            idx = grid.prefix(h, idx, full, floor, &mut t, &mut slip_work, &mut stuck);
         }
         let a_old = h.a;
         let last = (((h.a.max(a) * inv_dx) as usize) + 1).min(m);
@@ -247,49 +228,24 @@ impl MdLaw {
         slip_work += we + wo;
         t = [t[0] * dx, t[1] * dx];
         slip_work *= kcell * dx;
-        // (An index loop: the iterator adaptors' skip cost about 40 instructions per call.)
-        for idx in full..last {
-            let u = &mut h.u[idx];
-            let xl = idx as f64 * dx;
-            let w_old = (a_old - xl).clamp(0.0, dx);
-            let w_new = (a - xl).clamp(0.0, dx);
-            if w_new <= 0.0 {
-                // Out of contact: forget.
-                *u = [0.0; 2];
-                continue;
-            }
-            // Both outcomes of each test are computed and one is selected: whether a cell enters
-            // and whether it slips differ from contact to contact, and mispredicted branches
-            // here cost more than the arithmetic.
-            let select = std::hint::select_unpredictable::<f64>;
-            let plain = [u[0] + du[0], u[1] + du[1]];
-            // New material enters with zero displacement when the overlap reaches x²/R*; with δ
-            // and the displacement linear over the increment it then carries the fraction
-            // (δ − x²/R*)/(δ − δ_old) of the increment, averaged here over the part [x1, x2] of
-            // the cell that entered.
-            let entering = w_new > w_old;
-            let f_old = w_old / w_new;
-            let f_new = 1.0 - f_old;
-            let (x1, x2) = (xl + w_old, xl + w_new);
-            let rise = d - d_old;
-            let share = ((d - (x1 * x1 + x1 * x2 + x2 * x2) * inv3r) / rise).clamp(0.0, 1.0);
-            let phi = select(rise > 0.0, share, 0.5);
-            let mut v = [
-                select(entering, plain[0] * f_old + phi * du[0] * f_new, plain[0]),
-                select(entering, plain[1] * f_old + phi * du[1] * f_new, plain[1]),
-            ];
-            let lim = part_limit(lambda, d, xl, xl + w_new, inv3r);
-            let v2 = v[0] * v[0] + v[1] * v[1];
-            let slip = v2 > lim * lim;
-            let vl = v2.sqrt();
-            let sc = lim / vl;
-            v = [select(slip, v[0] * sc, v[0]), select(slip, v[1] * sc, v[1])];
-            slip_work += select(slip, kcell * w_new * lim * (vl - lim), 0.0);
-            stuck += !slip as usize;
-            *u = v;
-            t[0] += w_new * v[0];
-            t[1] += w_new * v[1];
-        }
+        let rim = Rim {
+            dx,
+            a_old,
+            a,
+            du,
+            d,
+            d_old,
+            inv3r,
+            lambda,
+            kcell,
+        };
+        rim.pass(
+            &mut h.u[full..last],
+            full,
+            &mut t,
+            &mut slip_work,
+            &mut stuck,
+        );
         if COARSE && stuck > 0 {
             SAVED.with_borrow(|v| h.u[..last].copy_from_slice(v));
             self.refine(h, c);
@@ -345,5 +301,133 @@ impl MdLaw {
         }
         h.u = u;
         h.coarse = false;
+    }
+}
+
+impl Grid {
+    /// The full pass's walk over the cells fully in contact from `idx` to `full`: each cell
+    /// moved and slipped, its displacement added to `t`, until one slips (its work added) or
+    /// keeps less than the margin `floor` (m) to its limit; the cells that keep it extend the
+    /// lazy prefix of `h`. Returns the cell where the walk stopped.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn prefix(
+        &self,
+        h: &mut MdHistory,
+        mut idx: usize,
+        full: usize,
+        floor: f64,
+        t: &mut [f64; 2],
+        slip_work: &mut f64,
+        stuck: &mut usize,
+    ) -> usize {
+        let du = self.du;
+        while idx < full {
+            let lim = self.lim(idx);
+            let u = &mut h.u[idx];
+            let (v, work) = slip_cell([u[0] + du[0], u[1] + du[1]], lim);
+            *u = v;
+            *t = [t[0] + v[0], t[1] + v[1]];
+            idx += 1;
+            if let Some(w) = work {
+                *slip_work += w;
+                break;
+            }
+            *stuck += 1;
+            let room = lim - floor;
+            if room > 0.0 && v[0] * v[0] + v[1] * v[1] <= room * room {
+                h.lazy = idx as u32;
+                h.lazy_sum = [h.lazy_sum[0] + v[0], h.lazy_sum[1] + v[1]];
+            } else {
+                break;
+            }
+        }
+        idx
+    }
+}
+
+/// What the cells at the rim of the contact (partly in contact before or after the increment)
+/// need: the cell width and the radii before and after (m), the increment (m), the overlaps
+/// before and after (m), 1/(3R*) (1/m), λ = μE*/(4G*) and the stiffness 8G* (Pa).
+struct Rim {
+    dx: f64,
+    a_old: f64,
+    a: f64,
+    du: [f64; 2],
+    d: f64,
+    d_old: f64,
+    inv3r: f64,
+    lambda: f64,
+    kcell: f64,
+}
+
+impl Rim {
+    /// Steps the cells `u`, the first of index `first`: material entering or leaving contact,
+    /// each cell's limit over its part in contact; their load added to `t`, their slip work to
+    /// `slip_work` (J), the cells that stick counted in `stuck`.
+    #[inline(always)]
+    fn pass(
+        &self,
+        u: &mut [[f64; 2]],
+        first: usize,
+        t: &mut [f64; 2],
+        slip_work: &mut f64,
+        stuck: &mut usize,
+    ) {
+        let Rim {
+            dx,
+            a_old,
+            a,
+            du,
+            d,
+            d_old,
+            inv3r,
+            lambda,
+            kcell,
+        } = *self;
+        // (An index loop: the iterator adaptors' skip cost about 40 instructions per call.)
+        for k in 0..u.len() {
+            let idx = first + k;
+            let u = &mut u[k];
+            let xl = idx as f64 * dx;
+            let w_old = (a_old - xl).clamp(0.0, dx);
+            let w_new = (a - xl).clamp(0.0, dx);
+            if w_new <= 0.0 {
+                // Out of contact: forget.
+                *u = [0.0; 2];
+                continue;
+            }
+            // Both outcomes of each test are computed and one is selected: whether a cell enters
+            // and whether it slips differ from contact to contact, and mispredicted branches
+            // here cost more than the arithmetic.
+            let select = std::hint::select_unpredictable::<f64>;
+            let plain = [u[0] + du[0], u[1] + du[1]];
+            // New material enters with zero displacement when the overlap reaches x²/R*; with δ
+            // and the displacement linear over the increment it then carries the fraction
+            // (δ − x²/R*)/(δ − δ_old) of the increment, averaged here over the part [x1, x2] of
+            // the cell that entered.
+            let entering = w_new > w_old;
+            let f_old = w_old / w_new;
+            let f_new = 1.0 - f_old;
+            let (x1, x2) = (xl + w_old, xl + w_new);
+            let rise = d - d_old;
+            let share = ((d - (x1 * x1 + x1 * x2 + x2 * x2) * inv3r) / rise).clamp(0.0, 1.0);
+            let phi = select(rise > 0.0, share, 0.5);
+            let mut v = [
+                select(entering, plain[0] * f_old + phi * du[0] * f_new, plain[0]),
+                select(entering, plain[1] * f_old + phi * du[1] * f_new, plain[1]),
+            ];
+            let lim = part_limit(lambda, d, xl, xl + w_new, inv3r);
+            let v2 = v[0] * v[0] + v[1] * v[1];
+            let slip = v2 > lim * lim;
+            let vl = v2.sqrt();
+            let sc = lim / vl;
+            v = [select(slip, v[0] * sc, v[0]), select(slip, v[1] * sc, v[1])];
+            *slip_work += select(slip, kcell * w_new * lim * (vl - lim), 0.0);
+            *stuck += !slip as usize;
+            *u = v;
+            t[0] += w_new * v[0];
+            t[1] += w_new * v[1];
+        }
     }
 }

@@ -78,6 +78,140 @@ fn distance(a: &LinePiece, b: &LinePiece, x0: f64) -> f64 {
     d(x0 * x0).max(d(b.x1 * b.x1)) * (b.x1 - x0)
 }
 
+/// Drops the pieces of the line beyond the contact radius `a` (m) and ends the last one at it.
+#[inline(always)]
+fn shrink(line: &mut Vec<LinePiece>, a: f64) {
+    while let Some(m) = std::num::NonZeroUsize::new(line.len()) {
+        let m = m.get();
+        let x0 = if m >= 2 { line[m - 2].x1 } else { 0.0 };
+        if x0 >= a {
+            line.pop();
+        } else {
+            line[m - 1].x1 = a;
+            break;
+        }
+    }
+}
+
+/// The Coulomb pass over the pieces `line` from `x_first` (m): each piece split where it crosses
+/// the limit κ (A − y) forwards or backwards, the parts beyond it slipped onto the limit, the
+/// results appended to `v` (merged where equal). Returns the slip work over 8G* (m³, before the
+/// stiffness) and the sticking length (m).
+#[inline(always)]
+fn slip_pass(
+    line: &[LinePiece],
+    x_first: f64,
+    kap: f64,
+    big_a: f64,
+    v: &mut Vec<LinePiece>,
+) -> (f64, f64) {
+    // Coulomb limit of the springs at y: κ (A − y), κ = μE*/(4G* R*).
+    let lim = |y: f64| (kap * (big_a - y)).max(0.0);
+    let mut work = 0.0;
+    let mut x0 = x_first;
+    // The lazy pieces stick.
+    let mut stuck = x_first;
+    for pc in line.iter() {
+        let (y0, y1) = (x0 * x0, pc.x1 * pc.x1);
+        // Excess over the limit forwards (+) and backwards (−): both affine in y, and
+        // never both positive.
+        let up = |y: f64| pc.p - kap * big_a + (pc.q + kap) * y;
+        let down = |y: f64| -pc.p - kap * big_a + (kap - pc.q) * y;
+        let (u0, u1, d0, d1) = (up(y0) > 0.0, up(y1) > 0.0, down(y0) > 0.0, down(y1) > 0.0);
+        if !(u0 || u1 || d0 || d1) {
+            stuck += pc.x1 - x0;
+            push_merging(v, *pc);
+            x0 = pc.x1;
+            continue;
+        }
+        let eps = ROOT_TOL * big_a;
+        let mut cuts = [0.0; 2];
+        let mut nc = 0;
+        let mut cut = |root: f64| {
+            if root > y0 + eps && root < y1 - eps {
+                cuts[nc] = root;
+                nc += 1;
+            }
+        };
+        if u0 != u1 {
+            cut((kap * big_a - pc.p) / (pc.q + kap));
+        }
+        if d0 != d1 {
+            cut((pc.p + kap * big_a) / (kap - pc.q));
+        }
+        if nc == 2 && cuts[0] > cuts[1] {
+            cuts.swap(0, 1);
+        }
+        let (mut ya, mut xa) = (y0, x0);
+        let ends = cuts[..nc].iter().map(|&y| (y, y.sqrt()));
+        for (yb, xb) in ends.chain(std::iter::once((y1, pc.x1))) {
+            let ym = 0.5 * (ya + yb);
+            let piece = if up(ym) > 0.0 {
+                work += slip_work(xa, xb, lim, up);
+                LinePiece {
+                    x1: xb,
+                    p: kap * big_a,
+                    q: -kap,
+                }
+            } else if down(ym) > 0.0 {
+                work += slip_work(xa, xb, lim, down);
+                LinePiece {
+                    x1: xb,
+                    p: -kap * big_a,
+                    q: kap,
+                }
+            } else {
+                stuck += xb - xa;
+                LinePiece { x1: xb, ..*pc }
+            };
+            push_merging(v, piece);
+            (ya, xa) = (yb, xb);
+        }
+        x0 = pc.x1;
+    }
+    (work, stuck)
+}
+
+/// Merges the closest adjacent pieces of `v` (their force kept) until at most
+/// [`LINE_PIECES`] remain: bounded memory.
+#[inline(always)]
+fn merge_closest(v: &mut Vec<LinePiece>) {
+    while v.len() > LINE_PIECES {
+        let (mut best, mut at, mut x0) = (f64::INFINITY, 0, 0.0);
+        for i in 0..v.len() - 1 {
+            let dd = distance(&v[i], &v[i + 1], x0);
+            if dd < best {
+                (best, at) = (dd, i);
+            }
+            x0 = v[i].x1;
+        }
+        let x0 = if at > 0 { v[at - 1].x1 } else { 0.0 };
+        v[at] = merged(&v[at], &v[at + 1], x0, v[at].x1);
+        v.remove(at + 1);
+    }
+}
+
+/// Makes the leading pieces of `v` that stick with a margin of at least [`LAZY_MARGIN`] κA
+/// (and lie inside the radius `a`, m) the lazy prefix of `h`, with the sum of their integrals.
+#[inline(always)]
+fn lazy_prefix(h: &mut MdHistory, v: &[LinePiece], kap: f64, big_a: f64, a: f64) {
+    let lim = |y: f64| (kap * (big_a - y)).max(0.0);
+    let floor = LAZY_MARGIN * kap * big_a;
+    let mut x0 = 0.0;
+    let mut sum = 0.0;
+    for pc in v.iter() {
+        let (y0, y1) = (x0 * x0, pc.x1 * pc.x1);
+        let excess = (pc.at(y0).abs() - lim(y0)).max(pc.at(y1).abs() - lim(y1));
+        if -excess < floor || pc.x1 >= a {
+            break;
+        }
+        sum += pc.integral(x0, pc.x1);
+        h.lazy += 1;
+        x0 = pc.x1;
+    }
+    h.lazy_sum[0] = sum;
+}
+
 impl MdLaw {
     /// One step of a history held on a line, exactly. `None` (history untouched) if the
     /// increment leaves the line: the caller moves the history to the grid.
@@ -135,16 +269,7 @@ impl MdLaw {
         };
         // Springs beyond the new radius leave contact and forget their displacement.
         if a < a_old {
-            while let Some(m) = std::num::NonZeroUsize::new(h.line.len()) {
-                let m = m.get();
-                let x0 = if m >= 2 { h.line[m - 2].x1 } else { 0.0 };
-                if x0 >= a {
-                    h.line.pop();
-                } else {
-                    h.line[m - 1].x1 = a;
-                    break;
-                }
-            }
+            shrink(&mut h.line, a);
         }
         // Trial: every spring in contact moves with the contact.
         for pc in h.line[first..].iter_mut() {
@@ -167,74 +292,12 @@ impl MdLaw {
             h.line.push(LinePiece { x1: a, p, q });
         }
         h.a = a;
-        // Coulomb limit of the springs at y: κ (A − y), κ = μE*/(4G* R*).
-        let lim = |y: f64| (kap * (big_a - y)).max(0.0);
         let (mut work, mut stuck) = (0.0, 0.0);
         SCRATCH.with(|cell| {
             let mut v = cell.borrow_mut();
             v.clear();
             let x_first = if first > 0 { h.line[first - 1].x1 } else { 0.0 };
-            let mut x0 = x_first;
-            // The lazy pieces stick.
-            stuck = x_first;
-            for pc in h.line[first..].iter() {
-                let (y0, y1) = (x0 * x0, pc.x1 * pc.x1);
-                // Excess over the limit forwards (+) and backwards (−): both affine in y, and
-                // never both positive.
-                let up = |y: f64| pc.p - kap * big_a + (pc.q + kap) * y;
-                let down = |y: f64| -pc.p - kap * big_a + (kap - pc.q) * y;
-                let (u0, u1, d0, d1) = (up(y0) > 0.0, up(y1) > 0.0, down(y0) > 0.0, down(y1) > 0.0);
-                if !(u0 || u1 || d0 || d1) {
-                    stuck += pc.x1 - x0;
-                    push_merging(&mut v, *pc);
-                    x0 = pc.x1;
-                    continue;
-                }
-                let eps = ROOT_TOL * big_a;
-                let mut cuts = [0.0; 2];
-                let mut nc = 0;
-                let mut cut = |root: f64| {
-                    if root > y0 + eps && root < y1 - eps {
-                        cuts[nc] = root;
-                        nc += 1;
-                    }
-                };
-                if u0 != u1 {
-                    cut((kap * big_a - pc.p) / (pc.q + kap));
-                }
-                if d0 != d1 {
-                    cut((pc.p + kap * big_a) / (kap - pc.q));
-                }
-                if nc == 2 && cuts[0] > cuts[1] {
-                    cuts.swap(0, 1);
-                }
-                let (mut ya, mut xa) = (y0, x0);
-                let ends = cuts[..nc].iter().map(|&y| (y, y.sqrt()));
-                for (yb, xb) in ends.chain(std::iter::once((y1, pc.x1))) {
-                    let ym = 0.5 * (ya + yb);
-                    let piece = if up(ym) > 0.0 {
-                        work += slip_work(xa, xb, lim, up);
-                        LinePiece {
-                            x1: xb,
-                            p: kap * big_a,
-                            q: -kap,
-                        }
-                    } else if down(ym) > 0.0 {
-                        work += slip_work(xa, xb, lim, down);
-                        LinePiece {
-                            x1: xb,
-                            p: -kap * big_a,
-                            q: kap,
-                        }
-                    } else {
-                        stuck += xb - xa;
-                        LinePiece { x1: xb, ..*pc }
-                    };
-                    push_merging(&mut v, piece);
-                    (ya, xa) = (yb, xb);
-                }
-                x0 = pc.x1;
-            }
+            (work, stuck) = slip_pass(&h.line[first..], x_first, kap, big_a, &mut v);
             h.line.truncate(first);
             if first + v.len() > LINE_PIECES {
                 // Over the bound: every piece, the lazy ones brought up to date, is merged below.
@@ -243,37 +306,11 @@ impl MdLaw {
                 all.extend_from_slice(&v);
                 *v = all;
             }
-            // Bounded memory: merge the closest pieces (their force kept).
-            while v.len() > LINE_PIECES {
-                let (mut best, mut at, mut x0) = (f64::INFINITY, 0, 0.0);
-                for i in 0..v.len() - 1 {
-                    let dd = distance(&v[i], &v[i + 1], x0);
-                    if dd < best {
-                        (best, at) = (dd, i);
-                    }
-                    x0 = v[i].x1;
-                }
-                let x0 = if at > 0 { v[at - 1].x1 } else { 0.0 };
-                v[at] = merged(&v[at], &v[at + 1], x0, v[at].x1);
-                v.remove(at + 1);
-            }
+            merge_closest(&mut v);
             if h.lazy == 0 {
                 // A full pass: the leading pieces that stick with a margin of at least
                 // LAZY_MARGIN κA become the lazy prefix.
-                let floor = LAZY_MARGIN * kap * big_a;
-                let mut x0 = 0.0;
-                let mut sum = 0.0;
-                for pc in v.iter() {
-                    let (y0, y1) = (x0 * x0, pc.x1 * pc.x1);
-                    let excess = (pc.at(y0).abs() - lim(y0)).max(pc.at(y1).abs() - lim(y1));
-                    if -excess < floor || pc.x1 >= a {
-                        break;
-                    }
-                    sum += pc.integral(x0, pc.x1);
-                    h.lazy += 1;
-                    x0 = pc.x1;
-                }
-                h.lazy_sum[0] = sum;
+                lazy_prefix(h, &v, kap, big_a, a);
                 // The prefix holds from this state (also after a flush for the bound).
                 h.d_ref = d;
                 h.age = 0;

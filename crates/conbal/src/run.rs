@@ -1,5 +1,6 @@
-//! `conbal run`, `conbal resume` and `conbal check`: a scenario (or the built-in quick start)
-//! validated, built and run with its outputs; a run continued from a checkpoint.
+//! Running a scenario, for `conbal run`, `resume` and `check` and for every study or
+//! calibration point: a scenario (or the built-in quick start) validated, built and run with its
+//! outputs; a run continued from a checkpoint.
 
 use crate::io::checkpoint::read_checkpoint;
 use crate::io::writer::Writer;
@@ -10,7 +11,7 @@ use conbal_core::step::Pipeline;
 use std::path::{Path, PathBuf};
 
 /// The built-in quick start (the same text as `scenarios/quickstart.toml`).
-pub const QUICKSTART: &str = include_str!("../../../../scenarios/quickstart.toml");
+pub const QUICKSTART: &str = include_str!("../../../scenarios/quickstart.toml");
 
 /// Parses scenario `text` (`file` names it in messages, `base` resolves its relative paths); an
 /// invalid scenario is an [`InputError`] with the message the command line prints.
@@ -88,8 +89,7 @@ fn write_packing(path: &Path, run: &conbal_core::program::Run, root: bool) -> Re
 /// `r` on this rank, agreed by every rank of the run of `w`: an error anywhere is an error
 /// everywhere (this rank's message where it failed here). Collective.
 fn agreed<T>(w: &conbal_core::state::World, r: Result<T>) -> Result<T> {
-    let Some(part) = &w.part else { return r };
-    match (part.any(r.is_err()), r) {
+    match (w.ranks.any(r.is_err()), r) {
         (_, Err(e)) => Err(e),
         (false, Ok(v)) => Ok(v),
         (true, Ok(_)) => Err(anyhow::anyhow!(
@@ -126,8 +126,8 @@ fn execute(
     }
     let res = run.run(&mut pipe, &mut writer);
     let wall = t0.elapsed().as_secs_f64();
-    let ranks = run.world.part.as_ref().map(|p| p.ranks());
-    if let Some(part) = &run.world.part {
+    let ranks = run.world.ranks.part().map(|p| p.ranks());
+    if let Some(part) = run.world.ranks.part() {
         writer.rank_load = Some(crate::ranks::loads(
             &**part.comm(),
             &run.world,
@@ -135,12 +135,7 @@ fn execute(
         ));
     }
     let signal = crate::interrupt::received();
-    let interrupted = !run.finished()
-        && run
-            .world
-            .part
-            .as_ref()
-            .map_or(signal.is_some(), |p| p.any(signal.is_some()));
+    let interrupted = !run.finished() && run.world.ranks.any(signal.is_some());
     if interrupted {
         let sig = signal.unwrap_or(libc_sigterm());
         // After a whole step (or, inside a yield-locus stage, at its start): resumable.
@@ -150,7 +145,7 @@ fn execute(
         agreed(&run.world, r)?;
         if writer.is_root() {
             let at = match run.stages.get(run.progress.stage) {
-                Some(st) if run.progress.stage_steps == 0 && is_experiment(st) => format!(
+                Some(st) if run.progress.stage_steps == 0 && st.kind.is_experiment() => format!(
                     "in stage {} ({}), an experiment on copies of the state, which `conbal \
                      resume` redoes from its start",
                     run.number(run.progress.stage),
@@ -182,7 +177,7 @@ fn execute(
     }
     let r = if run.finished() {
         write_packing(
-            &writer.dir.join("packing-final.csv"),
+            &writer.folder.dir.join("packing-final.csv"),
             &run,
             writer.is_root(),
         )
@@ -193,7 +188,7 @@ fn execute(
     };
     agreed(&run.world, r)?;
     // A state this run went past (it was resumed from there, or continued beyond it).
-    let stale = writer.dir.join("interrupted.ckpt");
+    let stale = writer.folder.dir.join("interrupted.ckpt");
     let r = if writer.is_root() && stale.exists() {
         std::fs::remove_file(&stale)
             .with_context(|| format!("cannot remove the stale {}", stale.display()))
@@ -209,7 +204,7 @@ fn execute(
             "conbal: {} steps in {:.1} s{ranks}; outputs in {}",
             run.world.step,
             wall,
-            writer.dir.display()
+            writer.folder.dir.display()
         );
     }
     Ok(())
@@ -220,21 +215,12 @@ fn libc_sigterm() -> i32 {
     15
 }
 
-/// Whether a stage is an experiment on copies of the state (it takes no steps of the run).
-fn is_experiment(st: &conbal_core::program::Stage) -> bool {
-    use conbal_core::program::StageKind;
-    matches!(
-        st.kind,
-        StageKind::YieldLocus(_) | StageKind::DynamicProperties(_) | StageKind::Stiffness(_)
-    )
-}
-
 /// The first history row and `packing-initial.csv` of a run that starts at step 0 (collective
 /// for a part).
 fn initial_outputs(writer: &mut Writer, run: &conbal_core::program::Run) -> Result<()> {
     let row = writer.row(run);
     let packing = write_packing(
-        &writer.dir.join("packing-initial.csv"),
+        &writer.folder.dir.join("packing-initial.csv"),
         run,
         writer.is_root(),
     );
@@ -347,7 +333,7 @@ pub fn run_scenario(
             quiet,
         )?;
         write_atomic(&dir.join("scenario.toml"), text.as_bytes())?;
-        w.stop_at = stop_at;
+        w.control.stop_at = stop_at;
         Ok(w)
     };
     let w = writers(setup, &dir, &sc.output, &sc.name, text)?;
@@ -500,7 +486,7 @@ pub fn resume_into(
             write_atomic(&dir.join("scenario.toml"), meta.scenario.as_bytes())?;
         }
         let mut w = w;
-        w.stop_at = stop_at;
+        w.control.stop_at = stop_at;
         Ok(w)
     };
     let w = writers(setup, &dir, &meta.output, &meta.name, &meta.scenario)?;
