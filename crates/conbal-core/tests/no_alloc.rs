@@ -91,7 +91,7 @@ fn steps_without_a_rebuild_do_not_allocate() {
             let (mut quiet, mut allocating, mut retunes) = (0, Vec::new(), 0);
             for _ in 0..1500 {
                 let rebuilds = w.nb.rebuilds;
-                let retune = w.step.is_multiple_of(w.dynamics.retune_every);
+                let retune = w.step.is_multiple_of(w.params.dynamics.retune_every);
                 let before = ALLOCATIONS.load(Ordering::Relaxed);
                 pipe.step(&mut w).unwrap();
                 let n = ALLOCATIONS.load(Ordering::Relaxed) - before;

@@ -530,7 +530,7 @@ impl Scenario {
         let dynamics = self.dynamics.dynamics(sums.whole.r_min);
         let mut world = World::new(cell, particles, self.material, self.law, dynamics);
         if let PackingSource::Generate { limits, .. } = &self.packing {
-            world.void_ratio_limits = *limits;
+            world.params.void_ratio_limits = *limits;
         }
         if let Some(comm) = comm {
             world = conbal_core::dist::assemble::fresh(world, comm, sums.whole);

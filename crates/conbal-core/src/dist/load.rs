@@ -8,7 +8,7 @@ use super::Body;
 use crate::comm::Comm;
 use crate::contact::{Neighbours, Pair};
 use crate::law::{with_law, ContactLaw};
-use crate::state::{Particles, Whole, World};
+use crate::state::{Params, Particles, Whole, World};
 use glam::DVec3;
 use serde::de::DeserializeOwned;
 use std::io::{self, Read};
@@ -119,6 +119,7 @@ pub fn read_part<R: Read>(
 ) -> io::Result<(World, Stream<R>)> {
     let (rank, size) = (comm.rank(), comm.size());
     let mut s = Stream::new(open()?);
+    let params: Params = s.value("the parameters")?;
     let cell: crate::state::Cell = s.value("the cell")?;
     let n = s.varint("the particle count")?;
     let cut = count_cut(n, size);
@@ -161,12 +162,10 @@ pub fn read_part<R: Read>(
         mass,
         inertia,
     };
-    let material = s.value("the material")?;
     // The law: its variant and parameters, then the histories (skipped in this pass).
     let variant = s.varint("the law")?;
     let mut law = law_head(&mut s, variant)?;
     let pairs_n = with_law!(&law, |_l, hist| skip_histories(&mut s, hist)?);
-    let dynamics = s.value("the dynamics")?;
     let len = s.varint("the pairs")?;
     if len != pairs_n {
         return Err(bad(
@@ -198,9 +197,8 @@ pub fn read_part<R: Read>(
         particles: Particles::default(),
         mass: Vec::new(),
         inertia: Vec::new(),
-        material,
+        params,
         law: ContactLaw::new(law.spec()),
-        dynamics,
         nb: Neighbours {
             pairs: Vec::new(),
             disp: Vec::new(),
@@ -217,7 +215,6 @@ pub fn read_part<R: Read>(
         strain: s.value("the strain")?,
         energy: s.value("the energy")?,
         measures: s.value("the measures")?,
-        void_ratio_limits: s.value("the void-ratio limits")?,
         ranks: Default::default(),
     };
     // Second pass: the histories of the kept pairs.
@@ -306,9 +303,10 @@ fn keep_histories<R: Read, H: DeserializeOwned>(
     Ok(out)
 }
 
-/// Reads past everything before the histories of a world of `n` particles: the cell, the
-/// particle arrays, the material and the law's parameters.
+/// Reads past everything before the histories of a world of `n` particles: the
+/// parameters, the cell, the particle arrays and the law's parameters.
 fn skip_to_histories<R: Read>(s: &mut Stream<R>, n: u64) -> io::Result<()> {
+    let _: Params = s.value("the parameters")?;
     let _: crate::state::Cell = s.value("the cell")?;
     for _ in 0..3 {
         s.varint("a particle array")?;
@@ -322,7 +320,6 @@ fn skip_to_histories<R: Read>(s: &mut Stream<R>, n: u64) -> io::Result<()> {
         s.varint("a particle array")?;
         s.seq(n, 0..0, |s| s.f64())?;
     }
-    let _: crate::material::Material = s.value("the material")?;
     let variant = s.varint("the law")?;
     law_head(s, variant)?;
     Ok(())

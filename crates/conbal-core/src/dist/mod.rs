@@ -82,9 +82,8 @@ fn shell(w: &World) -> World {
         particles: Particles::default(),
         mass: Vec::new(),
         inertia: Vec::new(),
-        material: w.material,
+        params: w.params.clone(),
         law: crate::law::ContactLaw::new(w.law.spec()),
-        dynamics: w.dynamics.clone(),
         nb: crate::contact::Neighbours {
             pairs: Vec::new(),
             disp: Vec::new(),
@@ -101,7 +100,6 @@ fn shell(w: &World) -> World {
         strain: w.strain,
         energy: w.energy,
         measures: w.measures,
-        void_ratio_limits: w.void_ratio_limits,
         ranks: Default::default(),
     }
 }

@@ -95,7 +95,7 @@ fn one_rank(w: &mut World, s: &mut Scratch) {
         &h_inv,
         &p.pos,
         &p.radius,
-        w.dynamics.skin,
+        w.params.dynamics.skin,
         &mut s.search,
     );
     with_law!(&mut w.law, |law, hist| *hist =
@@ -142,7 +142,7 @@ fn spread(w: &mut World, part: Part, scratch: &mut search::Scratch) {
     let mine = travellers(w, &part, basis, &h_inv);
     let (mine, total) = sort_across(&*comm, mine);
     let mine = move_to_owners(&*comm, mine, total);
-    let cutoff = 2.0 * part.whole.r_max + w.dynamics.skin;
+    let cutoff = 2.0 * part.whole.r_max + w.params.dynamics.skin;
     let (send, got) = find_ghosts(w, &*comm, &mine, cutoff, &h_inv);
     let layout = install_bodies(w, comm.rank(), mine, got, send);
     let p = &w.particles;
@@ -153,7 +153,7 @@ fn spread(w: &mut World, part: Part, scratch: &mut search::Scratch) {
         &h_inv,
         &p.pos,
         &p.radius,
-        w.dynamics.skin,
+        w.params.dynamics.skin,
         part.whole.r_max,
         scratch,
     );

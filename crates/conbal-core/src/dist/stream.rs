@@ -314,6 +314,7 @@ fn encode_parts<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Re
             )?;
         }};
     }
+    put!(&w.params);
     put!(&w.cell);
     let p = &w.particles;
     per_particle!(p.pos, 24);
@@ -323,7 +324,6 @@ fn encode_parts<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Re
     per_particle!(p.id, 5);
     per_particle!(w.mass, 8);
     per_particle!(w.inertia, 8);
-    put!(&w.material);
     // The law: its variant and parameters as postcard writes them with no histories (the
     // empty sequence's length, the last byte, left out), then the histories of the own pairs.
     let mut head = encode(&crate::law::ContactLaw::new(w.law.spec()));
@@ -342,7 +342,6 @@ fn encode_parts<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Re
             out.as_deref_mut(),
         )?;
     });
-    put!(&w.dynamics);
     raw!(seq_len(pair_total));
     let global = |q: usize| {
         let pr = w.nb.pairs[q];
@@ -374,6 +373,5 @@ fn encode_parts<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Re
     put!(&w.strain);
     put!(&w.energy);
     put!(&w.measures);
-    put!(&w.void_ratio_limits);
     Ok(())
 }

@@ -31,7 +31,7 @@ pub fn needs_limits(run: &Run, index: usize) -> bool {
             ..
         }))
     );
-    relative && run.world.void_ratio_limits.is_none()
+    relative && run.world.params.void_ratio_limits.is_none()
 }
 
 /// The void ratio of the world of `run` after compaction stage `index` run on a copy with

@@ -222,7 +222,7 @@ fn one_amplitude(
     let n = spec.cycles.max(2);
     let mut world = run.world.clone();
     if let Some(a) = spec.local_damping {
-        world.dynamics.local_damping = a;
+        world.params.dynamics.local_damping = a;
     }
     let mut copy = Run {
         world,

@@ -648,7 +648,7 @@ impl Run {
             if self.stopped_anywhere(&r) {
                 return Ok(());
             }
-            self.world.void_ratio_limits = Some(r?);
+            self.world.params.void_ratio_limits = Some(r?);
         }
         if !self.progress.started {
             self.begin_stage();

@@ -141,7 +141,7 @@ impl Compact {
         match self.target? {
             Density::Porosity(n) => Some(n),
             Density::Relative(dr) => {
-                let e = w.void_ratio_limits?.void_ratio(dr);
+                let e = w.params.void_ratio_limits?.void_ratio(dr);
                 Some(e / (1.0 + e))
             }
         }

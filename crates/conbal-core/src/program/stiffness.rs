@@ -67,7 +67,7 @@ fn probe(
     w.control = ControlSpec::fixed();
     pipe.step(&mut w)?;
     let dt = w.dt;
-    w.dynamics.time_step = TimeStep::Fixed(dt);
+    w.params.dynamics.time_step = TimeStep::Fixed(dt);
     let tensor = if c < 3 { e } else { 0.5 * e };
     let mut ctl = ControlSpec::fixed();
     ctl.components[c] = Component::Rate(tensor / (spec.steps as f64 * dt));

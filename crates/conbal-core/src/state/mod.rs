@@ -70,9 +70,26 @@ pub struct Energy {
     pub kinetic: f64,
 }
 
-/// The persistent state of a simulation; a checkpoint is a serialized `World` (plus the program).
+/// What the scenario fixes for a run, apart from the state that stepping changes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Params {
+    /// Grain material.
+    pub material: Material,
+    /// Integration settings.
+    pub dynamics: Dynamics,
+    /// The limiting void ratios of the packing's grains, when known: the reference of its
+    /// relative density.
+    pub void_ratio_limits: Option<crate::packing::VoidRatioLimits>,
+}
+
+/// The persistent state of a simulation with its parameters; a checkpoint is a serialized
+/// `World` (plus the program). The masses and inertias are derived from the radii and the
+/// parameters, the measures from the last step; the ranks are the run's context, never saved.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct World {
+    /// What the scenario fixed for the run: the grains' material, the integration settings,
+    /// the packing's void-ratio limits. The rest is the state, which stepping changes.
+    pub params: Params,
     /// Periodic cell.
     pub cell: Cell,
     /// The spheres.
@@ -81,12 +98,8 @@ pub struct World {
     pub mass: Vec<f64>,
     /// Moments of inertia (kg m²), density-scaled.
     pub inertia: Vec<f64>,
-    /// Grain material.
-    pub material: Material,
     /// Contact law with the histories of the listed pairs (parallel to `nb.pairs`).
     pub law: ContactLaw,
-    /// Integration settings.
-    pub dynamics: Dynamics,
     /// Neighbour list.
     pub nb: Neighbours,
     /// Control of the cell.
@@ -109,9 +122,6 @@ pub struct World {
     pub energy: Energy,
     /// Last step's measurements.
     pub measures: Measures,
-    /// The limiting void ratios of the packing's grains, when known: the reference of its
-    /// relative density.
-    pub void_ratio_limits: Option<crate::packing::VoidRatioLimits>,
     /// The ranks the world is stepped on: one, or several of which this holds a part and knows
     /// the whole through (docs/parallel.md). Never saved: checkpoints hold whole worlds.
     #[serde(skip)]
@@ -184,9 +194,12 @@ impl World {
             particles,
             mass,
             inertia,
-            material,
+            params: Params {
+                material,
+                dynamics,
+                void_ratio_limits: None,
+            },
             law: ContactLaw::new(law),
-            dynamics,
             control: ControlSpec::fixed(),
             servo: ServoMemory::default(),
             step: 0,
@@ -196,7 +209,6 @@ impl World {
             strain: DMat3::ZERO,
             energy: Energy::default(),
             measures: Measures::default(),
-            void_ratio_limits: None,
             ranks: Default::default(),
         };
         w.dt = w.rayleigh_cap();
@@ -228,9 +240,9 @@ impl World {
     /// estimate, and the rule's value when it is fixed or a fraction of the Rayleigh step.
     pub fn rayleigh_cap(&self) -> f64 {
         let r = self.r_min();
-        let mut m = self.material;
-        m.density *= self.dynamics.density_scaling;
-        match self.dynamics.time_step {
+        let mut m = self.params.material;
+        m.density *= self.params.dynamics.density_scaling;
+        match self.params.dynamics.time_step {
             TimeStep::Fixed(dt) => dt,
             TimeStep::Rayleigh(f) => f * m.rayleigh_time_step(r),
             TimeStep::Stiffness(_) => m.rayleigh_time_step(r),
@@ -254,7 +266,8 @@ impl World {
 
     /// Relative density Dr = (e_max − e) / (e_max − e_min) (a fraction), if the limits are known.
     pub fn relative_density(&self) -> Option<f64> {
-        self.void_ratio_limits
+        self.params
+            .void_ratio_limits
             .map(|l| l.relative_density(self.void_ratio()))
     }
 
@@ -264,7 +277,7 @@ impl World {
         let mut e = 0.0;
         for i in 0..p.len() {
             e += 0.5 * self.mass[i] * p.vel[i].length_squared();
-            if self.dynamics.rotation {
+            if self.params.dynamics.rotation {
                 e += 0.5 * self.inertia[i] * p.spin[i].length_squared();
             }
         }

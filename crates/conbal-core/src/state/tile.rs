@@ -213,9 +213,8 @@ impl World {
             particles,
             mass: self.mass.repeat(m),
             inertia: self.inertia.repeat(m),
-            material: self.material,
+            params: self.params.clone(),
             law,
-            dynamics: self.dynamics.clone(),
             nb,
             control: self.control.clone(),
             servo: self.servo,
@@ -226,7 +225,6 @@ impl World {
             strain: self.strain,
             energy,
             measures,
-            void_ratio_limits: self.void_ratio_limits,
             ranks: Default::default(),
         })
     }

@@ -64,8 +64,8 @@ impl Integrator {
         } else {
             dt
         };
-        let alpha = w.dynamics.local_damping;
-        let rotation = w.dynamics.rotation;
+        let alpha = w.params.dynamics.local_damping;
+        let rotation = w.params.dynamics.rotation;
         let rolls = !moments.is_empty();
         let two_d = w.dim() == Dim::Two;
         let l = w.cell.l;

@@ -190,7 +190,7 @@ impl Pipeline {
             crate::dist::rebuild::rebuild(w, &mut self.rebuild);
         }
         lap(&mut self.profile.rebuild);
-        if rebuilt || w.step.is_multiple_of(w.dynamics.retune_every.max(1)) {
+        if rebuilt || w.step.is_multiple_of(w.params.dynamics.retune_every.max(1)) {
             w.retune_with(&mut self.retune);
         }
         lap(&mut self.profile.retune);
@@ -238,7 +238,7 @@ impl Pipeline {
         self.profile.steps += 1;
         self.profile.contact_steps += sums.contacts as u64;
         let (moved2, label) = body.fastest;
-        let limit = 0.5 * w.dynamics.skin;
+        let limit = 0.5 * w.params.dynamics.skin;
         if moved2.is_nan() || moved2.sqrt() > limit {
             return Err(StepError::Runaway {
                 label,
@@ -298,7 +298,7 @@ impl Pipeline {
     /// stress, the contact counts and the contact dissipation.
     fn forces(&mut self, w: &mut World) -> Result<PairSums, StepError> {
         let (pairs, parts, mass, cell) = (&w.nb.pairs, &w.particles, &w.mass, &w.cell);
-        let (dt, rot) = (w.dt, w.dynamics.rotation);
+        let (dt, rot) = (w.dt, w.params.dynamics.rotation);
         let f = &mut self.forces;
         let (out, tch, chunks, bounds) = (&mut f.out, &mut f.touched, &mut f.sums, &f.bounds);
         let moments = &mut f.moments;
@@ -352,7 +352,7 @@ impl Pipeline {
         // Rebuild criterion: |r − r0| ≤ ‖H H0⁻¹ − I‖ |r0| + 2 max|disp| must stay below the skin.
         let f = w.cell.h * w.nb.h_ref.inverse() - DMat3::IDENTITY;
         let e = (ddot(&f, &f)).sqrt();
-        let skin = w.dynamics.skin;
+        let skin = w.params.dynamics.skin;
         if 2.0 * body.max_disp2.sqrt() + e * (2.0 * self.r_max + skin) > 0.9 * skin {
             w.nb.pending = true;
         }

@@ -117,7 +117,7 @@ impl World {
         }
         self.measures.stiffness = stiff;
         let cap = self.rayleigh_cap();
-        self.dt = match self.dynamics.time_step {
+        self.dt = match self.params.dynamics.time_step {
             TimeStep::Fixed(dt) => dt,
             TimeStep::Rayleigh(_) => cap,
             TimeStep::Stiffness(safety) => {
@@ -126,7 +126,7 @@ impl World {
                     if k_trans[i] > 0.0 {
                         t2 = t2.min(self.mass[i] / k_trans[i]);
                     }
-                    if self.dynamics.rotation && k_rot[i] > 0.0 {
+                    if self.params.dynamics.rotation && k_rot[i] > 0.0 {
                         t2 = t2.min(self.inertia[i] / k_rot[i]);
                     }
                 }

@@ -602,7 +602,7 @@ fn energy_conserved_without_dissipation() {
         .unwrap();
     let mut w = run.world.clone();
     w.law.set_friction(0.0);
-    w.dynamics.local_damping = 0.0;
+    w.params.dynamics.local_damping = 0.0;
     w.control = conbal_core::control::ControlSpec::fixed();
     // Kick the particles: kinetic energy comparable to the stored energy.
     let e0 = w.elastic_energy();
@@ -631,9 +631,9 @@ fn energy_conserved_without_dissipation() {
     assert!(retuned < 5e-3, "energy error with retuned dt: {retuned}");
     let dt = w.dt;
     let mut fixed = w.clone();
-    fixed.dynamics.time_step = conbal_core::state::TimeStep::Fixed(dt);
+    fixed.params.dynamics.time_step = conbal_core::state::TimeStep::Fixed(dt);
     let coarse = energy_error(fixed.clone(), 5000);
-    fixed.dynamics.time_step = conbal_core::state::TimeStep::Fixed(0.5 * dt);
+    fixed.params.dynamics.time_step = conbal_core::state::TimeStep::Fixed(0.5 * dt);
     let fine = energy_error(fixed, 10000);
     assert!(coarse < 5e-3, "energy error at fixed dt: {coarse}");
     assert!(
@@ -696,7 +696,7 @@ fn mindlin_deresiewicz_in_the_engine() {
         ));
         let p0 = 100e3;
         let mut run = packed(dim, 150, law, p0, vec![shear(dim, p0, 0.01)]);
-        run.world.dynamics.rotation = rotation;
+        run.world.params.dynamics.rotation = rotation;
         run.run(&mut Pipeline::new(), &mut Record { p: Vec::new() })
             .unwrap();
         let w = &run.world;
@@ -977,7 +977,7 @@ fn runaway_states_stop_the_run() {
     run.run(&mut Pipeline::new(), &mut StopAfter(1)).unwrap();
     let w = &mut run.world;
     let dt = 300.0 * w.dt;
-    w.dynamics.time_step = TimeStep::Fixed(dt);
+    w.params.dynamics.time_step = TimeStep::Fixed(dt);
     w.dt = dt;
     let mut pipe = Pipeline::new();
     let err = (0..10_000)

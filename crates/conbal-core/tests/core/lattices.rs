@@ -67,7 +67,7 @@ fn strained_stress(w0: &World, eps: [f64; 6], steps: u64) -> DMat3 {
     for (comp, e) in c.components.iter_mut().zip(eps) {
         *comp = Component::Rate(e / (steps as f64 * dt));
     }
-    w.dynamics.time_step = TimeStep::Fixed(dt);
+    w.params.dynamics.time_step = TimeStep::Fixed(dt);
     w.control = c;
     for _ in 0..steps {
         p.step(&mut w).unwrap();

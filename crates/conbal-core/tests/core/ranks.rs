@@ -283,7 +283,7 @@ fn uneven_packings_are_balanced_by_work() {
         parts,
         Material::GLASS_BEADS,
         law,
-        d.dynamics.clone(),
+        d.params.dynamics.clone(),
     );
     let mut whole = program(w.clone(), 100, 50.0);
     whole.run(&mut Pipeline::new(), &mut Quiet).unwrap();

@@ -519,12 +519,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
         );
         small = Some(std::mem::replace(&mut run3, tiled));
     }
-    if !matches!(run3.world.dynamics.time_step, TimeStep::Rayleigh(_)) {
+    if !matches!(run3.world.params.dynamics.time_step, TimeStep::Rayleigh(_)) {
         anyhow::bail!("bench: unexpected time-step rule");
     }
     if let Some(skin) = args.skin {
         for w in std::iter::once(&mut run3.world).chain(small.as_mut().map(|s| &mut s.world)) {
-            w.dynamics.skin = skin * w.r_min();
+            w.params.dynamics.skin = skin * w.r_min();
             w.nb.pending = true;
         }
     }

@@ -50,7 +50,7 @@ pub fn write(f: &Folder, run: &Run, facts: &RunFacts) -> Result<()> {
         "contacts": w.measures.contacts,
         "porosity": w.porosity(),
         "void_ratio": w.void_ratio(),
-        "void_ratio_limits": w.void_ratio_limits,
+        "void_ratio_limits": w.params.void_ratio_limits,
         "grading": grading,
         "p": mean_normal(&w.measures.stress, dim),
         "tau_oct": tau_invariant(&w.measures.stress, dim),
@@ -105,7 +105,7 @@ fn stages(run: &Run, table: Option<&Table>, interrupted: bool) -> Vec<serde_json
             j["ended_by"] = serde_json::json!(format!("{:?}", e.reason));
             j["steps"] = serde_json::json!(e.steps);
             j["void_ratio"] = serde_json::json!(e.void_ratio);
-            if let Some(l) = &w.void_ratio_limits {
+            if let Some(l) = &w.params.void_ratio_limits {
                 j["relative_density"] = serde_json::json!(l.relative_density(e.void_ratio));
             }
             stage_results(&run.stages[i], e, w, &mut j);

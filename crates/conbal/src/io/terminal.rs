@@ -76,7 +76,7 @@ fn compaction_report(run: &Run, index: usize) -> Option<String> {
     let target = t / (1.0 - t);
     let e = run.progress.ended.get(index)?.void_ratio;
     let mut out = Vec::new();
-    if let Some(l) = w.void_ratio_limits.filter(|l| l.simulated) {
+    if let Some(l) = w.params.void_ratio_limits.filter(|l| l.simulated) {
         out.push(format!(
             "conbal: void-ratio limits of these grains: e_min = {:.4} (frictionless compaction), \
              e_max = {:.4} (compaction at friction {}); reuse them with \
