@@ -56,18 +56,19 @@ pub fn settle(w: &World, mine: Result<Flow, BoxError>) -> Result<Flow, BoxError>
 /// checked to end every rank instead of leaving them waiting.
 pub fn fail_point(run: &Run) {
     static RANK: std::sync::OnceLock<Option<usize>> = std::sync::OnceLock::new();
-    let Some(part) = run.world.ranks.part() else {
+    let ranks = &run.world.ranks;
+    if ranks.part().is_none() {
         return;
-    };
+    }
     let fail = RANK.get_or_init(|| {
         std::env::var("CONBAL_TEST_FAIL_RANK")
             .ok()
             .and_then(|v| v.parse().ok())
     });
-    if *fail == Some(part.rank()) && run.world.step > 100 {
+    if *fail == Some(ranks.rank()) && run.world.step > 100 {
         panic!(
             "CONBAL_TEST_FAIL_RANK: a failure on rank {} alone",
-            part.rank()
+            ranks.rank()
         );
     }
 }
