@@ -22,8 +22,14 @@ impl std::fmt::Display for Interrupted {
 impl std::error::Error for Interrupted {}
 
 /// Installs the handlers for SIGINT and SIGTERM (the run stops after its current step): each
-/// only stores the signal's number (signal-hook's flag handlers, async-signal-safe).
+/// only stores the signal's number (signal-hook's flag handlers, async-signal-safe). A host
+/// that polls its own interrupts ([`set_poll`]: the Python module) keeps its handlers: signal-hook
+/// would run them as well, and the host would see the signal twice (a second KeyboardInterrupt
+/// after the one the interrupted call raises).
 pub fn install() {
+    if POLL.get().is_some() {
+        return;
+    }
     #[cfg(unix)]
     {
         use signal_hook::consts::{SIGINT, SIGTERM};
