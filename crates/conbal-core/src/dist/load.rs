@@ -151,8 +151,8 @@ pub fn read_part<R: Read>(
         let v = s.varint("a label")?;
         u32::try_from(v).map_err(|_| bad("a label", v))
     })?;
-    let mass = reals(&mut s, "masses")?;
-    let inertia = reals(&mut s, "inertias")?;
+    let rho = params.material.density * params.dynamics.density_scaling;
+    let (mass, inertia) = crate::state::bodies_of(&radius, rho);
     let own = Own {
         pos,
         vel,
@@ -316,10 +316,6 @@ fn skip_to_histories<R: Read>(s: &mut Stream<R>, n: u64) -> io::Result<()> {
     s.seq(n, 0..0, |s| s.f64())?;
     s.varint("labels")?;
     s.seq(n, 0..0, |s| s.varint("a label"))?;
-    for _ in 0..2 {
-        s.varint("a particle array")?;
-        s.seq(n, 0..0, |s| s.f64())?;
-    }
     let variant = s.varint("the law")?;
     law_head(s, variant)?;
     Ok(())

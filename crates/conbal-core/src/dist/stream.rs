@@ -322,8 +322,6 @@ fn encode_parts<W: Write + ?Sized>(w: &World, mut out: Option<&mut W>) -> io::Re
     per_particle!(p.spin, 24);
     per_particle!(p.radius, 8);
     per_particle!(p.id, 5);
-    per_particle!(w.mass, 8);
-    per_particle!(w.inertia, 8);
     // The law: its variant and parameters as postcard writes them with no histories (the
     // empty sequence's length, the last byte, left out), then the histories of the own pairs.
     let mut head = encode(&crate::law::ContactLaw::new(w.law.spec()));

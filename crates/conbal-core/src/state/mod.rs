@@ -83,9 +83,11 @@ pub struct Params {
 }
 
 /// The persistent state of a simulation with its parameters; a checkpoint is a serialized
-/// `World` (plus the program). The masses and inertias are derived from the radii and the
-/// parameters, the measures from the last step; the ranks are the run's context, never saved.
+/// `World` (plus the program). The masses and inertias are a cache derived from the radii and
+/// the parameters, made again when a world is read; the measures are the last step's; the ranks
+/// are the run's context. Neither the cache nor the ranks are saved.
 #[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(from = "Saved")]
 pub struct World {
     /// What the scenario fixed for the run: the grains' material, the integration settings,
     /// the packing's void-ratio limits. The rest is the state, which stepping changes.
@@ -94,9 +96,12 @@ pub struct World {
     pub cell: Cell,
     /// The spheres.
     pub particles: Particles,
-    /// Masses (kg), density-scaled.
+    /// Masses (kg), density-scaled: derived from the radii and the parameters
+    /// ([`World::derive_bodies`]), never saved.
+    #[serde(skip)]
     pub mass: Vec<f64>,
-    /// Moments of inertia (kg m²), density-scaled.
+    /// Moments of inertia (kg m²), density-scaled: derived likewise, never saved.
+    #[serde(skip)]
     pub inertia: Vec<f64>,
     /// Contact law with the histories of the listed pairs (parallel to `nb.pairs`).
     pub law: ContactLaw,
@@ -126,6 +131,64 @@ pub struct World {
     /// the whole through (docs/parallel.md). Never saved: checkpoints hold whole worlds.
     #[serde(skip)]
     pub ranks: crate::ranks::Ranks,
+}
+
+/// The mass (kg) and moment of inertia (kg m²) of a sphere of radius `r` (m) at density `rho`
+/// (kg/m³): m = ρ 4/3 π r³, I = 2/5 m r².
+pub fn body_of(r: f64, rho: f64) -> (f64, f64) {
+    let m = rho * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    (m, 0.4 * m * r * r)
+}
+
+/// [`body_of`] for every radius: the masses and the inertias.
+pub fn bodies_of(radius: &[f64], rho: f64) -> (Vec<f64>, Vec<f64>) {
+    radius.iter().map(|&r| body_of(r, rho)).unzip()
+}
+
+/// What a checkpoint holds of a [`World`]: every field but the cache and the ranks, in the
+/// world's order.
+#[derive(Deserialize)]
+struct Saved {
+    params: Params,
+    cell: Cell,
+    particles: Particles,
+    law: ContactLaw,
+    nb: Neighbours,
+    control: ControlSpec,
+    servo: ServoMemory,
+    step: u64,
+    time: f64,
+    dt: f64,
+    dt_prev: f64,
+    strain: DMat3,
+    energy: Energy,
+    measures: Measures,
+}
+
+impl From<Saved> for World {
+    fn from(s: Saved) -> World {
+        let mut w = World {
+            params: s.params,
+            cell: s.cell,
+            particles: s.particles,
+            mass: Vec::new(),
+            inertia: Vec::new(),
+            law: s.law,
+            nb: s.nb,
+            control: s.control,
+            servo: s.servo,
+            step: s.step,
+            time: s.time,
+            dt: s.dt,
+            dt_prev: s.dt_prev,
+            strain: s.strain,
+            energy: s.energy,
+            measures: s.measures,
+            ranks: Default::default(),
+        };
+        w.derive_bodies();
+        w
+    }
 }
 
 /// Measurements of the last step.
@@ -164,18 +227,7 @@ impl World {
         law: LawSpec,
         dynamics: Dynamics,
     ) -> World {
-        let rho = material.density * dynamics.density_scaling;
         let dim = cell.dim;
-        let mass: Vec<f64> = particles
-            .radius
-            .iter()
-            .map(|r| rho * 4.0 / 3.0 * std::f64::consts::PI * r * r * r)
-            .collect();
-        let inertia = mass
-            .iter()
-            .zip(&particles.radius)
-            .map(|(m, r)| 0.4 * m * r * r)
-            .collect();
         let n = particles.len();
         let mut particles = particles;
         if dim == Dim::Two {
@@ -192,8 +244,8 @@ impl World {
             },
             cell,
             particles,
-            mass,
-            inertia,
+            mass: Vec::new(),
+            inertia: Vec::new(),
             params: Params {
                 material,
                 dynamics,
@@ -211,8 +263,18 @@ impl World {
             measures: Measures::default(),
             ranks: Default::default(),
         };
+        w.derive_bodies();
         w.dt = w.rayleigh_cap();
         w
+    }
+
+    /// Makes the masses and inertias from the radii and the parameters: m = ρ s 4/3 π r³ (ρ the
+    /// material's density, s the density scaling, a sphere's mass in 2D too) and I = 2/5 m r².
+    pub fn derive_bodies(&mut self) {
+        let rho = self.params.material.density * self.params.dynamics.density_scaling;
+        let (mass, inertia) = bodies_of(&self.particles.radius, rho);
+        self.mass = mass;
+        self.inertia = inertia;
     }
 
     /// Dimension of the world.
