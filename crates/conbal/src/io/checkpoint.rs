@@ -20,6 +20,16 @@ pub const FORMAT: u32 = 17;
 /// Bytes before the contents: magic, format, length, checksum.
 const HEADER: usize = 8 + 4 + 8 + 4;
 
+/// The header of contents of `len` bytes with CRC-32 `crc`: magic, format, length, checksum.
+fn header(len: u64, crc: u32) -> Vec<u8> {
+    let mut head = Vec::with_capacity(HEADER);
+    head.extend_from_slice(MAGIC);
+    head.extend_from_slice(&FORMAT.to_le_bytes());
+    head.extend_from_slice(&len.to_le_bytes());
+    head.extend_from_slice(&crc.to_le_bytes());
+    head
+}
+
 /// What a checkpoint file holds.
 #[derive(Serialize, Deserialize)]
 pub struct Checkpoint {
@@ -87,13 +97,8 @@ pub fn write_ref(path: &Path, c: &CheckpointRef) -> Result<()> {
             out.flush()?;
             (out.len, out.crc.clone().finalize())
         };
-        let mut head = Vec::with_capacity(HEADER);
-        head.extend_from_slice(MAGIC);
-        head.extend_from_slice(&FORMAT.to_le_bytes());
-        head.extend_from_slice(&len.to_le_bytes());
-        head.extend_from_slice(&crc.to_le_bytes());
         f.seek(SeekFrom::Start(0))?;
-        f.write_all(&head)?;
+        f.write_all(&header(len, crc))?;
         Ok(())
     })
 }
@@ -149,13 +154,8 @@ pub fn write_part(path: &Path, c: &CheckpointRef, root: bool) -> Result<()> {
             out.flush()?;
             (out.len, out.crc.clone().finalize())
         };
-        let mut head = Vec::with_capacity(HEADER);
-        head.extend_from_slice(MAGIC);
-        head.extend_from_slice(&FORMAT.to_le_bytes());
-        head.extend_from_slice(&len.to_le_bytes());
-        head.extend_from_slice(&crc.to_le_bytes());
         file.seek(SeekFrom::Start(0))?;
-        file.write_all(&head)?;
+        file.write_all(&header(len, crc))?;
         file.sync_all()?;
         Ok(())
     })();
