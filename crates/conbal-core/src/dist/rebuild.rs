@@ -223,35 +223,51 @@ fn travellers(w: &mut World, part: &Part, basis: [[i32; 3]; 3], h_inv: &DMat3) -
     mine
 }
 
-/// The order of the sort: (Morton key, old global index).
+/// The order of the sort: (Morton key, old global index), every particle's its own (so that an
+/// unstable sort, which needs no buffer, gives the one order).
 fn order(t: &Traveller) -> (u64, u64) {
     (t.key, t.body.g)
 }
 
-/// Step 2: the sort across ranks (rank r takes the keys from the largest first key of ranks
-/// ≤ r), and each particle's new global index. Returns this rank's sorted travellers and the
-/// whole world's count. Collective.
-fn sort_across(comm: &dyn Comm, mine: Vec<Traveller>) -> (Vec<Traveller>, u64) {
+/// Step 2: the sort across ranks, and each particle's new global index. Returns this rank's
+/// sorted travellers and the whole world's count. Collective.
+///
+/// Sorting by regular samples: each rank sorts its own and offers `size` evenly spaced keys;
+/// rank r takes the keys from the r-th splitter of all the offers in order, so that no rank
+/// receives much more than twice its share (about 2 n / size), however the particles were
+/// ordered before (a packing file, a tiling, or the last order after a large deformation).
+/// The splitters decide only where the pieces of one sorted order are held: the order, and so
+/// the results, do not depend on them.
+fn sort_across(comm: &dyn Comm, mut mine: Vec<Traveller>) -> (Vec<Traveller>, u64) {
     let (rank, size) = (comm.rank(), comm.size());
-    let firsts: Vec<Option<(u64, u64)>> = comm
-        .all_gather(&encode(&mine.first().map(order)))
+    mine.sort_unstable_by_key(order);
+    let offer: Vec<(u64, u64)> = if mine.is_empty() {
+        Vec::new()
+    } else {
+        (0..size)
+            .map(|q| order(&mine[q * mine.len() / size]))
+            .collect()
+    };
+    let mut samples: Vec<(u64, u64)> = comm
+        .all_gather(&encode(&offer))
         .iter()
-        .map(|b| decode(b))
+        .flat_map(|b| decode::<Vec<(u64, u64)>>(b))
         .collect();
-    let mut starts = Vec::with_capacity(size);
-    let mut at = (0u64, 0u64);
-    for (r, f) in firsts.iter().enumerate() {
-        if let Some(f) = f {
-            if r > 0 {
-                at = at.max(*f);
-            }
-        }
-        starts.push(at);
-    }
+    samples.sort_unstable();
+    // starts[r]: the first key rank r takes (rank 0 takes everything below starts[1]).
+    let starts: Vec<(u64, u64)> = (0..size)
+        .map(|r| match r {
+            0 => (0, 0),
+            _ => samples
+                .get(r * samples.len() / size)
+                .copied()
+                .unwrap_or((u64::MAX, u64::MAX)),
+        })
+        .collect();
     let mut mine = exchange_travellers(comm, mine, |t| {
         starts.partition_point(|s| *s <= order(t)).max(1) - 1
     });
-    mine.sort_by_key(order);
+    mine.sort_unstable_by_key(order);
     let counts: Vec<u64> = comm
         .all_gather(&(mine.len() as u64).to_le_bytes())
         .iter()
@@ -576,5 +592,76 @@ fn rebalance(w: &mut World) {
     let now = rank_work.iter().copied().max().unwrap_or(0);
     if (now as f64) > IMBALANCE * best as f64 {
         super::assemble::recut(w, &cut);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::comm::Threads;
+    use glam::DVec3;
+    use rand_core::{RngCore, SeedableRng};
+
+    fn traveller(key: u64, g: u64) -> Traveller {
+        Traveller {
+            key,
+            body: Body {
+                g,
+                pos: DVec3::ZERO,
+                vel: DVec3::ZERO,
+                spin: DVec3::ZERO,
+                disp: DVec3::ZERO,
+                radius: 1.0,
+                mass: 1.0,
+                inertia: 1.0,
+                id: g as u32,
+            },
+            work: 1,
+            records: Vec::new(),
+        }
+    }
+
+    /// However the particles are spread before the sort (here: random keys, and the worst case
+    /// for splitting at each rank's first key, every rank starting with a large key), the sort
+    /// gives the one ascending order and no rank more than twice its share (n / size) plus the
+    /// samples' granularity.
+    #[test]
+    fn the_sort_across_ranks_is_one_order_and_balanced() {
+        for size in [2, 3, 4] {
+            let got = Threads::run(size, |comm| {
+                let r = comm.rank() as u64;
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(r);
+                let n = 2000 + 500 * r;
+                let mut mine: Vec<Traveller> = (0..n)
+                    .map(|q| traveller(rng.next_u64() >> 8, r * 10_000 + q))
+                    .collect();
+                mine[0].key = u64::MAX - r;
+                let (sorted, total) = sort_across(&*comm, mine);
+                let keys: Vec<(u64, u64)> = sorted.iter().map(order).collect();
+                let g: Vec<u64> = sorted.iter().map(|t| t.body.g).collect();
+                (keys, g, total)
+            });
+            let total = got[0].2;
+            let n: u64 = (0..size as u64).map(|r| 2000 + 500 * r).sum();
+            assert_eq!(total, n);
+            let all: Vec<(u64, u64)> = got.iter().flat_map(|x| x.0.clone()).collect();
+            assert!(
+                all.windows(2).all(|w| w[0] < w[1]),
+                "{size} ranks: one order"
+            );
+            let g: Vec<u64> = got.iter().flat_map(|x| x.1.clone()).collect();
+            assert!(
+                g.iter().copied().eq(0..n),
+                "{size} ranks: new global indices"
+            );
+            for (r, x) in got.iter().enumerate() {
+                let most = 2 * n / size as u64 + (n / size as u64) / 2;
+                assert!(
+                    (x.0.len() as u64) <= most,
+                    "{size} ranks: rank {r} holds {} of {n}",
+                    x.0.len()
+                );
+            }
+        }
     }
 }
