@@ -207,3 +207,49 @@ pub(crate) fn recut(w: &mut World, cut: &Partition) {
     drop(got);
     *w = assemble(shell, cut, comm, own, pairs, part.whole);
 }
+
+/// Rank `comm.rank()`'s part of `base.tiled(k)` ([`World::tiled`]; `base` whole and the same on
+/// every rank, its labels 0..N each once), made without the whole tiled state anywhere: the rank's stretch of the copies
+/// (cut by count), the tiled pairs with an end in it and their histories, and its ghosts asked
+/// of their owners. Gathered, the parts are `base.tiled(k)`. Collective.
+pub fn tiled(
+    base: &World,
+    k: [usize; 3],
+    comm: Arc<dyn Comm>,
+) -> Result<World, crate::state::TileError> {
+    assert!(base.ranks.part().is_none(), "a whole world to tile");
+    let n = base.particles.len();
+    let copies: usize = k.iter().product();
+    let total = (n * copies) as u64;
+    let cut = count_cut(total, comm.size());
+    let mine = cut.range(comm.rank());
+    let (lo, hi) = (mine.start as u32, mine.end as u32);
+    // The same checks, and so the same answer, on every rank.
+    let mut shell = base.tiled_without_particles(k, |g| (lo..hi).contains(&g))?;
+    let (_, p) = crate::state::tile_range(&base.cell, &base.particles, k, mine.clone())?;
+    let own: Vec<Body> = mine
+        .clone()
+        .zip(0..)
+        .map(|(g, q)| {
+            let i = g % n;
+            Body {
+                g: g as u64,
+                pos: p.pos[q],
+                vel: p.vel[q],
+                spin: p.spin[q],
+                disp: base.nb.disp[i],
+                radius: p.radius[q],
+                mass: base.mass[i],
+                inertia: base.inertia[i],
+                id: p.id[q],
+            }
+        })
+        .collect();
+    drop(p);
+    // The whole tiling's sums in label order: label N c + l is copy c of the base's label l.
+    let r = &base.particles.radius;
+    let order = crate::ranks::label_order(&base.particles);
+    let whole = crate::ranks::whole_in_order((0..copies).flat_map(|_| order.iter().map(|&i| r[i])));
+    let pairs = std::mem::take(&mut shell.nb.pairs);
+    Ok(assemble(shell, &cut, comm, own, pairs, whole))
+}

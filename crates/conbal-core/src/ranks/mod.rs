@@ -178,30 +178,42 @@ impl Ranks {
 /// [`Ranks::whole`] of a world held whole.
 fn whole_of(p: &Particles) -> Whole {
     let r = &p.radius;
-    let mut order = vec![usize::MAX; r.len()];
+    whole_in_order(label_order(p).into_iter().map(|i| r[i]))
+}
+
+/// Every index of `p` once, in label order (labels are 0..n each once in a valid state; the
+/// indices of any other labels come after).
+pub(crate) fn label_order(p: &Particles) -> Vec<usize> {
+    let n = p.id.len();
+    let mut order = vec![usize::MAX; n];
     for (i, &id) in p.id.iter().enumerate() {
         if let Some(o) = order.get_mut(id as usize) {
             *o = i;
         }
     }
+    let stray = (0..n).filter(|&i| order.get(p.id[i] as usize) != Some(&i));
+    let stray: Vec<usize> = stray.collect();
+    order.retain(|&i| i != usize::MAX);
+    order.extend(stray);
+    order
+}
+
+/// [`Whole`] of the particles of radii `radii` (m), given in label order.
+pub(crate) fn whole_in_order(radii: impl Iterator<Item = f64>) -> Whole {
     let pi = std::f64::consts::PI;
-    let (mut volume, mut area) = (0.0, 0.0);
-    // Labels are 0..n each once in a valid state; any others are summed after.
-    let stray = (0..r.len()).filter(|&i| order.get(p.id[i] as usize) != Some(&i));
-    for i in order
-        .iter()
-        .copied()
-        .filter(|&i| i != usize::MAX)
-        .chain(stray)
-    {
-        volume += 4.0 / 3.0 * pi * r[i] * r[i] * r[i];
-        area += pi * r[i] * r[i];
+    let mut w = Whole {
+        count: 0,
+        volume: 0.0,
+        area: 0.0,
+        r_min: f64::INFINITY,
+        r_max: 0.0,
+    };
+    for r in radii {
+        w.count += 1;
+        w.volume += 4.0 / 3.0 * pi * r * r * r;
+        w.area += pi * r * r;
+        w.r_min = w.r_min.min(r);
+        w.r_max = w.r_max.max(r);
     }
-    Whole {
-        count: r.len() as u64,
-        volume,
-        area,
-        r_min: r.iter().cloned().fold(f64::INFINITY, f64::min),
-        r_max: r.iter().cloned().fold(0.0, f64::max),
-    }
+    w
 }

@@ -45,15 +45,20 @@ fn check(dim: Dim, n: usize, k: [usize; 3]) -> Result<usize, TileError> {
     }
 }
 
+/// Copy (a, b, c) of copy index a + K1 (b + K2 c).
+fn copy_vector(c: usize, k: [usize; 3]) -> IVec3 {
+    IVec3::new(
+        (c % k[0]) as i32,
+        (c / k[0] % k[1]) as i32,
+        (c / (k[0] * k[1])) as i32,
+    )
+}
+
 /// The copy index a + K1 (b + K2 c) of copy (a, b, c), and its shift H (a, b, c) (m).
 fn copies(cell: &Cell, k: [usize; 3]) -> impl Iterator<Item = (usize, IVec3, DVec3)> + '_ {
-    (0..k[2]).flat_map(move |c| {
-        (0..k[1]).flat_map(move |b| {
-            (0..k[0]).map(move |a| {
-                let v = IVec3::new(a as i32, b as i32, c as i32);
-                (a + k[0] * (b + k[1] * c), v, cell.shift(v))
-            })
-        })
+    (0..k.iter().product()).map(move |c| {
+        let v = copy_vector(c, k);
+        (c, v, cell.shift(v))
     })
 }
 
@@ -117,9 +122,10 @@ pub fn tile_range(
     Ok((tiled_cell(cell, k), t))
 }
 
-/// The pairs of a state tiled K times and their histories: pair (i, j, k) of copy c joins copy c
-/// of i to copy c + k (modulo K) of j, whose image in the large cell is ⌊(c + k) / K⌋; sorted and
-/// canonical, a history mirrored where the pair's ends swap.
+/// The pairs of a state tiled K times with an end `keep` accepts (index in the tiled state),
+/// and their histories: pair (i, j, k) of copy c joins copy c of i to copy c + k (modulo K) of
+/// j, whose image in the large cell is ⌊(c + k) / K⌋; sorted and canonical, a history mirrored
+/// where the pair's ends swap.
 fn tile_pairs<L: Law>(
     law: &L,
     pairs: &[Pair],
@@ -127,35 +133,44 @@ fn tile_pairs<L: Law>(
     n: usize,
     cell: &Cell,
     k: [usize; 3],
+    keep: &impl Fn(u32) -> bool,
 ) -> (Vec<Pair>, Vec<L::History>) {
     let kk = IVec3::new(k[0] as i32, k[1] as i32, k[2] as i32);
-    let mut keyed: Vec<(Pair, usize, bool)> =
-        Vec::with_capacity(pairs.len() * k.iter().product::<usize>());
-    for (c, v, _) in copies(cell, k) {
-        for (idx, q) in pairs.iter().enumerate() {
-            let w = v + q.image();
-            let cj = IVec3::new(
-                w.x.rem_euclid(kk.x),
-                w.y.rem_euclid(kk.y),
-                w.z.rem_euclid(kk.z),
-            );
-            let img = IVec3::new(
-                w.x.div_euclid(kk.x),
-                w.y.div_euclid(kk.y),
-                w.z.div_euclid(kk.z),
-            );
-            let copy_j = (cj.x + kk.x * (cj.y + kk.y * cj.z)) as usize;
-            let (a, b) = ((c * n) as u32 + q.i, (copy_j * n) as u32 + q.j);
-            let swap = a > b || (a == b && !canonical_self_image(img));
-            let (a, b, img) = if swap { (b, a, -img) } else { (a, b, img) };
-            let key = Pair {
-                i: a,
-                j: b,
-                k: [img.x as i8, img.y as i8, img.z as i8],
-            };
-            keyed.push((key, idx, swap));
-        }
-    }
+    // The key of base pair `q` in copy `c`, and whether its ends swap.
+    let key = |c: usize, v: IVec3, q: &Pair| {
+        let w = v + q.image();
+        let cj = IVec3::new(
+            w.x.rem_euclid(kk.x),
+            w.y.rem_euclid(kk.y),
+            w.z.rem_euclid(kk.z),
+        );
+        let img = IVec3::new(
+            w.x.div_euclid(kk.x),
+            w.y.div_euclid(kk.y),
+            w.z.div_euclid(kk.z),
+        );
+        let copy_j = (cj.x + kk.x * (cj.y + kk.y * cj.z)) as usize;
+        let (a, b) = ((c * n) as u32 + q.i, (copy_j * n) as u32 + q.j);
+        let swap = a > b || (a == b && !canonical_self_image(img));
+        let (a, b, img) = if swap { (b, a, -img) } else { (a, b, img) };
+        let pair = Pair {
+            i: a,
+            j: b,
+            k: [img.x as i8, img.y as i8, img.z as i8],
+        };
+        (pair, swap)
+    };
+    let kept = || {
+        copies(cell, k).flat_map(move |(c, v, _)| {
+            pairs.iter().enumerate().filter_map(move |(idx, q)| {
+                let (pair, swap) = key(c, v, q);
+                (keep(pair.i) || keep(pair.j)).then_some((pair, idx, swap))
+            })
+        })
+    };
+    // Counted first, so that the list is allocated once at its size.
+    let mut keyed: Vec<(Pair, usize, bool)> = Vec::with_capacity(kept().count());
+    keyed.extend(kept());
     keyed.sort_unstable_by_key(|e| e.0);
     let mut out = Vec::with_capacity(keyed.len());
     let mut h = Vec::with_capacity(keyed.len());
@@ -175,19 +190,37 @@ impl World {
     /// contacts and their histories copied, extensive energies times the number of copies, stress
     /// and strain unchanged. The neighbour list is rebuilt at the next step.
     pub fn tiled(&self, k: [usize; 3]) -> Result<World, TileError> {
-        let n = self.particles.len();
-        let (cell, particles) = tile_packing(&self.cell, &self.particles, k)?;
+        let (_, particles) = tile_packing(&self.cell, &self.particles, k)?;
         let m: usize = k.iter().product();
+        let mut w = self.tiled_without_particles(k, |_| true)?;
+        w.particles = particles;
+        w.mass = self.mass.repeat(m);
+        w.inertia = self.inertia.repeat(m);
+        w.nb.disp = self.nb.disp.repeat(m);
+        Ok(w)
+    }
+
+    /// [`World::tiled`] without its particles (no masses, inertias or displacements either):
+    /// the cell, the clock, the scaled energies and measures, and the tiled state's pairs with
+    /// an end `keep` accepts (by index in the tiled state, ends as those indices) with their
+    /// histories. What a rank needs besides its own particles to make its part of a tiling.
+    pub(crate) fn tiled_without_particles(
+        &self,
+        k: [usize; 3],
+        keep: impl Fn(u32) -> bool,
+    ) -> Result<World, TileError> {
+        let n = self.particles.len();
+        let m = check(self.cell.dim, n, k)?;
         let old = &self.cell;
         let mut law = self.law.clone();
         let pairs = with_law!(&mut law, |l, hist| {
-            let (p, h) = tile_pairs(l, &self.nb.pairs, hist, n, old, k);
+            let (p, h) = tile_pairs(l, &self.nb.pairs, hist, n, old, k, &keep);
             *hist = h;
             p
         });
         let mut nb = self.nb.clone();
         nb.pairs = pairs;
-        nb.disp = self.nb.disp.repeat(m);
+        nb.disp = Vec::new();
         nb.h_ref = tiled_cell(
             &Cell {
                 h: self.nb.h_ref,
@@ -209,10 +242,10 @@ impl World {
         measures.contacts *= m;
         measures.sliding *= m;
         Ok(World {
-            cell,
-            particles,
-            mass: self.mass.repeat(m),
-            inertia: self.inertia.repeat(m),
+            cell: tiled_cell(old, k),
+            particles: Particles::default(),
+            mass: Vec::new(),
+            inertia: Vec::new(),
             params: self.params.clone(),
             law,
             nb,

@@ -4,6 +4,7 @@
 //! neighbour rebuilds, migrations and lattice reductions.
 
 use conbal_core::comm::Threads;
+use conbal_core::contact::Pair;
 use conbal_core::control::{default_integral_gain, ControlSpec, DEFAULT_GAIN};
 use conbal_core::dist;
 use conbal_core::law::{hertz_mindlin, LawSpec, MdLaw};
@@ -356,4 +357,90 @@ fn parts_step_like_the_whole_world_with_rolling_resistance() {
         300,
         "2D mindlin-deresiewicz + rolling",
     );
+}
+
+/// A tiling made on the ranks (each its copies and their pairs, no rank the whole) is the tiled
+/// whole world: gathered, the same bits, sums and displacements; stepped through rebuilds and
+/// migrations, still the same bits as the whole tiled world stepped in one process.
+#[test]
+fn a_tiling_made_on_the_ranks_is_the_tiled_world() {
+    let m = Material::GLASS_BEADS;
+    let md = LawSpec::Md(MdLaw::new(m.e_star(), m.g_star(), 0.3, 0.0));
+    let hm = LawSpec::Spring(hertz_mindlin(&m, 0.3, 0.0));
+    for (dim, n, law, k) in [
+        (Dim::Three, 400, hm, [2, 1, 2]),
+        (Dim::Two, 500, md, [3, 2, 1]),
+    ] {
+        let what = format!("{dim:?} tiled {k:?}");
+        let mut dense = program(world(dim, n, law), 6000, 1000.0);
+        dense.stages.truncate(1);
+        dense.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+        let base = dense.world;
+        assert!(base.measures.contacts > 0, "{what}: contacts to tile");
+        let tiled = base.tiled(k).unwrap();
+        let mut whole = program(tiled.clone(), 200, 50.0);
+        whole.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+        assert!(whole.world.nb.rebuilds > 1, "{what}: rebuilds");
+        for ranks in 1..=4 {
+            let got = Threads::run(ranks, |comm| {
+                let part = dist::assemble::tiled(&base, k, comm).unwrap();
+                let own = part.ranks.own(part.particles.len()).len();
+                // This rank holds the tiled pairs with an owned end, their histories, and as
+                // ghosts exactly their other ends.
+                let p = part.ranks.part().unwrap();
+                let owned: std::collections::BTreeSet<u64> =
+                    p.own.clone().map(|i| p.global[i]).collect();
+                let keep: Vec<usize> = (0..tiled.nb.pairs.len())
+                    .filter(|&q| {
+                        let e = &tiled.nb.pairs[q];
+                        owned.contains(&(e.i as u64)) || owned.contains(&(e.j as u64))
+                    })
+                    .collect();
+                let global: Vec<Pair> = part
+                    .nb
+                    .pairs
+                    .iter()
+                    .map(|e| Pair {
+                        i: p.global[e.i as usize] as u32,
+                        j: p.global[e.j as usize] as u32,
+                        k: e.k,
+                    })
+                    .collect();
+                let expected: Vec<Pair> = keep.iter().map(|&q| tiled.nb.pairs[q]).collect();
+                // Checked after the collectives: a rank that failed would leave the others
+                // waiting.
+                let same = [global == expected, part.law == tiled.law.pick(&keep)];
+                let mut held: std::collections::BTreeSet<u64> = global
+                    .iter()
+                    .flat_map(|e| [e.i as u64, e.j as u64])
+                    .collect();
+                held.extend(owned.iter().copied());
+                let same = [
+                    same[0],
+                    same[1],
+                    held.into_iter().eq(p.global.iter().copied()),
+                ];
+                let start = dist::gather_to(&part, Some(0));
+                let mut run = program(part, 200, 50.0);
+                run.run(&mut Pipeline::new(), &mut Quiet).unwrap();
+                (start, dist::gather_to(&run.world, Some(0)), own, same)
+            });
+            let at = format!("{what}, {ranks} ranks");
+            let owned: usize = got.iter().map(|g| g.2).sum();
+            assert_eq!(owned, tiled.particles.len(), "{at}: owned");
+            for (r, g) in got.iter().enumerate() {
+                assert_eq!(
+                    g.3,
+                    [true; 3],
+                    "{at}, rank {r}: the tiled pairs with an owned end, their histories, the ghosts"
+                );
+            }
+            let (start, end, _, _) = got.into_iter().next().unwrap();
+            let start = start.unwrap();
+            assert_same(&tiled, &start, &format!("{at}, made"));
+            assert_eq!(start.whole(), tiled.whole(), "{at}: sums");
+            assert_eq!(start.nb.disp, tiled.nb.disp, "{at}: displacements");
+            assert_same(&whole.world, &end.unwrap(), &format!("{at}, stepped"));
+        }
+    }
 }

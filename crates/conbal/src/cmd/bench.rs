@@ -11,7 +11,6 @@ use conbal_core::program::{Flow, Observer, Run};
 use conbal_core::state::TimeStep;
 use conbal_core::step::Pipeline;
 
-/// Options of `conbal bench`.
 /// `println!` on the rank that reports (rank 0 under mpirun, else the only process).
 macro_rules! say {
     ($($t:tt)*) => {
@@ -30,6 +29,7 @@ macro_rules! note {
     };
 }
 
+/// Options of `conbal bench`.
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// Particles in the 3D reference problem. Above 8000 the compacted packing is a smaller one
@@ -231,6 +231,8 @@ fn prepare_here(text: &str, cache: &std::path::Path, must_cache: bool) -> Result
     Ok(run)
 }
 
+/// The state's bytes per particle, as held on every rank together (ghosts and pairs held on two
+/// ranks counted on each). Collective.
 fn memory_per_particle(run: &Run) -> f64 {
     use conbal_core::law::{MdHistory, Rolled, SpringHistory};
     let w = &run.world;
@@ -262,7 +264,21 @@ fn memory_per_particle(run: &Run) -> f64 {
             h.iter().map(|x| md_heap(&x.base)).sum(),
         ),
     };
-    (n * (4.0 * 24.0 + 5.0 * 8.0 + 4.0 + 8.0) + p * (12.0 + hist + 64.0 + 4.0 + 1.0)) / n
+    let here = n * (4.0 * 24.0 + 5.0 * 8.0 + 4.0 + 8.0) + p * (12.0 + hist + 64.0 + 4.0 + 1.0);
+    let all = w.ranks.sum_u64s(&[here as u64])[0];
+    all as f64 / w.ranks.total(w.particles.len()) as f64
+}
+
+/// Pairs listed in the whole world (each once: on several ranks, by the owner of its first end).
+/// Collective.
+fn listed_pairs(w: &conbal_core::state::World) -> u64 {
+    let own = w.ranks.own(w.particles.len());
+    let mine =
+        w.nb.pairs
+            .iter()
+            .filter(|p| own.contains(&(p.i as usize)))
+            .count();
+    w.ranks.sum_u64s(&[mine as u64])[0]
 }
 
 fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)> {
@@ -270,12 +286,9 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
         .num_threads(threads)
         .build()
         .context("thread pool")?;
-    let mut r = run.clone();
-    let particles = r.world.particles.len();
     // Under mpirun the ranks step the parts of the state; every rank times the same steps.
-    if let Some(c) = crate::ranks::comm() {
-        r.world = conbal_core::dist::split(&r.world, c);
-    }
+    let mut r = run.clone();
+    let particles = r.world.ranks.total(r.world.particles.len());
     let mut pipe = Pipeline::new();
     pool.install(|| -> Result<(f64, f64, usize)> {
         // Warm-up: a few steps so the first rebuild and buffer growth are not timed.
@@ -338,29 +351,26 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Enters the shear stage of `run` (its control set up by one step of it) and describes it.
-fn enter(label: &str, run: &mut Run) -> Result<Run> {
+fn enter(label: &str, mut run: Run) -> Result<Run> {
     run.progress.started = false;
-    let mut probe = run.clone();
-    probe
-        .run(&mut Pipeline::new(), &mut StopEarly { after_step: true })
+    run.run(&mut Pipeline::new(), &mut StopEarly { after_step: true })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let w = &probe.world;
+    let w = &run.world;
+    let (pairs, memory) = (listed_pairs(w), memory_per_particle(&run));
     say!(
-        "{label}: {} particles, {} contacts ({} listed pairs), porosity {:.4}, dt {:.3e} s, memory ≈ {:.0} B/particle",
-        w.particles.len(),
+        "{label}: {} particles, {} contacts ({pairs} listed pairs), porosity {:.4}, dt {:.3e} s, memory ≈ {memory:.0} B/particle",
+        w.ranks.total(w.particles.len()),
         w.measures.contacts,
-        w.nb.pairs.len(),
         w.porosity(),
         w.dt,
-        memory_per_particle(&probe)
     );
-    Ok(probe)
+    Ok(run)
 }
 
 /// Times `run` on each thread count; with `small` (the packing it was tiled from), each
 /// repetition times the small one just before, and the ratio of the two is reported too, so that
 /// the drift of the machine's speed cancels.
-fn report(label: &str, run: &mut Run, small: Option<&mut Run>, args: &BenchArgs) -> Result<()> {
+fn report(label: &str, run: Run, small: Option<Run>, args: &BenchArgs) -> Result<()> {
     let probe = enter(label, run)?;
     let small = match small {
         Some(s) => Some(enter("  tiled from", s)?),
@@ -473,6 +483,30 @@ fn base_and_tile(args: &BenchArgs) -> Result<(usize, usize)> {
         })
 }
 
+/// `run` tiled K × K × K times; under mpirun each rank makes only its part of the tiling.
+fn tile(run: &Run, k: usize) -> Result<Run> {
+    let bad =
+        |e: conbal_core::state::TileError| crate::InputError(format!("bench: --tile {k}: {e}"));
+    let world = match crate::ranks::comm() {
+        Some(c) => conbal_core::dist::assemble::tiled(&run.world, [k, k, k], c).map_err(bad)?,
+        None => run.world.tiled([k, k, k]).map_err(bad)?,
+    };
+    Ok(Run {
+        world,
+        stages: run.stages.clone(),
+        progress: run.progress.clone(),
+    })
+}
+
+/// `run` (whole, the same on every rank) as this rank's part under mpirun; as it is in one
+/// process.
+fn spread(mut run: Run) -> Run {
+    if let Some(c) = crate::ranks::comm() {
+        run.world = conbal_core::dist::split(&run.world, c);
+    }
+    run
+}
+
 /// Runs the benchmark.
 pub fn run(args: BenchArgs) -> Result<()> {
     check(&args)?;
@@ -500,25 +534,22 @@ pub fn run(args: BenchArgs) -> Result<()> {
         "conbal-bench3d-{base}-{law}-f{}.bin",
         crate::io::checkpoint::FORMAT
     ));
-    let mut run3 = prepare(
+    let whole = prepare(
         &scenario_3d(base, &args.law, args.cells, !args.no_sliding_pairs),
         &cache,
     )?;
-    let mut small = None;
-    if k > 1 {
+    let (mut run3, mut small) = if k > 1 {
         let t = std::time::Instant::now();
-        let mut tiled = run3.clone();
-        tiled.world = run3
-            .world
-            .tiled([k, k, k])
-            .map_err(|e| crate::InputError(format!("bench: --tile {k}: {e}")))?;
+        let tiled = tile(&whole, k)?;
         say!(
             "bench: {base} compacted particles tiled {k} × {k} × {k} = {} particles in {:.1} s",
-            tiled.world.particles.len(),
+            base * k * k * k,
             t.elapsed().as_secs_f64()
         );
-        small = Some(std::mem::replace(&mut run3, tiled));
-    }
+        (tiled, Some(spread(whole)))
+    } else {
+        (spread(whole), None)
+    };
     if !matches!(run3.world.params.dynamics.time_step, TimeStep::Rayleigh(_)) {
         anyhow::bail!("bench: unexpected time-step rule");
     }
@@ -543,8 +574,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 r.rolling
             ))
         ),
-        &mut run3,
-        small.as_mut(),
+        run3,
+        small,
         &args,
     )?;
     if !args.no_2d {
@@ -561,7 +592,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             args.law,
             crate::io::checkpoint::FORMAT
         ));
-        let mut run2 = prepare(&text, &cache2)?;
+        let mut run2 = spread(prepare(&text, &cache2)?);
         if rolling.is_some() {
             run2.world.law = run2.world.law.clone().with_resistance(rolling);
         }
@@ -569,7 +600,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         run2.progress.stage = run2.stages.len() - 1;
         report(
             &format!("2D quick start (shear), {}", args.law),
-            &mut run2,
+            run2,
             None,
             &args,
         )?;
