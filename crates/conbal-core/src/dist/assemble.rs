@@ -227,22 +227,14 @@ pub fn tiled(
     // The same checks, and so the same answer, on every rank.
     let mut shell = base.tiled_without_particles(k, |g| (lo..hi).contains(&g))?;
     let (_, p) = crate::state::tile_range(&base.cell, &base.particles, k, mine.clone())?;
+    // Copy c of base particle i: its state, shifted, under its new label.
     let own: Vec<Body> = mine
         .clone()
         .zip(0..)
-        .map(|(g, q)| {
-            let i = g % n;
-            Body {
-                g: g as u64,
-                pos: p.pos[q],
-                vel: p.vel[q],
-                spin: p.spin[q],
-                disp: base.nb.disp[i],
-                radius: p.radius[q],
-                mass: base.mass[i],
-                inertia: base.inertia[i],
-                id: p.id[q],
-            }
+        .map(|(g, q)| Body {
+            pos: p.pos[q],
+            id: p.id[q],
+            ..Body::of(base, g % n, g as u64)
         })
         .collect();
     drop(p);
