@@ -231,42 +231,69 @@ fn prepare_here(text: &str, cache: &std::path::Path, must_cache: bool) -> Result
     Ok(run)
 }
 
-/// The state's bytes per particle, as held on every rank together (ghosts and pairs held on two
-/// ranks counted on each). Collective.
-fn memory_per_particle(run: &Run) -> f64 {
-    use conbal_core::law::{MdHistory, Rolled, SpringHistory};
-    let w = &run.world;
-    let n = w.particles.len() as f64;
-    let p = w.nb.pairs.len() as f64;
-    // Particles: pos, vel, spin, disp (4 × 24 B); radius, mass, inertia and their inverses
-    // (5 × 8 B); label 4 B; where its pairs start as i and as j (2 × 4 B).
-    // Pairs: key 12 B + history + pipeline output 64 B + index as j 4 B + touched flag 1 B.
-    let md_heap = |h: &conbal_core::law::MdHistory| {
-        16 * h.u.capacity()
-            + std::mem::size_of::<conbal_core::law::mindlin_deresiewicz::LinePiece>()
-                * h.line.capacity()
-    };
-    let per_pair = |size: usize, heap: usize| size as f64 + heap as f64 / p.max(1.0);
-    // A law with rolling resistance adds a moment per pair to the pipeline's outputs (24 B).
-    let hist = match &w.law {
-        ContactLaw::Spring { .. } => per_pair(std::mem::size_of::<SpringHistory>(), 0),
-        // The field is allocated for contacts only, not for every listed pair: the cells of
-        // the histories on the grid and the pieces of those on a line, as held now.
-        ContactLaw::Md { hist: h, .. } => per_pair(
-            std::mem::size_of::<MdHistory>(),
-            h.iter().map(md_heap).sum(),
-        ),
-        ContactLaw::SpringRolling { .. } => {
-            per_pair(std::mem::size_of::<Rolled<SpringHistory>>() + 24, 0)
+/// Bytes of the state per particle by kind, on every rank together (ghosts and pairs held on two
+/// ranks counted on each): where the memory goes.
+struct Memory {
+    /// Per-particle arrays: pos, vel, spin, disp (4 × 24 B); radius, mass, inertia and their
+    /// inverses (5 × 8 B); label 4 B; where its pairs start as i and as j (2 × 4 B).
+    particles: f64,
+    /// Per listed pair: key 12 B, index as j 4 B, touched flag 1 B.
+    keys: f64,
+    /// Per listed pair: the pipeline's output, 64 B (88 B with a rolling moment).
+    outputs: f64,
+    /// Per listed pair: the history itself.
+    histories: f64,
+    /// The fields the histories allocate, for contacts only: the `mindlin-deresiewicz` cells on
+    /// the grid and pieces on a line, as held now (capacity).
+    fields: f64,
+}
+
+impl Memory {
+    /// Measures `run`'s state. Collective.
+    fn of(run: &Run) -> Memory {
+        use conbal_core::law::mindlin_deresiewicz::LinePiece;
+        use conbal_core::law::{MdHistory, Rolled, SpringHistory};
+        use std::mem::size_of;
+        let w = &run.world;
+        let (n, p) = (w.particles.len(), w.nb.pairs.len());
+        let field = |h: &MdHistory| {
+            size_of::<[f64; 2]>() * h.u.capacity() + size_of::<LinePiece>() * h.line.capacity()
+        };
+        let (history, output, fields) = match &w.law {
+            ContactLaw::Spring { .. } => (size_of::<SpringHistory>(), 64, 0),
+            ContactLaw::Md { hist, .. } => {
+                (size_of::<MdHistory>(), 64, hist.iter().map(field).sum())
+            }
+            ContactLaw::SpringRolling { .. } => (size_of::<Rolled<SpringHistory>>(), 88, 0),
+            ContactLaw::MdRolling { hist, .. } => (
+                size_of::<Rolled<MdHistory>>(),
+                88,
+                hist.iter().map(|x| field(&x.base)).sum(),
+            ),
+        };
+        let here = [
+            n * (4 * 24 + 5 * 8 + 4 + 8),
+            p * (12 + 4 + 1),
+            p * output,
+            p * history,
+            fields,
+        ]
+        .map(|x| x as u64);
+        let all = w.ranks.sum_u64s(&here);
+        let per = |x: u64| x as f64 / w.ranks.total(n) as f64;
+        Memory {
+            particles: per(all[0]),
+            keys: per(all[1]),
+            outputs: per(all[2]),
+            histories: per(all[3]),
+            fields: per(all[4]),
         }
-        ContactLaw::MdRolling { hist: h, .. } => per_pair(
-            std::mem::size_of::<Rolled<MdHistory>>() + 24,
-            h.iter().map(|x| md_heap(&x.base)).sum(),
-        ),
-    };
-    let here = n * (4.0 * 24.0 + 5.0 * 8.0 + 4.0 + 8.0) + p * (12.0 + hist + 64.0 + 4.0 + 1.0);
-    let all = w.ranks.sum_u64s(&[here as u64])[0];
-    all as f64 / w.ranks.total(w.particles.len()) as f64
+    }
+
+    /// Bytes per particle in all.
+    fn total(&self) -> f64 {
+        self.particles + self.keys + self.outputs + self.histories + self.fields
+    }
 }
 
 /// Pairs listed in the whole world (each once: on several ranks, by the owner of its first end).
@@ -356,7 +383,8 @@ fn enter(label: &str, mut run: Run) -> Result<Run> {
     run.run(&mut Pipeline::new(), &mut StopEarly { after_step: true })
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let w = &run.world;
-    let (pairs, memory) = (listed_pairs(w), memory_per_particle(&run));
+    let (pairs, m) = (listed_pairs(w), Memory::of(&run));
+    let memory = m.total();
     say!(
         "{label}: {} particles, {} contacts ({pairs} listed pairs), porosity {:.4}, dt {:.3e} s, memory ≈ {memory:.0} B/particle",
         w.ranks.total(w.particles.len()),
@@ -364,6 +392,16 @@ fn enter(label: &str, mut run: Run) -> Result<Run> {
         w.porosity(),
         w.dt,
     );
+    if std::env::var_os("CONBAL_BENCH_VERBOSE").is_some() {
+        note!(
+            "bench: B/particle: particles {:.0}, pair keys {:.0}, pair outputs {:.0}, histories {:.0}, their fields {:.0}",
+            m.particles,
+            m.keys,
+            m.outputs,
+            m.histories,
+            m.fields
+        );
+    }
     Ok(run)
 }
 
