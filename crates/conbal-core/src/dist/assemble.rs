@@ -209,9 +209,10 @@ pub(crate) fn recut(w: &mut World, cut: &Partition) {
 }
 
 /// Rank `comm.rank()`'s part of `base.tiled(k)` ([`World::tiled`]; `base` whole and the same on
-/// every rank, its labels 0..N each once), made without the whole tiled state anywhere: the rank's stretch of the copies
-/// (cut by count), the tiled pairs with an end in it and their histories, and its ghosts asked
-/// of their owners. Gathered, the parts are `base.tiled(k)`. Collective.
+/// every rank, its labels 0..N each once), made without the whole tiled state anywhere: the
+/// rank's stretch of the copies (cut by count), the tiled pairs with an end in it and their
+/// histories, and its ghosts asked of their owners. Gathered, the parts are `base.tiled(k)`.
+/// Collective.
 pub fn tiled(
     base: &World,
     k: [usize; 3],

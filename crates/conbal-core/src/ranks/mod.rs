@@ -191,8 +191,9 @@ pub(crate) fn label_order(p: &Particles) -> Vec<usize> {
             *o = i;
         }
     }
-    let stray = (0..n).filter(|&i| order.get(p.id[i] as usize) != Some(&i));
-    let stray: Vec<usize> = stray.collect();
+    let stray: Vec<usize> = (0..n)
+        .filter(|&i| order.get(p.id[i] as usize) != Some(&i))
+        .collect();
     order.retain(|&i| i != usize::MAX);
     order.extend(stray);
     order
