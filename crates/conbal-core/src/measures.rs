@@ -140,28 +140,38 @@ impl World {
         Some((l, d, overlap, c))
     }
 
+    /// The contact of listed pair `idx`, if it touches.
+    pub fn contact(&self, idx: usize) -> Option<ContactView> {
+        with_law!(&self.law, |law, hist| self.view(law, hist, idx))
+    }
+
+    fn view<L: Law>(&self, law: &L, hist: &[L::History], idx: usize) -> Option<ContactView> {
+        let pair = self.nb.pairs.get(idx)?;
+        let (l, d, overlap, c) = self.touching(pair)?;
+        let h = &hist[idx];
+        let s = law.stiffness(&c, overlap, h);
+        let fn_el = law.normal_force(&c, overlap, h);
+        let normal = l / d;
+        let ft = law.tangential_force(&c, h, normal);
+        Some(ContactView {
+            pair: *pair,
+            branch: l,
+            normal,
+            overlap,
+            fn_el,
+            ft,
+            kn: s.kn,
+            kt: s.kt,
+            sliding: ft.length() >= law.friction() * fn_el * (1.0 - 1e-9) && fn_el > 0.0,
+            elastic_energy: law.elastic_energy(&c, overlap, h),
+        })
+    }
+
     fn contacts_of<L: Law>(&self, law: &L, hist: &[L::History], mut f: impl FnMut(ContactView)) {
-        for (idx, pair) in self.nb.pairs.iter().enumerate() {
-            let Some((l, d, overlap, c)) = self.touching(pair) else {
-                continue;
-            };
-            let h = &hist[idx];
-            let s = law.stiffness(&c, overlap, h);
-            let fn_el = law.normal_force(&c, overlap, h);
-            let normal = l / d;
-            let ft = law.tangential_force(h, normal);
-            f(ContactView {
-                pair: *pair,
-                branch: l,
-                normal,
-                overlap,
-                fn_el,
-                ft,
-                kn: s.kn,
-                kt: s.kt,
-                sliding: ft.length() >= law.friction() * fn_el * (1.0 - 1e-9) && fn_el > 0.0,
-                elastic_energy: law.elastic_energy(&c, overlap, h),
-            });
+        for idx in 0..self.nb.pairs.len() {
+            if let Some(v) = self.view(law, hist, idx) {
+                f(v);
+            }
         }
     }
 

@@ -257,25 +257,22 @@ fn write_contacts(w: &World, pc: &Path, root: bool) -> Result<(), StatsError> {
     let own = w.ranks.own(w.particles.len());
     let h_inv = w.cell.h.inverse();
     let wrapped = |i: usize| w.cell.wrap(&h_inv, w.particles.pos[i]).0;
-    // The contacts whose first particle is this rank's, in pair order: each contact once.
+    // The contacts whose first particle is this rank's, in pair order: each contact once. Each
+    // column is streamed from their pair indices (4 bytes a contact), never held whole.
     type View = conbal_core::measures::ContactView;
-    let column = |per: usize, g: &dyn Fn(&View, &mut Vec<f64>)| -> Vec<f64> {
-        let mut v = Vec::new();
-        w.for_each_contact(|c| {
-            if own.contains(&(c.pair.i as usize)) {
-                g(&c, &mut v);
-            }
-        });
-        debug_assert!(v.len().is_multiple_of(per));
-        v
-    };
-    let m_own = column(1, &|_, v| v.push(0.0)).len();
-    let m = w.ranks.sum_u64s(&[m_own as u64])[0] as usize;
-    let from = |v: Vec<f64>, per: usize| {
+    /// What a column takes from a contact, value by value.
+    type Take = dyn Fn(&View, &mut dyn FnMut(f64));
+    let ids: Vec<u32> = (0..w.nb.pairs.len())
+        .filter(|&k| own.contains(&(w.nb.pairs[k].i as usize)) && w.contact(k).is_some())
+        .map(|k| k as u32)
+        .collect();
+    let m = w.ranks.sum_u64s(&[ids.len() as u64])[0] as usize;
+    let ids = &ids;
+    let column = |per: usize, g: &'static Take| {
         move |out: Option<&mut dyn Write>| {
-            floats(w, v.len() / per, per, |k, f| {
-                for x in &v[per * k..per * (k + 1)] {
-                    f(*x);
+            floats(w, ids.len(), per, move |k, f| {
+                if let Some(c) = w.contact(ids[k] as usize) {
+                    g(&c, f);
                 }
             })(out)
         }
@@ -291,47 +288,41 @@ fn write_contacts(w: &World, pc: &Path, root: bool) -> Result<(), StatsError> {
                 2 * m
             )?;
         }
-        let three = |x: DVec3, v: &mut Vec<f64>| v.extend_from_slice(&[x.x, x.y, x.z]);
+        fn three(x: DVec3, f: &mut dyn FnMut(f64)) {
+            f(x.x);
+            f(x.y);
+            f(x.z);
+        }
         let f64s = "Float64";
-        let fnv = column(1, &|c, v| v.push(c.fn_el));
-        data_array(
-            out.as_deref_mut(),
-            f64s,
-            Some("normal_force"),
-            1,
-            m,
-            from(fnv, 1),
-        )?;
-        let nv = column(3, &|c, v| three(c.normal, v));
-        data_array(
-            out.as_deref_mut(),
-            f64s,
-            Some("normal"),
-            3,
-            3 * m,
-            from(nv, 3),
-        )?;
-        let tv = column(3, &|c, v| three(c.ft, v));
+        let fnv = column(1, &|c, f| f(c.fn_el));
+        data_array(out.as_deref_mut(), f64s, Some("normal_force"), 1, m, fnv)?;
+        let nv = column(3, &|c, f| three(c.normal, f));
+        data_array(out.as_deref_mut(), f64s, Some("normal"), 3, 3 * m, nv)?;
+        let tv = column(3, &|c, f| three(c.ft, f));
         data_array(
             out.as_deref_mut(),
             f64s,
             Some("tangential_force"),
             3,
             3 * m,
-            from(tv, 3),
+            tv,
         )?;
-        let sv = column(1, &|c, v| v.push(c.sliding as u8 as f64));
-        data_array(out.as_deref_mut(), f64s, Some("sliding"), 1, m, from(sv, 1))?;
+        let sv = column(1, &|c, f| f(c.sliding as u8 as f64));
+        data_array(out.as_deref_mut(), f64s, Some("sliding"), 1, m, sv)?;
         if let Some(out) = out.as_deref_mut() {
             out.write_all(b"</CellData>\n<Points>\n")?;
         }
         // A segment from the centre of i (wrapped into the cell) along the branch vector.
-        let seg = column(6, &|c, v| {
-            let a = wrapped(c.pair.i as usize);
-            let b = a + c.branch;
-            v.extend_from_slice(&[a.x, a.y, a.z, b.x, b.y, b.z]);
-        });
-        data_array(out.as_deref_mut(), f64s, None, 3, 6 * m, from(seg, 6))?;
+        let seg = move |out: Option<&mut dyn Write>| {
+            floats(w, ids.len(), 6, move |k, f| {
+                if let Some(c) = w.contact(ids[k] as usize) {
+                    let a = wrapped(c.pair.i as usize);
+                    three(a, f);
+                    three(a + c.branch, f);
+                }
+            })(out)
+        };
+        data_array(out.as_deref_mut(), f64s, None, 3, 6 * m, seg)?;
         if let Some(out) = out {
             out.write_all(b"</Points>\n<Lines>\n")?;
             let conn = counting(2 * m, 0, 1);

@@ -61,11 +61,12 @@ pub(crate) fn carried_image(
 }
 
 /// New histories for `new` pairs: the old history where the key matches (mirrored if the pair's
-/// ends swapped), a fresh one elsewhere.
+/// ends swapped), a fresh one elsewhere. The old histories are moved, not copied (`hist` is left
+/// fresh), so that a rebuild never holds the records that histories allocate twice.
 pub fn carry_over<L: Law>(
     law: &L,
     old: &[(Pair, usize, bool)],
-    hist: &[L::History],
+    hist: &mut [L::History],
     new: &[Pair],
 ) -> Vec<L::History> {
     let mut out = Vec::with_capacity(new.len());
@@ -75,7 +76,7 @@ pub fn carry_over<L: Law>(
             o += 1;
         }
         if o < old.len() && old[o].0 == *p {
-            let mut h = hist[old[o].1].clone();
+            let mut h = std::mem::take(&mut hist[old[o].1]);
             if old[o].2 {
                 law.mirror(&mut h);
             }

@@ -312,7 +312,7 @@ pub trait Law: Sync + Send {
     #[inline]
     fn prefetch(&self, _h: &Self::History) {}
     /// Tangential force on j currently stored (N), for statistics; `n` is the current normal.
-    fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3;
+    fn tangential_force(&self, c: &PairConst, h: &Self::History, n: DVec3) -> DVec3;
     /// [`Law::rotate`] and [`Law::force`] for the contacts of a block (lane c is the pair
     /// `pair[c]` of `hist`). A law may override it to work on several contacts per
     /// instruction, but must give the numbers of the contact-by-contact default bit for bit.

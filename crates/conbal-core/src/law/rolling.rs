@@ -263,8 +263,8 @@ impl<L: Law> Law for Rolling<L> {
         self.base.prefetch(&h.base);
     }
 
-    fn tangential_force(&self, h: &Self::History, n: DVec3) -> DVec3 {
-        self.base.tangential_force(&h.base, n)
+    fn tangential_force(&self, c: &PairConst, h: &Self::History, n: DVec3) -> DVec3 {
+        self.base.tangential_force(c, &h.base, n)
     }
 }
 

@@ -205,7 +205,7 @@ impl Law for SpringLaw {
         un + ut
     }
 
-    fn tangential_force(&self, h: &SpringHistory, _n: DVec3) -> DVec3 {
+    fn tangential_force(&self, _c: &PairConst, h: &SpringHistory, _n: DVec3) -> DVec3 {
         h.ft
     }
 

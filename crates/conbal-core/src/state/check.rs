@@ -4,7 +4,7 @@
 //! non-finite start; one that fails names the first thing that is wrong.
 
 use super::World;
-use crate::law::{ContactLaw, Law, MdHistory, SpringHistory};
+use crate::law::{ContactLaw, Law, SpringHistory};
 use glam::{DMat3, DVec3};
 
 /// What is wrong with a state.
@@ -231,36 +231,4 @@ fn resistance_ok(r: &crate::law::Resistance) -> Result<(), String> {
 
 fn spring_ok(h: &SpringHistory) -> bool {
     h.ft.is_finite() && h.fn_el.is_finite()
-}
-
-impl MdHistory {
-    /// Whether the history can be stepped by a law with `cells` cells: its field has one of the
-    /// sizes the law makes, its lazy prefix lies inside it, and its numbers are finite.
-    pub(crate) fn is_consistent(&self, cells: usize) -> bool {
-        let numbers = self.t1.is_finite()
-            && self.extent.is_finite()
-            && self.a.is_finite()
-            && self.d_ref.is_finite()
-            && self
-                .pending
-                .iter()
-                .chain(&self.lazy_sum)
-                .chain(&self.dir)
-                .all(|x| x.is_finite())
-            && self.u.iter().flatten().all(|x| x.is_finite())
-            && self
-                .line
-                .iter()
-                .all(|p| p.x1.is_finite() && p.p.is_finite() && p.q.is_finite());
-        let lazy = self.lazy as usize;
-        let sizes = if self.on_grid {
-            self.u.len() == cells && lazy <= self.u.len() && self.line.is_empty()
-        } else {
-            self.u.is_empty()
-                && !self.coarse
-                && lazy <= self.line.len()
-                && self.line.len() <= crate::law::mindlin_deresiewicz::LINE_PIECES + 1
-        };
-        numbers && sizes
-    }
 }

@@ -243,21 +243,22 @@ struct Memory {
     outputs: f64,
     /// Per listed pair: the history itself.
     histories: f64,
-    /// The fields the histories allocate, for contacts only: the `mindlin-deresiewicz` cells on
-    /// the grid and pieces on a line, as held now (capacity).
+    /// What the histories allocate, for contacts only: the `mindlin-deresiewicz` records (header
+    /// and cells on the grid, header and pieces on a line), with the allocator's header.
     fields: f64,
 }
 
 impl Memory {
     /// Measures `run`'s state. Collective.
     fn of(run: &Run) -> Memory {
-        use conbal_core::law::mindlin_deresiewicz::LinePiece;
         use conbal_core::law::{MdHistory, Rolled, SpringHistory};
         use std::mem::size_of;
         let w = &run.world;
         let (n, p) = (w.particles.len(), w.nb.pairs.len());
-        let field = |h: &MdHistory| {
-            size_of::<[f64; 2]>() * h.u.capacity() + size_of::<LinePiece>() * h.line.capacity()
+        // The record a contact allocates, and the allocator's 8 bytes of header rounded to 16.
+        let field = |h: &MdHistory| match h.record_bytes() {
+            0 => 0,
+            b => (b + 8).next_multiple_of(16),
         };
         let (history, output, fields) = match &w.law {
             ContactLaw::Spring { .. } => (size_of::<SpringHistory>(), 64, 0),
@@ -353,10 +354,10 @@ fn time_steps(run: &Run, steps: u64, threads: usize) -> Result<(f64, f64, usize)
             if let ContactLaw::Md { hist: h, .. } = &r.world.law {
                 let line: Vec<usize> = h
                     .iter()
-                    .filter(|x| !x.on_grid && !x.line.is_empty())
-                    .map(|x| x.line.len())
+                    .filter(|x| !x.on_grid() && x.pieces() > 0)
+                    .map(|x| x.pieces())
                     .collect();
-                let grid = h.iter().filter(|x| x.on_grid).count();
+                let grid = h.iter().filter(|x| x.on_grid()).count();
                 note!(
                     "bench: {grid} histories on the grid, {} on a line ({:.1} pieces on average)",
                     line.len(),

@@ -15,7 +15,7 @@ use std::path::Path;
 const MAGIC: &[u8; 8] = b"CONBALCK";
 /// Checkpoint format; bumped whenever the serialized state changes. The benchmark's cached states
 /// carry it in their file names, so a changed state is never decoded from a stale cache.
-pub const FORMAT: u32 = 17;
+pub const FORMAT: u32 = 18;
 
 /// Bytes before the contents: magic, format, length, checksum.
 const HEADER: usize = 8 + 4 + 8 + 4;

@@ -2,8 +2,9 @@
 //! lies along one line: pieces on which the displacement is affine in y = x² (see
 //! `docs/contact-law.md`, "Paths along one direction").
 
+use super::store::{GridHead, MdHistory};
 use super::{
-    lazy_allowed, perpendicular, LinePiece, MdHistory, MdLaw, FULL_EVERY, GAUSS, LAZY_MARGIN,
+    lazy_allowed, perpendicular, Line, LinePiece, MdLaw, FULL_EVERY, GAUSS, LAZY_MARGIN,
     LINE_PIECES, LINE_TOL, SCRATCH,
 };
 use crate::law::{Kinematics, LawOut, PairConst};
@@ -194,7 +195,7 @@ fn merge_closest(v: &mut Vec<LinePiece>) {
 /// Makes the leading pieces of `v` that stick with a margin of at least [`LAZY_MARGIN`] κA
 /// (and lie inside the radius `a`, m) the lazy prefix of `h`, with the sum of their integrals.
 #[inline(always)]
-fn lazy_prefix(h: &mut MdHistory, v: &[LinePiece], kap: f64, big_a: f64, a: f64) {
+fn lazy_prefix(h: &mut Line, v: &[LinePiece], kap: f64, big_a: f64, a: f64) {
     let lim = |y: f64| (kap * (big_a - y)).max(0.0);
     let floor = LAZY_MARGIN * kap * big_a;
     let mut x0 = 0.0;
@@ -209,18 +210,13 @@ fn lazy_prefix(h: &mut MdHistory, v: &[LinePiece], kap: f64, big_a: f64, a: f64)
         h.lazy += 1;
         x0 = pc.x1;
     }
-    h.lazy_sum[0] = sum;
+    h.lazy_sum = sum;
 }
 
 impl MdLaw {
     /// One step of a history held on a line, exactly. `None` (history untouched) if the
     /// increment leaves the line: the caller moves the history to the grid.
-    pub(super) fn line_step(
-        &self,
-        c: &PairConst,
-        k: &Kinematics,
-        h: &mut MdHistory,
-    ) -> Option<LawOut> {
+    pub(super) fn line_step(&self, c: &PairConst, k: &Kinematics, h: &mut Line) -> Option<LawOut> {
         let d = k.overlap;
         let r = c.r_star;
         let big_a = r * d;
@@ -253,12 +249,12 @@ impl MdLaw {
             0.0
         };
         let lazy_ok = h.lazy > 0 && h.age < FULL_EVERY && x_lazy <= a && lazy_allowed() && {
-            let p = h.pending[0] + ds;
+            let p = h.pending + ds;
             let room = kap * r * (LAZY_MARGIN * h.d_ref + (d - h.d_ref));
             room > 0.0 && p.abs() <= room
         };
         let first = if lazy_ok {
-            h.pending[0] += ds;
+            h.pending += ds;
             h.age += 1;
             h.lazy as usize
         } else {
@@ -332,35 +328,39 @@ impl MdLaw {
         Some(out)
     }
 
-    /// Moves a history from its line to the cell grid, fitted to the contact (X = a): each cell
-    /// holds the exact average of the field over it.
-    pub(super) fn move_to_grid(&self, h: &mut MdHistory) {
-        h.flush_line();
+    /// Moves a history from its line `l` to the cell grid, fitted to the contact (X = a): each
+    /// cell holds the exact average of the field over it.
+    pub(super) fn move_to_grid(&self, c: &PairConst, h: &mut MdHistory, l: &Line) {
         let m = self.cells.max(4) & !1;
-        h.on_grid = true;
-        h.u = vec![[0.0; 2]; m];
-        (h.lazy, h.age, h.pending, h.lazy_sum, h.d_ref) = (0, 0, [0.0; 2], [0.0; 2], 0.0);
-        if h.a <= 0.0 {
-            h.extent = 0.0;
-            h.line = Vec::new();
+        let extent = l.a.max(0.0);
+        let head = GridHead {
+            t1: l.t1.to_array(),
+            extent,
+            a: extent,
+            d: extent * extent * c.inv_r_star,
+            ..bytemuck::Zeroable::zeroed()
+        };
+        h.make_grid(m, m, head);
+        if extent <= 0.0 {
             return;
         }
-        h.extent = h.a;
-        let dx = h.a / m as f64;
+        let dx = extent / m as f64;
+        let mut u = vec![[0.0; 2]; m];
         let mut x0 = 0.0;
-        for pc in &h.line {
+        for i in 0..l.line.len() {
+            let pc = l.line_piece(i);
             // The cells that [x0, pc.x1] overlaps.
             let k0 = ((x0 / dx) as usize).min(m - 1);
             let k1 = ((pc.x1 / dx) as usize).min(m - 1);
-            for (kk, u) in h.u.iter_mut().enumerate().take(k1 + 1).skip(k0) {
-                let (l, r) = ((kk as f64 * dx).max(x0), ((kk + 1) as f64 * dx).min(pc.x1));
-                if r > l {
-                    let s = pc.integral(l, r) / dx;
-                    *u = [u[0] + s * h.dir[0], u[1] + s * h.dir[1]];
+            for (kk, v) in u.iter_mut().enumerate().take(k1 + 1).skip(k0) {
+                let (lo, hi) = ((kk as f64 * dx).max(x0), ((kk + 1) as f64 * dx).min(pc.x1));
+                if hi > lo {
+                    let s = pc.integral(lo, hi) / dx;
+                    *v = [v[0] + s * l.dir[0], v[1] + s * l.dir[1]];
                 }
             }
             x0 = pc.x1;
         }
-        h.line = Vec::new();
+        self.store_grid(c, h, &u);
     }
 }

@@ -27,11 +27,16 @@
 
 mod grid;
 mod line;
+mod store;
 #[cfg(test)]
 mod tests;
 
+use store::Line;
+pub use store::MdHistory;
+
 use crate::law::{rotate_tangent, Kinematics, Law, LawOut, PairConst, Stiffness};
 use crate::simd::prefetch_lines;
+use bytemuck::{Pod, Zeroable};
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
@@ -65,49 +70,10 @@ pub struct MdLaw {
     pub sliding_pairs: bool,
 }
 
-/// History of a `mindlin-deresiewicz` contact; `Default` is a fresh contact. Its 160 bytes are
-/// aligned to 32 so that each history spans three cache lines, never four.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[repr(align(32))]
-pub struct MdHistory {
-    /// First axis of the tangent-plane frame (unit); t2 = n × t1.
-    pub t1: DVec3,
-    /// Extent X of the cell grid (m).
-    pub extent: f64,
-    /// Contact radius a at the last step (m).
-    pub a: f64,
-    /// Tangential displacement of each cell's springs in the frame (t1, t2) (m); for the first
-    /// `lazy` cells without `pending`.
-    pub u: Vec<[f64; 2]>,
-    /// Inner cells (on a line: pieces) that cannot slip before the next full pass: they all move
-    /// with the contact, so their common increment is accumulated in `pending` instead of being
-    /// applied one by one.
-    pub lazy: u32,
-    /// Steps since the last full pass.
-    pub age: u32,
-    /// Displacement not yet applied to the lazy cells, in the frame (m); on a line, `pending[0]`
-    /// along `dir`.
-    pub pending: [f64; 2],
-    /// Σ u over the lazy cells, without `pending` (m); on a line, `lazy_sum[0]` = ∫ s dx over the
-    /// lazy pieces (m²).
-    pub lazy_sum: [f64; 2],
-    /// Overlap at the last full pass (m).
-    pub d_ref: f64,
-    /// Whether the field is held on the cell grid; until then it is held exactly on `line`.
-    pub on_grid: bool,
-    /// Direction (unit, in the frame) of every displacement while the history is on a line;
-    /// zero while the field is zero.
-    pub dir: [f64; 2],
-    /// The field while every displacement is along `dir`, innermost piece first.
-    pub line: Vec<LinePiece>,
-    /// Whether the grid's cells are held in pairs, in the first half of `u`, while every cell
-    /// slips (docs/contact-law.md, "Full sliding").
-    pub coarse: bool,
-}
-
 /// One piece of a field held exactly: on [x0, x1] (x0 the previous piece's end, or 0) the
 /// springs at radius x are displaced by (p + q x²) along the history's direction.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, Pod, Zeroable)]
 pub struct LinePiece {
     /// Outer end x1 of the piece (m).
     pub x1: f64,
@@ -149,40 +115,27 @@ const GAUSS: [(f64, f64); 3] = [
 ];
 
 thread_local! {
-    /// The cells of the grid of pairs before a step (reused: no allocation per step).
-    static SAVED: std::cell::RefCell<Vec<[f64; 2]>> = const { std::cell::RefCell::new(Vec::new()) };
     /// The pieces being built by one call (reused: no allocation per step).
     static SCRATCH: std::cell::RefCell<Vec<LinePiece>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-impl MdHistory {
-    /// Applies the pending displacement to the lazy cells and ends the lazy period.
-    fn flush(&mut self) {
-        let p = self.pending;
-        for u in self.u[..self.lazy as usize].iter_mut() {
-            *u = [u[0] + p[0], u[1] + p[1]];
-        }
-        self.lazy = 0;
-        self.pending = [0.0; 2];
-        self.lazy_sum = [0.0; 2];
-    }
-
-    /// Applies the pending displacement to the lazy pieces of a line and ends the lazy period.
+impl Line {
+    /// Applies the pending displacement to the lazy pieces and ends the lazy period.
     fn flush_line(&mut self) {
-        let p = self.pending[0];
+        let p = self.pending;
         for pc in self.line[..self.lazy as usize].iter_mut() {
             pc.p += p;
         }
         self.lazy = 0;
-        self.pending = [0.0; 2];
-        self.lazy_sum = [0.0; 2];
+        self.pending = 0.0;
+        self.lazy_sum = 0.0;
     }
 
-    /// ∫₀ᵃ s dx of a line (m²), the pending displacement of the lazy pieces included.
+    /// ∫₀ᵃ s dx of the line (m²), the pending displacement of the lazy pieces included.
     fn line_load(&self) -> f64 {
         let k = self.lazy as usize;
         let mut x0 = if k > 0 { self.line[k - 1].x1 } else { 0.0 };
-        let mut t = self.lazy_sum[0] + self.pending[0] * x0;
+        let mut t = self.lazy_sum + self.pending * x0;
         for pc in &self.line[k..] {
             t += pc.integral(x0, pc.x1);
             x0 = pc.x1;
@@ -190,60 +143,13 @@ impl MdHistory {
         t
     }
 
-    /// Piece i of a line, its pending displacement included.
+    /// Piece i, its pending displacement included.
     fn line_piece(&self, i: usize) -> LinePiece {
         let mut pc = self.line[i];
         if i < self.lazy as usize {
-            pc.p += self.pending[0];
+            pc.p += self.pending;
         }
         pc
-    }
-
-    /// Merges the cells in pairs into the first half of `u`: each pair holds the average of its
-    /// two cells over their widths in contact at `a`, so ∫u dx is kept (the second half is left
-    /// as it is).
-    fn merge_pairs(&mut self) {
-        let m = self.u.len();
-        let dx = self.extent / m as f64;
-        let w = |k: usize| (self.a - k as f64 * dx).clamp(0.0, dx);
-        for j in 0..m / 2 {
-            let (w0, w1) = (w(2 * j), w(2 * j + 1));
-            let (u0, u1) = (self.u[2 * j], self.u[2 * j + 1]);
-            self.u[j] = if w0 + w1 > 0.0 {
-                [
-                    (u0[0] * w0 + u1[0] * w1) / (w0 + w1),
-                    (u0[1] * w0 + u1[1] * w1) / (w0 + w1),
-                ]
-            } else {
-                [0.0; 2]
-            };
-        }
-    }
-
-    /// Onto the grid of pairs of cells, in the first half of `u`, when every cell slips.
-    fn coarsen(&mut self) {
-        self.merge_pairs();
-        self.coarse = true;
-    }
-
-    /// The number of cells that hold the field: all of `u`, or its first half on the grid of
-    /// pairs.
-    fn active(&self) -> usize {
-        if self.coarse {
-            self.u.len() / 2
-        } else {
-            self.u.len()
-        }
-    }
-
-    /// Displacement of cell k (m), pending included.
-    fn cell(&self, k: usize) -> [f64; 2] {
-        let u = self.u[k];
-        if k < self.lazy as usize {
-            [u[0] + self.pending[0], u[1] + self.pending[1]]
-        } else {
-            u
-        }
     }
 }
 
@@ -306,31 +212,6 @@ impl MdLaw {
             sliding_pairs: true,
         }
     }
-
-    /// Tangential load T in the frame (N): Σ 8G* w u (both halves of the line).
-    fn load(&self, h: &MdHistory) -> [f64; 2] {
-        if !h.on_grid {
-            let t = 8.0 * self.g_star * h.line_load();
-            return [t * h.dir[0], t * h.dir[1]];
-        }
-        let m = h.active();
-        if m == 0 {
-            return [0.0; 2];
-        }
-        let dx = h.extent / m as f64;
-        let mut t = [0.0; 2];
-        for k in 0..m {
-            let w = (h.a - k as f64 * dx).clamp(0.0, dx);
-            if w <= 0.0 {
-                break;
-            }
-            let u = h.cell(k);
-            t[0] += w * u[0];
-            t[1] += w * u[1];
-        }
-        let k = 8.0 * self.g_star;
-        [k * t[0], k * t[1]]
-    }
 }
 
 impl MdLaw {
@@ -353,13 +234,13 @@ impl Law for MdLaw {
 
     #[inline]
     fn rotate(&self, h: &mut MdHistory, n: DVec3, twist: f64) {
-        if h.u.is_empty() && h.line.is_empty() {
+        let Some(t1) = h.t1_mut() else {
             return;
-        }
-        let t = rotate_tangent(h.t1, n, twist);
+        };
+        let t = rotate_tangent(DVec3::from_array(*t1), n, twist);
         // Keep the frame unit: rotate_tangent preserves length only to round-off.
         let l2 = t.length_squared();
-        h.t1 = if (l2 - 1.0).abs() > 1e-12 {
+        let t = if (l2 - 1.0).abs() > 1e-12 {
             if l2 > 0.0 {
                 t / l2.sqrt()
             } else {
@@ -368,6 +249,7 @@ impl Law for MdLaw {
         } else {
             t
         };
+        *t1 = t.to_array();
     }
 
     // Inlined into the engine's loop over a block's contacts, so that the kinematics and the
@@ -376,30 +258,33 @@ impl Law for MdLaw {
     fn force(&self, c: &PairConst, k: &Kinematics, h: &mut MdHistory) -> LawOut {
         let d = k.overlap;
         if d <= 0.0 {
-            *h = MdHistory::default();
+            h.clear();
             return LawOut::default();
         }
-        if !h.on_grid {
-            if let Some(out) = self.line_step(c, k, h) {
+        if !h.on_grid() {
+            let mut l = h.take_line();
+            if let Some(out) = self.line_step(c, k, &mut l) {
+                h.put_line(l);
                 return out;
             }
-            self.move_to_grid(h);
+            self.move_to_grid(c, h, &l);
+            l.recycle();
         }
         let a = (c.r_star * d).sqrt();
         let n_el = 4.0 / 3.0 * self.e_star * a * d;
         let m = self.cells.max(4) & !1;
-        if h.u.len() != m {
-            *h = MdHistory {
-                t1: perpendicular(k.normal),
+        if h.cells() != m {
+            let head = store::GridHead {
+                t1: perpendicular(k.normal).to_array(),
                 extent: a,
-                u: vec![[0.0; 2]; m],
-                on_grid: true,
-                ..MdHistory::default()
+                ..Zeroable::zeroed()
             };
+            h.make_grid(m, m, head);
         }
-        if h.coarse {
-            if a > h.extent * GROW || a <= 0.5 * h.extent || !self.sliding_pairs {
-                self.refine(h, c);
+        if h.coarse() {
+            let x = h.grid().head.extent;
+            if a > x * GROW || a <= 0.5 * x || !self.sliding_pairs {
+                self.refine(c, h);
             } else if let Some(out) = self.grid_step::<true>(c, k, h, a, n_el) {
                 return out;
             }
@@ -410,18 +295,11 @@ impl Law for MdLaw {
 
     #[inline]
     fn prefetch(&self, h: &MdHistory) {
-        // A line's pieces are few and stay in cache: prefetching them does not pay
-        // (docs/performance.md).
-        if !h.on_grid {
-            return;
-        }
-        // The cells after the lazy prefix are read on every step: their first four cache lines
-        // (16 cells; a contact that keeps its prefix updates 7 on average), in a fixed number of
-        // instructions. The processor's own prefetcher follows the stream from there (sliding
-        // contacts read about 12 lines); a loop up to the edge would end at a data-dependent exit,
-        // which the processor mispredicts (docs/performance.md).
-        if let Some(first) = h.u.get((h.lazy as usize).min(h.u.len().saturating_sub(1))) {
-            prefetch_lines(first.as_ptr() as *const u8, 4);
+        // The record's first five cache lines (for 64 cells: header, mask and every cell), from
+        // its address alone: reading its flags first would wait for the very line to fetch. A
+        // fixed count, so that no branch depends on the data (docs/performance.md).
+        if let Some(r) = h.record() {
+            prefetch_lines(r.as_ptr() as *const u8, 5);
         }
     }
 
@@ -440,16 +318,7 @@ impl Law for MdLaw {
     }
 
     fn mirror(&self, h: &mut MdHistory) {
-        // n → −n makes t2 = n × t1 change sign; keep t1: u1 changes sign, u2 does not.
-        for u in h.u.iter_mut() {
-            u[0] = -u[0];
-        }
-        // On a line the pieces and their pending shift are along dir: only dir changes.
-        h.dir[0] = -h.dir[0];
-        if h.on_grid {
-            h.pending[0] = -h.pending[0];
-            h.lazy_sum[0] = -h.lazy_sum[0];
-        }
+        h.mirror();
     }
 
     fn stiffness(&self, c: &PairConst, overlap: f64, _h: &MdHistory) -> Stiffness {
@@ -465,11 +334,15 @@ impl Law for MdLaw {
             return 0.0;
         }
         let un = 0.4 * self.normal_force(c, overlap, h) * overlap;
-        if !h.on_grid {
+        if h.is_fresh() {
+            return un;
+        }
+        if !h.on_grid() {
+            let l = h.take_line();
             let mut ut = 0.0;
             let mut x0 = 0.0;
-            for i in 0..h.line.len() {
-                let pc = h.line_piece(i);
+            for i in 0..l.line.len() {
+                let pc = l.line_piece(i);
                 let (xm, hw) = (0.5 * (x0 + pc.x1), 0.5 * (pc.x1 - x0));
                 for (g, wt) in GAUSS {
                     let x = xm + hw * g;
@@ -477,27 +350,26 @@ impl Law for MdLaw {
                 }
                 x0 = pc.x1;
             }
+            l.recycle();
             return un + 4.0 * self.g_star * ut;
         }
-        let m = h.active();
-        let mut ut = 0.0;
-        if m > 0 {
-            let dx = h.extent / m as f64;
-            for k in 0..m {
-                let w = (h.a - k as f64 * dx).clamp(0.0, dx);
-                let u = h.cell(k);
-                ut += w * (u[0] * u[0] + u[1] * u[1]);
-            }
-        }
         // Both halves: 2 × ½ (4G* w) |u|².
-        un + 4.0 * self.g_star * ut
+        un + 4.0 * self.g_star * self.grid_energy(c, h)
     }
 
-    fn tangential_force(&self, h: &MdHistory, n: DVec3) -> DVec3 {
-        if h.u.is_empty() && h.line.is_empty() {
+    fn tangential_force(&self, c: &PairConst, h: &MdHistory, n: DVec3) -> DVec3 {
+        if h.is_fresh() {
             return DVec3::ZERO;
         }
-        let t = self.load(h);
-        -(h.t1 * t[0] + n.cross(h.t1) * t[1])
+        let (t1, t) = if h.on_grid() {
+            (DVec3::from_array(h.grid().head.t1), self.grid_load(c, h))
+        } else {
+            let l = h.take_line();
+            let t = 8.0 * self.g_star * l.line_load();
+            let out = (l.t1, [t * l.dir[0], t * l.dir[1]]);
+            l.recycle();
+            out
+        };
+        -(t1 * t[0] + n.cross(t1) * t[1])
     }
 }

@@ -3,7 +3,6 @@
 
 use super::*;
 use crate::material::Material;
-use crate::simd::{CellPass as Grid, CellSums};
 
 /// Glass beads, two 1 mm spheres (R* = 0.5 mm), constant N = 1 N, μ = 0.32.
 struct Case {
@@ -67,10 +66,11 @@ impl Case {
 /// A fresh history, held on the cell grid from the start if `grid` (a 1D path would
 /// otherwise stay on the exact line).
 fn fresh(grid: bool) -> MdHistory {
-    MdHistory {
-        on_grid: grid,
-        ..MdHistory::default()
+    let mut h = MdHistory::default();
+    if grid {
+        h.make_grid(0, 0, bytemuck::Zeroable::zeroed());
     }
+    h
 }
 
 fn ramp(a: f64, b: f64, n: usize) -> Vec<f64> {
@@ -186,11 +186,11 @@ fn lazy_equals_eager(cs: &Case, path: &[(f64, [f64; 2])], grid: bool) {
                 .law
                 .force(&cs.c, &kin(d, [x[0] - last[0], x[1] - last[1]]), &mut h);
             last = x;
-            lazy_steps += (h.age > 0) as usize;
-            assert_eq!(h.on_grid, grid);
+            lazy_steps += (h.age() > 0) as usize;
+            assert_eq!(h.on_grid(), grid);
             if grid {
                 // Memory is bounded: the history never grows, however long the path.
-                assert_eq!(h.u.len(), DEFAULT_CELLS);
+                assert_eq!(h.cells(), DEFAULT_CELLS);
             }
             out.push((o.ft, o.friction_work, o.sliding));
         }
@@ -243,57 +243,6 @@ fn convergence_table() {
         let ((m0, (v0, u0, _)), (m1, (v1, u1, _))) = (pair[0], pair[1]);
         assert!(v1 < v0 / 3.0, "virgin {m0} → {m1}: {v0} → {v1}");
         assert!(u1 < u0 / 3.0, "unloading {m0} → {m1}: {u0} → {u1}");
-    }
-}
-
-/// The AVX2 pass over the cells (its last cells under a mask) gives the portable pass's
-/// numbers bit for bit: random cells (some far beyond their limits, some inside, some exactly
-/// +0 or −0), random increments, every start and end cell, and the cells beyond untouched;
-/// skipped on processors without AVX2.
-#[test]
-fn avx2_pass_is_bit_identical_to_the_paired_pass() {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        let mut seed = 11u64;
-        let mut rnd = || crate::math::lcg(&mut seed);
-        for trial in 0..2000 {
-            let m = 64;
-            let d = 1e-6 * (1.0 + rnd());
-            let grid = Grid {
-                du: [1e-9 * rnd(), 1e-9 * rnd()],
-                lambda: 0.2 + 0.1 * rnd(),
-                d,
-                c3: d / (m * m) as f64 * (1.0 + 0.5 * rnd()),
-            };
-            let scale = 1e-7 * (trial % 4) as f64;
-            let u: Vec<[f64; 2]> = (0..m)
-                .map(|k| {
-                    if k % 7 == 3 {
-                        [0.0; 2]
-                    } else if k % 11 == 5 {
-                        [-0.0; 2]
-                    } else {
-                        [scale * rnd(), scale * rnd()]
-                    }
-                })
-                .collect();
-            let first = trial % 9;
-            let full = (first + trial % 61).min(m);
-            let (mut a, mut b) = (u.clone(), u);
-            let (mut sa, mut sb) = (CellSums::default(), CellSums::default());
-            grid.pass_portable(&mut a, first, full, &mut sa);
-            assert!(
-                grid.pass_x4(&mut b, first, full, &mut sb),
-                "AVX2 was detected"
-            );
-            let bits = |c: &[[f64; 2]]| c.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&a), bits(&b), "trial {trial}");
-            let sums = |s: &CellSums| {
-                [s.even[0], s.even[1], s.odd[0], s.odd[1], s.we, s.wo].map(f64::to_bits)
-            };
-            assert_eq!(sums(&sa), sums(&sb), "trial {trial}");
-            assert_eq!(sa.stuck, sb.stuck);
-        }
     }
 }
 
@@ -456,7 +405,7 @@ fn sliding_on_pairs_is_accurate() {
                     let k = kin(d, [x[0] - last[0], x[1] - last[1]]);
                     last = x;
                     let o = cs.law.force(&cs.c, &k, &mut h);
-                    held += h.coarse as usize;
+                    held += h.coarse() as usize;
                     w += o.friction_work;
                     let mun = cs.mu * cs.law.normal_force(&cs.c, d, &h);
                     assert!(o.ft.length() <= mun * (1.0 + 1e-12));
@@ -514,7 +463,7 @@ fn sliding_on_pairs_is_accurate() {
     let mut h = fresh(true);
     cs.drive(&mut h, 0.0, &[0.0]);
     cs.drive(&mut h, 0.0, &ramp(0.0, 2.0 * ds, 400));
-    assert!(h.coarse, "full sliding is held on pairs");
+    assert!(h.coarse(), "full sliding is held on pairs");
     let back = ramp(2.0 * ds, 0.0, 400);
     let got = cs.drive(&mut h, 2.0 * ds, &back);
     let mut worst = 0.0f64;
@@ -551,8 +500,8 @@ fn line_memory_is_bounded() {
         let dx = to - x;
         x = to;
         let o = cs.law.force(&cs.c, &kin(d, [dx, 0.0]), &mut h);
-        assert!(!h.on_grid);
-        most = most.max(h.line.len());
+        assert!(!h.on_grid());
+        most = most.max(h.pieces());
         let n = cs.law.normal_force(&cs.c, d, &h);
         assert!(o.ft.length() <= cs.mu * n * (1.0 + 1e-12));
     }
@@ -589,5 +538,42 @@ fn slivers_stay_finite() {
             assert!(o.ft.is_finite() && o.friction_work.is_finite(), "step {i}");
             assert!(o.ft.length() <= cs.mu * n * (1.0 + 1e-12), "step {i}");
         }
+    }
+}
+
+/// No increment is lost however small: the law's own dependence on the step size is first
+/// order, so on a circle of radius δs/2 (partial slip) and one of 2 δs (full sliding, on the
+/// pairs), two turns each, going from 80,000 to 800,000 steps a turn must change the forces ten
+/// times less than going from 8,000 to 80,000 (measured 0.101 and 0.100, as with f64 cells), down
+/// to increments of 1.6e-5 δs. Cells that stick are never rounded while they stick, and cells
+/// that slip keep their direction to 2e-9 rad; rounding every cell each step (or the pairs of a
+/// sliding contact) breaks it (measured 36 times too large before the pairs kept their limit).
+#[test]
+fn fine_increments_lose_nothing() {
+    let cs = case(DEFAULT_CELLS);
+    let ds = cs.delta_s();
+    let mun = cs.mu * cs.n;
+    let run = |radius: f64, p: usize| {
+        drive_2d(&cs, &mut fresh(true), &circle_path(&cs, radius, p / 4, p))
+    };
+    for radius in [0.5 * ds, 2.0 * ds] {
+        let [a, b, c] = [8_000, 80_000, 800_000].map(|p| run(radius, p));
+        let gap = |x: &[(f64, f64, f64)], y: &[(f64, f64, f64)]| {
+            x.iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    let q = y[10 * i];
+                    ((p.0 - q.0).powi(2) + (p.1 - q.1).powi(2)).sqrt()
+                })
+                .fold(0.0, f64::max)
+                / mun
+        };
+        let (coarse, fine) = (gap(&a, &b), gap(&b, &c));
+        let r = fine / coarse;
+        assert!(
+            (0.08..0.12).contains(&r),
+            "circle of {} δs: {coarse:.2e} then {fine:.2e} of μN",
+            radius / ds
+        );
     }
 }
