@@ -6,6 +6,7 @@
 use super::store::{GridHead, GridMut, GridRef, MdHistory, COARSE};
 use super::{lazy_allowed, part_limit, MdLaw, FULL_EVERY, GROW, LAZY_MARGIN};
 use crate::law::{Kinematics, LawOut, PairConst};
+use crate::simd::{round_even, CellStep, WordPass, WordSums};
 
 /// Largest integer of a fixed cell's components.
 const FIX: f64 = 32767.0;
@@ -28,8 +29,8 @@ fn fixed(w: u32) -> [f64; 2] {
 fn to_fixed(s: [f64; 2]) -> u32 {
     let big = s[0].abs().max(s[1].abs());
     let f = if big > FIX { FIX / big } else { 1.0 };
-    let x = (s[0] * f).round() as i16 as u16 as u32;
-    let y = (s[1] * f).round() as i16 as u16 as u32;
+    let x = round_even(s[0] * f) as i16 as u16 as u32;
+    let y = round_even(s[1] * f) as i16 as u16 as u32;
     x | (y << 16)
 }
 
@@ -47,7 +48,7 @@ fn on_limit(w: u32, lim: f64) -> [f64; 2] {
 #[inline(always)]
 fn to_direction(v: [f64; 2], l: f64) -> u32 {
     let t = v[1] / (l + v[0].abs());
-    let i = (t * HALF_TAN).round() as i32;
+    let i = round_even(t * HALF_TAN) as i32;
     ((i as u32) & 0x7fff_ffff) | (((v[0] < 0.0) as u32) << 31)
 }
 
@@ -157,74 +158,15 @@ pub(super) struct Val {
     on: bool,
 }
 
-/// The constants of one step's pass over the cells: the increment (m), the shift that decodes
-/// the fixed cells and the one they are written with (m), 1/q and q, λ, the overlaps now and at
-/// the last step (m), c3 (m), and whether every fixed cell is rewritten (the shift folded).
-struct Pass {
-    du: [f64; 2],
-    shift: [f64; 2],
-    enc: [f64; 2],
-    q: f64,
-    inv_q: f64,
-    lambda: f64,
-    d: f64,
-    d_old: f64,
-    c3: f64,
-    fold: bool,
-}
-
-/// What a cell did in a step: its new displacement (m), and its slip work per unit stiffness
-/// and width (m²) if it slipped.
-struct Moved {
-    v: [f64; 2],
-    work: Option<f64>,
-}
-
-impl Pass {
-    /// Steps cell `k`, fully in contact before and after: moves it, slips it onto its limit
-    /// (writing its direction) or leaves it sticking (rewritten as fixed only if it was on its
-    /// limit or the shift is folded).
-    #[inline(always)]
-    fn step_full(&self, g: &mut GridMut, k: usize) -> Moved {
-        let w = g.cells[k];
-        let on = g.on_limit(k);
-        let kf = k as f64;
-        let poly = self.c3 * (3.0 * kf * (kf + 1.0) + 1.0);
-        let v = if on {
-            let u = on_limit(w, (self.lambda * (self.d_old - poly)).max(0.0));
-            [u[0] + self.du[0], u[1] + self.du[1]]
-        } else {
-            let s = fixed(w);
-            [s[0] * self.q + self.shift[0], s[1] * self.q + self.shift[1]]
-        };
-        let lim = (self.lambda * (self.d - poly)).max(0.0);
-        let qq = v[0] * v[0] + v[1] * v[1];
-        if qq > lim * lim {
-            let l = qq.sqrt();
-            let r = lim / l;
-            g.cells[k] = to_direction(v, l);
-            g.set_on_limit(k, true);
-            Moved {
-                v: [v[0] * r, v[1] * r],
-                work: Some(lim * (l - lim)),
-            }
-        } else {
-            if on || self.fold {
-                g.cells[k] = self.to_fixed(v);
-                g.set_on_limit(k, false);
-            }
-            Moved { v, work: None }
-        }
-    }
-
-    /// The fixed word of displacement `v` (m).
-    #[inline(always)]
-    fn to_fixed(&self, v: [f64; 2]) -> u32 {
-        to_fixed([
-            (v[0] - self.enc[0]) * self.inv_q,
-            (v[1] - self.enc[1]) * self.inv_q,
-        ])
-    }
+/// Steps cell `k` of `g`, fully in contact before and after, by the scalar pass: moves it,
+/// slips it onto its limit (writing its direction) or leaves it sticking (rewritten as fixed
+/// only if it was on its limit or the shift is folded).
+#[inline(always)]
+fn step_cell(p: &WordPass, g: &mut GridMut, k: usize) -> CellStep {
+    let st = p.cell(k, g.cells[k], g.on_limit(k));
+    g.cells[k] = st.word;
+    g.set_on_limit(k, st.on);
+    st
 }
 
 impl MdLaw {
@@ -422,7 +364,7 @@ impl MdLaw {
         } else {
             shift
         };
-        let pass = Pass {
+        let pass = WordPass {
             du,
             shift,
             enc,
@@ -433,6 +375,8 @@ impl MdLaw {
             d_old,
             c3,
             fold,
+            fix: FIX,
+            half_tan: HALF_TAN,
         };
         // Coarse: the words before the step are kept (in cache, not in the history), so that a
         // step that does not slip everywhere can be redone on the fine grid from that state.
@@ -451,11 +395,11 @@ impl MdLaw {
             while idx < full {
                 let kf = idx as f64;
                 let lim = (lambda * (d - c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0);
-                let mv = pass.step_full(&mut g, idx);
+                let mv = step_cell(&pass, &mut g, idx);
                 t = [t[0] + mv.v[0], t[1] + mv.v[1]];
                 idx += 1;
-                if let Some(w) = mv.work {
-                    slip_work += w;
+                if mv.on {
+                    slip_work += mv.work;
                     break;
                 }
                 stuck += 1;
@@ -471,14 +415,23 @@ impl MdLaw {
                 }
             }
         }
-        for k in idx..full {
-            let mv = pass.step_full(&mut g, k);
-            t = [t[0] + mv.v[0], t[1] + mv.v[1]];
-            match mv.work {
-                Some(w) => slip_work += w,
-                None => stuck += 1,
-            }
+        // The cells fully in contact four at a time (AVX2), the rest by the scalar pass in the
+        // same four lanes: the same numbers either way.
+        let mut sums = WordSums::default();
+        let mut kc = pass.run(&mut g.cells[..], &mut g.mask[..], idx, full, &mut sums);
+        while kc < full {
+            let mv = step_cell(&pass, &mut g, kc);
+            let j = (kc - idx) % 4;
+            sums.tx[j] += mv.v[0];
+            sums.ty[j] += mv.v[1];
+            sums.work[j] += mv.work;
+            sums.stuck += !mv.on as usize;
+            kc += 1;
         }
+        let lanes = |x: [f64; 4]| (x[0] + x[1]) + (x[2] + x[3]);
+        t = [t[0] + lanes(sums.tx), t[1] + lanes(sums.ty)];
+        slip_work += lanes(sums.work);
+        stuck += sums.stuck;
         t = [t[0] * dx, t[1] * dx];
         slip_work *= kcell * dx;
         let rim = Rim {
@@ -682,7 +635,7 @@ impl Rim {
     #[inline(always)]
     fn pass(
         &self,
-        p: &Pass,
+        p: &WordPass,
         g: &mut GridMut,
         first: usize,
         last: usize,
@@ -706,7 +659,7 @@ impl Rim {
             let w_new = (a - xl).clamp(0.0, dx);
             if w_new <= 0.0 {
                 // Out of contact: forget.
-                g.cells[idx] = p.to_fixed([0.0; 2]);
+                g.cells[idx] = p.fixed([0.0; 2]);
                 g.set_on_limit(idx, false);
                 continue;
             }
@@ -757,7 +710,7 @@ impl Rim {
                 t[1] += w_new * v[1] * sc;
             } else {
                 *stuck += 1;
-                g.cells[idx] = p.to_fixed(v);
+                g.cells[idx] = p.fixed(v);
                 g.set_on_limit(idx, false);
                 t[0] += w_new * v[0];
                 t[1] += w_new * v[1];

@@ -577,3 +577,88 @@ fn fine_increments_lose_nothing() {
         );
     }
 }
+
+/// The pass over the cells four at a time (AVX2) and the scalar pass in the same four lanes give
+/// the same words, masks and sums bit for bit: random cells of both forms (fixed ones near and
+/// far from their limits, some out of range), random increments and shifts, folded or not,
+/// every start and end cell; skipped on processors without AVX2 (the scalar pass is then the
+/// only one).
+#[test]
+fn avx2_pass_is_bit_identical_to_the_scalar_pass() {
+    use crate::simd::{WordPass, WordSums};
+    let mut seed = 11u64;
+    let mut rnd = || crate::math::lcg(&mut seed);
+    let mut vector_ran = 0;
+    for trial in 0..3000 {
+        let m = 64 + 64 * (trial % 2);
+        let d = 1e-6 * (1.0 + rnd());
+        let lambda = 0.2 + 0.1 * rnd();
+        let q = 1.5 * lambda * d / 32767.0 * (1.0 + rnd());
+        let scale = [1e-4, 1e-2, 1.0][trial % 3];
+        let p = WordPass {
+            du: [
+                scale * lambda * d * (rnd() - 0.5),
+                scale * lambda * d * (rnd() - 0.5),
+            ],
+            shift: [1e3 * q * (rnd() - 0.5), 1e3 * q * (rnd() - 0.5)],
+            enc: [0.5 * q * (rnd() - 0.5), 0.5 * q * (rnd() - 0.5)],
+            q,
+            inv_q: 1.0 / q,
+            lambda,
+            d,
+            d_old: d * (1.0 + 0.01 * (rnd() - 0.5)),
+            c3: d / (m * m) as f64 * (1.0 + 0.5 * rnd()),
+            fold: trial % 5 == 0,
+            fix: 32767.0,
+            half_tan: 1_073_741_823.0,
+        };
+        let words: Vec<u32> = (0..m).map(|_| (rnd() * 4_294_967_295.0) as u32).collect();
+        let mask: Vec<u64> = (0..m / 64)
+            .map(|_| ((rnd() * 4_294_967_295.0) as u64) << 32 | (rnd() * 4_294_967_295.0) as u64)
+            .collect();
+        let first = (trial * 7) % 40;
+        let to = (first + (trial * 13) % 90).min(m);
+        let scalar = |cells: &mut Vec<u32>, mk: &mut Vec<u64>, from: usize, s: &mut WordSums| {
+            for k in from..to {
+                let on = (mk[k >> 6] >> (k & 63)) & 1 != 0;
+                let st = p.cell(k, cells[k], on);
+                cells[k] = st.word;
+                let bit = 1u64 << (k & 63);
+                mk[k >> 6] = if st.on {
+                    mk[k >> 6] | bit
+                } else {
+                    mk[k >> 6] & !bit
+                };
+                let j = (k - first) % 4;
+                s.tx[j] += st.v[0];
+                s.ty[j] += st.v[1];
+                s.work[j] += st.work;
+                s.stuck += !st.on as usize;
+            }
+        };
+        let (mut wa, mut ma, mut sa) = (words.clone(), mask.clone(), WordSums::default());
+        scalar(&mut wa, &mut ma, first, &mut sa);
+        let (mut wb, mut mb, mut sb) = (words, mask, WordSums::default());
+        let k = p.run(&mut wb, &mut mb, first, to, &mut sb);
+        vector_ran += (k > first) as usize;
+        scalar(&mut wb, &mut mb, k, &mut sb);
+        assert_eq!(wa, wb, "trial {trial}: words");
+        assert_eq!(ma, mb, "trial {trial}: mask");
+        let bits = |s: &WordSums| {
+            [s.tx, s.ty, s.work]
+                .iter()
+                .flatten()
+                .map(|x| x.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&sa), bits(&sb), "trial {trial}: sums");
+        assert_eq!(sa.stuck, sb.stuck, "trial {trial}: stuck");
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        assert!(
+            vector_ran > 1000,
+            "the vector pass ran in {vector_ran} trials"
+        );
+    }
+}
