@@ -321,37 +321,15 @@ impl MdLaw {
         let full = ((a_old.min(a) * inv_dx) as usize).min(m);
         let c3 = dx * dx * inv3r;
         let shift = [g.head.shift[0] + du[0], g.head.shift[1] + du[1]];
-        let hd = &mut *g.head;
-        // The lazy prefix holds while its cells stay fully in contact and the contact has not
-        // moved farther than their margin plus the rise of their limits, λ (δ − δ_ref), and
-        // while the shift stays within half the largest limit. The motion since the last full
-        // pass is the shift to within the half quantum (per component) that pass left: the
-        // room is reduced by a quantum.
-        let lazy_ok = !COARSE
-            && hd.meta.lazy > 0
-            && (hd.meta.age as u32) < FULL_EVERY
-            && (hd.meta.lazy as usize) <= full
-            && lazy_allowed()
-            && shift[0].abs().max(shift[1].abs()) <= 0.5 * big_l
-            && {
-                let room = lambda * (LAZY_MARGIN * hd.d_ref + (d - hd.d_ref)) - q;
-                room > 0.0 && shift[0] * shift[0] + shift[1] * shift[1] <= room * room
-            };
-        let first = if lazy_ok {
-            hd.meta.age += 1;
-            let nl = hd.meta.lazy as f64;
-            t = [
-                hd.lazy_sum[0] + shift[0] * nl,
-                hd.lazy_sum[1] + shift[1] * nl,
-            ];
-            stuck += hd.meta.lazy as usize;
-            hd.meta.lazy as usize
-        } else {
-            if !COARSE {
-                (hd.meta.lazy, hd.meta.age) = (0, 0);
-                (hd.lazy_sum, hd.d_ref) = ([0.0; 2], d);
+        let lazy = lazy_start(g.head, COARSE, shift, full, [lambda, d, q, big_l]);
+        let lazy_ok = lazy.is_some();
+        let first = match lazy {
+            Some((tl, n)) => {
+                t = tl;
+                stuck += n;
+                n
             }
-            0
+            None => 0,
         };
         // A full pass folds the whole quanta of the shift into the fixed cells (exact: integers),
         // rewriting each of them.
@@ -391,43 +369,13 @@ impl MdLaw {
         let mut idx = first;
         // Re-evaluate the prefix on a full pass: it extends while cells keep their margin.
         if !COARSE && !lazy_ok {
-            let floor = LAZY_MARGIN * lambda * d;
-            while idx < full {
-                let kf = idx as f64;
-                let lim = (lambda * (d - c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0);
-                let mv = step_cell(&pass, &mut g, idx);
-                t = [t[0] + mv.v[0], t[1] + mv.v[1]];
-                idx += 1;
-                if mv.on {
-                    slip_work += mv.work;
-                    break;
-                }
-                stuck += 1;
-                let room = lim - floor;
-                let v = mv.v;
-                if room > 0.0 && v[0] * v[0] + v[1] * v[1] <= room * room {
-                    let s = fixed(g.cells[idx - 1]);
-                    g.head.meta.lazy = idx as u16;
-                    g.head.lazy_sum =
-                        [g.head.lazy_sum[0] + s[0] * q, g.head.lazy_sum[1] + s[1] * q];
-                } else {
-                    break;
-                }
-            }
+            let walk = prefix_walk(&pass, &mut g, full);
+            idx = walk.next;
+            t = [t[0] + walk.t[0], t[1] + walk.t[1]];
+            slip_work += walk.work;
+            stuck += walk.stuck;
         }
-        // The cells fully in contact four at a time (AVX2), the rest by the scalar pass in the
-        // same four lanes: the same numbers either way.
-        let mut sums = WordSums::default();
-        let mut kc = pass.run(&mut g.cells[..], &mut g.mask[..], idx, full, &mut sums);
-        while kc < full {
-            let mv = step_cell(&pass, &mut g, kc);
-            let j = (kc - idx) % 4;
-            sums.tx[j] += mv.v[0];
-            sums.ty[j] += mv.v[1];
-            sums.work[j] += mv.work;
-            sums.stuck += !mv.on as usize;
-            kc += 1;
-        }
+        let sums = full_cells(&pass, &mut g, idx, full);
         let lanes = |x: [f64; 4]| (x[0] + x[1]) + (x[2] + x[3]);
         t = [t[0] + lanes(sums.tx), t[1] + lanes(sums.ty)];
         slip_work += lanes(sums.work);
@@ -581,6 +529,113 @@ impl MdLaw {
             })
             .sum()
     }
+}
+
+/// Whether the lazy prefix of `hd` holds for a step that makes the shift `shift` (m), the cells
+/// `..full` fully in contact before and after it, `[λ, δ, q, λX²/R*]` (m but λ): if so its load
+/// (m) and its cell count (the age counted); if not, on the fine grid, the start of a full pass.
+/// It holds while its cells stay fully in contact and the contact has not moved farther than
+/// their margin plus the rise of their limits, λ (δ − δ_ref), and while the shift stays within
+/// half the largest limit. The motion since the last full pass is the shift to within the half
+/// quantum (per component) that pass left: the room is reduced by a quantum.
+#[inline(always)]
+fn lazy_start(
+    hd: &mut GridHead,
+    coarse: bool,
+    shift: [f64; 2],
+    full: usize,
+    [lambda, d, q, big_l]: [f64; 4],
+) -> Option<([f64; 2], usize)> {
+    let ok = !coarse
+        && hd.meta.lazy > 0
+        && (hd.meta.age as u32) < FULL_EVERY
+        && (hd.meta.lazy as usize) <= full
+        && lazy_allowed()
+        && shift[0].abs().max(shift[1].abs()) <= 0.5 * big_l
+        && {
+            let room = lambda * (LAZY_MARGIN * hd.d_ref + (d - hd.d_ref)) - q;
+            room > 0.0 && shift[0] * shift[0] + shift[1] * shift[1] <= room * room
+        };
+    if ok {
+        hd.meta.age += 1;
+        let nl = hd.meta.lazy as f64;
+        let t = [
+            hd.lazy_sum[0] + shift[0] * nl,
+            hd.lazy_sum[1] + shift[1] * nl,
+        ];
+        return Some((t, hd.meta.lazy as usize));
+    }
+    if !coarse {
+        (hd.meta.lazy, hd.meta.age) = (0, 0);
+        (hd.lazy_sum, hd.d_ref) = ([0.0; 2], d);
+    }
+    None
+}
+
+/// What a full pass's walk over the prefix did: the cell where it stopped, the load (m) and slip
+/// work (m²) of the cells it stepped, and how many stuck.
+struct Walk {
+    next: usize,
+    t: [f64; 2],
+    work: f64,
+    stuck: usize,
+}
+
+/// The full pass's walk over the cells fully in contact from the first: each cell stepped until
+/// one slips or keeps less than LAZY_MARGIN λδ to its limit; those that keep it become the lazy
+/// prefix of `g` (their fixed parts summed into its `lazy_sum`).
+#[inline(always)]
+fn prefix_walk(p: &WordPass, g: &mut GridMut, full: usize) -> Walk {
+    let floor = LAZY_MARGIN * p.lambda * p.d;
+    let mut w = Walk {
+        next: 0,
+        t: [0.0; 2],
+        work: 0.0,
+        stuck: 0,
+    };
+    while w.next < full {
+        let kf = w.next as f64;
+        let lim = (p.lambda * (p.d - p.c3 * (3.0 * kf * (kf + 1.0) + 1.0))).max(0.0);
+        let mv = step_cell(p, g, w.next);
+        w.t = [w.t[0] + mv.v[0], w.t[1] + mv.v[1]];
+        w.next += 1;
+        if mv.on {
+            w.work += mv.work;
+            break;
+        }
+        w.stuck += 1;
+        let room = lim - floor;
+        let v = mv.v;
+        if room > 0.0 && v[0] * v[0] + v[1] * v[1] <= room * room {
+            let s = fixed(g.cells[w.next - 1]);
+            g.head.meta.lazy = w.next as u16;
+            g.head.lazy_sum = [
+                g.head.lazy_sum[0] + s[0] * p.q,
+                g.head.lazy_sum[1] + s[1] * p.q,
+            ];
+        } else {
+            break;
+        }
+    }
+    w
+}
+
+/// The cells `idx..full` of `g` (fully in contact) four at a time (AVX2), the rest by the scalar
+/// pass in the same four lanes: the same numbers either way.
+#[inline(always)]
+fn full_cells(p: &WordPass, g: &mut GridMut, idx: usize, full: usize) -> WordSums {
+    let mut sums = WordSums::default();
+    let mut k = p.run(&mut g.cells[..], &mut g.mask[..], idx, full, &mut sums);
+    while k < full {
+        let mv = step_cell(p, g, k);
+        let j = (k - idx) % 4;
+        sums.tx[j] += mv.v[0];
+        sums.ty[j] += mv.v[1];
+        sums.work[j] += mv.work;
+        sums.stuck += !mv.on as usize;
+        k += 1;
+    }
+    sums
 }
 
 /// Returns a decoded field's buffer to the thread for reuse.
