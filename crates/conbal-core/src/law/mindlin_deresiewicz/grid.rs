@@ -80,7 +80,7 @@ impl Scale {
         Scale {
             m,
             dx,
-            a: h.a,
+            a: h.radius(c),
             d: h.d,
             c3: dx * dx * inv3r,
             inv3r,
@@ -199,7 +199,7 @@ impl MdLaw {
     fn store(&self, c: &PairConst, h: &mut MdHistory, u: &[Val], shift: [f64; 2]) {
         let (m, extent, a) = {
             let hd = h.grid().head;
-            (hd.meta.m as usize, hd.extent, hd.a)
+            (hd.meta.m as usize, hd.extent, hd.radius(c))
         };
         let need = if extent > 0.0 {
             ((a * m as f64 / extent) as usize + 2).next_multiple_of(2)
@@ -236,12 +236,11 @@ impl MdLaw {
         let shift = h.grid().head.shift;
         let (mut u, _) = self.decoded(c, h);
         let g = h.grid();
-        let (mut extent, mut a) = (g.head.extent, g.head.a);
+        let (mut extent, mut a) = (g.head.extent, g.head.radius(c));
         let m = u.len();
         // An unloaded history can be re-gridded exactly: fit the grid to the contact.
         if u.iter().all(|x| x.u == [0.0; 2]) && shift == [0.0; 2] {
             extent = a_new;
-            a = a.min(a_new);
         } else {
             let half = m / 2;
             let mut guard = 0;
@@ -264,8 +263,8 @@ impl MdLaw {
                 a = a.min(extent);
             }
         }
-        let hd = h.grid_mut().head;
-        (hd.extent, hd.a) = (extent, a);
+        // The radius at the last step, min(√(R*δ), X), is `a` with the new extent.
+        h.grid_mut().head.extent = extent;
         self.store(c, h, &u, [0.0; 2]);
         give_back(u);
     }
@@ -294,7 +293,7 @@ impl MdLaw {
             let hd = h.grid().head;
             let m_all = hd.meta.m as usize;
             let m = if COARSE { m_all / 2 } else { m_all };
-            (m, hd.extent, hd.a, hd.meta.cap as usize)
+            (m, hd.extent, hd.radius(c), hd.meta.cap as usize)
         };
         let a = a.min(extent);
         let dx = extent / m as f64;
@@ -409,7 +408,7 @@ impl MdLaw {
             return None;
         }
         let t = [kcell * t[0], kcell * t[1]];
-        (g.head.a, g.head.d, g.head.shift) = (a, d, enc);
+        (g.head.d, g.head.shift) = (d, enc);
         let cap = self.friction * n_el;
         let cap_slide = cap * (1.0 - 1e-9);
         let mut out = LawOut {
@@ -433,7 +432,7 @@ impl MdLaw {
         let (mut u, _) = self.decoded(c, h);
         let (extent, a) = {
             let hd = h.grid().head;
-            (hd.extent, hd.a)
+            (hd.extent, hd.radius(c))
         };
         merge_pairs(&mut u, extent, a);
         let half = u.len() / 2;
@@ -465,7 +464,7 @@ impl MdLaw {
         // Width in contact and Coulomb limit of fine cell k.
         let cell = |k: usize| {
             let xl = k as f64 * dx;
-            let w = (hd.a - xl).clamp(0.0, dx);
+            let w = (hd.radius(c) - xl).clamp(0.0, dx);
             let lim = part_limit(sc.lambda, hd.d, xl, xl + w, sc.inv3r);
             (w, if w > 0.0 { lim } else { 0.0 })
         };

@@ -336,7 +336,6 @@ impl MdLaw {
         let head = GridHead {
             t1: l.t1.to_array(),
             extent,
-            a: extent,
             d: extent * extent * c.inv_r_star,
             ..bytemuck::Zeroable::zeroed()
         };

@@ -57,9 +57,8 @@ pub(super) struct GridHead {
     pub(super) t1: [f64; 3],
     /// Extent X of the cell grid (m).
     pub(super) extent: f64,
-    /// Contact radius a at the last step (m).
-    pub(super) a: f64,
-    /// Overlap δ at the last step (m): the limits of the cells on their limit.
+    /// Overlap δ at the last step (m): the contact radius then, min(√(R*δ), X), and the limits
+    /// of the cells on their limit.
     pub(super) d: f64,
     /// Overlap at the last full pass (m).
     pub(super) d_ref: f64,
@@ -69,6 +68,14 @@ pub(super) struct GridHead {
     pub(super) shift: [f64; 2],
     /// Σ of the fixed parts (quantum × integers) of the lazy cells (m).
     pub(super) lazy_sum: [f64; 2],
+}
+
+impl GridHead {
+    /// Contact radius a at the last step (m): √(R*δ), within the grid.
+    #[inline(always)]
+    pub(super) fn radius(&self, c: &crate::law::PairConst) -> f64 {
+        (c.r_star * self.d).sqrt().min(self.extent)
+    }
 }
 
 /// Header of a history on a line.
@@ -406,7 +413,7 @@ impl MdHistory {
             }
             let h = self.grid().head;
             finite(&h.t1)
-                && finite(&[h.extent, h.a, h.d, h.d_ref])
+                && finite(&[h.extent, h.d, h.d_ref])
                 && finite(&h.shift)
                 && finite(&h.lazy_sum)
         } else {
