@@ -1,6 +1,6 @@
 //! How a `mindlin-deresiewicz` history is held: nothing for a pair out of contact, otherwise one
 //! allocation of 64-bit words holding a header and the field (a line's pieces, or the grid's
-//! cells at 32 bits each), so that a contact costs about 350 bytes instead of 1.2 kB
+//! cells at 32 bits each), so that a contact costs about 310 bytes instead of 1.2 kB
 //! (`docs/contact-law.md`, "Memory").
 //!
 //! A grid cell is one word of 32 bits, in one of two forms (its bit in the mask says which):
