@@ -37,10 +37,46 @@ pub struct WordPass {
     pub c3: f64,
     /// Every fixed cell is rewritten (the shift is folded).
     pub fold: bool,
-    /// Largest integer of a fixed cell's components.
-    pub fix: f64,
-    /// Units of the tangent of half a direction's angle.
-    pub half_tan: f64,
+}
+
+/// Largest integer of a fixed cell's components.
+pub const FIX: f64 = 32767.0;
+
+/// The tangent of half a direction's angle is held in units of 1 / (2³⁰ − 1).
+pub const HALF_TAN: f64 = 1_073_741_823.0;
+
+/// The integers of a fixed cell.
+#[inline(always)]
+pub fn fixed(w: u32) -> [f64; 2] {
+    [(w as u16 as i16) as f64, ((w >> 16) as u16 as i16) as f64]
+}
+
+/// A fixed cell of `s` quanta (rounded; scaled back into range along its direction if larger).
+#[inline(always)]
+pub fn to_fixed(s: [f64; 2]) -> u32 {
+    let big = s[0].abs().max(s[1].abs());
+    let f = if big > FIX { FIX / big } else { 1.0 };
+    let x = round_even(s[0] * f) as i16 as u16 as u32;
+    let y = round_even(s[1] * f) as i16 as u16 as u32;
+    x | (y << 16)
+}
+
+/// The displacement of a cell on its limit `lim` (m): the direction of word `w` times it.
+#[inline(always)]
+pub fn on_limit(w: u32, lim: f64) -> [f64; 2] {
+    let t = (((w << 1) as i32) >> 1) as f64 * (1.0 / HALF_TAN);
+    let f = lim / (1.0 + t * t);
+    let x = f * (1.0 - t * t);
+    [if w >> 31 != 0 { -x } else { x }, f * (2.0 * t)]
+}
+
+/// The word of a cell on its limit in the direction of `v`, of length `l` > 0: the tangent of
+/// half the angle from ±t1 (the sign of v's first component in the last bit).
+#[inline(always)]
+pub fn to_direction(v: [f64; 2], l: f64) -> u32 {
+    let t = v[1] / (l + v[0].abs());
+    let i = round_even(t * HALF_TAN) as i32;
+    ((i as u32) & 0x7fff_ffff) | (((v[0] < 0.0) as u32) << 31)
 }
 
 /// Sums of a pass in four lanes: lane j holds the cells first + j, first + j + 4, … (the load
@@ -100,24 +136,18 @@ impl WordPass {
         let lim_old = positive(self.lambda * (self.d_old - poly));
         let lim = positive(self.lambda * (self.d - poly));
         let v = if on {
-            let t = (((w << 1) as i32) >> 1) as f64 * (1.0 / self.half_tan);
-            let tt = t * t;
-            let f = lim_old / (1.0 + tt);
-            let x = f64::from_bits((f * (1.0 - tt)).to_bits() ^ (((w >> 31) as u64) << 63));
-            [x + self.du[0], f * (2.0 * t) + self.du[1]]
+            let u = on_limit(w, lim_old);
+            [u[0] + self.du[0], u[1] + self.du[1]]
         } else {
-            let sx = (((w << 16) as i32) >> 16) as f64;
-            let sy = ((w as i32) >> 16) as f64;
-            [sx * self.q + self.shift[0], sy * self.q + self.shift[1]]
+            let s = fixed(w);
+            [s[0] * self.q + self.shift[0], s[1] * self.q + self.shift[1]]
         };
         let qq = v[0] * v[0] + v[1] * v[1];
         if qq > lim * lim {
             let l = qq.sqrt();
             let r = lim / l;
-            let tn = v[1] / (l + v[0].abs());
-            let ti = round_even(tn * self.half_tan) as i32 as u32;
             CellStep {
-                word: (ti & 0x7fff_ffff) | (((v[0] < 0.0) as u32) << 31),
+                word: to_direction(v, l),
                 on: true,
                 v: [v[0] * r, v[1] * r],
                 work: lim * (l - lim),
@@ -137,13 +167,10 @@ impl WordPass {
     /// along its direction if larger.
     #[inline(always)]
     pub fn fixed(&self, v: [f64; 2]) -> u32 {
-        let ex = (v[0] - self.enc[0]) * self.inv_q;
-        let ey = (v[1] - self.enc[1]) * self.inv_q;
-        let big = ex.abs().max(ey.abs());
-        let f = if big > self.fix { self.fix / big } else { 1.0 };
-        let ix = round_even(ex * f) as i32 as u32;
-        let iy = round_even(ey * f) as i32 as u32;
-        (ix & 0xffff) | (iy << 16)
+        to_fixed([
+            (v[0] - self.enc[0]) * self.inv_q,
+            (v[1] - self.enc[1]) * self.inv_q,
+        ])
     }
 
     /// Steps the cells `first..to` four at a time while four remain, their sums into `s`;
@@ -182,13 +209,8 @@ impl WordPass {
         let to = to.min(cells.len()).min(64 * mask.len());
         let set = |x: f64| _mm256_set1_pd(x);
         let (lambda, d, d_old, c3) = (set(self.lambda), set(self.d), set(self.d_old), set(self.c3));
-        let (q, inv_q, fix, ht) = (
-            set(self.q),
-            set(self.inv_q),
-            set(self.fix),
-            set(self.half_tan),
-        );
-        let inv_ht = set(1.0 / self.half_tan);
+        let (q, inv_q, fix, ht) = (set(self.q), set(self.inv_q), set(FIX), set(HALF_TAN));
+        let inv_ht = set(1.0 / HALF_TAN);
         let (dux, duy) = (set(self.du[0]), set(self.du[1]));
         let (shx, shy) = (set(self.shift[0]), set(self.shift[1]));
         let (enx, eny) = (set(self.enc[0]), set(self.enc[1]));

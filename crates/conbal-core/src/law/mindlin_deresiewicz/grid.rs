@@ -6,51 +6,11 @@
 use super::store::{GridHead, GridMut, GridRef, MdHistory, COARSE};
 use super::{lazy_allowed, part_limit, MdLaw, FULL_EVERY, GROW, LAZY_MARGIN};
 use crate::law::{Kinematics, LawOut, PairConst};
-use crate::simd::{round_even, CellStep, WordPass, WordSums};
-
-/// Largest integer of a fixed cell's components.
-const FIX: f64 = 32767.0;
+use crate::simd::{fixed, on_limit, to_direction, to_fixed, CellStep, WordPass, WordSums, FIX};
 
 /// The quantum of the fixed cells is this times λX²/R*, the largest Coulomb limit of the grid:
 /// a fixed cell holds up to 1.5 times it relative to the shift, which is kept within half of it.
 const QUANTUM: f64 = 1.5 * (1.0 + 1e-5) / FIX;
-
-/// The tangent of half a direction's angle is held in units of 1 / (2³⁰ − 1).
-const HALF_TAN: f64 = 1_073_741_823.0;
-
-/// The integers of a fixed cell.
-#[inline(always)]
-fn fixed(w: u32) -> [f64; 2] {
-    [(w as u16 as i16) as f64, ((w >> 16) as u16 as i16) as f64]
-}
-
-/// A fixed cell of `s` quanta (rounded; scaled back into range along its direction if larger).
-#[inline(always)]
-fn to_fixed(s: [f64; 2]) -> u32 {
-    let big = s[0].abs().max(s[1].abs());
-    let f = if big > FIX { FIX / big } else { 1.0 };
-    let x = round_even(s[0] * f) as i16 as u16 as u32;
-    let y = round_even(s[1] * f) as i16 as u16 as u32;
-    x | (y << 16)
-}
-
-/// The displacement of a cell on its limit `lim` (m): the direction of word `w` times it.
-#[inline(always)]
-fn on_limit(w: u32, lim: f64) -> [f64; 2] {
-    let t = (((w << 1) as i32) >> 1) as f64 * (1.0 / HALF_TAN);
-    let f = lim / (1.0 + t * t);
-    let x = f * (1.0 - t * t);
-    [if w >> 31 != 0 { -x } else { x }, f * (2.0 * t)]
-}
-
-/// The word of a cell on its limit in the direction of `v`, of length `l` > 0: the tangent of
-/// half the angle from ±t1 (the sign of v's first component in the last bit).
-#[inline(always)]
-fn to_direction(v: [f64; 2], l: f64) -> u32 {
-    let t = v[1] / (l + v[0].abs());
-    let i = round_even(t * HALF_TAN) as i32;
-    ((i as u32) & 0x7fff_ffff) | (((v[0] < 0.0) as u32) << 31)
-}
 
 /// What a grid's words mean at its last step: the cell width (m), radius a and overlap δ (m),
 /// c3 = dx²/(3R*) and 1/(3R*) (1/m), λ, the quantum (m) and the shift (m).
@@ -146,6 +106,8 @@ impl Scale {
 thread_local! {
     /// Cells decoded to be re-gridded, merged or split (reused: no allocation per step).
     static FIELD: std::cell::RefCell<Vec<Val>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// The fine cells a grid of pairs is split into (reused).
+    static FINE: std::cell::RefCell<Vec<Val>> = const { std::cell::RefCell::new(Vec::new()) };
     /// The words and mask of the grid of pairs before a step (reused).
     static SAVED: std::cell::RefCell<(Vec<u32>, Vec<u64>)> =
         const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
@@ -352,8 +314,6 @@ impl MdLaw {
             d_old,
             c3,
             fold,
-            fix: FIX,
-            half_tan: HALF_TAN,
         };
         // Coarse: the words before the step are kept (in cache, not in the history), so that a
         // step that does not slip everywhere can be redone on the fine grid from that state.
@@ -468,7 +428,9 @@ impl MdLaw {
             let lim = part_limit(sc.lambda, hd.d, xl, xl + w, sc.inv3r);
             (w, if w > 0.0 { lim } else { 0.0 })
         };
-        let mut fine = vec![Val::default(); m];
+        let mut fine = FINE.with_borrow_mut(std::mem::take);
+        fine.clear();
+        fine.resize(m, Val::default());
         for (j, x) in u.iter().enumerate().take(m / 2) {
             let uc = x.u;
             let ((w0, l0), (w1, l1)) = (cell(2 * j), cell(2 * j + 1));
@@ -490,6 +452,7 @@ impl MdLaw {
         give_back(u);
         h.grid_mut().head.meta.flags &= !COARSE;
         self.store(c, h, &fine, shift);
+        FINE.with_borrow_mut(|f| *f = fine);
     }
 }
 

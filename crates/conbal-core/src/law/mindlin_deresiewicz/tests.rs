@@ -609,8 +609,6 @@ fn avx2_pass_is_bit_identical_to_the_scalar_pass() {
             d_old: d * (1.0 + 0.01 * (rnd() - 0.5)),
             c3: d / (m * m) as f64 * (1.0 + 0.5 * rnd()),
             fold: trial % 5 == 0,
-            fix: 32767.0,
-            half_tan: 1_073_741_823.0,
         };
         let words: Vec<u32> = (0..m).map(|_| (rnd() * 4_294_967_295.0) as u32).collect();
         let mask: Vec<u64> = (0..m / 64)
