@@ -1,7 +1,8 @@
 //! The per-particle views of the pair list that the force sums read (step 6 of the flow): for each
 //! particle, the pairs where it is i (contiguous, the list being sorted by i) and the pairs where
-//! it is j, in pair order. Summing over them in this fixed order, not by scattering, is what makes
-//! the sums independent of the number of threads.
+//! it is j, in pair order. Summing over them in this fixed order, not by scattering from several
+//! threads, is what makes the sums independent of the number of threads (the one-thread force
+//! loop scatters in pair order, which is the same order).
 
 use crate::state::World;
 

@@ -303,9 +303,106 @@ impl Gather {
     }
 }
 
-/// Contact forces of all listed pairs into `out`, in blocks of [`BLOCK`] pairs (module docs); laws
-/// that override [`Law::force_lanes`] work on several contacts per instruction. Each contact sees
-/// the same operations in the same order as in a single loop, and the sums run in pair order
+/// A particle's share of the step's contact forces, summed in pair order by the force loop when it
+/// runs on one thread ([`Target::Particles`]); one cache line each.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+pub(super) struct Acc {
+    /// Σ of the contact forces on the particle (N).
+    pub(super) f: DVec3,
+    /// Σ of their torques about its centre (N m).
+    pub(super) t: DVec3,
+}
+
+/// Where the force loop puts the outputs of the touching pairs.
+pub(super) enum Target<'a> {
+    /// One [`PairOut`] per listed pair, for the integration to sum per particle in pair order
+    /// (any number of threads).
+    Pairs(&'a mut [PairOut]),
+    /// Summed at once onto the particles (indexed as they are), in pair order; one thread only.
+    /// A particle's pairs with a smaller i come before those where it is i (the list is sorted by
+    /// i, and i < j but for a pair with its own image), so each sum takes its terms in the order
+    /// the integration takes them from [`Target::Pairs`]: the results are the same bit for bit,
+    /// without the per-pair outputs or their gathering.
+    Particles(&'a mut [Acc]),
+}
+
+/// What the block loop of [`leaf`] does with each pair's output.
+trait Sink {
+    /// Pair `q` (offset in the leaf) is apart now and touched at the last step.
+    fn clear(&mut self, q: usize);
+    /// Pair `q` (offset in the leaf), `pair`, of radii `ri`, `rj` (m), gives `o`.
+    fn put(&mut self, q: usize, pair: &Pair, o: PairOut, ri: f64, rj: f64);
+}
+
+/// [`Target::Pairs`] for one leaf's pairs.
+struct Outputs<'a> {
+    out: &'a mut [PairOut],
+    /// Written around the caches ([`STREAM_BYTES`]).
+    stream: bool,
+}
+
+impl Sink for Outputs<'_> {
+    #[inline(always)]
+    fn clear(&mut self, q: usize) {
+        self.out[q] = PairOut::default();
+    }
+
+    #[inline(always)]
+    fn put(&mut self, q: usize, _: &Pair, o: PairOut, _: f64, _: f64) {
+        if self.stream {
+            crate::simd::stream_line(&mut self.out[q], o);
+        } else {
+            self.out[q] = o;
+        }
+    }
+}
+
+/// [`Target::Particles`]: +F on j, −F on i, each with its torque F × n times the lever arm (the
+/// radius less half the overlap), as the integration sums [`PairOut`]s.
+struct Scatter<'a> {
+    acc: &'a mut [Acc],
+}
+
+impl Sink for Scatter<'_> {
+    #[inline(always)]
+    fn clear(&mut self, _: usize) {}
+
+    #[inline(always)]
+    fn put(&mut self, _: usize, pair: &Pair, o: PairOut, ri: f64, rj: f64) {
+        let (i, j) = (pair.i as usize, pair.j as usize);
+        if i != j {
+            let a = &mut self.acc[j];
+            a.f += o.f;
+            a.t += o.m * (rj - o.half_overlap);
+            let a = &mut self.acc[i];
+            a.f -= o.f;
+            a.t += o.m * (ri - o.half_overlap);
+        } else {
+            // A pair with its own image: −F and +F on the one particle, in that order.
+            let a = &mut self.acc[i];
+            a.f -= o.f;
+            a.t += o.m * (ri - o.half_overlap);
+            a.f += o.f;
+            a.t += o.m * (ri - o.half_overlap);
+        }
+    }
+}
+
+/// The step's constants of the block loop of [`leaf`].
+struct Step<'a, L> {
+    law: &'a L,
+    p: &'a Particles,
+    mass: Option<&'a [f64]>,
+    h: DMat3,
+    lg: DMat3,
+    dt: f64,
+    rotation: bool,
+}
+
+/// Contact forces of all listed pairs into `target`, in blocks of [`BLOCK`] pairs (module docs);
+/// laws that override [`Law::force_lanes`] work on several contacts per instruction. Each contact
+/// sees the same operations in the same order as in a single loop, and the sums run in pair order
 /// within each leaf of particles (the pairs `bounds[c]..bounds[c + 1]`, whose i is in leaf c)
 /// into `sums[c]`, for the caller to fold along the tree of [`crate::reduce`]: so the results
 /// depend neither on the blocking nor on the threads, and a process that owns whole chunks (whole
@@ -316,7 +413,7 @@ pub(super) fn pair_forces<L: Law>(
     bounds: &[usize],
     law: &L,
     hist: &mut [L::History],
-    out: &mut [PairOut],
+    target: Target,
     moments: &mut [DVec3],
     touched: &mut [bool],
     pairs: &[Pair],
@@ -326,136 +423,177 @@ pub(super) fn pair_forces<L: Law>(
     dt: f64,
     rotation: bool,
 ) {
-    let h = cell.h;
-    let lg = cell.l;
-    // When the step's data do not fit in the last-level cache, the outputs are written around
-    // it (read once, by the integration, after every other pair's), so that they do not evict
-    // what the loop reads.
-    let per_particle = std::mem::size_of::<DVec3>() * 4 + std::mem::size_of::<f64>() * 5;
-    let working_set = std::mem::size_of_val(out)
-        + std::mem::size_of_val(hist)
-        + std::mem::size_of_val(pairs)
-        + p.pos.len() * per_particle;
-    let stream = working_set > STREAM_BYTES;
-    let mass = law.needs_mass().then_some(mass);
-    // The block scratch is made once per thread: every stage writes the lanes it reads, so
-    // nothing passes from one block to the next.
-    let chunk = |pairs: &[Pair],
-                 hist: &mut [L::History],
-                 out: &mut [PairOut],
-                 moments: &mut [DVec3],
-                 touched: &mut [bool]| {
-        BLOCKS.with_borrow_mut(|b| {
-            let mut s = PairSums::default();
-            let Blocks {
-                g,
-                apart,
-                lanes,
-                res,
-                fm,
-            } = &mut **b;
-            for b0 in (0..pairs.len()).step_by(BLOCK) {
-                let b1 = (b0 + BLOCK).min(pairs.len());
-                // 1: branch vectors; touching pairs are listed (without branches), those that
-                // touched at the last step reset. A non-finite distance counts as touching, so
-                // that it is reported.
-                let (mut m, mut a) = (0, 0);
-                for (q, pair) in pairs[b0..b1].iter().enumerate() {
-                    if let Some(ahead) = pairs.get(b0 + q + AHEAD) {
-                        let j = ahead.j as usize;
-                        crate::simd::prefetch_value(&p.pos[j]);
-                        crate::simd::prefetch_value(&p.vel[j]);
-                        crate::simd::prefetch_value(&p.spin[j]);
-                        crate::simd::prefetch_value(&p.radius[j]);
-                        if let Some(mass) = mass {
-                            crate::simd::prefetch_value(&mass[j]);
-                        }
-                    }
-                    let (i, j) = (pair.i as usize, pair.j as usize);
-                    // Most pairs are inside the cell: skip the image shift for them.
-                    let mut l = p.pos[j] - p.pos[i];
-                    if pair.k != [0; 3] {
-                        l += h * pair.image().as_dvec3();
-                    }
-                    let (ri, rj) = (p.radius[i], p.radius[j]);
-                    let rs = ri + rj;
-                    let d2 = l.length_squared();
-                    let sep = d2 >= rs * rs;
-                    g.l[0][m] = l.x;
-                    g.l[1][m] = l.y;
-                    g.l[2][m] = l.z;
-                    g.dist[m] = d2;
-                    g.sum_r[m] = rs;
-                    g.ri[m] = ri;
-                    g.rj[m] = rj;
-                    g.pair[m] = b0 + q;
-                    apart[a] = q as u16;
-                    m += !sep as usize;
-                    a += (sep & touched[b0 + q]) as usize;
-                    touched[b0 + q] = !sep;
-                }
-                for &q in &apart[..a] {
-                    let q = b0 + q as usize;
-                    hist[q] = L::History::default();
-                    out[q] = PairOut::default();
-                    if L::MOMENTS {
-                        moments[q] = DVec3::ZERO;
-                    }
-                }
-                // 2: the normal, overlap and relative motion at the contact point.
-                g.gather(lanes, m, pairs, p, mass, rotation);
-                lanes.len = m;
-                match (rotation, L::MOMENTS) {
-                    (true, true) => g.kinematics::<true, true>(lanes, &lg, dt),
-                    (true, false) => g.kinematics::<true, false>(lanes, &lg, dt),
-                    (false, true) => g.kinematics::<false, true>(lanes, &lg, dt),
-                    (false, false) => g.kinematics::<false, false>(lanes, &lg, dt),
-                }
-                // 3: the law.
-                law.force_lanes(lanes, dt, &g.pair, hist, res);
-                // 4: forces, torque factors and force magnitudes lane by lane; then out, and
-                // the sums in pair order.
-                fm.compute(lanes, res);
-                for c in 0..m {
-                    let q = g.pair[c];
-                    let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
-                    if !fm.finite[c] {
-                        s.bad = s
-                            .bad
-                            .or(Some((p.id[pairs[q].i as usize], p.id[pairs[q].j as usize])));
-                    }
-                    let o = PairOut {
-                        f,
-                        m: DVec3::new(fm.m[0][c], fm.m[1][c], fm.m[2][c]),
-                        half_overlap: 0.5 * lanes.overlap[c],
-                    };
-                    if stream {
-                        crate::simd::stream_line(&mut out[q], o);
-                    } else {
-                        out[q] = o;
-                    }
-                    let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
-                    s.stress += outer(f, l);
-                    s.fsum += fm.len[c];
-                    s.contacts += 1;
-                    s.sliding += res.sliding[c] as usize;
-                    s.friction += res.friction_work[c];
-                    s.viscous += res.viscous_work[c];
-                    if L::MOMENTS {
-                        moments[q] =
-                            DVec3::new(res.moment[0][c], res.moment[1][c], res.moment[2][c]);
-                        s.rolling += res.rolling_work[c];
-                    }
-                }
-            }
-            if stream {
-                crate::simd::store_fence();
-            }
-            s
-        })
+    let st = Step {
+        law,
+        p,
+        mass: law.needs_mass().then_some(mass),
+        h: cell.h,
+        lg: cell.l,
+        dt,
+        rotation,
     };
     sums.resize(bounds.len().saturating_sub(1), PairSums::default());
-    by_chunks(bounds, pairs, hist, out, moments, touched, sums, &chunk);
+    match target {
+        Target::Pairs(out) => {
+            // When the step's data do not fit in the last-level cache, the outputs are written
+            // around it (read once, by the integration, after every other pair's), so that they
+            // do not evict what the loop reads.
+            let per_particle = std::mem::size_of::<DVec3>() * 4 + std::mem::size_of::<f64>() * 5;
+            let working_set = std::mem::size_of_val(out)
+                + std::mem::size_of_val(hist)
+                + std::mem::size_of_val(pairs)
+                + p.pos.len() * per_particle;
+            let stream = working_set > STREAM_BYTES;
+            let chunk = |pairs: &[Pair],
+                         hist: &mut [L::History],
+                         out: &mut [PairOut],
+                         moments: &mut [DVec3],
+                         touched: &mut [bool]| {
+                let mut sink = Outputs { out, stream };
+                let s = leaf(&st, pairs, hist, moments, touched, &mut sink);
+                if stream {
+                    crate::simd::store_fence();
+                }
+                s
+            };
+            by_chunks(bounds, pairs, hist, out, moments, touched, sums, &chunk);
+        }
+        Target::Particles(acc) => {
+            let mut sink = Scatter { acc };
+            let base = bounds[0];
+            for (c, s) in sums.iter_mut().enumerate() {
+                let (a, b) = (bounds[c] - base, bounds[c + 1] - base);
+                let m = if moments.is_empty() {
+                    &mut []
+                } else {
+                    &mut moments[a..b]
+                };
+                *s = leaf(
+                    &st,
+                    &pairs[a..b],
+                    &mut hist[a..b],
+                    m,
+                    &mut touched[a..b],
+                    &mut sink,
+                );
+            }
+        }
+    }
+}
+
+/// The forces of one leaf's pairs (`pairs`, with their histories, moments and touched flags),
+/// block by block, each touching pair's output into `sink`; returns the leaf's sums. The block
+/// scratch is made once per thread: every stage writes the lanes it reads, so nothing passes
+/// from one block to the next.
+fn leaf<L: Law, S: Sink>(
+    st: &Step<L>,
+    pairs: &[Pair],
+    hist: &mut [L::History],
+    moments: &mut [DVec3],
+    touched: &mut [bool],
+    sink: &mut S,
+) -> PairSums {
+    let (p, mass, h, dt) = (st.p, st.mass, st.h, st.dt);
+    BLOCKS.with_borrow_mut(|b| {
+        let mut s = PairSums::default();
+        let Blocks {
+            g,
+            apart,
+            lanes,
+            res,
+            fm,
+        } = &mut **b;
+        for b0 in (0..pairs.len()).step_by(BLOCK) {
+            let b1 = (b0 + BLOCK).min(pairs.len());
+            // 1: branch vectors; touching pairs are listed (without branches), those that
+            // touched at the last step reset. A non-finite distance counts as touching, so
+            // that it is reported.
+            let (mut m, mut a) = (0, 0);
+            for (q, pair) in pairs[b0..b1].iter().enumerate() {
+                if let Some(ahead) = pairs.get(b0 + q + AHEAD) {
+                    let j = ahead.j as usize;
+                    crate::simd::prefetch_value(&p.pos[j]);
+                    crate::simd::prefetch_value(&p.vel[j]);
+                    crate::simd::prefetch_value(&p.spin[j]);
+                    crate::simd::prefetch_value(&p.radius[j]);
+                    if let Some(mass) = mass {
+                        crate::simd::prefetch_value(&mass[j]);
+                    }
+                }
+                let (i, j) = (pair.i as usize, pair.j as usize);
+                // Most pairs are inside the cell: skip the image shift for them.
+                let mut l = p.pos[j] - p.pos[i];
+                if pair.k != [0; 3] {
+                    l += h * pair.image().as_dvec3();
+                }
+                let (ri, rj) = (p.radius[i], p.radius[j]);
+                let rs = ri + rj;
+                let d2 = l.length_squared();
+                let sep = d2 >= rs * rs;
+                g.l[0][m] = l.x;
+                g.l[1][m] = l.y;
+                g.l[2][m] = l.z;
+                g.dist[m] = d2;
+                g.sum_r[m] = rs;
+                g.ri[m] = ri;
+                g.rj[m] = rj;
+                g.pair[m] = b0 + q;
+                apart[a] = q as u16;
+                m += !sep as usize;
+                a += (sep & touched[b0 + q]) as usize;
+                touched[b0 + q] = !sep;
+            }
+            for &q in &apart[..a] {
+                let q = b0 + q as usize;
+                hist[q] = L::History::default();
+                sink.clear(q);
+                if L::MOMENTS {
+                    moments[q] = DVec3::ZERO;
+                }
+            }
+            // 2: the normal, overlap and relative motion at the contact point.
+            g.gather(lanes, m, pairs, p, mass, st.rotation);
+            lanes.len = m;
+            match (st.rotation, L::MOMENTS) {
+                (true, true) => g.kinematics::<true, true>(lanes, &st.lg, dt),
+                (true, false) => g.kinematics::<true, false>(lanes, &st.lg, dt),
+                (false, true) => g.kinematics::<false, true>(lanes, &st.lg, dt),
+                (false, false) => g.kinematics::<false, false>(lanes, &st.lg, dt),
+            }
+            // 3: the law.
+            st.law.force_lanes(lanes, dt, &g.pair, hist, res);
+            // 4: forces, torque factors and force magnitudes lane by lane; then the outputs,
+            // and the sums in pair order.
+            fm.compute(lanes, res);
+            for c in 0..m {
+                let q = g.pair[c];
+                let f = DVec3::new(fm.f[0][c], fm.f[1][c], fm.f[2][c]);
+                if !fm.finite[c] {
+                    s.bad = s
+                        .bad
+                        .or(Some((p.id[pairs[q].i as usize], p.id[pairs[q].j as usize])));
+                }
+                let o = PairOut {
+                    f,
+                    m: DVec3::new(fm.m[0][c], fm.m[1][c], fm.m[2][c]),
+                    half_overlap: 0.5 * lanes.overlap[c],
+                };
+                sink.put(q, &pairs[q], o, g.ri[c], g.rj[c]);
+                let l = DVec3::new(g.l[0][c], g.l[1][c], g.l[2][c]);
+                s.stress += outer(f, l);
+                s.fsum += fm.len[c];
+                s.contacts += 1;
+                s.sliding += res.sliding[c] as usize;
+                s.friction += res.friction_work[c];
+                s.viscous += res.viscous_work[c];
+                if L::MOMENTS {
+                    moments[q] = DVec3::new(res.moment[0][c], res.moment[1][c], res.moment[2][c]);
+                    s.rolling += res.rolling_work[c];
+                }
+            }
+        }
+        s
+    })
 }
 
 /// Runs `f` on the pairs of each leaf of particles (pairs `bounds[c]..bounds[c + 1]`, offsets

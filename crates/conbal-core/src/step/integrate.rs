@@ -2,7 +2,7 @@
 //! explicit central-difference integration with Cundall's local non-viscous damping (step 7).
 
 use super::accumulate::Csr;
-use super::forces::PairOut;
+use super::forces::{Acc, PairOut};
 use crate::math::Dim;
 use crate::state::World;
 use crate::LEAF;
@@ -46,15 +46,17 @@ impl Integrator {
         self.inv_inertia.extend(w.inertia.iter().map(|m| 1.0 / m));
     }
 
-    /// Sums the pair outputs `out` on every owned particle and advances their velocities, spins
-    /// and positions by one step of `w.dt` under the velocity gradient `w.cell.l` (a part's
-    /// ghosts are moved by their owners). Collective for a part.
-    /// `moments` holds each pair's rolling and twisting moment on j (empty for laws without).
+    /// Sums the pair outputs `out` on every owned particle (or takes the sums the force loop made
+    /// in `acc`, leaving it zero, when `out` is empty) and advances their velocities, spins and
+    /// positions by one step of `w.dt` under the velocity gradient `w.cell.l` (a part's ghosts
+    /// are moved by their owners). Collective for a part. `moments` holds each pair's rolling
+    /// and twisting moment on j (empty for laws without).
     pub(super) fn run(
         &mut self,
         w: &mut World,
         csr: &Csr,
         out: &[PairOut],
+        acc: &mut [Acc],
         moments: &[DVec3],
     ) -> BodySums {
         let dt = w.dt;
@@ -64,115 +66,183 @@ impl Integrator {
         } else {
             dt
         };
-        let alpha = w.params.dynamics.local_damping;
-        let rotation = w.params.dynamics.rotation;
-        let rolls = !moments.is_empty();
+        let own = w.ranks.own(w.particles.len());
         let two_d = w.dim() == Dim::Two;
-        let l = w.cell.l;
+        let p = &mut w.particles;
+        let up = Update {
+            dt,
+            kick,
+            alpha: w.params.dynamics.local_damping,
+            rotation: w.params.dynamics.rotation,
+            two_d,
+            l: w.cell.l,
+            mass: &w.mass,
+            inertia: &w.inertia,
+            inv_mass: &self.inv_mass,
+            inv_inertia: &self.inv_inertia,
+            id: &p.id,
+        };
+        let rolls = !moments.is_empty();
         let (i_start, j_start, j_pairs) = (&csr.i_start, &csr.j_start, &csr.j_pairs);
         let (self_pairs, pairs) = (csr.self_pairs, &w.nb.pairs);
-        let mass = &w.mass;
-        let inertia = &w.inertia;
-        let inv_mass = &self.inv_mass;
-        let inv_inertia = &self.inv_inertia;
-        let own = w.ranks.own(w.particles.len());
         let first = own.start;
-        let p = &mut w.particles;
         let radius = &p.radius;
-        let id = &p.id;
         let disp = &mut w.nb.disp[own.clone()];
-        p.pos[own.clone()]
+        let leaves = p.pos[own.clone()]
             .par_chunks_mut(LEAF)
             .zip(p.vel[own.clone()].par_chunks_mut(LEAF))
             .zip(p.spin[own.clone()].par_chunks_mut(LEAF))
-            .zip(disp.par_chunks_mut(LEAF))
-            .enumerate()
-            .map(|(ci, (((pos, vel), spin), disp))| {
-                let mut s = BodySums::default();
-                for k in 0..pos.len() {
-                    let i = first + ci * LEAF + k;
-                    // The outputs of the pairs where a particle further on is j lie elsewhere in
-                    // the list: ask for the first two of them ahead (a hint only).
-                    if let Some(&s0) = j_start.get(i + AHEAD) {
-                        for e in [s0 as usize, s0 as usize + 1] {
-                            if let Some(&q) = j_pairs.get(e) {
-                                crate::simd::prefetch_value(&out[q as usize]);
+            .zip(disp.par_chunks_mut(LEAF));
+        if out.is_empty() && !acc.is_empty() {
+            // The sums the force loop made: take them, and leave every particle's zero (the
+            // ghosts' too) for the next step's.
+            let (before, rest) = acc.split_at_mut(own.start);
+            let (mine, after) = rest.split_at_mut(own.len());
+            before.fill(Acc::default());
+            after.fill(Acc::default());
+            leaves
+                .zip(mine.par_chunks_mut(LEAF))
+                .enumerate()
+                .map(|(ci, ((((pos, vel), spin), disp), acc))| {
+                    let mut s = BodySums::default();
+                    for (k, a) in acc.iter_mut().enumerate() {
+                        let a = std::mem::take(a);
+                        let i = first + ci * LEAF + k;
+                        up.particle(&mut s, i, a.f, a.t, pos, vel, spin, disp, k);
+                    }
+                    s
+                })
+                .collect_into_vec(&mut self.sums);
+        } else {
+            leaves
+                .enumerate()
+                .map(|(ci, (((pos, vel), spin), disp))| {
+                    let mut s = BodySums::default();
+                    for k in 0..pos.len() {
+                        let i = first + ci * LEAF + k;
+                        // The outputs of the pairs where a particle further on is j lie
+                        // elsewhere in the list: ask for the first two of them ahead (a hint).
+                        if let Some(&s0) = j_start.get(i + AHEAD) {
+                            for e in [s0 as usize, s0 as usize + 1] {
+                                if let Some(&q) = j_pairs.get(e) {
+                                    crate::simd::prefetch_value(&out[q as usize]);
+                                }
                             }
                         }
-                    }
-                    // In pair order: first the pairs where i is j (their i is smaller), +f; then
-                    // those where it is i, −f (and +f too for a pair with its own image).
-                    let mut f = DVec3::ZERO;
-                    let mut t = DVec3::ZERO;
-                    for &e in &j_pairs[j_start[i] as usize..j_start[i + 1] as usize] {
-                        let o = &out[e as usize];
-                        f += o.f;
-                        t += o.m * (radius[i] - o.half_overlap);
-                        if rolls {
-                            t += moments[e as usize];
-                        }
-                    }
-                    let own = i_start[i] as usize..i_start[i + 1] as usize;
-                    if rolls {
-                        // −M on i, +M on j: a pair with its own image puts none on its particle.
-                        for (m, q) in moments[own.clone()].iter().zip(&pairs[own.clone()]) {
-                            if q.j as usize != i {
-                                t -= *m;
-                            }
-                        }
-                    }
-                    if self_pairs {
-                        for (o, q) in out[own.clone()].iter().zip(&pairs[own]) {
-                            f -= o.f;
+                        // In pair order: first the pairs where i is j (their i is smaller), +f;
+                        // then those where it is i, −f (and +f too for a pair with its own
+                        // image).
+                        let mut f = DVec3::ZERO;
+                        let mut t = DVec3::ZERO;
+                        for &e in &j_pairs[j_start[i] as usize..j_start[i + 1] as usize] {
+                            let o = &out[e as usize];
+                            f += o.f;
                             t += o.m * (radius[i] - o.half_overlap);
-                            if q.j as usize == i {
-                                f += o.f;
+                            if rolls {
+                                t += moments[e as usize];
+                            }
+                        }
+                        let own = i_start[i] as usize..i_start[i + 1] as usize;
+                        if rolls {
+                            // −M on i, +M on j: a pair with its own image puts none on its
+                            // particle.
+                            for (m, q) in moments[own.clone()].iter().zip(&pairs[own.clone()]) {
+                                if q.j as usize != i {
+                                    t -= *m;
+                                }
+                            }
+                        }
+                        if self_pairs {
+                            for (o, q) in out[own.clone()].iter().zip(&pairs[own]) {
+                                f -= o.f;
+                                t += o.m * (radius[i] - o.half_overlap);
+                                if q.j as usize == i {
+                                    f += o.f;
+                                    t += o.m * (radius[i] - o.half_overlap);
+                                }
+                            }
+                        } else {
+                            for o in &out[own] {
+                                f -= o.f;
                                 t += o.m * (radius[i] - o.half_overlap);
                             }
                         }
-                    } else {
-                        for o in &out[own] {
-                            f -= o.f;
-                            t += o.m * (radius[i] - o.half_overlap);
-                        }
+                        up.particle(&mut s, i, f, t, pos, vel, spin, disp, k);
                     }
-                    if two_d {
-                        f.z = 0.0;
-                        t.x = 0.0;
-                        t.y = 0.0;
-                    }
-                    s.unbalanced += f.length();
-                    let (v_new, wd) = damped_update(vel[k], f, alpha, kick * inv_mass[i]);
-                    s.damping += wd * kick;
-                    let v_mid = 0.5 * (vel[k] + v_new);
-                    s.kinetic += 0.5 * mass[i] * v_mid.length_squared();
-                    vel[k] = v_new;
-                    let mut dx = (v_new + l * pos[k]) * dt;
-                    if two_d {
-                        dx.z = 0.0;
-                    }
-                    pos[k] += dx;
-                    let step = v_new * dt;
-                    disp[k] += step;
-                    s.max_disp2 = s.max_disp2.max(disp[k].length_squared());
-                    let step2 = step.length_squared();
-                    if !s.fastest.0.is_nan() && (step2.is_nan() || step2 > s.fastest.0) {
-                        s.fastest = (step2, id[i]);
-                    }
-                    if rotation {
-                        let (w_new, wr) = damped_update(spin[k], t, alpha, kick * inv_inertia[i]);
-                        s.damping += wr * kick;
-                        let w_mid = 0.5 * (spin[k] + w_new);
-                        s.kinetic += 0.5 * inertia[i] * w_mid.length_squared();
-                        spin[k] = w_new;
-                    }
-                }
-                s
-            })
-            .collect_into_vec(&mut self.sums);
+                    s
+                })
+                .collect_into_vec(&mut self.sums);
+        }
         w.ranks
             .fold(&self.sums, LEAF, BodySums::add)
             .unwrap_or_default()
+    }
+}
+
+/// The step's constants of the integration of one particle.
+struct Update<'a> {
+    dt: f64,
+    /// Time over which the force acts on the velocity (s).
+    kick: f64,
+    alpha: f64,
+    rotation: bool,
+    two_d: bool,
+    l: glam::DMat3,
+    mass: &'a [f64],
+    inertia: &'a [f64],
+    inv_mass: &'a [f64],
+    inv_inertia: &'a [f64],
+    id: &'a [u32],
+}
+
+impl Update<'_> {
+    /// Advances particle `i` (entry `k` of its leaf's slices) under the force `f` and torque `t`
+    /// on it, and adds it to the leaf's sums `s`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn particle(
+        &self,
+        s: &mut BodySums,
+        i: usize,
+        mut f: DVec3,
+        mut t: DVec3,
+        pos: &mut [DVec3],
+        vel: &mut [DVec3],
+        spin: &mut [DVec3],
+        disp: &mut [DVec3],
+        k: usize,
+    ) {
+        let (dt, kick, alpha) = (self.dt, self.kick, self.alpha);
+        if self.two_d {
+            f.z = 0.0;
+            t.x = 0.0;
+            t.y = 0.0;
+        }
+        s.unbalanced += f.length();
+        let (v_new, wd) = damped_update(vel[k], f, alpha, kick * self.inv_mass[i]);
+        s.damping += wd * kick;
+        let v_mid = 0.5 * (vel[k] + v_new);
+        s.kinetic += 0.5 * self.mass[i] * v_mid.length_squared();
+        vel[k] = v_new;
+        let mut dx = (v_new + self.l * pos[k]) * dt;
+        if self.two_d {
+            dx.z = 0.0;
+        }
+        pos[k] += dx;
+        let step = v_new * dt;
+        disp[k] += step;
+        s.max_disp2 = s.max_disp2.max(disp[k].length_squared());
+        let step2 = step.length_squared();
+        if !s.fastest.0.is_nan() && (step2.is_nan() || step2 > s.fastest.0) {
+            s.fastest = (step2, self.id[i]);
+        }
+        if self.rotation {
+            let (w_new, wr) = damped_update(spin[k], t, alpha, kick * self.inv_inertia[i]);
+            s.damping += wr * kick;
+            let w_mid = 0.5 * (spin[k] + w_new);
+            s.kinetic += 0.5 * self.inertia[i] * w_mid.length_squared();
+            spin[k] = w_new;
+        }
     }
 }
 

@@ -11,8 +11,9 @@
 //! 7. the cell deforms, the strain and the energy account advance, the skin is checked.
 //!
 //! Forces are computed in parallel into a pair-indexed array and summed per particle in a fixed
-//! order, and every reduction uses fixed chunks, so results are bit-identical whatever the number
-//! of threads. Nothing allocates per step: the scratch grows with the pair list only.
+//! order (on one thread the force loop adds them onto the particles in that same order itself,
+//! [`forces::Target`]), and every reduction uses fixed chunks, so results are bit-identical
+//! whatever the number of threads. Nothing allocates per step: the scratch grows with the pair list only.
 
 mod accumulate;
 mod forces;
@@ -23,7 +24,7 @@ use crate::law::with_law;
 use crate::math::{ddot, sym};
 use crate::state::World;
 use accumulate::Csr;
-use forces::{pair_forces, PairOut, PairSums};
+use forces::{pair_forces, Acc, PairOut, PairSums, Target};
 use glam::DMat3;
 use integrate::{BodySums, Integrator};
 use retune::Retune;
@@ -87,8 +88,14 @@ pub enum StepError {
 /// Scratch of the force stage: per-pair outputs and contact flags, per-chunk sums.
 #[derive(Default)]
 struct ForceScratch {
-    /// Per listed pair: the force on j, its torque factor and half the overlap.
+    /// Per listed pair: the force on j, its torque factor and half the overlap (empty when the
+    /// force loop sums onto the particles itself).
     out: Vec<PairOut>,
+    /// Per particle: its force and torque, summed by the force loop on one thread (else empty;
+    /// zero between steps).
+    acc: Vec<Acc>,
+    /// The force loop has summed into `acc` since the integration last emptied it.
+    acc_dirty: bool,
     /// Per listed pair: the rolling and twisting moment on j (N m); empty for laws without.
     moments: Vec<glam::DVec3>,
     /// Per listed pair: it touched at the last step (its history and output may be non-zero).
@@ -139,6 +146,8 @@ impl ForceScratch {
     /// Frees the per-pair buffers (made again by the next step's preparation).
     fn release(&mut self) {
         self.out = Vec::new();
+        self.acc = Vec::new();
+        self.acc_dirty = false;
         self.moments = Vec::new();
         self.touched = Vec::new();
     }
@@ -226,9 +235,14 @@ impl Pipeline {
         }
         w.cell.l = l;
         lap(&mut self.profile.finish);
-        let body = self
-            .integrator
-            .run(w, &self.csr, &self.forces.out, &self.forces.moments);
+        let body = self.integrator.run(
+            w,
+            &self.csr,
+            &self.forces.out,
+            &mut self.forces.acc,
+            &self.forces.moments,
+        );
+        self.forces.acc_dirty = false;
         // A part's ghosts take their owners' new state at once: the outputs between two steps
         // see every pair as one process does, and the next step (and its rebuild) starts from it.
         w.ranks.update_ghosts(&mut w.particles);
@@ -279,8 +293,23 @@ impl Pipeline {
             self.integrator.refresh(w);
         }
         let f = &mut self.forces;
-        f.out.resize(pairs, PairOut::default());
-        if with_law!(&w.law, |law, _h| has_moments(law)) {
+        let moments = with_law!(&w.law, |law, _h| has_moments(law));
+        // On one thread the force loop sums onto the particles in the order the integration
+        // would (forces::Target): no per-pair outputs to write and gather. Laws with moments sum
+        // theirs in an order of their own, so they keep the per-pair outputs.
+        if rayon::current_num_threads() == 1 && !moments {
+            f.out = Vec::new();
+            let n = w.particles.len();
+            if f.acc_dirty || f.acc.len() != n {
+                f.acc.clear();
+                f.acc.resize(n, Acc::default());
+                f.acc_dirty = false;
+            }
+        } else {
+            f.acc = Vec::new();
+            f.out.resize(pairs, PairOut::default());
+        }
+        if moments {
             f.moments.resize(pairs, glam::DVec3::ZERO);
         } else {
             f.moments.clear();
@@ -300,10 +329,16 @@ impl Pipeline {
         let (pairs, parts, mass, cell) = (&w.nb.pairs, &w.particles, &w.mass, &w.cell);
         let (dt, rot) = (w.dt, w.params.dynamics.rotation);
         let f = &mut self.forces;
-        let (out, tch, chunks, bounds) = (&mut f.out, &mut f.touched, &mut f.sums, &f.bounds);
+        let (tch, chunks, bounds) = (&mut f.touched, &mut f.sums, &f.bounds);
         let moments = &mut f.moments;
+        let target = if f.out.len() == pairs.len() {
+            Target::Pairs(&mut f.out)
+        } else {
+            f.acc_dirty = true;
+            Target::Particles(&mut f.acc)
+        };
         with_law!(&mut w.law, |law, hist| pair_forces(
-            chunks, bounds, law, hist, out, moments, tch, pairs, parts, mass, cell, dt, rot
+            chunks, bounds, law, hist, target, moments, tch, pairs, parts, mass, cell, dt, rot
         ));
         // The first and last entries hold the pairs whose first particle is a ghost.
         let own = &chunks[1..chunks.len() - 1];

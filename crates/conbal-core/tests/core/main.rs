@@ -6,3 +6,4 @@ mod engine;
 mod grading;
 mod lattices;
 mod ranks;
+mod threads;
