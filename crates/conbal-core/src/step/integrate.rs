@@ -35,6 +35,50 @@ pub(super) struct Integrator {
     pub(super) inv_mass: Vec<f64>,
     pub(super) inv_inertia: Vec<f64>,
     sums: Vec<BodySums>,
+    /// A leaf's particles lane by lane, for the integration on one thread.
+    lanes: Box<LeafLanes>,
+}
+
+/// One leaf's particles as structures of arrays (x, y, z rows): the inputs of the integration,
+/// its new state, and each particle's terms of the sums, so that the update runs on several
+/// particles per instruction while each sees the operations of [`Update::particle`] in its order.
+struct LeafLanes {
+    f: [[f64; LEAF]; 3],
+    t: [[f64; LEAF]; 3],
+    v: [[f64; LEAF]; 3],
+    w: [[f64; LEAF]; 3],
+    x: [[f64; LEAF]; 3],
+    d: [[f64; LEAF]; 3],
+    /// |F| (N), the damping powers of the motion and the spin (W), the kinetic energies of each
+    /// at mid-step (J), the squared displacement since the rebuild and in this step (m²).
+    flen: [f64; LEAF],
+    power_v: [f64; LEAF],
+    power_w: [f64; LEAF],
+    ke_v: [f64; LEAF],
+    ke_w: [f64; LEAF],
+    disp2: [f64; LEAF],
+    step2: [f64; LEAF],
+}
+
+impl Default for LeafLanes {
+    fn default() -> LeafLanes {
+        let z = [[0.0; LEAF]; 3];
+        LeafLanes {
+            f: z,
+            t: z,
+            v: z,
+            w: z,
+            x: z,
+            d: z,
+            flen: [0.0; LEAF],
+            power_v: [0.0; LEAF],
+            power_w: [0.0; LEAF],
+            ke_v: [0.0; LEAF],
+            ke_w: [0.0; LEAF],
+            disp2: [0.0; LEAF],
+            step2: [0.0; LEAF],
+        }
+    }
 }
 
 impl Integrator {
@@ -88,11 +132,6 @@ impl Integrator {
         let first = own.start;
         let radius = &p.radius;
         let disp = &mut w.nb.disp[own.clone()];
-        let leaves = p.pos[own.clone()]
-            .par_chunks_mut(LEAF)
-            .zip(p.vel[own.clone()].par_chunks_mut(LEAF))
-            .zip(p.spin[own.clone()].par_chunks_mut(LEAF))
-            .zip(disp.par_chunks_mut(LEAF));
         if out.is_empty() && !acc.is_empty() {
             // The sums the force loop made: take them, and leave every particle's zero (the
             // ghosts' too) for the next step's.
@@ -100,21 +139,25 @@ impl Integrator {
             let (mine, after) = rest.split_at_mut(own.len());
             before.fill(Acc::default());
             after.fill(Acc::default());
-            leaves
-                .zip(mine.par_chunks_mut(LEAF))
-                .enumerate()
-                .map(|(ci, ((((pos, vel), spin), disp), acc))| {
-                    let mut s = BodySums::default();
-                    for (k, a) in acc.iter_mut().enumerate() {
-                        let a = std::mem::take(a);
-                        let i = first + ci * LEAF + k;
-                        up.particle(&mut s, i, a.f, a.t, pos, vel, spin, disp, k);
-                    }
-                    s
-                })
-                .collect_into_vec(&mut self.sums);
+            // One thread: leaf by leaf, lane by lane.
+            self.sums.clear();
+            let ll = &mut self.lanes;
+            let chunks = p.pos[own.clone()]
+                .chunks_mut(LEAF)
+                .zip(p.vel[own.clone()].chunks_mut(LEAF))
+                .zip(p.spin[own.clone()].chunks_mut(LEAF))
+                .zip(disp.chunks_mut(LEAF))
+                .zip(mine.chunks_mut(LEAF));
+            for (ci, ((((pos, vel), spin), disp), acc)) in chunks.enumerate() {
+                let i0 = first + ci * LEAF;
+                self.sums.push(up.leaf(ll, i0, pos, vel, spin, disp, acc));
+            }
         } else {
-            leaves
+            p.pos[own.clone()]
+                .par_chunks_mut(LEAF)
+                .zip(p.vel[own.clone()].par_chunks_mut(LEAF))
+                .zip(p.spin[own.clone()].par_chunks_mut(LEAF))
+                .zip(disp.par_chunks_mut(LEAF))
                 .enumerate()
                 .map(|(ci, (((pos, vel), spin), disp))| {
                     let mut s = BodySums::default();
@@ -196,6 +239,114 @@ struct Update<'a> {
 }
 
 impl Update<'_> {
+    /// [`Update::particle`] for the particles of one leaf (first index `i0`) under the sums of
+    /// `acc`, which it leaves zero, lane by lane; returns the leaf's sums, taken in particle
+    /// order.
+    #[allow(clippy::too_many_arguments)]
+    fn leaf(
+        &self,
+        ll: &mut LeafLanes,
+        i0: usize,
+        pos: &mut [DVec3],
+        vel: &mut [DVec3],
+        spin: &mut [DVec3],
+        disp: &mut [DVec3],
+        acc: &mut [Acc],
+    ) -> BodySums {
+        let n = pos.len().min(LEAF);
+        let (dt, kick, alpha, l) = (self.dt, self.kick, self.alpha, self.l);
+        for k in 0..n {
+            let a = std::mem::take(&mut acc[k]);
+            let (f, t) = (a.f, a.t);
+            for c in 0..3 {
+                ll.f[c][k] = f[c];
+                ll.t[c][k] = t[c];
+                ll.v[c][k] = vel[k][c];
+                ll.w[c][k] = spin[k][c];
+                ll.x[c][k] = pos[k][c];
+                ll.d[c][k] = disp[k][c];
+            }
+        }
+        if self.two_d {
+            for k in 0..n {
+                ll.f[2][k] = 0.0;
+                ll.t[0][k] = 0.0;
+                ll.t[1][k] = 0.0;
+            }
+        }
+        let (inv_m, mass) = (&self.inv_mass[i0..i0 + n], &self.mass[i0..i0 + n]);
+        let (gx, gy, gz) = (l.x_axis, l.y_axis, l.z_axis);
+        for k in 0..n {
+            let (fx, fy, fz) = (ll.f[0][k], ll.f[1][k], ll.f[2][k]);
+            ll.flen[k] = (fx * fx + fy * fy + fz * fz).sqrt();
+            let (vx, vy, vz) = (ll.v[0][k], ll.v[1][k], ll.v[2][k]);
+            let ([nx, ny, nz], power) =
+                damped_lanes([vx, vy, vz], [fx, fy, fz], alpha, kick * inv_m[k]);
+            ll.power_v[k] = power;
+            let (mx, my, mz) = (0.5 * (vx + nx), 0.5 * (vy + ny), 0.5 * (vz + nz));
+            ll.ke_v[k] = 0.5 * mass[k] * (mx * mx + my * my + mz * mz);
+            ll.v[0][k] = nx;
+            ll.v[1][k] = ny;
+            ll.v[2][k] = nz;
+            let (px, py, pz) = (ll.x[0][k], ll.x[1][k], ll.x[2][k]);
+            // (v + L x) dt, L x summed column by column as glam does.
+            let dxx = (nx + (gx.x * px + gy.x * py + gz.x * pz)) * dt;
+            let dxy = (ny + (gx.y * px + gy.y * py + gz.y * pz)) * dt;
+            let dxz = if self.two_d {
+                0.0
+            } else {
+                (nz + (gx.z * px + gy.z * py + gz.z * pz)) * dt
+            };
+            ll.x[0][k] = px + dxx;
+            ll.x[1][k] = py + dxy;
+            ll.x[2][k] = pz + dxz;
+            let (sx, sy, sz) = (nx * dt, ny * dt, nz * dt);
+            let (dx, dy, dz) = (ll.d[0][k] + sx, ll.d[1][k] + sy, ll.d[2][k] + sz);
+            ll.d[0][k] = dx;
+            ll.d[1][k] = dy;
+            ll.d[2][k] = dz;
+            ll.disp2[k] = dx * dx + dy * dy + dz * dz;
+            ll.step2[k] = sx * sx + sy * sy + sz * sz;
+        }
+        if self.rotation {
+            let inv_i = &self.inv_inertia[i0..i0 + n];
+            let inertia = &self.inertia[i0..i0 + n];
+            for k in 0..n {
+                let (wx, wy, wz) = (ll.w[0][k], ll.w[1][k], ll.w[2][k]);
+                let t = [ll.t[0][k], ll.t[1][k], ll.t[2][k]];
+                let ([nx, ny, nz], power) = damped_lanes([wx, wy, wz], t, alpha, kick * inv_i[k]);
+                ll.power_w[k] = power;
+                let (mx, my, mz) = (0.5 * (wx + nx), 0.5 * (wy + ny), 0.5 * (wz + nz));
+                ll.ke_w[k] = 0.5 * inertia[k] * (mx * mx + my * my + mz * mz);
+                ll.w[0][k] = nx;
+                ll.w[1][k] = ny;
+                ll.w[2][k] = nz;
+            }
+        }
+        let mut s = BodySums::default();
+        for k in 0..n {
+            s.unbalanced += ll.flen[k];
+            s.damping += ll.power_v[k] * kick;
+            s.kinetic += ll.ke_v[k];
+            s.max_disp2 = s.max_disp2.max(ll.disp2[k]);
+            let step2 = ll.step2[k];
+            if !s.fastest.0.is_nan() && (step2.is_nan() || step2 > s.fastest.0) {
+                s.fastest = (step2, self.id[i0 + k]);
+            }
+            if self.rotation {
+                s.damping += ll.power_w[k] * kick;
+                s.kinetic += ll.ke_w[k];
+            }
+            vel[k] = DVec3::new(ll.v[0][k], ll.v[1][k], ll.v[2][k]);
+            pos[k] = DVec3::new(ll.x[0][k], ll.x[1][k], ll.x[2][k]);
+            disp[k] = DVec3::new(ll.d[0][k], ll.d[1][k], ll.d[2][k]);
+            if self.rotation {
+                spin[k] = DVec3::new(ll.w[0][k], ll.w[1][k], ll.w[2][k]);
+            }
+        }
+        s
+    }
+
     /// Advances particle `i` (entry `k` of its leaf's slices) under the force `f` and torque `t`
     /// on it, and adds it to the leaf's sums `s`.
     #[allow(clippy::too_many_arguments)]
@@ -262,6 +413,20 @@ impl BodySums {
             },
         }
     }
+}
+
+/// [`damped_update`] on components, with the same operations in the same order (for lanes).
+#[inline(always)]
+fn damped_lanes(v: [f64; 3], f: [f64; 3], alpha: f64, dt_over_m: f64) -> ([f64; 3], f64) {
+    let h = 0.5 * dt_over_m;
+    let fd = std::array::from_fn::<f64, 3, _>(|c| {
+        let est = v[c] + f[c] * h;
+        -alpha * f[c].abs() * est.signum() * (est != 0.0) as i32 as f64
+    });
+    let n: [f64; 3] = std::array::from_fn(|c| v[c] + (f[c] + fd[c]) * dt_over_m);
+    let m: [f64; 3] = std::array::from_fn(|c| 0.5 * (v[c] + n[c]));
+    let power = -(fd[0] * m[0] + fd[1] * m[1] + fd[2] * m[2]);
+    (n, power)
 }
 
 /// Central-difference velocity update with Cundall's local damping: each component of the force is
