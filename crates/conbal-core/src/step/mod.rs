@@ -13,7 +13,8 @@
 //! Forces are computed in parallel into a pair-indexed array and summed per particle in a fixed
 //! order (on one thread the force loop adds them onto the particles in that same order itself,
 //! [`forces::Target`]), and every reduction uses fixed chunks, so results are bit-identical
-//! whatever the number of threads. Nothing allocates per step: the scratch grows with the pair list only.
+//! whatever the number of threads. Nothing allocates per step: the scratch grows with the pair
+//! list only.
 
 mod accumulate;
 mod forces;
