@@ -159,61 +159,67 @@ impl Integrator {
                 .zip(p.spin[own.clone()].par_chunks_mut(LEAF))
                 .zip(disp.par_chunks_mut(LEAF))
                 .enumerate()
-                .map(|(ci, (((pos, vel), spin), disp))| {
-                    let mut s = BodySums::default();
-                    for k in 0..pos.len() {
-                        let i = first + ci * LEAF + k;
-                        // The outputs of the pairs where a particle further on is j lie
-                        // elsewhere in the list: ask for the first two of them ahead (a hint).
-                        if let Some(&s0) = j_start.get(i + AHEAD) {
-                            for e in [s0 as usize, s0 as usize + 1] {
-                                if let Some(&q) = j_pairs.get(e) {
-                                    crate::simd::prefetch_value(&out[q as usize]);
+                // Each worker gathers a leaf's sums into its own buffer, then integrates the leaf
+                // lane by lane as on one thread.
+                .map_init(
+                    || (LeafLanes::default(), [Acc::default(); LEAF]),
+                    |(ll, sums), (ci, (((pos, vel), spin), disp))| {
+                        let n = pos.len();
+                        for (k, sum) in sums[..n].iter_mut().enumerate() {
+                            let i = first + ci * LEAF + k;
+                            // The outputs of the pairs where a particle further on is j lie
+                            // elsewhere in the list: ask for the first two of them ahead (a hint).
+                            if let Some(&s0) = j_start.get(i + AHEAD) {
+                                for e in [s0 as usize, s0 as usize + 1] {
+                                    if let Some(&q) = j_pairs.get(e) {
+                                        crate::simd::prefetch_value(&out[q as usize]);
+                                    }
                                 }
                             }
-                        }
-                        // In pair order: first the pairs where i is j (their i is smaller), +f;
-                        // then those where it is i, −f (and +f too for a pair with its own
-                        // image).
-                        let mut f = DVec3::ZERO;
-                        let mut t = DVec3::ZERO;
-                        for &e in &j_pairs[j_start[i] as usize..j_start[i + 1] as usize] {
-                            let o = &out[e as usize];
-                            f += o.f;
-                            t += o.m * (radius[i] - o.half_overlap);
-                            if rolls {
-                                t += moments[e as usize];
-                            }
-                        }
-                        let own = i_start[i] as usize..i_start[i + 1] as usize;
-                        if rolls {
-                            // −M on i, +M on j: a pair with its own image puts none on its
-                            // particle.
-                            for (m, q) in moments[own.clone()].iter().zip(&pairs[own.clone()]) {
-                                if q.j as usize != i {
-                                    t -= *m;
-                                }
-                            }
-                        }
-                        if self_pairs {
-                            for (o, q) in out[own.clone()].iter().zip(&pairs[own]) {
-                                f -= o.f;
+                            // In pair order: first the pairs where i is j (their i is smaller), +f;
+                            // then those where it is i, −f (and +f too for a pair with its own
+                            // image).
+                            let mut f = DVec3::ZERO;
+                            let mut t = DVec3::ZERO;
+                            for &e in &j_pairs[j_start[i] as usize..j_start[i + 1] as usize] {
+                                let o = &out[e as usize];
+                                f += o.f;
                                 t += o.m * (radius[i] - o.half_overlap);
-                                if q.j as usize == i {
-                                    f += o.f;
+                                if rolls {
+                                    t += moments[e as usize];
+                                }
+                            }
+                            let own = i_start[i] as usize..i_start[i + 1] as usize;
+                            if rolls {
+                                // −M on i, +M on j: a pair with its own image puts none on its
+                                // particle.
+                                for (m, q) in moments[own.clone()].iter().zip(&pairs[own.clone()]) {
+                                    if q.j as usize != i {
+                                        t -= *m;
+                                    }
+                                }
+                            }
+                            if self_pairs {
+                                for (o, q) in out[own.clone()].iter().zip(&pairs[own]) {
+                                    f -= o.f;
+                                    t += o.m * (radius[i] - o.half_overlap);
+                                    if q.j as usize == i {
+                                        f += o.f;
+                                        t += o.m * (radius[i] - o.half_overlap);
+                                    }
+                                }
+                            } else {
+                                for o in &out[own] {
+                                    f -= o.f;
                                     t += o.m * (radius[i] - o.half_overlap);
                                 }
                             }
-                        } else {
-                            for o in &out[own] {
-                                f -= o.f;
-                                t += o.m * (radius[i] - o.half_overlap);
-                            }
+                            *sum = Acc { f, t };
                         }
-                        up.particle(&mut s, i, f, t, pos, vel, spin, disp, k);
-                    }
-                    s
-                })
+                        let i0 = first + ci * LEAF;
+                        up.leaf(ll, i0, pos, vel, spin, disp, &mut sums[..n])
+                    },
+                )
                 .collect_into_vec(&mut self.sums);
         }
         w.ranks
@@ -346,11 +352,63 @@ impl Update<'_> {
         }
         s
     }
+}
 
+impl BodySums {
+    /// The sums of two runs of particles (the fastest of the first wins a tie; NaN wins).
+    pub(super) fn add(a: BodySums, b: BodySums) -> BodySums {
+        BodySums {
+            unbalanced: a.unbalanced + b.unbalanced,
+            damping: a.damping + b.damping,
+            kinetic: a.kinetic + b.kinetic,
+            max_disp2: a.max_disp2.max(b.max_disp2),
+            fastest: if !a.fastest.0.is_nan() && (b.fastest.0.is_nan() || b.fastest.0 > a.fastest.0)
+            {
+                b.fastest
+            } else {
+                a.fastest
+            },
+        }
+    }
+}
+
+/// [`damped_update`] on components, with the same operations in the same order (for lanes).
+#[inline(always)]
+fn damped_lanes(v: [f64; 3], f: [f64; 3], alpha: f64, dt_over_m: f64) -> ([f64; 3], f64) {
+    let h = 0.5 * dt_over_m;
+    let fd = std::array::from_fn::<f64, 3, _>(|c| {
+        let est = v[c] + f[c] * h;
+        -alpha * f[c].abs() * est.signum() * (est != 0.0) as i32 as f64
+    });
+    let n: [f64; 3] = std::array::from_fn(|c| v[c] + (f[c] + fd[c]) * dt_over_m);
+    let m: [f64; 3] = std::array::from_fn(|c| 0.5 * (v[c] + n[c]));
+    let power = -(fd[0] * m[0] + fd[1] * m[1] + fd[2] * m[2]);
+    (n, power)
+}
+
+/// Central-difference velocity update with Cundall's local damping: each component of the force is
+/// reduced by α|F| against the sign of the velocity at t (estimated as v(t−dt/2) + ½ a dt).
+/// Returns the new velocity and the damping power (W, ≥ 0) at mid-step velocity.
+#[cfg(test)]
+fn damped_update(v: DVec3, f: DVec3, alpha: f64, dt_over_m: f64) -> (DVec3, f64) {
+    let est = v + f * (0.5 * dt_over_m);
+    let fd = DVec3::new(
+        -alpha * f.x.abs() * est.x.signum() * (est.x != 0.0) as i32 as f64,
+        -alpha * f.y.abs() * est.y.signum() * (est.y != 0.0) as i32 as f64,
+        -alpha * f.z.abs() * est.z.signum() * (est.z != 0.0) as i32 as f64,
+    );
+    let v_new = v + (f + fd) * dt_over_m;
+    let power = -fd.dot(0.5 * (v + v_new));
+    (v_new, power)
+}
+
+#[cfg(test)]
+impl Update<'_> {
+    /// The update of one particle with vector arithmetic: the reference that [`Update::leaf`]'s
+    /// lanes must equal bit for bit.
     /// Advances particle `i` (entry `k` of its leaf's slices) under the force `f` and torque `t`
     /// on it, and adds it to the leaf's sums `s`.
     #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
     fn particle(
         &self,
         s: &mut BodySums,
@@ -397,50 +455,81 @@ impl Update<'_> {
     }
 }
 
-impl BodySums {
-    /// The sums of two runs of particles (the fastest of the first wins a tie; NaN wins).
-    pub(super) fn add(a: BodySums, b: BodySums) -> BodySums {
-        BodySums {
-            unbalanced: a.unbalanced + b.unbalanced,
-            damping: a.damping + b.damping,
-            kinetic: a.kinetic + b.kinetic,
-            max_disp2: a.max_disp2.max(b.max_disp2),
-            fastest: if !a.fastest.0.is_nan() && (b.fastest.0.is_nan() || b.fastest.0 > a.fastest.0)
-            {
-                b.fastest
-            } else {
-                a.fastest
-            },
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::lcg;
+
+    /// A leaf integrated lane by lane equals the particles integrated one by one with vector
+    /// arithmetic, bit for bit: positions, velocities, spins, displacements and every sum, in
+    /// 2D and 3D, with and without rotation and damping, on a full leaf and a short one.
+    #[test]
+    fn lanes_equal_the_particle_by_particle_update() {
+        let mut seed = 7u64;
+        let mut rnd = move || lcg(&mut seed) - 0.5;
+        for case in 0..16 {
+            let n = if case % 2 == 0 { LEAF } else { 37 };
+            let mut v3 = |s: f64| DVec3::new(s * rnd(), s * rnd(), s * rnd());
+            let pos: Vec<DVec3> = (0..n).map(|_| v3(1e-2)).collect();
+            let vel: Vec<DVec3> = (0..n).map(|_| v3(1e-3)).collect();
+            let spin: Vec<DVec3> = (0..n).map(|_| v3(1.0)).collect();
+            let disp: Vec<DVec3> = (0..n).map(|_| v3(1e-6)).collect();
+            let mut acc: Vec<Acc> = (0..n)
+                .map(|_| Acc {
+                    f: v3(1e-2),
+                    t: v3(1e-5),
+                })
+                .collect();
+            // A few exact zeros: the damping's sign of a zero component.
+            acc[3].f.y = 0.0;
+            let mut vel = vel;
+            vel[5] = DVec3::ZERO;
+            let mass: Vec<f64> = (0..n).map(|_| 1e-6 * (1.5 + rnd())).collect();
+            let inertia: Vec<f64> = mass.iter().map(|m| 1e-7 * m).collect();
+            let inv_mass: Vec<f64> = mass.iter().map(|m| 1.0 / m).collect();
+            let inv_inertia: Vec<f64> = inertia.iter().map(|m| 1.0 / m).collect();
+            let id: Vec<u32> = (0..n as u32).rev().collect();
+            let up = Update {
+                dt: 1e-7,
+                kick: 1.1e-7,
+                alpha: [0.0, 0.7][case / 2 % 2],
+                rotation: case / 4 % 2 == 0,
+                two_d: case / 8 % 2 == 0,
+                l: glam::DMat3::from_cols_array(&std::array::from_fn(|_| 1e-2 * rnd())),
+                mass: &mass,
+                inertia: &inertia,
+                inv_mass: &inv_mass,
+                inv_inertia: &inv_inertia,
+                id: &id,
+            };
+            let (mut p1, mut v1, mut w1, mut d1) =
+                (pos.clone(), vel.clone(), spin.clone(), disp.clone());
+            let mut one = BodySums::default();
+            for k in 0..n {
+                up.particle(
+                    &mut one, k, acc[k].f, acc[k].t, &mut p1, &mut v1, &mut w1, &mut d1, k,
+                );
+            }
+            let (mut p2, mut v2, mut w2, mut d2) = (pos, vel, spin, disp);
+            let mut ll = Box::<LeafLanes>::default();
+            let lanes = up.leaf(&mut ll, 0, &mut p2, &mut v2, &mut w2, &mut d2, &mut acc);
+            let bits = |v: &[DVec3]| {
+                v.iter()
+                    .flat_map(|x| x.to_array().map(f64::to_bits))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&p1), bits(&p2), "case {case}: positions");
+            assert_eq!(bits(&v1), bits(&v2), "case {case}: velocities");
+            assert_eq!(bits(&w1), bits(&w2), "case {case}: spins");
+            assert_eq!(bits(&d1), bits(&d2), "case {case}: displacements");
+            let sums = |s: &BodySums| {
+                [s.unbalanced, s.damping, s.kinetic, s.max_disp2, s.fastest.0]
+                    .map(f64::to_bits)
+                    .to_vec()
+            };
+            assert_eq!(sums(&one), sums(&lanes), "case {case}: sums");
+            assert_eq!(one.fastest.1, lanes.fastest.1, "case {case}: fastest");
+            assert!(acc.iter().all(|a| a.f == DVec3::ZERO && a.t == DVec3::ZERO));
         }
     }
-}
-
-/// [`damped_update`] on components, with the same operations in the same order (for lanes).
-#[inline(always)]
-fn damped_lanes(v: [f64; 3], f: [f64; 3], alpha: f64, dt_over_m: f64) -> ([f64; 3], f64) {
-    let h = 0.5 * dt_over_m;
-    let fd = std::array::from_fn::<f64, 3, _>(|c| {
-        let est = v[c] + f[c] * h;
-        -alpha * f[c].abs() * est.signum() * (est != 0.0) as i32 as f64
-    });
-    let n: [f64; 3] = std::array::from_fn(|c| v[c] + (f[c] + fd[c]) * dt_over_m);
-    let m: [f64; 3] = std::array::from_fn(|c| 0.5 * (v[c] + n[c]));
-    let power = -(fd[0] * m[0] + fd[1] * m[1] + fd[2] * m[2]);
-    (n, power)
-}
-
-/// Central-difference velocity update with Cundall's local damping: each component of the force is
-/// reduced by α|F| against the sign of the velocity at t (estimated as v(t−dt/2) + ½ a dt).
-/// Returns the new velocity and the damping power (W, ≥ 0) at mid-step velocity.
-#[inline]
-fn damped_update(v: DVec3, f: DVec3, alpha: f64, dt_over_m: f64) -> (DVec3, f64) {
-    let est = v + f * (0.5 * dt_over_m);
-    let fd = DVec3::new(
-        -alpha * f.x.abs() * est.x.signum() * (est.x != 0.0) as i32 as f64,
-        -alpha * f.y.abs() * est.y.signum() * (est.y != 0.0) as i32 as f64,
-        -alpha * f.z.abs() * est.z.signum() * (est.z != 0.0) as i32 as f64,
-    );
-    let v_new = v + (f + fd) * dt_over_m;
-    let power = -fd.dot(0.5 * (v + v_new));
-    (v_new, power)
 }
