@@ -1,7 +1,10 @@
 //! Cost of one `mindlin-deresiewicz` call: two 1 mm glass beads at N = 1 N, 200,000 calls per
 //! row, median of five runs. A sine along one axis of amplitude δs/2 (springs slip and stick in
 //! turn) runs on the exact line; a circle of radius δs/2 in the tangent plane runs on the grid,
-//! for each number of cells M. The cost column of the studies in docs/contact-law.md.
+//! for each number of cells M. The cost column of the studies in docs/contact-law.md. Last, the
+//! floor of the grid's work: the four-lanes pass alone over 32 cells that all slip on their limit
+//! (a contact in full sliding) and over 32 fixed cells that all stick, ns per cell
+//! (docs/performance.md).
 //!
 //! `cargo run --release -p conbal-core --example md_cost`
 
@@ -9,6 +12,54 @@ use conbal_core::glam::DVec3;
 use conbal_core::law::mindlin_deresiewicz::{MdHistory, MdLaw};
 use conbal_core::law::{Kinematics, Law, PairConst};
 use conbal_core::material::Material;
+use conbal_core::simd::{to_direction, WordPass, WordSums};
+
+/// Median ns per cell of the vector pass over 32 cells, on their limit and all slipping (the
+/// divisions and roots every slipping cell needs) or fixed and all sticking, without the rest of
+/// a call.
+fn pass_floor(slipping: bool) -> f64 {
+    let cells = 32;
+    let d = 1e-6;
+    let lambda = 0.25;
+    // Slipping: every cell on its limit along (0.6, 0.8), the increment along it. Sticking: every
+    // cell fixed at zero, the increment a millionth of the smallest limit.
+    let e = [0.6, 0.8];
+    let scale = if slipping { 1e-4 } else { 1e-9 };
+    let p = WordPass {
+        du: [scale * lambda * d * e[0], scale * lambda * d * e[1]],
+        shift: [0.0; 2],
+        enc: [0.0; 2],
+        q: 1.5 * lambda * d / 32767.0,
+        inv_q: 32767.0 / (1.5 * lambda * d),
+        lambda,
+        d,
+        d_old: d,
+        c3: d / (3.0 * (cells * cells) as f64),
+        fold: false,
+    };
+    let reps = 200_000;
+    let mut times = Vec::new();
+    for _ in 0..5 {
+        let (word, bits) = if slipping {
+            (to_direction(e, 1.0), u64::MAX)
+        } else {
+            (0, 0)
+        };
+        let mut words = vec![word; cells];
+        let mut mask = vec![bits; 1];
+        let mut sum = 0.0;
+        let t = std::time::Instant::now();
+        for _ in 0..reps {
+            let mut s = WordSums::default();
+            let k = p.run(&mut words, &mut mask, 0, cells, &mut s);
+            sum += s.tx[0] + k as f64;
+        }
+        times.push(t.elapsed().as_secs_f64() * 1e9 / (reps * cells) as f64);
+        std::hint::black_box(sum);
+    }
+    times.sort_by(f64::total_cmp);
+    times[2]
+}
 
 /// Median ns per call of `law` along `path(i)` (the tangential position at call i).
 fn cost(law: &MdLaw, c: &PairConst, d: f64, path: impl Fn(f64) -> [f64; 2]) -> f64 {
@@ -58,4 +109,12 @@ fn main() {
         });
         println!("| {cells} | {t:.0} |");
     }
+    println!(
+        "pass floor (32 cells, all slipping): {:.2} ns per cell",
+        pass_floor(true)
+    );
+    println!(
+        "pass floor (32 cells, all sticking): {:.2} ns per cell",
+        pass_floor(false)
+    );
 }

@@ -206,7 +206,14 @@ impl WordPass {
         s: &mut WordSums,
     ) -> usize {
         use std::arch::x86_64::*;
-        let to = to.min(cells.len()).min(64 * mask.len());
+        let to = to.min(cells.len()).min(64 * mask.len().min(16));
+        // Each group's bits are read from a copy taken before the pass: read from the mask it
+        // writes, every group would wait for the previous one's slip test (a store-to-load
+        // chain through the mask word), and the groups could not overlap.
+        let mut before = [0u64; 16];
+        for (b, m) in before.iter_mut().zip(mask.iter()) {
+            *b = *m;
+        }
         let set = |x: f64| _mm256_set1_pd(x);
         let (lambda, d, d_old, c3) = (set(self.lambda), set(self.d), set(self.d_old), set(self.c3));
         let (q, inv_q, fix, ht) = (set(self.q), set(self.inv_q), set(FIX), set(HALF_TAN));
@@ -231,7 +238,7 @@ impl WordPass {
         while k + 4 <= to {
             // SAFETY: k + 4 <= cells.len().
             let w = _mm_loadu_si128(cells.as_ptr().add(k) as *const __m128i);
-            let bits = on4(mask, k);
+            let bits = on4(&before, k);
             let on = _mm256_castsi256_pd(_mm256_cmpeq_epi64(
                 _mm256_and_si256(_mm256_set1_epi64x(bits as i64), lanes),
                 lanes,
