@@ -505,10 +505,8 @@ mod tests {
             let (mut p1, mut v1, mut w1, mut d1) =
                 (pos.clone(), vel.clone(), spin.clone(), disp.clone());
             let mut one = BodySums::default();
-            for k in 0..n {
-                up.particle(
-                    &mut one, k, acc[k].f, acc[k].t, &mut p1, &mut v1, &mut w1, &mut d1, k,
-                );
+            for (k, a) in acc.iter().enumerate() {
+                up.particle(&mut one, k, a.f, a.t, &mut p1, &mut v1, &mut w1, &mut d1, k);
             }
             let (mut p2, mut v2, mut w2, mut d2) = (pos, vel, spin, disp);
             let mut ll = Box::<LeafLanes>::default();
