@@ -1,12 +1,13 @@
 //! Engine physics: periodicity, stress control, energy balance.
 
+use crate::common::{dynamics, loose};
 use conbal_core::contact::*;
 use conbal_core::control::{default_integral_gain, ControlSpec, DEFAULT_GAIN};
 use conbal_core::law::{hertz_mindlin, NormalModel, SpringLaw, TangentialModel};
 use conbal_core::law::{ContactLaw, LawSpec};
 use conbal_core::material::Material;
 use conbal_core::math::{get, mean_normal, Dim};
-use conbal_core::packing::{generate, PackingSpec};
+use conbal_core::packing::generate;
 use conbal_core::program::*;
 use conbal_core::state::*;
 use conbal_core::step::*;
@@ -34,17 +35,6 @@ impl Observer for Record {
     }
 }
 
-fn dynamics() -> Dynamics {
-    Dynamics {
-        rotation: true,
-        local_damping: 0.7,
-        density_scaling: 1.0,
-        time_step: TimeStep::Stiffness(0.5),
-        skin: 0.05e-3,
-        retune_every: 100,
-    }
-}
-
 fn end() -> EndRule {
     EndRule {
         stress_tolerance: 0.002,
@@ -54,16 +44,7 @@ fn end() -> EndRule {
 }
 
 fn packed(dim: Dim, n: usize, law: LawSpec, p0: f64, extra: Vec<Stage>) -> Run {
-    let spec = PackingSpec {
-        dim,
-        count: n,
-        radii: vec![0.5e-3, 0.75e-3],
-        fractions: vec![0.5, 0.5],
-        grading: None,
-        initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 },
-        seed: 5,
-        thickness: None,
-    };
+    let spec = loose(dim, n, 5);
     let (cell, parts) = generate(&spec).unwrap();
     let m = Material::GLASS_BEADS;
     let world = World::new(cell, parts, m, law, dynamics());

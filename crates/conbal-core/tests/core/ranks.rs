@@ -3,6 +3,7 @@
 //! history, the stress and the energy account, for 1 to 4 ranks, both laws, 2D and 3D, through
 //! neighbour rebuilds, migrations and lattice reductions.
 
+use crate::common::loose;
 use conbal_core::comm::Threads;
 use conbal_core::contact::Pair;
 use conbal_core::control::{default_integral_gain, ControlSpec, DEFAULT_GAIN};
@@ -10,23 +11,14 @@ use conbal_core::dist;
 use conbal_core::law::{hertz_mindlin, LawSpec, MdLaw};
 use conbal_core::material::Material;
 use conbal_core::math::Dim;
-use conbal_core::packing::{generate, PackingSpec};
+use conbal_core::packing::generate;
 use conbal_core::program::*;
 use conbal_core::state::*;
 use conbal_core::step::Pipeline;
 use glam::DMat3;
 
 fn world(dim: Dim, n: usize, law: LawSpec) -> World {
-    let spec = PackingSpec {
-        dim,
-        count: n,
-        radii: vec![0.5e-3, 0.75e-3],
-        fractions: vec![0.5, 0.5],
-        grading: None,
-        initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 },
-        seed: 9,
-        thickness: None,
-    };
+    let spec = loose(dim, n, 9);
     let (cell, parts) = generate(&spec).unwrap();
     let dynamics = Dynamics {
         rotation: true,

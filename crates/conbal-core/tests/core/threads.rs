@@ -5,39 +5,20 @@
 //! narrower than a diameter, each touching its own images (pairs with i = j, summed −F then +F)
 //! and its neighbours, moving and spinning so that every force and torque term is non-zero.
 
+use crate::common::{dynamics, loose};
 use conbal_core::control::{Component, ControlSpec};
 use conbal_core::law::mindlin_deresiewicz::MdLaw;
 use conbal_core::law::{hertz_mindlin, LawSpec};
 use conbal_core::material::Material;
 use conbal_core::math::Dim;
-use conbal_core::packing::{generate, PackingSpec};
-use conbal_core::state::{Cell, Dynamics, Particles, TimeStep, World};
+use conbal_core::packing::generate;
+use conbal_core::state::{Cell, Particles, World};
 use conbal_core::step::Pipeline;
 use glam::{DMat3, DVec3};
 
-fn dynamics() -> Dynamics {
-    Dynamics {
-        rotation: true,
-        local_damping: 0.7,
-        density_scaling: 1.0,
-        time_step: TimeStep::Stiffness(0.5),
-        skin: 0.05e-3,
-        retune_every: 100,
-    }
-}
-
 /// `n` spheres at porosity 0.7 (3D) or 0.55 (2D), to be compressed at a fixed strain rate.
 fn packing(dim: Dim, n: usize, law: LawSpec) -> World {
-    let spec = PackingSpec {
-        dim,
-        count: n,
-        radii: vec![0.5e-3, 0.75e-3],
-        fractions: vec![0.5, 0.5],
-        grading: None,
-        initial_porosity: if dim == Dim::Two { 0.55 } else { 0.7 },
-        seed: 12,
-        thickness: None,
-    };
+    let spec = loose(dim, n, 12);
     let (cell, parts) = generate(&spec).unwrap();
     let mut w = World::new(cell, parts, Material::GLASS_BEADS, law, dynamics());
     let mut c = ControlSpec::fixed();
