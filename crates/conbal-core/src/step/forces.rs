@@ -463,16 +463,11 @@ pub(super) fn pair_forces<L: Law>(
             let base = bounds[0];
             for (c, s) in sums.iter_mut().enumerate() {
                 let (a, b) = (bounds[c] - base, bounds[c + 1] - base);
-                let m = if moments.is_empty() {
-                    &mut []
-                } else {
-                    &mut moments[a..b]
-                };
                 *s = leaf(
                     &st,
                     &pairs[a..b],
                     &mut hist[a..b],
-                    m,
+                    leaf_moments(moments, a, b),
                     &mut touched[a..b],
                     &mut sink,
                 );
@@ -596,6 +591,17 @@ fn leaf<L: Law, S: Sink>(
     })
 }
 
+/// The moments of the pairs `a..b`, or none for a law without moments (which keeps no moment
+/// per pair).
+#[inline]
+fn leaf_moments(moments: &mut [DVec3], a: usize, b: usize) -> &mut [DVec3] {
+    if moments.is_empty() {
+        &mut []
+    } else {
+        &mut moments[a..b]
+    }
+}
+
 /// Runs `f` on the pairs of each leaf of particles (pairs `bounds[c]..bounds[c + 1]`, offsets
 /// from `bounds[0]` into the slices), each leaf's sums into `sums[c]`: in parallel by halves, at
 /// most [`TASK_LEAVES`] leaves per task, so that a thread that runs out of work can take over
@@ -619,17 +625,11 @@ fn by_chunks<H: Send, F>(
         let base = bounds[0];
         for (c, s) in sums.iter_mut().enumerate() {
             let (a, b) = (bounds[c] - base, bounds[c + 1] - base);
-            // Laws without moments keep no moment per pair.
-            let m = if moments.is_empty() {
-                &mut []
-            } else {
-                &mut moments[a..b]
-            };
             *s = f(
                 &pairs[a..b],
                 &mut hist[a..b],
                 &mut out[a..b],
-                m,
+                leaf_moments(moments, a, b),
                 &mut touched[a..b],
             );
         }
